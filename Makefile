@@ -1,0 +1,32 @@
+# The two entry points of the README: `make demo` and `make test`.
+# Each creates .venv on first use (only python3 >= 3.11 and pip are needed).
+PYTHON ?= python3
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.geoavoid-installed
+
+.PHONY: demo test lint bench clean
+
+$(STAMP): pyproject.toml
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[dev,plot]'
+	@# MAVProxy is the outside ground tool the tests drive; its GUI dependencies are not needed.
+	$(PY) -m pip install -q --no-deps mavproxy
+	@touch $(STAMP)
+
+demo: $(STAMP)
+	$(VENV)/bin/geoavoid demo
+
+test: $(STAMP)
+	$(PY) -m ruff check .
+	$(PY) -m pytest -q
+
+lint: $(STAMP)
+	$(PY) -m ruff check .
+
+bench: $(STAMP)
+	@for script in bench/bench_*.py; do $(PY) $$script; done
+
+clean:
+	rm -rf $(VENV) geoavoid-demo .pytest_cache .ruff_cache

@@ -1,0 +1,7 @@
+"""``python -m geoavoid_mav`` is the ``geoavoid`` console script."""
+
+import sys
+
+from geoavoid_mav.cli import main
+
+sys.exit(main())
