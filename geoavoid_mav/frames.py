@@ -85,12 +85,16 @@ def yawrate_ned_from_omega_enu(omega_enu_rad_s: FloatOrArray) -> FloatOrArray:
     return -omega_enu_rad_s
 
 
-def bearing_ned_from_body_frd(bearing_frd_rad: FloatOrArray, yaw_ned_rad: FloatOrArray) -> FloatOrArray:
+def bearing_ned_from_body_frd(
+    bearing_frd_rad: FloatOrArray, yaw_ned_rad: FloatOrArray
+) -> FloatOrArray:
     """A bearing clockwise from the nose (body FRD, level flight) -> clockwise from north."""
     return wrap_pi(bearing_frd_rad + yaw_ned_rad)
 
 
-def body_frd_from_bearing_ned(bearing_ned_rad: FloatOrArray, yaw_ned_rad: FloatOrArray) -> FloatOrArray:
+def body_frd_from_bearing_ned(
+    bearing_ned_rad: FloatOrArray, yaw_ned_rad: FloatOrArray
+) -> FloatOrArray:
     """A bearing clockwise from north -> clockwise from the nose (body FRD, level flight)."""
     return wrap_pi(bearing_ned_rad - yaw_ned_rad)
 
