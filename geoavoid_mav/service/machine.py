@@ -1,0 +1,389 @@
+"""The service's mission state machine as a pure function: ``step(state, inputs, config)``.
+
+No sockets, no clock of its own: the I/O shell (:mod:`geoavoid_mav.service.runner`) gathers
+:class:`Inputs` from the link (the autopilot's time ``t_s``, freshness flags measured by the
+dispatcher, the autopilot's mode from its HEARTBEAT, the outcome of the last command) and carries
+out the returned :class:`Action` s and :class:`SetpointKind`. So every transition, failsafe
+included, is unit-tested without a vehicle.
+
+The flight follows the paper's movement strategy (Section 4.2.2): after take-off the guidance core
+switches between the tracking law (Eq. 8) and the avoidance law (Eq. 30) by the selection rule of
+Eq. (32), and flies the P controller of Eq. (31) near T; the machine only sees whether the core
+reports ARRIVED or BLOCKED.
+
+Phases::
+
+    IDLE --start--> LOADING --mission--> [ENTERING_MODE (ArduPilot: GUIDED first)] -> ARMING
+      -> TAKING_OFF --altitude--> [ENTERING_OFFBOARD (PX4: setpoints >= 1 s, then OFFBOARD)]
+      -> FLYING --arrived--> HOLDING | LANDING --> DONE
+    any phase --abort / failsafe--> STOPPED (zero velocity, then hold)
+    FLYING --pilot changed mode--> STOOD_DOWN (no setpoints, no commands)
+
+The service never leaves IDLE, DONE, STOPPED or STOOD_DOWN by itself: only a new mission start
+does (:func:`can_start`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from enum import Enum
+
+
+class Phase(Enum):
+    """Where the service is in a mission."""
+
+    IDLE = "IDLE"
+    LOADING = "LOADING"
+    ENTERING_MODE = "ENTERING_MODE"
+    ARMING = "ARMING"
+    TAKING_OFF = "TAKING_OFF"
+    ENTERING_OFFBOARD = "ENTERING_OFFBOARD"
+    FLYING = "FLYING"
+    HOLDING = "HOLDING"
+    LANDING = "LANDING"
+    DONE = "DONE"
+    STOPPED = "STOPPED"
+    STOOD_DOWN = "STOOD_DOWN"
+
+
+#: Phases from which a mission start is accepted (the service never resumes by itself).
+RESTING_PHASES = frozenset({Phase.IDLE, Phase.DONE, Phase.STOPPED, Phase.STOOD_DOWN})
+
+#: Phases in which the service streams setpoints to a vehicle in offboard/guided.
+AIRBORNE_CONTROL_PHASES = frozenset(
+    {Phase.ENTERING_OFFBOARD, Phase.FLYING, Phase.HOLDING, Phase.LANDING}
+)
+
+
+class StopReason(Enum):
+    """Why a mission ended (``NONE`` while it runs)."""
+
+    NONE = "none"
+    ARRIVED = "arrived"
+    ABORTED = "aborted"
+    SHUTDOWN = "shutdown"
+    POSITION_STALE = "position stale"
+    ATTITUDE_STALE = "attitude stale"
+    OBSTACLES_STALE = "obstacle data stale"
+    BLIND_AHEAD = "blind sector ahead"
+    BLOCKED = "blocked"
+    HEARTBEAT_LOST = "autopilot heartbeat lost"
+    PILOT_TAKEOVER = "pilot took over"
+    MISSION_FAILED = "mission download failed"
+    COMMAND_REFUSED = "command refused"
+    TIMEOUT = "timeout"
+
+
+class Action(Enum):
+    """One-shot requests to the I/O shell (each maps to a profile's command sequence)."""
+
+    LOAD_MISSION = "load_mission"
+    ENTER_OFFBOARD = "enter_offboard"
+    ARM = "arm"
+    TAKEOFF = "takeoff"
+    START_GUIDANCE = "start_guidance"
+    HOLD = "hold"
+    LAND = "land"
+
+
+class SetpointKind(Enum):
+    """What the shell streams on each guidance tick."""
+
+    NONE = "none"  # nothing: the autopilot's own modes and failsafes act
+    HOVER = "hover"  # zero horizontal velocity and yaw rate; vz holds h if position is fresh
+    GUIDANCE = "guidance"  # the guidance core's command (Eq. 8 / 30 / 31), altitude held at h
+
+
+class MissionStatus(Enum):
+    """State of the mission download started by ``Action.LOAD_MISSION``."""
+
+    NONE = "none"
+    LOADING = "loading"
+    READY = "ready"
+    FAILED = "failed"
+
+
+class CommandStatus(Enum):
+    """Outcome of the newest command sequence the shell runs for an action."""
+
+    IDLE = "idle"
+    PENDING = "pending"
+    ACCEPTED = "accepted"
+    FAILED = "failed"
+
+
+class OnArrival(Enum):
+    """What the vehicle does at T (mission file ``on_arrival``)."""
+
+    HOLD = "hold"
+    LAND = "land"
+
+
+@dataclass(frozen=True)
+class MachineConfig:
+    """Fixed parameters of the machine.
+
+    Fields:
+        mode_before_arm: True for ArduPilot (GUIDED is entered on the ground, then arm and
+            NAV_TAKEOFF); False for PX4 (arm, AUTO TAKEOFF, then OFFBOARD once setpoints stream).
+        stream_before_offboard_s: seconds of autopilot time setpoints must stream before the
+            OFFBOARD request (PX4 refuses OFFBOARD otherwise); 0 for ArduPilot.
+        takeoff_alt_m: flight altitude h, metres above home (up positive).
+        takeoff_tolerance_m: take-off counts as done within this many metres below h.
+        phase_timeout_s: autopilot-time seconds a transitional phase may last before the
+            mission is stopped with ``StopReason.TIMEOUT``.
+        on_arrival: hold or land at T.
+    """
+
+    mode_before_arm: bool = False
+    stream_before_offboard_s: float = 1.0
+    takeoff_alt_m: float = 5.0
+    takeoff_tolerance_m: float = 0.3
+    phase_timeout_s: float = 60.0
+    on_arrival: OnArrival = OnArrival.HOLD
+
+
+@dataclass(frozen=True)
+class MachineState:
+    """The machine's whole state.
+
+    Fields:
+        phase: current phase.
+        entered_t_s: autopilot time (s since autopilot boot) at which the phase was entered;
+            NaN before the first input.
+        reason: why the last mission ended (``StopReason.NONE`` while one runs).
+        offboard_requested: ENTERING_OFFBOARD has sent its mode request.
+        hold_pending: STOPPED still owes the autopilot a hold request (the link was down when
+            the stop happened, or the vehicle was still in offboard).
+    """
+
+    phase: Phase = Phase.IDLE
+    entered_t_s: float = math.nan
+    reason: StopReason = StopReason.NONE
+    offboard_requested: bool = False
+    hold_pending: bool = False
+
+
+@dataclass(frozen=True)
+class Inputs:
+    """What the shell knows at one instant.
+
+    Fields:
+        t_s: autopilot time, seconds since autopilot boot (time_boot_ms of the newest
+            LOCAL_POSITION_NED/ATTITUDE).
+        link_up: the autopilot's HEARTBEAT is fresh (wall-clock timeout, dispatcher).
+        armed: the HEARTBEAT's base_mode shows SAFETY_ARMED.
+        in_offboard: the HEARTBEAT's custom_mode is PX4 OFFBOARD / ArduPilot GUIDED.
+        in_hold: the HEARTBEAT's custom_mode is the profile's hold mode.
+        altitude_m: altitude above home, metres up (NaN if unknown).
+        position_fresh / attitude_fresh: LOCAL_POSITION_NED / ATTITUDE younger than the
+            configured limit (wall clock).
+        obstacles_fresh: obstacle scans younger than the configured limit.
+        blind_ahead: an unknown sector covers the direction of travel.
+        start_requested / abort_requested / shutdown_requested: one-shot operator requests.
+        mission: the download's status.
+        command: the status of the newest command sequence.
+        streaming_s: autopilot-time seconds setpoints have streamed without a break.
+        arrived / blocked: the guidance core's mode is ARRIVED / BLOCKED.
+    """
+
+    t_s: float
+    link_up: bool = True
+    armed: bool = False
+    in_offboard: bool = False
+    in_hold: bool = False
+    altitude_m: float = math.nan
+    position_fresh: bool = True
+    attitude_fresh: bool = True
+    obstacles_fresh: bool = True
+    blind_ahead: bool = False
+    start_requested: bool = False
+    abort_requested: bool = False
+    shutdown_requested: bool = False
+    mission: MissionStatus = MissionStatus.NONE
+    command: CommandStatus = CommandStatus.IDLE
+    streaming_s: float = 0.0
+    arrived: bool = False
+    blocked: bool = False
+
+
+@dataclass(frozen=True)
+class Step:
+    """The result of one transition: the new state, what to stream, what to do once."""
+
+    state: MachineState
+    setpoint: SetpointKind
+    actions: tuple[Action, ...] = ()
+
+
+def can_start(state: MachineState, inputs: Inputs) -> bool:
+    """Whether MAV_CMD_MISSION_START is accepted now (the service never resumes by itself)."""
+    return state.phase in RESTING_PHASES and inputs.link_up and inputs.position_fresh
+
+
+def _enter(phase: Phase, t_s: float, reason: StopReason = StopReason.NONE) -> MachineState:
+    return MachineState(phase=phase, entered_t_s=t_s, reason=reason)
+
+
+def _stop(inputs: Inputs, reason: StopReason) -> Step:
+    """Zero velocity, then hold: the common end of aborts and failsafes."""
+    new = _enter(Phase.STOPPED, inputs.t_s, reason)
+    if reason is StopReason.HEARTBEAT_LOST or not inputs.link_up:
+        # Stop streaming so the autopilot's own offboard-loss failsafe acts; ask for hold
+        # once the link is back if the vehicle is still in offboard.
+        return Step(replace(new, hold_pending=True), SetpointKind.NONE)
+    if not inputs.armed:
+        return Step(new, SetpointKind.NONE)
+    actions = (Action.HOLD,)
+    setpoint = SetpointKind.HOVER if inputs.in_offboard else SetpointKind.NONE
+    return Step(new, setpoint, actions)
+
+
+def _failsafe(inputs: Inputs) -> StopReason:
+    """The first airborne failsafe that applies, in order of severity."""
+    if not inputs.link_up:
+        return StopReason.HEARTBEAT_LOST
+    if not inputs.position_fresh:
+        return StopReason.POSITION_STALE
+    if not inputs.attitude_fresh:
+        return StopReason.ATTITUDE_STALE
+    return StopReason.NONE
+
+
+def _timed_out(state: MachineState, inputs: Inputs, config: MachineConfig) -> bool:
+    return inputs.t_s - state.entered_t_s > config.phase_timeout_s
+
+
+def step(state: MachineState, inputs: Inputs, config: MachineConfig) -> Step:
+    """One transition of the mission state machine (pure; see the module docstring)."""
+    phase = state.phase
+    if math.isnan(state.entered_t_s):
+        state = replace(state, entered_t_s=inputs.t_s)
+
+    if phase in RESTING_PHASES:
+        return _resting(state, inputs)
+
+    if inputs.shutdown_requested:
+        return _stop(inputs, StopReason.SHUTDOWN)
+    if inputs.abort_requested:
+        return _stop(inputs, StopReason.ABORTED)
+
+    if phase is Phase.LOADING:
+        if inputs.mission is MissionStatus.READY:
+            if config.mode_before_arm:
+                return Step(
+                    _enter(Phase.ENTERING_MODE, inputs.t_s),
+                    SetpointKind.NONE,
+                    (Action.ENTER_OFFBOARD,),
+                )
+            return Step(_enter(Phase.ARMING, inputs.t_s), SetpointKind.NONE, (Action.ARM,))
+        if inputs.mission is MissionStatus.FAILED:
+            return _stop(inputs, StopReason.MISSION_FAILED)
+        return _hold_or_timeout(state, inputs, config, SetpointKind.NONE)
+
+    reason = _failsafe(inputs)
+    if reason is not StopReason.NONE:
+        return _stop(inputs, reason)
+
+    if phase is Phase.ENTERING_MODE:
+        if inputs.in_offboard:
+            return Step(_enter(Phase.ARMING, inputs.t_s), SetpointKind.NONE, (Action.ARM,))
+        if inputs.command is CommandStatus.FAILED:
+            return _stop(inputs, StopReason.COMMAND_REFUSED)
+        return _hold_or_timeout(state, inputs, config, SetpointKind.NONE)
+
+    if phase is Phase.ARMING:
+        if inputs.armed:
+            return Step(_enter(Phase.TAKING_OFF, inputs.t_s), SetpointKind.NONE, (Action.TAKEOFF,))
+        if inputs.command is CommandStatus.FAILED:
+            return _stop(inputs, StopReason.COMMAND_REFUSED)
+        return _hold_or_timeout(state, inputs, config, SetpointKind.NONE)
+
+    if phase is Phase.TAKING_OFF:
+        if inputs.command is CommandStatus.FAILED:
+            return _stop(inputs, StopReason.COMMAND_REFUSED)
+        if inputs.altitude_m >= config.takeoff_alt_m - config.takeoff_tolerance_m:
+            if inputs.in_offboard:
+                return Step(
+                    _enter(Phase.FLYING, inputs.t_s),
+                    SetpointKind.GUIDANCE,
+                    (Action.START_GUIDANCE,),
+                )
+            return Step(_enter(Phase.ENTERING_OFFBOARD, inputs.t_s), SetpointKind.HOVER)
+        return _hold_or_timeout(state, inputs, config, SetpointKind.NONE)
+
+    if phase is Phase.ENTERING_OFFBOARD:
+        if inputs.in_offboard:
+            return Step(
+                _enter(Phase.FLYING, inputs.t_s),
+                SetpointKind.GUIDANCE,
+                (Action.START_GUIDANCE,),
+            )
+        if state.offboard_requested and inputs.command is CommandStatus.FAILED:
+            return _stop(inputs, StopReason.COMMAND_REFUSED)
+        if not state.offboard_requested and inputs.streaming_s >= config.stream_before_offboard_s:
+            return Step(
+                replace(state, offboard_requested=True),
+                SetpointKind.HOVER,
+                (Action.ENTER_OFFBOARD,),
+            )
+        return _hold_or_timeout(state, inputs, config, SetpointKind.HOVER)
+
+    if phase is Phase.FLYING:
+        if not inputs.in_offboard:
+            # The pilot (or the autopilot's own failsafe) changed mode: never fight it.
+            return Step(
+                _enter(Phase.STOOD_DOWN, inputs.t_s, StopReason.PILOT_TAKEOVER),
+                SetpointKind.NONE,
+            )
+        if not inputs.obstacles_fresh:
+            return _stop(inputs, StopReason.OBSTACLES_STALE)
+        if inputs.blind_ahead:
+            return _stop(inputs, StopReason.BLIND_AHEAD)
+        if inputs.blocked:
+            return _stop(inputs, StopReason.BLOCKED)
+        if inputs.arrived:
+            if config.on_arrival is OnArrival.LAND:
+                return Step(_enter(Phase.LANDING, inputs.t_s), SetpointKind.HOVER, (Action.LAND,))
+            return Step(_enter(Phase.HOLDING, inputs.t_s), SetpointKind.HOVER, (Action.HOLD,))
+        return Step(state, SetpointKind.GUIDANCE)
+
+    if phase is Phase.HOLDING:
+        if inputs.in_hold or not inputs.in_offboard:
+            return Step(_enter(Phase.DONE, inputs.t_s, StopReason.ARRIVED), SetpointKind.NONE)
+        if inputs.command is CommandStatus.FAILED:
+            return _stop(inputs, StopReason.COMMAND_REFUSED)
+        return _hold_or_timeout(state, inputs, config, SetpointKind.HOVER)
+
+    if phase is Phase.LANDING:
+        if not inputs.armed:
+            return Step(_enter(Phase.DONE, inputs.t_s, StopReason.ARRIVED), SetpointKind.NONE)
+        if inputs.command is CommandStatus.FAILED:
+            return _stop(inputs, StopReason.COMMAND_REFUSED)
+        setpoint = SetpointKind.HOVER if inputs.in_offboard else SetpointKind.NONE
+        return _hold_or_timeout(state, inputs, config, setpoint)
+
+    raise AssertionError(f"unhandled phase {phase}")  # pragma: no cover - exhaustive above
+
+
+def _hold_or_timeout(
+    state: MachineState, inputs: Inputs, config: MachineConfig, setpoint: SetpointKind
+) -> Step:
+    if _timed_out(state, inputs, config):
+        return _stop(inputs, StopReason.TIMEOUT)
+    return Step(state, setpoint)
+
+
+def _resting(state: MachineState, inputs: Inputs) -> Step:
+    """IDLE, DONE, STOPPED, STOOD_DOWN: wait for a start; finish a stop's hold request."""
+    if inputs.start_requested and can_start(state, inputs):
+        return Step(_enter(Phase.LOADING, inputs.t_s), SetpointKind.NONE, (Action.LOAD_MISSION,))
+    if state.phase is not Phase.STOPPED:
+        return Step(state, SetpointKind.NONE)
+    if state.hold_pending and inputs.link_up:
+        state = replace(state, hold_pending=False)
+        if inputs.armed and inputs.in_offboard:
+            return Step(state, SetpointKind.HOVER, (Action.HOLD,))
+    keep_streaming = inputs.link_up and inputs.armed and inputs.in_offboard
+    return Step(state, SetpointKind.HOVER if keep_streaming else SetpointKind.NONE)
