@@ -1,0 +1,202 @@
+"""The service's gains and limits as MAVLink parameters of component 191.
+
+Served with the MAVLink parameter protocol (PARAM_REQUEST_LIST, PARAM_REQUEST_READ, PARAM_SET,
+each answered with PARAM_VALUE), so QGroundControl, MAVProxy or ``geoavoid mission upload`` can
+set them. Every parameter is a REAL32 with a documented unit and a valid range; a PARAM_SET out
+of range, NaN, or of another type is refused: the answer is a PARAM_VALUE with the unchanged
+value (what PX4 does, so a ground tool sees the set did not take) and the refusal is counted.
+
+The GA_* gains map onto the guidance core's ``GuidanceParams`` (paper symbols in brackets):
+k1, k2, k3 of the tracking law (Eq. 8), k of the avoidance law (Eq. 30), D_active (Eq. 23),
+D_detect (Eq. 9), R_mc and the margin R_safe - R_mc (Eq. 12-13), K_pos of Eq. (31), and the
+saturation limits the paper leaves implicit.
+
+The table is the single source of names, ranges and defaults; ``configs/service.yaml`` only
+overrides defaults (by the field name in ``field``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from geoavoid_mav.errors import ConfigError
+
+PARAM_ID_MAX_LEN = 16  # PARAM_VALUE.param_id is char[16]
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One parameter: MAVLink name, the config / GuidanceParams field, unit, range, default."""
+
+    name: str
+    field: str
+    unit: str
+    min_value: float
+    max_value: float
+    default: float
+    description: str
+
+
+# Guidance gains (fields of GuidanceParams) then service limits (fields of ServiceLimits).
+PARAM_SPECS: tuple[ParamSpec, ...] = (
+    ParamSpec("GA_K1", "k1", "1/s", 0.01, 20.0, 0.8, "tracking gain k1 (Eq. 8)"),
+    ParamSpec("GA_K2", "k2", "m", 0.01, 20.0, 1.2, "tracking gain k2 (Eq. 8)"),
+    ParamSpec("GA_K3", "k3", "m/s", 0.01, 20.0, 1.8, "tracking gain k3 (Eq. 8)"),
+    ParamSpec("GA_K_AVOID", "k_avoid", "m/s", 0.01, 100.0, 10.0, "avoidance gain k (Eq. 30)"),
+    ParamSpec("GA_D_ACTIVE", "d_active_m", "m", 0.1, 50.0, 3.0, "D_active (Eq. 23)"),
+    ParamSpec("GA_D_DETECT", "d_detect_m", "m", 0.1, 100.0, 5.0, "D_detect (Eq. 9)"),
+    ParamSpec("GA_R_MC", "r_mc_m", "m", 0.01, 5.0, 0.35, "vehicle radius R_mc (Eq. 13)"),
+    ParamSpec("GA_R_SAFE", "r_safe_margin_m", "m", 0.0, 5.0, 0.2, "R_safe - R_mc (Eq. 12-13)"),
+    ParamSpec("GA_V_MAX", "v_max_mps", "m/s", 0.1, 20.0, 3.0, "horizontal speed limit"),
+    ParamSpec("GA_W_MAX", "omega_max_rad_s", "rad/s", 0.1, 10.0, 2.0, "heading-rate limit"),
+    ParamSpec("GA_K_POS", "k_pos_per_s", "1/s", 0.01, 10.0, 1.0, "K_pos (Eq. 31)"),
+    ParamSpec("GA_FIN_APP", "final_approach_m", "m", 0.0, 50.0, 2.0, "P control radius (Eq. 31)"),
+    ParamSpec("GA_ALT_KP", "alt_kp_per_s", "1/s", 0.0, 10.0, 1.0, "altitude hold P gain"),
+    ParamSpec("GA_VZ_MAX", "vz_max_mps", "m/s", 0.1, 5.0, 1.0, "vertical speed limit"),
+)
+
+GUIDANCE_FIELDS: frozenset[str] = frozenset(
+    {
+        "k1",
+        "k2",
+        "k3",
+        "k_avoid",
+        "d_active_m",
+        "d_detect_m",
+        "r_mc_m",
+        "r_safe_margin_m",
+        "v_max_mps",
+        "omega_max_rad_s",
+        "k_pos_per_s",
+        "final_approach_m",
+    }
+)
+
+assert all(len(spec.name) <= PARAM_ID_MAX_LEN for spec in PARAM_SPECS)  # table constant
+
+
+def _param_id(raw: str | bytes) -> str:
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", errors="replace")
+    return raw.split("\x00", 1)[0]
+
+
+class ParamStore:
+    """The values of component 191's parameters and the protocol that reads and sets them.
+
+    ``handle(msg)`` takes a received PARAM_* message (already known to be addressed to this
+    component or broadcast) and returns the PARAM_VALUE messages to send back. Counters:
+    ``sets_accepted``, ``sets_refused``.
+    """
+
+    def __init__(
+        self, overrides: Mapping[str, float] | None = None, specs: Iterable[ParamSpec] = PARAM_SPECS
+    ) -> None:
+        self._specs: tuple[ParamSpec, ...] = tuple(specs)
+        self._by_name = {spec.name: spec for spec in self._specs}
+        self._by_field = {spec.field: spec for spec in self._specs}
+        self._values: dict[str, float] = {spec.name: spec.default for spec in self._specs}
+        self.sets_accepted = 0
+        self.sets_refused = 0
+        self.changed = True  # read and cleared by the service when it rebuilds its params
+        problems: list[str] = []
+        for field, value in (overrides or {}).items():
+            spec = self._by_field.get(field)
+            if spec is None:
+                problems.append(f"{field}: not a service parameter")
+                continue
+            reason = self._check(spec, value)
+            if reason:
+                problems.append(f"{field}: {reason}")
+                continue
+            self._values[spec.name] = float(value)
+        if problems:
+            raise ConfigError(problems[0], tuple(problems))
+
+    @staticmethod
+    def _check(spec: ParamSpec, value: float) -> str:
+        if not isinstance(value, int | float) or isinstance(value, bool):
+            return f"expected a number, got {value!r}"
+        if not math.isfinite(value):
+            return f"expected a finite number, got {value!r}"
+        if not spec.min_value <= value <= spec.max_value:
+            return (
+                f"{value:g} {spec.unit} outside [{spec.min_value:g}, {spec.max_value:g}] "
+                f"({spec.description})"
+            )
+        return ""
+
+    @property
+    def specs(self) -> tuple[ParamSpec, ...]:
+        return self._specs
+
+    def value(self, name: str) -> float:
+        """Current value of a parameter by MAVLink name (KeyError if unknown)."""
+        return self._values[name]
+
+    def by_field(self) -> dict[str, float]:
+        """Current values keyed by config / GuidanceParams field name."""
+        return {spec.field: self._values[spec.name] for spec in self._specs}
+
+    def guidance_fields(self) -> dict[str, float]:
+        """The values that are fields of the guidance core's GuidanceParams."""
+        return {f: v for f, v in self.by_field().items() if f in GUIDANCE_FIELDS}
+
+    def set(self, name: str, value: float) -> str:
+        """Set one parameter; returns "" if accepted, else the reason it was refused."""
+        spec = self._by_name.get(name)
+        if spec is None:
+            return f"{name}: unknown parameter"
+        reason = self._check(spec, value)
+        if reason:
+            self.sets_refused += 1
+            return f"{name}: {reason}"
+        self._values[name] = float(value)
+        self.sets_accepted += 1
+        self.changed = True
+        return ""
+
+    def _value_message(self, index: int) -> mavlink.MAVLink_param_value_message:
+        spec = self._specs[index]
+        return mavlink.MAVLink_param_value_message(
+            param_id=spec.name.encode("ascii"),
+            param_value=self._values[spec.name],
+            param_type=mavlink.MAV_PARAM_TYPE_REAL32,
+            param_count=len(self._specs),
+            param_index=index,
+        )
+
+    def _index(self, name: str) -> int:
+        return next(i for i, spec in enumerate(self._specs) if spec.name == name)
+
+    def handle(self, msg: mavlink.MAVLink_message) -> tuple[list[mavlink.MAVLink_message], str]:
+        """Answer one PARAM_* message: (messages to send, refusal reason or "")."""
+        kind = msg.get_type()
+        if kind == "PARAM_REQUEST_LIST":
+            return [self._value_message(i) for i in range(len(self._specs))], ""
+        if kind == "PARAM_REQUEST_READ":
+            index = int(msg.param_index)
+            if index >= 0:
+                if index >= len(self._specs):
+                    return [], f"PARAM_REQUEST_READ: index {index} out of range"
+                return [self._value_message(index)], ""
+            name = _param_id(msg.param_id)
+            if name not in self._by_name:
+                return [], f"PARAM_REQUEST_READ: unknown parameter {name!r}"
+            return [self._value_message(self._index(name))], ""
+        if kind == "PARAM_SET":
+            name = _param_id(msg.param_id)
+            if name not in self._by_name:
+                return [], f"PARAM_SET: unknown parameter {name!r}"
+            if int(msg.param_type) != mavlink.MAV_PARAM_TYPE_REAL32:
+                self.sets_refused += 1
+                reason = f"PARAM_SET {name}: param_type {int(msg.param_type)}, expected REAL32 (9)"
+            else:
+                reason = self.set(name, float(msg.param_value))
+            # Always answer with the value now in force, refused or not.
+            return [self._value_message(self._index(name))], reason
+        return [], ""
