@@ -99,6 +99,19 @@ def body_frd_from_bearing_ned(
     return wrap_pi(bearing_ned_rad - yaw_ned_rad)
 
 
+def attitude_ned_from_paper(
+    phi_rad: FloatOrArray, theta_rad: FloatOrArray, psi_rad: FloatOrArray
+) -> tuple[FloatOrArray, FloatOrArray, FloatOrArray]:
+    """Paper Euler angles (body FLU in ENU, Eq. 1) -> MAVLink ATTITUDE (body FRD in NED).
+
+    The paper's roll phi is positive right side down and its pitch theta positive nose down
+    (it accelerates forward, Eq. 1); MAVLink roll is positive right wing down and pitch
+    positive nose up. So roll = phi, pitch = -theta, yaw = pi/2 - psi. The same signs map the
+    Euler-angle rates: rollspeed = phi_dot, pitchspeed = -theta_dot, yawspeed = -psi_dot.
+    """
+    return phi_rad, -theta_rad, yaw_ned_from_psi_enu(psi_rad)
+
+
 def _radii_m(lat_rad: float) -> tuple[float, float]:
     """WGS-84 meridian (north) and prime-vertical (east) radii of curvature at a latitude."""
     s = math.sin(lat_rad)
