@@ -51,10 +51,11 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("GA_D_DETECT", "d_detect_m", "m", 0.1, 100.0, 5.0, "D_detect (Eq. 9)"),
     ParamSpec("GA_R_MC", "r_mc_m", "m", 0.01, 5.0, 0.35, "vehicle radius R_mc (Eq. 13)"),
     ParamSpec("GA_R_SAFE", "r_safe_margin_m", "m", 0.0, 5.0, 0.2, "R_safe - R_mc (Eq. 12-13)"),
-    ParamSpec("GA_V_MAX", "v_max_mps", "m/s", 0.1, 20.0, 3.0, "horizontal speed limit"),
-    ParamSpec("GA_W_MAX", "omega_max_rad_s", "rad/s", 0.1, 10.0, 2.0, "heading-rate limit"),
+    ParamSpec("GA_V_MAX", "v_max_mps", "m/s", 0.1, 20.0, 4.0, "horizontal speed limit"),
+    ParamSpec("GA_W_MAX", "omega_max_rad_s", "rad/s", 0.1, 10.0, 3.0, "heading-rate limit"),
     ParamSpec("GA_K_POS", "k_pos_per_s", "1/s", 0.01, 10.0, 1.0, "K_pos (Eq. 31)"),
     ParamSpec("GA_FIN_APP", "final_approach_m", "m", 0.0, 50.0, 2.0, "P control radius (Eq. 31)"),
+    ParamSpec("GA_ARR_TOL", "arrive_tol_m", "m", 0.01, 1.0, 0.1, "arrived within this of T"),
     ParamSpec("GA_ALT_KP", "alt_kp_per_s", "1/s", 0.0, 10.0, 1.0, "altitude hold P gain"),
     ParamSpec("GA_VZ_MAX", "vz_max_mps", "m/s", 0.1, 5.0, 1.0, "vertical speed limit"),
 )
@@ -73,6 +74,7 @@ GUIDANCE_FIELDS: frozenset[str] = frozenset(
         "omega_max_rad_s",
         "k_pos_per_s",
         "final_approach_m",
+        "arrive_tol_m",
     }
 )
 
