@@ -1,0 +1,223 @@
+"""The inner control cascade the paper assumes (Section 2, Fig. 5), written once for both backends.
+
+One control step, frame E (ENU), from a :class:`Target` to motor-speed commands:
+
+1. horizontal velocity reference v_r = v_ff + K_xy (p_r - p), capped at ``vxy_max``; vertical
+   v_z,r = v_z,ff + K_z (z_r - z), capped to [vz_min, vz_max];
+2. velocity PIDs -> desired accelerations (a_x, a_y, a_z); the horizontal vector is capped at
+   (g + a_z) tan(tilt_max) with back-calculation into the velocity integrators;
+3. Eq. (3): u_x = m a_x / U1, u_y = m a_y / U1 with U1 = m |(a_x, a_y, g + a_z)|;
+4. Eq. (4): phi_r = asin(u_x sin psi - u_y cos psi),
+   theta_r = asin((u_x cos psi + u_y sin psi) / cos phi_r), psi the measured heading
+   (the yaw is rate-controlled, so the measured heading is the reference the paper's psi_r
+   stands for), both capped at tilt_max;
+5. thrust U1 = m (g + a_z) / (cos phi cos theta) (tilt compensation);
+6. attitude P -> rate references; yaw rate reference r_ff + K_psi wrap(psi_r - psi);
+7. rate PIDs (angular acceleration) times the inertia -> U2, U3, U4;
+8. inverse of Eq. (2) -> W_i^2; if a motor leaves [W_min^2, W_max^2] the collective is shifted
+   (torques keep priority over thrust), then each is clipped; W_i = sqrt(W_i^2).
+
+Mode flags are floats 0/1 blended by multiplication (see ``sitl.dynamics.ops``).
+"""
+
+from __future__ import annotations
+
+import math
+
+from sitl.control.params import ControlParams
+from sitl.control.pid import Pid
+from sitl.control.setpoints import AttitudeHold, Idle, Land, PositionHold, Setpoint, VelocityYawRate
+from sitl.dynamics.model import Motors, State
+from sitl.dynamics.ops import Num, Ops
+from sitl.dynamics.params import AirframeParams
+
+
+class Target:
+    """The normalised form of every set-point, the cascade's input (floats or (N,) arrays).
+
+    ``active`` 1 flying / 0 motors stopped. Horizontal: velocity feed-forward ``vx_ff``,
+    ``vy_ff`` (m/s) plus ``kxy`` (1/s, 0 = no position loop) times (``x_r``, ``y_r``) - p, capped
+    at ``vxy_max`` (m/s). Vertical alike (``kz``, ``z_r``, ``vz_ff``, ``vz_min``, ``vz_max``).
+    Yaw: rate ``r_ff`` (rad/s, CCW) plus ``kpsi`` (1/s) times wrap(``psi_r`` - psi).
+    ``att`` 1: roll/pitch come from ``phi_c``, ``theta_c`` (rad) instead of the velocity loop.
+    """
+
+    __slots__ = (
+        "active", "att", "kpsi", "kxy", "kz", "phi_c", "psi_r", "r_ff", "theta_c", "vx_ff",
+        "vxy_max", "vy_ff", "vz_ff", "vz_max", "vz_min", "x_r", "y_r", "z_r",
+    )
+
+    def __init__(self, **values: Num) -> None:
+        for name in self.__slots__:
+            setattr(self, name, values.pop(name, 0.0))
+        if values:
+            raise TypeError(f"Target: unknown fields {sorted(values)}")
+
+
+def target_from_setpoint(setpoint: Setpoint, control: ControlParams) -> Target:
+    """The scalar :class:`Target` of one set-point, with the ``ControlParams`` limits applied."""
+    c = control
+    if isinstance(setpoint, Idle):
+        return Target(active=0.0, vxy_max=c.max_speed_xy_mps)
+    if isinstance(setpoint, VelocityYawRate):
+        if setpoint.hold_altitude_m is not None:
+            kz, z_r, vz_ff = c.pos_z_p_per_s, setpoint.hold_altitude_m, 0.0
+        else:
+            kz, z_r, vz_ff = 0.0, 0.0, float(setpoint.vz_mps)  # type: ignore[arg-type]
+        return Target(
+            active=1.0, vx_ff=setpoint.vx_mps, vy_ff=setpoint.vy_mps,
+            vxy_max=c.max_speed_xy_mps, kz=kz, z_r=z_r, vz_ff=vz_ff,
+            vz_min=-c.max_descent_mps, vz_max=c.max_climb_mps, r_ff=setpoint.yaw_rate_rad_s,
+        )
+    if isinstance(setpoint, PositionHold):
+        return Target(
+            active=1.0, kxy=c.pos_xy_p_per_s, x_r=setpoint.x_m, y_r=setpoint.y_m,
+            vxy_max=min(setpoint.max_speed_mps or c.max_speed_xy_mps, c.max_speed_xy_mps),
+            kz=c.pos_z_p_per_s, z_r=setpoint.z_m,
+            vz_min=-min(setpoint.max_descent_mps or c.max_descent_mps, c.max_descent_mps),
+            vz_max=min(setpoint.max_climb_mps or c.max_climb_mps, c.max_climb_mps),
+            kpsi=c.heading_p_per_s, psi_r=setpoint.psi_rad,
+        )
+    if isinstance(setpoint, Land):
+        rate = min(setpoint.descent_rate_mps, c.max_descent_mps)
+        return Target(
+            active=1.0, kxy=c.pos_xy_p_per_s, x_r=setpoint.x_m, y_r=setpoint.y_m,
+            vxy_max=c.max_speed_xy_mps, vz_ff=-rate, vz_min=-rate, vz_max=c.max_climb_mps,
+            kpsi=c.heading_p_per_s, psi_r=setpoint.psi_rad,
+        )
+    if isinstance(setpoint, AttitudeHold):
+        return Target(
+            active=1.0, att=1.0, vxy_max=c.max_speed_xy_mps, kz=c.pos_z_p_per_s,
+            z_r=setpoint.hold_altitude_m, vz_min=-c.max_descent_mps, vz_max=c.max_climb_mps,
+            r_ff=setpoint.yaw_rate_rad_s, phi_c=setpoint.phi_rad, theta_c=setpoint.theta_rad,
+        )
+    raise TypeError(f"not a set-point: {setpoint!r}")
+
+
+class Cascade:
+    """The controller of one vehicle (scalar backend) or of N vehicles (numpy backend).
+
+    ``dt_s`` is the control step (an integer multiple of the physics step, checked by the
+    caller). ``zero`` is 0.0 for the scalar path or ``np.zeros(N)`` for the batch path.
+    """
+
+    def __init__(
+        self, airframe: AirframeParams, control: ControlParams, dt_s: float, ops: Ops,
+        zero: Num = 0.0,
+    ) -> None:
+        self.dt_s = dt_s
+        self._ops = ops
+        self._a = airframe
+        self._c = control
+        g = airframe.g_mps2
+        self._tilt = math.radians(control.max_tilt_deg)
+        self._tan_tilt = math.tan(self._tilt)
+        self._cos_min = 0.5 * math.cos(self._tilt)
+        a_xy_max = (g + control.max_accel_up_mps2) * self._tan_tilt
+        self.vx = Pid(control.vel_xy, a_xy_max, dt_s, ops, zero)
+        self.vy = Pid(control.vel_xy, a_xy_max, dt_s, ops, zero)
+        self.vz = Pid(control.vel_z, 0.0, dt_s, ops, zero)  # limits are asymmetric: see update
+        self.p = Pid(control.rate_rp, control.max_rp_accel_rad_s2, dt_s, ops, zero)
+        self.q = Pid(control.rate_rp, control.max_rp_accel_rad_s2, dt_s, ops, zero)
+        self.r = Pid(control.rate_yaw, control.max_yaw_accel_rad_s2, dt_s, ops, zero)
+        b = airframe.thrust_coeff_n_s2
+        self._inv_4b = 1.0 / (4.0 * b)
+        self._inv_2lb = 1.0 / (2.0 * airframe.arm_length_m * b)
+        self._inv_4d = 1.0 / (4.0 * airframe.torque_coeff_n_m_s2)
+        self._w2_min = airframe.motor_min_rad_s**2
+        self._w2_max = airframe.motor_max_rad_s**2
+        self._u1_max = 4.0 * b * self._w2_max
+
+    def reset(self, keep: Num = 0.0) -> None:
+        """Clear every integrator and derivative history (``keep`` 1.0 spares a vehicle)."""
+        for pid in (self.vx, self.vy, self.vz, self.p, self.q, self.r):
+            pid.reset(keep)
+
+    def update(self, s: State, t: Target) -> Motors:
+        """One control step: state (16 components) and target -> motor commands W_cmd (rad/s)."""
+        o = self._ops
+        c = self._c
+        a = self._a
+        sin, cos, sqrt, clip = o.sin, o.cos, o.sqrt, o.clip
+        minimum, maximum = o.minimum, o.maximum
+        (x, y, z, vx, vy, vz, phi, theta, psi, p, q, r, _w1, _w2, _w3, _w4) = s
+        g = a.g_mps2
+        active = t.active
+        att = t.att
+
+        # 1. velocity references
+        vxr = t.vx_ff + t.kxy * (t.x_r - x)
+        vyr = t.vy_ff + t.kxy * (t.y_r - y)
+        speed = sqrt(vxr * vxr + vyr * vyr)
+        scale = minimum(1.0, t.vxy_max / maximum(speed, 1e-9))
+        # In attitude mode the velocity loop tracks the measurement: no error, no wind-up.
+        vxr = att * vx + (1.0 - att) * vxr * scale
+        vyr = att * vy + (1.0 - att) * vyr * scale
+        vzr = clip(t.vz_ff + t.kz * (t.z_r - z), t.vz_min, t.vz_max)
+
+        # 2. velocity PIDs -> accelerations, tilt cap with back-calculation
+        ez = vzr - vz
+        az_u = self.vz.compute(ez, vz)
+        az = clip(az_u, -c.max_accel_down_mps2, c.max_accel_up_mps2)
+        self.vz.integrate(ez, az_u, az)
+        ex = vxr - vx
+        ey = vyr - vy
+        ax_u = self.vx.compute(ex, vx)
+        ay_u = self.vy.compute(ey, vy)
+        fz = g + az
+        ah = sqrt(ax_u * ax_u + ay_u * ay_u)
+        scale = minimum(1.0, fz * self._tan_tilt / maximum(ah, 1e-9))
+        ax = ax_u * scale
+        ay = ay_u * scale
+        self.vx.integrate(ex, ax_u, ax)
+        self.vy.integrate(ey, ay_u, ay)
+
+        # 3. Eq. (3) and 4. Eq. (4)
+        fn = sqrt(ax * ax + ay * ay + fz * fz)
+        ux = ax / fn
+        uy = ay / fn
+        spsi = sin(psi)
+        cpsi = cos(psi)
+        phi_r = o.asin(clip(ux * spsi - uy * cpsi, -1.0, 1.0))
+        theta_r = o.asin(clip((ux * cpsi + uy * spsi) / cos(phi_r), -1.0, 1.0))
+        phi_r = clip(att * t.phi_c + (1.0 - att) * phi_r, -self._tilt, self._tilt)
+        theta_r = clip(att * t.theta_c + (1.0 - att) * theta_r, -self._tilt, self._tilt)
+
+        # 5. thrust with tilt compensation
+        u1 = a.mass_kg * fz / maximum(cos(phi) * cos(theta), self._cos_min)
+        u1 = clip(u1, 0.0, self._u1_max)
+
+        # 6. attitude P -> rate references; yaw rate reference
+        max_rate = c.max_rp_rate_rad_s
+        pr = clip(c.att_p_per_s * (phi_r - phi), -max_rate, max_rate)
+        qr = clip(c.att_p_per_s * (theta_r - theta), -max_rate, max_rate)
+        e_psi = t.psi_r - psi
+        e_psi = o.atan2(sin(e_psi), cos(e_psi))
+        rr = clip(t.r_ff + t.kpsi * e_psi, -c.max_yaw_rate_rad_s, c.max_yaw_rate_rad_s)
+
+        # 7. rate PIDs -> torques
+        u2 = a.ixx_kg_m2 * self.p.update(pr - p, p)
+        u3 = a.iyy_kg_m2 * self.q.update(qr - q, q)
+        u4 = a.izz_kg_m2 * self.r.update(rr - r, r)
+
+        # 8. inverse of Eq. (2) with desaturation by the collective
+        coll = u1 * self._inv_4b
+        roll = u2 * self._inv_2lb
+        pitch = u3 * self._inv_2lb
+        yaw = u4 * self._inv_4d
+        s1 = coll - pitch + yaw
+        s2 = coll - roll - yaw
+        s3 = coll + pitch + yaw
+        s4 = coll + roll - yaw
+        w2_min, w2_max = self._w2_min, self._w2_max
+        shift = minimum(0.0, w2_max - o.max4(s1, s2, s3, s4)) + maximum(
+            0.0, w2_min - o.min4(s1, s2, s3, s4)
+        )
+        w1 = sqrt(clip(s1 + shift, w2_min, w2_max)) * active
+        w2 = sqrt(clip(s2 + shift, w2_min, w2_max)) * active
+        w3 = sqrt(clip(s3 + shift, w2_min, w2_max)) * active
+        w4 = sqrt(clip(s4 + shift, w2_min, w2_max)) * active
+        # Disarmed: nothing integrates while the motors are stopped.
+        for pid in (self.vx, self.vy, self.vz, self.p, self.q, self.r):
+            pid.integral = pid.integral * active
+        return (w1, w2, w3, w4)
