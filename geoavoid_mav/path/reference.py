@@ -176,6 +176,8 @@ def fillet_problems(
         # Name the corner whose fillet overruns the segment; when both share it, the larger.
         culprit = j + 1 if tangent[j + 1] >= tangent[j] else j
         other = j if culprit == j + 1 else j + 1
+        if any(index == culprit for index, _ in problems):
+            continue  # one message per corner, even when it overruns both of its segments
         turn_deg = math.degrees(abs(float(theta[culprit - 1])))
         message = (
             f"fillet radius {radii[culprit]:g} m at a {turn_deg:.1f} degree turn needs "
