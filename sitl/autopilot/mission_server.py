@@ -1,0 +1,603 @@
+"""The SITL autopilot's mission protocol server (mavlink.io "Mission (Plan) Protocol").
+
+A pure state machine behind :class:`sitl.autopilot.handlers.MessageHandler` and
+:class:`sitl.autopilot.handlers.MissionStore`, driven by received messages and the simulation
+clock ``now_s`` (timeouts and the 1 Hz MISSION_CURRENT run on it; never on wall time).
+
+Upload (ground -> vehicle): MISSION_COUNT -> MISSION_REQUEST_INT(seq) addressed to the uploader's
+system and component -> MISSION_ITEM_INT (or the legacy MISSION_ITEM) -> ... -> MISSION_ACK
+ACCEPTED with the mission_type. The stored mission is replaced only when the last item has
+arrived (the upload is atomic, as PX4 does and the specification asks; ArduPilot is not). A
+request unanswered for ``item_timeout_s`` is sent again, at most ``max_retries`` times; then the
+upload is abandoned with MISSION_ACK OPERATION_CANCELLED and the old mission is kept. An item
+out of sequence is dropped: an older one silently (a duplicate answer to a retried request), a
+newer one by re-requesting the expected seq at once. A second uploader while an upload runs
+gets MISSION_ACK DENIED and the first upload goes on untouched; the same uploader sending
+MISSION_COUNT again restarts its upload. An error MISSION_ACK from the uploader cancels. An
+item with a frame or command MAVLink does not define ends the upload with UNSUPPORTED_FRAME /
+UNSUPPORTED (old mission kept). MISSION_COUNT 0 clears, as the specification says.
+
+Download (vehicle -> ground): MISSION_REQUEST_LIST -> MISSION_COUNT -> MISSION_REQUEST_INT(seq) ->
+MISSION_ITEM_INT (MISSION_REQUEST -> MISSION_ITEM, converted) -> ... -> MISSION_ACK from the
+ground. Each downloader reads the snapshot taken at its MISSION_REQUEST_LIST, so an upload that
+completes meanwhile does not mix two missions. A seq beyond the list gets MISSION_ACK
+INVALID_SEQUENCE. ``current`` is 1 on the current item only (as the field is defined for
+downloads); every other field is returned exactly as uploaded.
+
+Mission types: only MAV_MISSION_TYPE_MISSION is stored. Fence and rally plans are honest empty
+lists: their download reports MISSION_COUNT 0, their upload is refused with MISSION_ACK
+UNSUPPORTED, clearing them is ACCEPTED (there is nothing to clear). MAV_MISSION_TYPE_ALL clears
+the mission.
+
+Personalities (``home_item``): ArduPilot (True) keeps seq 0 as the home position, as ArduPilot
+does: whatever was uploaded as seq 0 is stored but reads back as the current home
+(MAV_CMD_NAV_WAYPOINT, MAV_FRAME_GLOBAL, altitude AMSL) once :meth:`MissionServer.set_home`
+was called, and an empty mission downloads as the home item alone. PX4 (False) has no home item:
+seq 0 is the first mission item.
+
+MISSION_CURRENT is broadcast every ``current_interval_s`` and at once when the current item
+changes (MISSION_SET_CURRENT, :meth:`MissionServer.set_current`, a new mission);
+MISSION_ITEM_REACHED is broadcast when the core calls :meth:`MissionServer.item_reached`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from enum import Enum
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from sitl.autopilot.handlers import SendFn
+
+MISSION = mavlink.MAV_MISSION_TYPE_MISSION
+_UINT16_MAX = 0xFFFF
+_INT32_MIN, _INT32_MAX = -(2**31), 2**31 - 1
+
+_GLOBAL_FRAMES: frozenset[int] = frozenset(
+    {
+        mavlink.MAV_FRAME_GLOBAL,
+        mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+        mavlink.MAV_FRAME_GLOBAL_INT,
+        mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT,
+        mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
+    }
+)
+_VALID_FRAMES: frozenset[int] = frozenset(
+    value
+    for value, entry in mavlink.enums["MAV_FRAME"].items()
+    if not entry.name.endswith("_ENUM_END") and "_RESERVED_" not in entry.name
+)
+_VALID_COMMANDS: frozenset[int] = frozenset(
+    value
+    for value, entry in mavlink.enums["MAV_CMD"].items()
+    if not entry.name.endswith("_ENUM_END")
+)
+
+MissionChangedFn = Callable[[tuple[mavlink.MAVLink_mission_item_int_message, ...]], None]
+"""Called with the new :attr:`MissionServer.items` after an upload completed or a clear."""
+
+Peer = tuple[int, int]
+"""(system id, component id) of a ground tool."""
+
+
+class UploadEnd(Enum):
+    """How the last upload ended (``MissionServer.last_upload_end``)."""
+
+    ACCEPTED = "accepted"
+    TIMED_OUT = "timed_out"
+    CANCELLED_BY_PEER = "cancelled_by_peer"
+    REFUSED_ITEM = "refused_item"
+    RESTARTED = "restarted"
+    CLEARED = "cleared"
+
+
+def _has_location(command: int) -> bool:
+    entry = mavlink.enums["MAV_CMD"].get(command)
+    # Like MAVProxy: a command pymavlink does not describe is taken to carry a position.
+    return bool(getattr(entry, "has_location", True)) if entry is not None else True
+
+
+def _xy_scale(frame: int, command: int) -> float:
+    """Factor from MISSION_ITEM's float x/y to MISSION_ITEM_INT's int32 x/y (spec of x, y)."""
+    if not _has_location(command):
+        return 1.0
+    if frame in _GLOBAL_FRAMES:
+        return 1e7  # degrees * 1e7
+    if frame == mavlink.MAV_FRAME_MISSION:
+        return 1.0
+    return 1e4  # local frames: metres * 1e4
+
+
+@dataclass(frozen=True)
+class MissionItem:
+    """One stored plan item, the fields of MISSION_ITEM_INT verbatim.
+
+    ``x``, ``y``: int32 (degrees * 1e7 in global frames, metres * 1e4 in local ones, plain
+    params otherwise); ``z``: float (metres in the frame's altitude reference, or param 7);
+    ``param1..4``: floats as the command defines them (NaN allowed: "use default").
+    ``current``/``autocontinue``: 0 or 1 as sent.
+    """
+
+    seq: int
+    frame: int
+    command: int
+    current: int
+    autocontinue: int
+    param1: float
+    param2: float
+    param3: float
+    param4: float
+    x: int
+    y: int
+    z: float
+    mission_type: int = MISSION
+
+    @classmethod
+    def from_message(cls, msg: mavlink.MAVLink_message) -> MissionItem:
+        """From MISSION_ITEM_INT as is, or from the legacy MISSION_ITEM (float x/y scaled).
+
+        Raises ValueError naming the field when a legacy x/y is not finite or overflows int32.
+        """
+        x, y = msg.x, msg.y
+        if msg.get_msgId() == mavlink.MAVLINK_MSG_ID_MISSION_ITEM:
+            scale = _xy_scale(int(msg.frame), int(msg.command))
+            x = _scaled_int("x", float(msg.x), scale)
+            y = _scaled_int("y", float(msg.y), scale)
+        return cls(
+            seq=int(msg.seq),
+            frame=int(msg.frame),
+            command=int(msg.command),
+            current=int(msg.current),
+            autocontinue=int(msg.autocontinue),
+            param1=float(msg.param1),
+            param2=float(msg.param2),
+            param3=float(msg.param3),
+            param4=float(msg.param4),
+            x=int(x),
+            y=int(y),
+            z=float(msg.z),
+            mission_type=int(getattr(msg, "mission_type", MISSION)),
+        )
+
+    def to_int_message(
+        self, target: Peer = (0, 0), *, current: int | None = None
+    ) -> mavlink.MAVLink_mission_item_int_message:
+        """MISSION_ITEM_INT addressed to ``target`` (``current`` overrides the stored flag)."""
+        return mavlink.MAVLink_mission_item_int_message(
+            target[0],
+            target[1],
+            self.seq,
+            self.frame,
+            self.command,
+            self.current if current is None else current,
+            self.autocontinue,
+            self.param1,
+            self.param2,
+            self.param3,
+            self.param4,
+            self.x,
+            self.y,
+            self.z,
+            self.mission_type,
+        )
+
+    def to_legacy_message(
+        self, target: Peer, *, current: int | None = None
+    ) -> mavlink.MAVLink_mission_item_message:
+        """MISSION_ITEM (float x/y) for a ground tool that asked with MISSION_REQUEST."""
+        scale = _xy_scale(self.frame, self.command)
+        return mavlink.MAVLink_mission_item_message(
+            target[0],
+            target[1],
+            self.seq,
+            self.frame,
+            self.command,
+            self.current if current is None else current,
+            self.autocontinue,
+            self.param1,
+            self.param2,
+            self.param3,
+            self.param4,
+            self.x / scale,
+            self.y / scale,
+            self.z,
+            self.mission_type,
+        )
+
+
+def _scaled_int(name: str, value: float, scale: float) -> int:
+    if not math.isfinite(value):
+        raise ValueError(f"{name}: {value!r} is not finite")
+    scaled = round(value * scale)
+    if not _INT32_MIN <= scaled <= _INT32_MAX:
+        raise ValueError(f"{name}: {value!r} * {scale:g} does not fit int32")
+    return scaled
+
+
+@dataclass
+class _Upload:
+    """An upload in progress (mutable working state of the server, not shared)."""
+
+    peer: Peer
+    reply: SendFn
+    count: int
+    received: list[MissionItem] = field(default_factory=list)
+    last_request_s: float = 0.0
+    retries: int = 0
+
+    @property
+    def expected_seq(self) -> int:
+        return len(self.received)
+
+
+class MissionServer:
+    """Mission protocol server; implements ``MessageHandler`` and ``MissionStore``.
+
+    ``home_item``: ArduPilot True (seq 0 is home), PX4 False. ``max_items``: larger uploads get
+    MISSION_ACK NO_SPACE. ``item_timeout_s``: simulated seconds before a MISSION_REQUEST_INT is
+    sent again (the specification's default timeout, 1.5 s), ``max_retries`` times at most
+    (specification: 5). ``current_interval_s``: MISSION_CURRENT period (1 Hz).
+    ``on_mission_changed``: called with the new :attr:`items` after a completed upload or clear.
+    """
+
+    def __init__(
+        self,
+        *,
+        home_item: bool,
+        max_items: int = 2000,
+        item_timeout_s: float = 1.5,
+        max_retries: int = 5,
+        current_interval_s: float = 1.0,
+        on_mission_changed: MissionChangedFn | None = None,
+    ) -> None:
+        if not 1 <= max_items <= _UINT16_MAX - 1:
+            raise ValueError(f"max_items: expected 1..65534, got {max_items!r}")
+        if not (item_timeout_s > 0.0 and math.isfinite(item_timeout_s)):
+            raise ValueError(f"item_timeout_s: expected a positive number, got {item_timeout_s!r}")
+        if max_retries < 0:
+            raise ValueError(f"max_retries: expected >= 0, got {max_retries!r}")
+        if not (current_interval_s > 0.0 and math.isfinite(current_interval_s)):
+            raise ValueError(
+                f"current_interval_s: expected a positive number, got {current_interval_s!r}"
+            )
+        self.home_item = home_item
+        self.max_items = int(max_items)
+        self.item_timeout_s = float(item_timeout_s)
+        self.max_retries = int(max_retries)
+        self.current_interval_s = float(current_interval_s)
+        self.on_mission_changed = on_mission_changed
+        self.last_upload_end: UploadEnd | None = None
+        self._stored: tuple[MissionItem, ...] = ()
+        self._home: MissionItem | None = None
+        self._records: tuple[MissionItem, ...] = ()
+        self._items: tuple[mavlink.MAVLink_mission_item_int_message, ...] = ()
+        self._current_seq = 0
+        self._active = False
+        self._complete = False
+        self._upload: _Upload | None = None
+        self._last_accepted: tuple[Peer, int] | None = None
+        self._snapshots: dict[Peer, tuple[MissionItem, ...]] = {}
+        self._broadcast: list[mavlink.MAVLink_message] = []
+        self._next_current_s: float | None = None
+        self._handlers: dict[int, Callable[[mavlink.MAVLink_message, SendFn, float], None]] = {
+            mavlink.MAVLINK_MSG_ID_MISSION_COUNT: self._on_count,
+            mavlink.MAVLINK_MSG_ID_MISSION_ITEM_INT: self._on_item,
+            mavlink.MAVLINK_MSG_ID_MISSION_ITEM: self._on_item,
+            mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_LIST: self._on_request_list,
+            mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_INT: self._on_request,
+            mavlink.MAVLINK_MSG_ID_MISSION_REQUEST: self._on_request,
+            mavlink.MAVLINK_MSG_ID_MISSION_ACK: self._on_ack,
+            mavlink.MAVLINK_MSG_ID_MISSION_CLEAR_ALL: self._on_clear_all,
+            mavlink.MAVLINK_MSG_ID_MISSION_SET_CURRENT: self._on_set_current,
+        }
+
+    # --- MissionStore ------------------------------------------------------------------------
+
+    @property
+    def items(self) -> tuple[mavlink.MAVLink_mission_item_int_message, ...]:
+        """The mission as MISSION_ITEM_INT messages in seq order (ArduPilot: [0] is home).
+
+        The tuple is shared until the mission changes: read it, do not modify the messages.
+        """
+        return self._items
+
+    @property
+    def records(self) -> tuple[MissionItem, ...]:
+        """The same mission as frozen :class:`MissionItem` records."""
+        return self._records
+
+    @property
+    def current_seq(self) -> int:
+        """The seq MISSION_CURRENT reports."""
+        return self._current_seq
+
+    @property
+    def upload_in_progress(self) -> bool:
+        return self._upload is not None
+
+    def item_reached(self, seq: int) -> None:
+        """The vehicle reached item ``seq``: broadcast MISSION_ITEM_REACHED on the next tick and
+        make the following item current (the mission is complete after the last one)."""
+        if not 0 <= seq < len(self._records):
+            raise ValueError(f"item_reached: seq {seq} not in 0..{len(self._records) - 1}")
+        self._broadcast.append(mavlink.MAVLink_mission_item_reached_message(seq))
+        if seq + 1 < len(self._records):
+            self.set_current(seq + 1)
+        else:
+            self._complete = True
+            self._queue_current()
+
+    def set_current(self, seq: int) -> bool:
+        """Make ``seq`` the current item (MISSION_SET_CURRENT, MAV_CMD_DO_SET_MISSION_CURRENT).
+
+        False, and nothing changes, when ``seq`` is not a flyable item (ArduPilot: not the home
+        item 0). MISSION_CURRENT is broadcast on the next tick either way on success.
+        """
+        first = 1 if self.home_item else 0
+        if not first <= seq < len(self._records):
+            return False
+        self._current_seq = seq
+        self._complete = False
+        self._queue_current()
+        return True
+
+    def set_active(self, active: bool) -> None:
+        """The core says whether the vehicle is executing the mission (MISSION_CURRENT state)."""
+        self._active = active
+
+    def set_home(self, lat_e7: int, lon_e7: int, alt_amsl_m: float) -> None:
+        """The home position (ArduPilot personality reports it as item 0)."""
+        self._home = MissionItem(
+            seq=0,
+            frame=mavlink.MAV_FRAME_GLOBAL,
+            command=mavlink.MAV_CMD_NAV_WAYPOINT,
+            current=0,
+            autocontinue=1,
+            param1=0.0,
+            param2=0.0,
+            param3=0.0,
+            param4=0.0,
+            x=int(lat_e7),
+            y=int(lon_e7),
+            z=float(alt_amsl_m),
+        )
+        self._rebuild()
+
+    # --- MessageHandler ----------------------------------------------------------------------
+
+    def handle(self, msg: mavlink.MAVLink_message, reply: SendFn, now_s: float) -> bool:
+        handler = self._handlers.get(msg.get_msgId())
+        if handler is None:
+            return False
+        handler(msg, reply, now_s)
+        return True
+
+    def tick(self, now_s: float, send: SendFn) -> None:
+        upload = self._upload
+        if upload is not None and now_s - upload.last_request_s >= self.item_timeout_s:
+            if upload.retries < self.max_retries:
+                upload.retries += 1
+                self._request(upload, now_s)
+            else:
+                self._end_upload(UploadEnd.TIMED_OUT)
+                upload.reply(self._ack(upload.peer, mavlink.MAV_MISSION_OPERATION_CANCELLED))
+        if self._next_current_s is None or now_s >= self._next_current_s:
+            current_id = mavlink.MAVLINK_MSG_ID_MISSION_CURRENT
+            self._broadcast = [m for m in self._broadcast if m.get_msgId() != current_id]
+            self._broadcast.append(self._current_message())
+            self._next_current_s = now_s + self.current_interval_s
+        for message in self._broadcast:
+            send(message)
+        self._broadcast.clear()
+
+    # --- message handlers --------------------------------------------------------------------
+
+    def _on_count(self, msg: mavlink.MAVLink_message, reply: SendFn, now_s: float) -> None:
+        peer = _peer(msg)
+        mission_type = int(msg.mission_type)
+        if mission_type != MISSION:
+            reply(self._ack(peer, mavlink.MAV_MISSION_UNSUPPORTED, mission_type))
+            return
+        if self._upload is not None and self._upload.peer != peer:
+            reply(self._ack(peer, mavlink.MAV_MISSION_DENIED))
+            return
+        count = int(msg.count)
+        if count > self.max_items:
+            if self._upload is not None:
+                self._end_upload(UploadEnd.RESTARTED)
+            reply(self._ack(peer, mavlink.MAV_MISSION_NO_SPACE))
+            return
+        if self._upload is not None:
+            self._end_upload(UploadEnd.RESTARTED)
+        if count == 0:
+            self._commit(())
+            self.last_upload_end = UploadEnd.ACCEPTED
+            self._last_accepted = None
+            reply(self._ack(peer, mavlink.MAV_MISSION_ACCEPTED))
+            return
+        self._upload = _Upload(peer=peer, reply=reply, count=count)
+        self._request(self._upload, now_s)
+
+    def _on_item(self, msg: mavlink.MAVLink_message, reply: SendFn, now_s: float) -> None:
+        peer = _peer(msg)
+        upload = self._upload
+        if int(getattr(msg, "mission_type", MISSION)) != MISSION:
+            return  # no fence/rally upload is ever started, so this answers nothing
+        if upload is None or upload.peer != peer:
+            seq = int(msg.seq)
+            if upload is None and self._last_accepted == (peer, seq):
+                # The uploader resent its last item: our ACCEPTED was lost; say it again.
+                reply(self._ack(peer, mavlink.MAV_MISSION_ACCEPTED))
+            elif upload is not None:
+                reply(self._ack(peer, mavlink.MAV_MISSION_DENIED))
+            else:
+                reply(self._ack(peer, mavlink.MAV_MISSION_ERROR))
+            return
+        seq = int(msg.seq)
+        if seq < upload.expected_seq:
+            return  # a duplicate answer to a retried request
+        if seq > upload.expected_seq:
+            self._request(upload, now_s)
+            return
+        try:
+            item = MissionItem.from_message(msg)
+        except ValueError:
+            self._refuse_item(upload, _invalid_xy_result(msg))
+            return
+        if item.frame not in _VALID_FRAMES:
+            self._refuse_item(upload, mavlink.MAV_MISSION_UNSUPPORTED_FRAME)
+            return
+        if item.command not in _VALID_COMMANDS:
+            self._refuse_item(upload, mavlink.MAV_MISSION_UNSUPPORTED)
+            return
+        upload.received.append(item)
+        upload.retries = 0
+        if upload.expected_seq < upload.count:
+            self._request(upload, now_s)
+            return
+        items = tuple(upload.received)
+        self._end_upload(UploadEnd.ACCEPTED)
+        self._commit(items)
+        self._last_accepted = (peer, len(items) - 1)
+        reply(self._ack(peer, mavlink.MAV_MISSION_ACCEPTED))
+
+    def _on_request_list(self, msg: mavlink.MAVLink_message, reply: SendFn, now_s: float) -> None:  # noqa: ARG002
+        peer = _peer(msg)
+        mission_type = int(msg.mission_type)
+        if mission_type == MISSION:
+            self._snapshots[peer] = self._records
+            count = len(self._records)
+        elif mission_type in (mavlink.MAV_MISSION_TYPE_FENCE, mavlink.MAV_MISSION_TYPE_RALLY):
+            count = 0
+        else:
+            reply(self._ack(peer, mavlink.MAV_MISSION_UNSUPPORTED, mission_type))
+            return
+        reply(mavlink.MAVLink_mission_count_message(peer[0], peer[1], count, mission_type))
+
+    def _on_request(self, msg: mavlink.MAVLink_message, reply: SendFn, now_s: float) -> None:  # noqa: ARG002
+        peer = _peer(msg)
+        mission_type = int(msg.mission_type)
+        seq = int(msg.seq)
+        records = self._snapshots.get(peer, self._records) if mission_type == MISSION else ()
+        if not 0 <= seq < len(records):
+            reply(self._ack(peer, mavlink.MAV_MISSION_INVALID_SEQUENCE, mission_type))
+            return
+        item = records[seq]
+        current = 1 if seq == self._current_seq else 0
+        if msg.get_msgId() == mavlink.MAVLINK_MSG_ID_MISSION_REQUEST:
+            reply(item.to_legacy_message(peer, current=current))
+        else:
+            reply(item.to_int_message(peer, current=current))
+
+    def _on_ack(self, msg: mavlink.MAVLink_message, reply: SendFn, now_s: float) -> None:  # noqa: ARG002
+        peer = _peer(msg)
+        self._snapshots.pop(peer, None)
+        upload = self._upload
+        if (
+            upload is not None
+            and upload.peer == peer
+            and int(msg.type) != mavlink.MAV_MISSION_ACCEPTED
+            and int(getattr(msg, "mission_type", MISSION)) == MISSION
+        ):
+            self._end_upload(UploadEnd.CANCELLED_BY_PEER)
+
+    def _on_clear_all(self, msg: mavlink.MAVLink_message, reply: SendFn, now_s: float) -> None:  # noqa: ARG002
+        peer = _peer(msg)
+        mission_type = int(msg.mission_type)
+        if mission_type in (mavlink.MAV_MISSION_TYPE_FENCE, mavlink.MAV_MISSION_TYPE_RALLY):
+            reply(self._ack(peer, mavlink.MAV_MISSION_ACCEPTED, mission_type))
+            return
+        if mission_type not in (MISSION, mavlink.MAV_MISSION_TYPE_ALL):
+            reply(self._ack(peer, mavlink.MAV_MISSION_UNSUPPORTED, mission_type))
+            return
+        if self._upload is not None:
+            if self._upload.peer != peer:
+                reply(self._ack(peer, mavlink.MAV_MISSION_DENIED, mission_type))
+                return
+            self._end_upload(UploadEnd.CLEARED)
+        self._commit(())
+        self._last_accepted = None
+        reply(self._ack(peer, mavlink.MAV_MISSION_ACCEPTED, mission_type))
+
+    def _on_set_current(self, msg: mavlink.MAVLink_message, reply: SendFn, now_s: float) -> None:  # noqa: ARG002
+        seq = int(msg.seq)
+        if not self.set_current(seq):
+            # The specification answers a bad MISSION_SET_CURRENT with a broadcast STATUSTEXT.
+            text = f"MISSION_SET_CURRENT: no item {seq} (mission has {len(self._records)})"
+            self._broadcast.append(
+                mavlink.MAVLink_statustext_message(mavlink.MAV_SEVERITY_WARNING, text.encode()[:50])
+            )
+
+    # --- internals ---------------------------------------------------------------------------
+
+    def _request(self, upload: _Upload, now_s: float) -> None:
+        upload.reply(
+            mavlink.MAVLink_mission_request_int_message(
+                upload.peer[0], upload.peer[1], upload.expected_seq, MISSION
+            )
+        )
+        upload.last_request_s = now_s
+
+    def _refuse_item(self, upload: _Upload, result: int) -> None:
+        self._end_upload(UploadEnd.REFUSED_ITEM)
+        upload.reply(self._ack(upload.peer, result))
+
+    def _end_upload(self, how: UploadEnd) -> None:
+        self._upload = None
+        self.last_upload_end = how
+
+    def _commit(self, items: tuple[MissionItem, ...]) -> None:
+        self._stored = items
+        self._current_seq = 0
+        self._complete = False
+        self._rebuild()
+        self._queue_current()
+        if self.on_mission_changed is not None:
+            self.on_mission_changed(self._items)
+
+    def _rebuild(self) -> None:
+        records = self._stored
+        if self.home_item and self._home is not None:
+            records = (self._home, *records[1:])
+        self._records = records
+        self._items = tuple(item.to_int_message() for item in records)
+
+    def _queue_current(self) -> None:
+        self._next_current_s = None  # the next tick sends MISSION_CURRENT at once
+
+    def _current_message(self) -> mavlink.MAVLink_mission_current_message:
+        flyable = len(self._records) - (1 if self.home_item and self._records else 0)
+        if flyable <= 0:
+            total, state = _UINT16_MAX, mavlink.MISSION_STATE_NO_MISSION
+        else:
+            total = flyable
+            if self._complete:
+                state = mavlink.MISSION_STATE_COMPLETE
+            elif self._active:
+                state = mavlink.MISSION_STATE_ACTIVE
+            else:
+                state = mavlink.MISSION_STATE_NOT_STARTED
+        mission_mode = 1 if self._active else 2
+        return mavlink.MAVLink_mission_current_message(
+            self._current_seq, total, state, mission_mode
+        )
+
+    @staticmethod
+    def _ack(peer: Peer, result: int, mission_type: int = MISSION) -> mavlink.MAVLink_message:
+        return mavlink.MAVLink_mission_ack_message(peer[0], peer[1], result, mission_type)
+
+
+def _peer(msg: mavlink.MAVLink_message) -> Peer:
+    return (int(msg.get_srcSystem()), int(msg.get_srcComponent()))
+
+
+def _invalid_xy_result(msg: mavlink.MAVLink_message) -> int:
+    scale = _xy_scale(int(msg.frame), int(msg.command))
+    try:
+        _scaled_int("x", float(msg.x), scale)
+    except ValueError:
+        return mavlink.MAV_MISSION_INVALID_PARAM5_X
+    return mavlink.MAV_MISSION_INVALID_PARAM6_Y
