@@ -1,0 +1,339 @@
+"""Route received messages: latest value, staleness on two clocks, rates, validity, source.
+
+Two clocks, kept apart on purpose:
+
+- the **autopilot clock** ``autopilot_time_s``: ``time_boot_ms`` of the newest
+  LOCAL_POSITION_NED or ATTITUDE (the simulation clock of the SITL, the boot clock of a real
+  autopilot). Guidance runs on it, so a flight is the same in lockstep and in real time.
+- the **wall clock** (``time.monotonic`` of the caller, passed in as ``now_wall_s``): when a
+  message was received. Link-loss and staleness failsafes need it, because the autopilot clock
+  stops when the autopilot (or its link) does.
+
+Source filtering: telemetry is taken only from the vehicle's system; from its autopilot
+component, except the sensor messages in :data:`SENSOR_TYPES`, which any component of the
+vehicle may send (a companion rangefinder, an obstacle sensor). Messages addressed to this
+node (``target_system``/``target_component`` equal to ours, or 0 = broadcast) are delivered
+from any source: a ground station's COMMAND_LONG to component 191 arrives through the autopilot's
+routing with the ground's system id.
+
+Validity: position and attitude messages with NaN/inf fields or values out of range are
+dropped before any subscriber sees them and counted per (type, reason) in ``invalid_counts``.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from enum import Enum
+
+from geoavoid_mav.mavlink.messages import (
+    AUTOPILOT_COMPONENT_ID,
+    SERVICE_COMPONENT_ID,
+    SYSTEM_ID,
+    mavlink,
+    target_of,
+)
+
+Message = mavlink.MAVLink_message
+Callback = Callable[[Message], None]
+
+#: Sensor messages accepted from any component of the vehicle's system.
+SENSOR_TYPES: frozenset[str] = frozenset({"OBSTACLE_DISTANCE", "DISTANCE_SENSOR"})
+
+#: Messages whose time_boot_ms defines the autopilot clock.
+CLOCK_TYPES: frozenset[str] = frozenset({"LOCAL_POSITION_NED", "ATTITUDE"})
+
+#: Wildcard for :meth:`Dispatcher.subscribe`.
+ALL = "*"
+
+# A time_boot_ms this much older than the clock is an autopilot reboot, not reordering.
+_REBOOT_BACKSTEP_S = 2.0
+
+# Bounds of plausible values: beyond them a field is corrupt, whatever the vehicle does.
+_MAX_LOCAL_POSITION_M = 1.0e6
+_MAX_SPEED_MPS = 200.0
+_MAX_ANGLE_RAD = math.pi + 1e-3
+_MAX_RATE_RAD_S = 100.0
+
+
+class Clock(Enum):
+    """Which clock a rate or age is measured on."""
+
+    WALL = "wall"
+    AUTOPILOT = "autopilot"
+
+
+def _non_finite(msg: Message, fields: tuple[str, ...]) -> str | None:
+    for name in fields:
+        if not math.isfinite(float(getattr(msg, name))):
+            return f"{name} not finite"
+    return None
+
+
+def _check_local_position(msg: Message) -> str | None:
+    reason = _non_finite(msg, ("x", "y", "z", "vx", "vy", "vz"))
+    if reason is not None:
+        return reason
+    for name in ("x", "y", "z"):
+        if abs(float(getattr(msg, name))) > _MAX_LOCAL_POSITION_M:
+            return f"{name} out of range"
+    for name in ("vx", "vy", "vz"):
+        if abs(float(getattr(msg, name))) > _MAX_SPEED_MPS:
+            return f"{name} out of range"
+    return None
+
+
+def _check_attitude(msg: Message) -> str | None:
+    reason = _non_finite(msg, ("roll", "pitch", "yaw", "rollspeed", "pitchspeed", "yawspeed"))
+    if reason is not None:
+        return reason
+    for name in ("roll", "pitch", "yaw"):
+        if abs(float(getattr(msg, name))) > _MAX_ANGLE_RAD:
+            return f"{name} out of range"
+    for name in ("rollspeed", "pitchspeed", "yawspeed"):
+        if abs(float(getattr(msg, name))) > _MAX_RATE_RAD_S:
+            return f"{name} out of range"
+    return None
+
+
+def _check_global_position(msg: Message) -> str | None:
+    if not -900_000_000 <= int(msg.lat) <= 900_000_000:
+        return "lat out of range"
+    if not -1_800_000_000 <= int(msg.lon) <= 1_800_000_000:
+        return "lon out of range"
+    return None
+
+
+def _check_obstacle_distance(msg: Message) -> str | None:
+    if int(msg.max_distance) <= int(msg.min_distance):
+        return "max_distance <= min_distance"
+    increment = float(msg.increment_f) if msg.increment_f else float(msg.increment)
+    if not math.isfinite(increment) or increment <= 0.0:
+        return "increment not positive"
+    if not math.isfinite(float(msg.angle_offset)):
+        return "angle_offset not finite"
+    return None
+
+
+_VALIDATORS: dict[str, Callable[[Message], str | None]] = {
+    "LOCAL_POSITION_NED": _check_local_position,
+    "ATTITUDE": _check_attitude,
+    "GLOBAL_POSITION_INT": _check_global_position,
+    "OBSTACLE_DISTANCE": _check_obstacle_distance,
+}
+
+
+def message_stamp_s(msg: Message) -> float | None:
+    """The message's own autopilot-clock time stamp in seconds (time_boot_ms or time_usec)."""
+    if hasattr(msg, "time_boot_ms"):
+        return int(msg.time_boot_ms) / 1000.0
+    if hasattr(msg, "time_usec"):
+        return int(msg.time_usec) / 1e6
+    return None
+
+
+@dataclass(frozen=True)
+class Received:
+    """The newest accepted message of one type.
+
+    Fields:
+        msg: the message.
+        wall_s: wall-clock receipt time (the caller's ``now_wall_s``, seconds, monotonic).
+        autopilot_s: its own stamp (time_boot_ms / time_usec, seconds of autopilot clock), or
+            for unstamped messages the autopilot clock when it arrived; NaN if unknown.
+    """
+
+    msg: Message
+    wall_s: float
+    autopilot_s: float
+
+
+class Dispatcher:
+    """Feed it every received message with :meth:`handle`; read latest values, ages, rates.
+
+    Subscribers are called synchronously from :meth:`handle` in subscription order; their
+    exceptions propagate (a bug should show, not be swallowed).
+    """
+
+    def __init__(
+        self,
+        *,
+        vehicle_system: int = SYSTEM_ID,
+        autopilot_component: int = AUTOPILOT_COMPONENT_ID,
+        own_system: int = SYSTEM_ID,
+        own_component: int = SERVICE_COMPONENT_ID,
+        rate_window_s: float = 2.0,
+    ) -> None:
+        self.vehicle_system = vehicle_system
+        self.autopilot_component = autopilot_component
+        self.own_system = own_system
+        self.own_component = own_component
+        self._rate_window_s = rate_window_s
+        self._subscribers: dict[str, list[Callback]] = collections.defaultdict(list)
+        self._latest: dict[str, Received] = {}
+        self._arrivals: dict[str, collections.deque[tuple[float, float]]] = {}
+        self._invalid: collections.Counter[tuple[str, str]] = collections.Counter()
+        self._foreign: collections.Counter[str] = collections.Counter()
+        self._accepted: collections.Counter[str] = collections.Counter()
+        self._autopilot_time_s = math.nan
+        self._clock_resets = 0
+
+    # ------------------------------------------------------------------ wiring
+
+    def subscribe(self, msg_type: str, callback: Callback) -> None:
+        """Call ``callback(msg)`` for each accepted message of ``msg_type`` (``"*"``: all)."""
+        self._subscribers[msg_type].append(callback)
+
+    def handle(self, msg: Message, now_wall_s: float) -> bool:
+        """Filter, validate, record and deliver one message; True if it was accepted."""
+        kind = msg.get_type()
+        if not self._from_allowed_source(msg, kind):
+            self._foreign[kind] += 1
+            return False
+        validator = _VALIDATORS.get(kind)
+        if validator is not None:
+            reason = validator(msg)
+            if reason is not None:
+                self._invalid[(kind, reason)] += 1
+                return False
+        stamp_s = message_stamp_s(msg)
+        if kind in CLOCK_TYPES and stamp_s is not None:
+            self._advance_clock(stamp_s)
+        autopilot_s = stamp_s if stamp_s is not None else self._autopilot_time_s
+        self._latest[kind] = Received(msg, now_wall_s, autopilot_s)
+        arrivals = self._arrivals.get(kind)
+        if arrivals is None:
+            arrivals = collections.deque(maxlen=512)
+            self._arrivals[kind] = arrivals
+        arrivals.append((now_wall_s, autopilot_s))
+        self._accepted[kind] += 1
+        for callback in self._subscribers.get(kind, ()):
+            callback(msg)
+        for callback in self._subscribers.get(ALL, ()):
+            callback(msg)
+        return True
+
+    def handle_all(self, msgs: list[Message], now_wall_s: float) -> int:
+        """:meth:`handle` each; returns how many were accepted."""
+        return sum(self.handle(msg, now_wall_s) for msg in msgs)
+
+    def _from_allowed_source(self, msg: Message, kind: str) -> bool:
+        target_system, target_component = target_of(msg)
+        if (
+            hasattr(msg, "target_system")
+            and target_system in (0, self.own_system)
+            and target_component in (0, self.own_component)
+        ):
+            return True
+        if msg.get_srcSystem() != self.vehicle_system:
+            return False
+        if kind in SENSOR_TYPES:
+            return True
+        return msg.get_srcComponent() == self.autopilot_component
+
+    def _advance_clock(self, stamp_s: float) -> None:
+        now = self._autopilot_time_s
+        if math.isnan(now) or stamp_s >= now:
+            self._autopilot_time_s = stamp_s
+        elif now - stamp_s > _REBOOT_BACKSTEP_S:
+            # The autopilot rebooted (or time_boot_ms wrapped): its clock starts again.
+            self._autopilot_time_s = stamp_s
+            self._clock_resets += 1
+            for arrivals in self._arrivals.values():
+                arrivals.clear()
+
+    # ------------------------------------------------------------------ reading
+
+    @property
+    def autopilot_time_s(self) -> float:
+        """time_boot_ms of the newest LOCAL_POSITION_NED/ATTITUDE, seconds (NaN before any)."""
+        return self._autopilot_time_s
+
+    @property
+    def clock_resets(self) -> int:
+        """How often the autopilot clock jumped back (autopilot reboots)."""
+        return self._clock_resets
+
+    def latest(self, msg_type: str) -> Message | None:
+        """The newest accepted message of a type, or None."""
+        entry = self._latest.get(msg_type)
+        return None if entry is None else entry.msg
+
+    def received(self, msg_type: str) -> Received | None:
+        """The newest accepted message of a type with its receipt times, or None."""
+        return self._latest.get(msg_type)
+
+    def age_s(self, msg_type: str, now_wall_s: float) -> float:
+        """Wall-clock seconds since the newest accepted message of a type (inf if none)."""
+        entry = self._latest.get(msg_type)
+        return math.inf if entry is None else now_wall_s - entry.wall_s
+
+    def autopilot_age_s(self, msg_type: str) -> float:
+        """Autopilot-clock seconds between the newest message of a type and the clock now.
+
+        inf if there is none or the clock is unknown; stamps ahead of the clock count as 0.
+        """
+        entry = self._latest.get(msg_type)
+        if entry is None or math.isnan(entry.autopilot_s) or math.isnan(self._autopilot_time_s):
+            return math.inf
+        return max(0.0, self._autopilot_time_s - entry.autopilot_s)
+
+    def rate_hz(self, msg_type: str, clock: Clock = Clock.WALL) -> float:
+        """Arrival rate over the last ``rate_window_s`` of the chosen clock (0 if < 2 samples).
+
+        On the autopilot clock the message's own stamps are used, so in lockstep the figure is
+        the simulated rate whatever the wall-clock speed.
+        """
+        arrivals = self._arrivals.get(msg_type)
+        if not arrivals or len(arrivals) < 2:
+            return 0.0
+        index = 0 if clock is Clock.WALL else 1
+        newest = arrivals[-1][index]
+        if math.isnan(newest):
+            return 0.0
+        count = 0
+        oldest = newest
+        for sample in reversed(arrivals):
+            t = sample[index]
+            if math.isnan(t) or newest - t > self._rate_window_s:
+                break
+            oldest = t
+            count += 1
+        span = newest - oldest
+        return (count - 1) / span if count >= 2 and span > 0.0 else 0.0
+
+    def rate_problems(
+        self, expected_hz: Mapping[str, float], *, tolerance: float = 0.2,
+        clock: Clock = Clock.AUTOPILOT,
+    ) -> tuple[str, ...]:
+        """Check that each type arrives at its rate within ``tolerance`` (fraction, below only).
+
+        Returns one line per shortfall (``LOCAL_POSITION_NED: 12.0 Hz, expected 50 Hz``);
+        empty when all is well. Faster than asked is fine.
+        """
+        problems: list[str] = []
+        for msg_type, want_hz in expected_hz.items():
+            have_hz = self.rate_hz(msg_type, clock)
+            if have_hz < want_hz * (1.0 - tolerance):
+                problems.append(f"{msg_type}: {have_hz:.1f} Hz, expected {want_hz:g} Hz")
+        return tuple(problems)
+
+    @property
+    def invalid_counts(self) -> dict[tuple[str, str], int]:
+        """Dropped invalid messages per (type, reason)."""
+        return dict(self._invalid)
+
+    @property
+    def invalid_total(self) -> int:
+        return sum(self._invalid.values())
+
+    @property
+    def foreign_counts(self) -> dict[str, int]:
+        """Messages dropped per type because their source was not the vehicle."""
+        return dict(self._foreign)
+
+    def count(self, msg_type: str) -> int:
+        """Accepted messages of a type so far."""
+        return self._accepted[msg_type]
