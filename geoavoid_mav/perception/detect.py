@@ -1,0 +1,340 @@
+"""One scan -> obstacle detections (circles in the local ENU frame).
+
+Steps, all on one scan seen from the vehicle pose at the scan's time:
+
+1. **Sectors to world directions.** Bearings (clockwise, from the nose or from north) become
+   ENU direction angles through :mod:`geoavoid_mav.frames`.
+2. **Clusters.** Runs of adjacent hit sectors (wrapping round a full-circle scan). A run is split
+   where the range jumps by more than ``jump_m``, and at every interior range peak more
+   prominent than ``split_prominence_m``: seen from outside, one circle's ranges fall to a
+   single minimum and rise again, so a second minimum is a second obstacle (two cylinders side
+   by side at the same range would not show a jump, but they do show two minima).
+3. **Points on the circle.** A sector reads the nearest return within its width (see
+   :mod:`sitl.sensors.range`); away from the cluster's nearest sector that return lies on the
+   sector's *inner* edge (the one towards the nearest sector), so ``(range, inner edge)`` is a
+   point exactly on the obstacle's boundary. The nearest sector's reading is the obstacle's
+   nearest range ``r_min = ||D_t|| - R_ob``, at an unknown bearing inside that sector.
+4. **Centre and radius**, two methods (``CentreMethod``):
+
+   - ``ARC``: the angular half-width ``phi`` of the cluster (its width minus one sector, over
+     two: on average each end overshoots by half a sector) and ``r_min`` give
+     ``R = r_min sin(phi) / (1 - sin(phi))``, centre at ``r_min + R`` along the cluster's middle
+     bearing (the circle seen from the sensor, ``sin(phi) = R / ||D_t||`` of Eq. (11)).
+   - ``FIT``: Gauss-Newton on (``theta``, ``R``) with the centre constrained to
+     ``s + (r_min + R) u(theta)``, minimising the distances of the inner-edge points to the
+     circle; seeded by ``ARC``; falls back to ``ARC`` with fewer than two edge points or when
+     it does not converge.
+
+   ``FIT`` is the default: on the ray-cast of true cylinders (72 sectors of 5 degrees) its
+   centre error is millimetres where ``ARC`` errs by up to about 0.25 m (docs/perception.md,
+   bench/bench_perception.py). The radius is clamped to [``radius_min_m``, ``radius_max_m``];
+   when clamped the centre stays ``r_min + R`` out along the fitted bearing, so the near
+   surface stays where the sensor saw it.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+from numpy.typing import NDArray
+
+from geoavoid_mav.frames import (
+    bearing_ned_from_body_frd,
+    enu_from_ned,
+    psi_enu_from_yaw_ned,
+    wrap_pi,
+    yaw_ned_from_psi_enu,
+)
+from geoavoid_mav.perception.scan import RangeScan, ScanFrame
+
+
+class CentreMethod(Enum):
+    """How a cluster becomes a circle (see the module docstring)."""
+
+    ARC = "arc"
+    FIT = "fit"
+
+
+@dataclass(frozen=True)
+class PoseEnu:
+    """Vehicle pose at one instant, local ENU frame (the paper's frame).
+
+    ``x_m``, ``y_m``: metres east / north of the local origin; ``psi_rad``: heading,
+    radians counter-clockwise from east; ``t_s``: seconds on the injected clock.
+    """
+
+    t_s: float
+    x_m: float
+    y_m: float
+    psi_rad: float
+
+    @classmethod
+    def from_ned(cls, t_s: float, x_ned_m: float, y_ned_m: float, yaw_ned_rad: float) -> PoseEnu:
+        """From LOCAL_POSITION_NED x, y and ATTITUDE yaw (clockwise from north)."""
+        x_enu, y_enu, _ = enu_from_ned(float(x_ned_m), float(y_ned_m), 0.0)
+        return cls(
+            t_s=float(t_s),
+            x_m=float(x_enu),
+            y_m=float(y_enu),
+            psi_rad=float(psi_enu_from_yaw_ned(float(yaw_ned_rad))),
+        )
+
+    def is_finite(self) -> bool:
+        return all(math.isfinite(v) for v in (self.t_s, self.x_m, self.y_m, self.psi_rad))
+
+
+@dataclass(frozen=True)
+class DetectionConfig:
+    """Clustering and estimation settings (metres, radians)."""
+
+    method: CentreMethod = CentreMethod.FIT
+    jump_m: float = 1.0
+    split_prominence_m: float = 0.25
+    range_tolerance_m: float = 0.011
+    radius_min_m: float = 0.1
+    radius_max_m: float = 3.0
+    fit_iterations: int = 12
+
+
+@dataclass(frozen=True)
+class Detection:
+    """One obstacle seen in one scan: a circle in local ENU.
+
+    ``x_m``, ``y_m``: centre, metres ENU; ``radius_m``: metres (clamped); ``range_m``: nearest
+    return, metres from the vehicle; ``n_sectors``: hit sectors in the cluster; ``shaped``:
+    the radius came from the cluster's shape (at least three sectors) rather than the clamp;
+    ``truncated``: the cluster ends against an unknown sector, so it may be wider than seen.
+    """
+
+    t_s: float
+    x_m: float
+    y_m: float
+    radius_m: float
+    range_m: float
+    n_sectors: int
+    shaped: bool
+    truncated: bool
+    source_id: int
+
+
+def world_directions_rad(scan: RangeScan, pose: PoseEnu) -> NDArray[np.float64]:
+    """ENU direction angles (CCW from east) of the scan's sector centres, shape (N,)."""
+    if scan.frame is ScanFrame.BODY_FRD:
+        bearing_ned = bearing_ned_from_body_frd(
+            scan.bearings_rad, yaw_ned_from_psi_enu(pose.psi_rad)
+        )
+    else:
+        bearing_ned = scan.bearings_rad
+    return np.asarray(psi_enu_from_yaw_ned(np.asarray(bearing_ned)), dtype=np.float64)
+
+
+def _ring_order(scan: RangeScan) -> tuple[NDArray[np.int64], bool]:
+    """Sector indices in clockwise order and whether the scan closes a full circle."""
+    order = np.argsort(np.mod(scan.bearings_rad - scan.bearings_rad[0], 2.0 * math.pi))
+    full = len(order) * scan.sector_width_rad >= 2.0 * math.pi - 1e-6
+    return order.astype(np.int64), bool(full)
+
+
+def _split_runs(ranges: NDArray[np.float64], cfg: DetectionConfig) -> list[tuple[int, int]]:
+    """Split one run of hit ranges into single-obstacle pieces, [start, stop) indices."""
+    cuts = [0]
+    for i in range(1, len(ranges)):
+        if abs(ranges[i] - ranges[i - 1]) > cfg.jump_m:
+            cuts.append(i)
+    cuts.append(len(ranges))
+    pieces: list[tuple[int, int]] = []
+    for a, b in itertools.pairwise(cuts):
+        pieces.extend(_split_peaks(ranges, a, b, cfg.split_prominence_m))
+    return pieces
+
+
+def _split_peaks(
+    ranges: NDArray[np.float64], a: int, b: int, prominence_m: float
+) -> list[tuple[int, int]]:
+    """Split [a, b) at its most prominent interior peak, recursively."""
+    if b - a < 3:
+        return [(a, b)]
+    seg = ranges[a:b]
+    best_j, best_p = -1, prominence_m
+    for j in range(1, len(seg) - 1):
+        if seg[j] >= seg[j - 1] and seg[j] >= seg[j + 1]:
+            p = seg[j] - max(float(seg[:j].min()), float(seg[j + 1 :].min()))
+            if p > best_p:
+                best_j, best_p = j, p
+    if best_j < 0:
+        return [(a, b)]
+    # The peak sector goes with the side whose neighbouring reading is nearer to it.
+    j = a + best_j
+    cut = j if abs(ranges[j] - ranges[j - 1]) > abs(ranges[j] - ranges[j + 1]) else j + 1
+    return _split_peaks(ranges, a, cut, prominence_m) + _split_peaks(ranges, cut, b, prominence_m)
+
+
+def detect(scan: RangeScan, pose: PoseEnu, cfg: DetectionConfig) -> list[Detection]:
+    """The obstacles one scan shows, seen from ``pose`` (the pose at ``scan.t_s``)."""
+    order, full = _ring_order(scan)
+    dist = scan.distances_m[order]
+    dirs = world_directions_rad(scan, pose)[order]
+    n = len(order)
+    hit = np.isfinite(dist)
+    unknown = np.isnan(dist)
+    if not hit.any():
+        return []
+    # Runs of adjacent hits; a full circle starts the walk just after a non-hit.
+    if full and not hit.all():
+        start = int(np.nonzero(~hit)[0][0])
+        walk = [(start + k) % n for k in range(n)]
+    else:
+        walk = list(range(n))
+    runs: list[list[int]] = []
+    current: list[int] = []
+    for k in walk:
+        if hit[k]:
+            current.append(k)
+        elif current:
+            runs.append(current)
+            current = []
+    if current:
+        runs.append(current)
+    detections: list[Detection] = []
+    for run in runs:
+        run_ranges = dist[run]
+        for a, b in _split_runs(run_ranges, cfg):
+            idx = run[a:b]
+            before = (idx[0] - 1) % n if (full or idx[0] > 0) else None
+            after = (idx[-1] + 1) % n if (full or idx[-1] < n - 1) else None
+            truncated = any(
+                nb is None or unknown[nb] or (hit[nb] and nb not in idx) for nb in (before, after)
+            )
+            detections.append(_estimate(np.asarray(idx), dist, dirs, scan, pose, cfg, truncated))
+    return detections
+
+
+def _estimate(
+    idx: NDArray[np.int64],
+    dist: NDArray[np.float64],
+    dirs: NDArray[np.float64],
+    scan: RangeScan,
+    pose: PoseEnu,
+    cfg: DetectionConfig,
+    truncated: bool,
+) -> Detection:
+    w = scan.sector_width_rad
+    r = dist[idx]
+    a = np.unwrap(dirs[idx])  # ENU angles, decreasing along the clockwise walk
+    m = int(np.argmin(r))
+    r_min = float(r[m])
+    # Sectors within the range tolerance of the nearest one may each hold the true nearest
+    # point (centimetre rounding makes ties): the block of them bounds the centre's bearing,
+    # and their inner edges are unknown, so they give no boundary point.
+    near = r <= r_min + cfg.range_tolerance_m
+    m_lo = m
+    while m_lo > 0 and near[m_lo - 1]:
+        m_lo -= 1
+    m_hi = m
+    while m_hi < len(r) - 1 and near[m_hi + 1]:
+        m_hi += 1
+    # Inner edges: a sector clockwise of the nearest block (smaller ENU angle) has its inner
+    # edge at +w/2, one counter-clockwise of it at -w/2.
+    k = np.arange(len(idx))
+    edge = a + np.where(k > m_hi, w / 2.0, -w / 2.0)
+    others = (k < m_lo) | (k > m_hi)
+    px = pose.x_m + r[others] * np.cos(edge[others])
+    py = pose.y_m + r[others] * np.sin(edge[others])
+    theta_bounds = (float(a[m_hi]) - w / 2.0, float(a[m_lo]) + w / 2.0)
+    # The cluster's width bounds the true angular half-width phi: every hit sector touches the
+    # circle, so 2 phi lies in [(n - 2) w, n w]; an end against an unknown sector or near the
+    # maximum range may hide more of the circle, which lifts the upper bound.
+    n_sec = len(idx)
+    open_end = truncated or float(max(r[0], r[-1])) >= 0.9 * scan.max_range_m
+    phi = max((n_sec * w - w) / 2.0, 0.0)
+    phi_lo = max((n_sec - 2) * w / 2.0, 0.0)
+    phi_hi = math.pi / 2.0 - 1e-3 if open_end else min(n_sec * w / 2.0, math.pi / 2.0 - 1e-3)
+    radius = _radius_from_half_width(r_min, phi)
+    radius_lo = _radius_from_half_width(r_min, phi_lo)
+    radius_hi = min(_radius_from_half_width(r_min, phi_hi), cfg.radius_max_m)
+    # ARC's middle bearing from the ends; the true one lies within the nearest sector.
+    theta = float(a[0] + a[-1]) / 2.0
+    theta = min(max(theta, theta_bounds[0]), theta_bounds[1])
+    if cfg.method is CentreMethod.FIT and px.size >= 2:
+        fitted = _fit(
+            pose.x_m,
+            pose.y_m,
+            r_min,
+            px,
+            py,
+            theta,
+            min(max(radius, radius_lo, 1e-3), radius_hi),
+            theta_bounds,
+            (max(radius_lo, 1e-3), max(radius_hi, 1e-3)),
+            cfg.fit_iterations,
+        )
+        if fitted is not None:
+            theta, radius = fitted
+    shaped = len(idx) >= 3 and cfg.radius_min_m <= radius <= cfg.radius_max_m
+    radius = min(max(radius, cfg.radius_min_m), cfg.radius_max_m)
+    reach = r_min + radius
+    return Detection(
+        t_s=scan.t_s,
+        x_m=pose.x_m + reach * math.cos(theta),
+        y_m=pose.y_m + reach * math.sin(theta),
+        radius_m=radius,
+        range_m=r_min,
+        n_sectors=len(idx),
+        shaped=shaped,
+        truncated=truncated,
+        source_id=scan.source_id,
+    )
+
+
+def _radius_from_half_width(r_min: float, phi: float) -> float:
+    """Circle radius seen at angular half-width phi with nearest range r_min: sin(phi) = R/(r+R)."""
+    sin_phi = math.sin(min(max(phi, 0.0), math.pi / 2.0 - 1e-3))
+    return r_min * sin_phi / (1.0 - sin_phi)
+
+
+def _fit(
+    sx: float,
+    sy: float,
+    r_min: float,
+    px: NDArray[np.float64],
+    py: NDArray[np.float64],
+    theta0: float,
+    radius0: float,
+    theta_bounds: tuple[float, float],
+    radius_bounds: tuple[float, float],
+    iterations: int,
+) -> tuple[float, float] | None:
+    """Box-constrained Gauss-Newton (Levenberg-damped) for (theta, R); None if it diverges."""
+    theta, radius = theta0, radius0
+    damping = 1e-6
+    for _ in range(iterations):
+        ux, uy = math.cos(theta), math.sin(theta)
+        reach = r_min + radius
+        vx = px - (sx + reach * ux)
+        vy = py - (sy + reach * uy)
+        rho = np.maximum(np.hypot(vx, vy), 1e-9)
+        nx, ny = vx / rho, vy / rho
+        e = rho - radius
+        j_theta = -reach * (ny * ux - nx * uy)
+        j_radius = -(nx * ux + ny * uy) - 1.0
+        a11 = float(np.dot(j_theta, j_theta)) + damping
+        a12 = float(np.dot(j_theta, j_radius))
+        a22 = float(np.dot(j_radius, j_radius)) + damping
+        b1 = -float(np.dot(j_theta, e))
+        b2 = -float(np.dot(j_radius, e))
+        det = a11 * a22 - a12 * a12
+        if not math.isfinite(det) or det <= 0.0:
+            return None
+        d_theta = (b1 * a22 - b2 * a12) / det
+        d_radius = (a11 * b2 - a12 * b1) / det
+        theta = min(max(theta + d_theta, theta_bounds[0]), theta_bounds[1])
+        radius = min(max(radius + d_radius, radius_bounds[0]), radius_bounds[1])
+        if abs(d_theta) < 1e-7 and abs(d_radius) < 1e-6:
+            break
+    if not (math.isfinite(theta) and math.isfinite(radius)):
+        return None
+    return float(wrap_pi(theta)), radius

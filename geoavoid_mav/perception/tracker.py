@@ -1,0 +1,374 @@
+"""Scans into tracked obstacles, and what the sensors cannot see.
+
+:class:`Perception` takes :class:`~geoavoid_mav.perception.scan.RangeScan` s from any number of
+sources (each with the vehicle pose at the scan's time, local ENU), turns each into circle
+detections (:mod:`.detect`), and keeps **tracks**:
+
+- *association*: greedy nearest neighbour between detection and track centres, within
+  ``gate_m``;
+- *smoothing*: centre and radius move towards each associated detection by
+  ``max(smoothing, 1 / n_hits)`` (a running mean over the first hits, then exponential), so a
+  5-degree sector boundary crossing does not make the obstacle jump. A detection that says
+  nothing about shape (fewer than three sectors, e.g. a single-beam DISTANCE_SENSOR) only
+  refreshes a track whose shape is known; it moves only tracks that never had a shape;
+- *forgetting*: a track unseen for ``timeout_s`` is dropped.
+
+Several sensors are fused twice: their detections feed the same tracks, and the coverage ring
+(:meth:`Perception.fused_ring`) keeps, per direction, the nearest reading any source gave
+within the last ``coverage_hold_s`` (a hit beats free, free beats unknown). **Unknown is not
+free**: :meth:`Perception.unknown_fraction` and :meth:`Perception.blind_in_direction` report
+how much of a cone no fresh reading covers, so the service can stop instead of flying blind.
+The hold bridges an isolated dropout at 10 Hz and expires a dead sensor within a few scans.
+
+Bad message fields are counted per :class:`~geoavoid_mav.perception.scan.RejectReason` in
+:attr:`Perception.rejections`; they never raise.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter, deque
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import NDArray
+
+from geoavoid_mav.frames import wrap_pi
+from geoavoid_mav.perception.detect import (
+    Detection,
+    DetectionConfig,
+    PoseEnu,
+    detect,
+    world_directions_rad,
+)
+from geoavoid_mav.perception.scan import RangeScan, RejectReason, ScanRejectedError
+
+if TYPE_CHECKING:
+    from geoavoid_mav.guidance.types import Obstacles
+
+
+@dataclass(frozen=True)
+class PerceptionConfig:
+    """Tracking and coverage settings (metres, seconds, radians).
+
+    ``gate_m``: association gate between centres; ``smoothing``: exponential weight of a new
+    detection, 0..1; ``timeout_s``: a track unseen this long is forgotten; ``coverage_hold_s``:
+    how long a reading counts as coverage; ``ring_bin_rad``: resolution of the coverage ring;
+    ``max_obstacles``: slots in the guidance arrays (nearest first).
+    """
+
+    detection: DetectionConfig = field(default_factory=DetectionConfig)
+    gate_m: float = 1.0
+    smoothing: float = 0.3
+    timeout_s: float = 2.0
+    coverage_hold_s: float = 0.25
+    ring_bin_rad: float = math.radians(1.0)
+    max_obstacles: int = 16
+
+
+@dataclass(frozen=True)
+class TrackedObstacle:
+    """One tracked obstacle: a vertical cylinder in local ENU.
+
+    ``id``: stable while tracked; ``x_m``, ``y_m``: centre, metres ENU; ``radius_m``: R_ob of
+    Eq. (10), metres; ``last_seen_s``: time of the last detection; ``n_hits``: detections so far.
+    """
+
+    id: int
+    x_m: float
+    y_m: float
+    radius_m: float
+    last_seen_s: float
+    n_hits: int
+
+
+@dataclass(frozen=True)
+class ObstacleSet:
+    """The tracked obstacles at ``t_s``, nearest to the vehicle first."""
+
+    t_s: float
+    obstacles: tuple[TrackedObstacle, ...]
+
+    def to_arrays(
+        self, max_obstacles: int
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+        """(x_m, y_m, radius_m, valid), each shape (1, max_obstacles); padding is invalid zeros."""
+        x = np.zeros((1, max_obstacles))
+        y = np.zeros((1, max_obstacles))
+        r = np.zeros((1, max_obstacles))
+        valid = np.zeros((1, max_obstacles), dtype=bool)
+        for j, ob in enumerate(self.obstacles[:max_obstacles]):
+            x[0, j], y[0, j], r[0, j], valid[0, j] = ob.x_m, ob.y_m, ob.radius_m, True
+        return x, y, r, valid
+
+    def to_guidance(self, max_obstacles: int) -> Obstacles:
+        """The guidance core's input (:class:`geoavoid_mav.guidance.Obstacles`, shape (1, M))."""
+        from geoavoid_mav.guidance.types import Obstacles  # noqa: PLC0415 (guidance is optional here)
+
+        x, y, r, valid = self.to_arrays(max_obstacles)
+        return Obstacles(x_m=x, y_m=y, radius_m=r, valid=valid)
+
+
+@dataclass
+class _Track:
+    id: int
+    x_m: float
+    y_m: float
+    radius_m: float
+    last_seen_s: float
+    n_hits: int
+    shaped: bool
+
+
+@dataclass(frozen=True)
+class _Coverage:
+    t_s: float
+    directions_rad: NDArray[np.float64]  # ENU, per sector
+    half_width_rad: float
+    hit_x_m: NDArray[np.float64]  # world point per sector; nan when not a hit
+    hit_y_m: NDArray[np.float64]
+    free: NDArray[np.bool_]
+
+
+class Perception:
+    """Range scans from any sources -> tracked obstacles and unknown coverage (module doc)."""
+
+    def __init__(self, config: PerceptionConfig | None = None) -> None:
+        self.config = config or PerceptionConfig()
+        self.rejections: Counter[RejectReason] = Counter()
+        self.accepted_scans = 0
+        self._tracks: list[_Track] = []
+        self._next_id = 1
+        self._coverage: dict[int, deque[_Coverage]] = {}
+        n_bins = max(1, round(2.0 * math.pi / self.config.ring_bin_rad))
+        self._bin_rad = 2.0 * math.pi / n_bins
+        self._bins = np.asarray(wrap_pi(np.arange(n_bins) * self._bin_rad), dtype=np.float64)
+
+    # -- input -------------------------------------------------------------------------------
+
+    def add_scan(self, scan: RangeScan, pose: PoseEnu) -> RejectReason | None:
+        """Take one scan seen from ``pose`` (the pose at ``scan.t_s``); None when accepted."""
+        if not pose.is_finite():
+            self.rejections[RejectReason.BAD_POSE] += 1
+            return RejectReason.BAD_POSE
+        self.accepted_scans += 1
+        self._remember_coverage(scan, pose)
+        self._associate(detect(scan, pose, self.config.detection), scan.t_s)
+        self._forget(scan.t_s)
+        return None
+
+    def add_obstacle_distance(
+        self,
+        pose: PoseEnu,
+        distances_cm: Sequence[int],
+        increment_deg: int,
+        increment_f_deg: float,
+        angle_offset_deg: float,
+        min_distance_cm: int,
+        max_distance_cm: int,
+        frame: int,
+        t_s: float,
+        source_id: int = 0,
+    ) -> RejectReason | None:
+        """Decode OBSTACLE_DISTANCE fields and take the scan; a bad field is counted."""
+        try:
+            scan = RangeScan.from_obstacle_distance_fields(
+                distances_cm,
+                increment_deg,
+                increment_f_deg,
+                angle_offset_deg,
+                min_distance_cm,
+                max_distance_cm,
+                frame,
+                t_s,
+                source_id,
+            )
+        except ScanRejectedError as rejected:
+            self.rejections[rejected.reason] += 1
+            return rejected.reason
+        return self.add_scan(scan, pose)
+
+    def add_distance_sensor(
+        self,
+        pose: PoseEnu,
+        current_distance_cm: int,
+        min_distance_cm: int,
+        max_distance_cm: int,
+        orientation: int,
+        t_s: float,
+        horizontal_fov_rad: float = 0.0,
+        signal_quality: int = 0,
+        source_id: int = 0,
+    ) -> RejectReason | None:
+        """Decode DISTANCE_SENSOR fields and take the one-sector scan; a bad field is counted."""
+        try:
+            scan = RangeScan.from_distance_sensor_fields(
+                current_distance_cm,
+                min_distance_cm,
+                max_distance_cm,
+                orientation,
+                t_s,
+                horizontal_fov_rad,
+                signal_quality,
+                source_id,
+            )
+        except ScanRejectedError as rejected:
+            self.rejections[rejected.reason] += 1
+            return rejected.reason
+        return self.add_scan(scan, pose)
+
+    # -- output ------------------------------------------------------------------------------
+
+    def obstacles(self, t_s: float, pose: PoseEnu | None = None) -> ObstacleSet:
+        """Tracks alive at ``t_s``, nearest to ``pose`` first (by id without a pose)."""
+        self._forget(t_s)
+        tracks = list(self._tracks)
+        if pose is not None:
+            tracks.sort(
+                key=lambda tr: math.hypot(tr.x_m - pose.x_m, tr.y_m - pose.y_m) - tr.radius_m
+            )
+        return ObstacleSet(
+            t_s=float(t_s),
+            obstacles=tuple(
+                TrackedObstacle(
+                    id=tr.id,
+                    x_m=tr.x_m,
+                    y_m=tr.y_m,
+                    radius_m=tr.radius_m,
+                    last_seen_s=tr.last_seen_s,
+                    n_hits=tr.n_hits,
+                )
+                for tr in tracks
+            ),
+        )
+
+    def fused_ring(
+        self, t_s: float, pose: PoseEnu
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Nearest reading per direction over all sources within ``coverage_hold_s``.
+
+        Returns (directions_rad ENU CCW from east, ranges_m from ``pose``), shape (K,) each:
+        a hit's range, ``inf`` where only free readings cover the bin, ``nan`` where none does.
+        """
+        nearest = np.full(self._bins.shape, math.inf)
+        free = np.zeros(self._bins.shape, dtype=bool)
+        for cov in self._fresh(t_s):
+            covers = np.abs(wrap_pi(self._bins[:, None] - cov.directions_rad[None, :])) <= max(
+                cov.half_width_rad, self._bin_rad / 2.0
+            )  # (K, N)
+            ranges = np.hypot(cov.hit_x_m - pose.x_m, cov.hit_y_m - pose.y_m)  # nan if no hit
+            per_bin = np.where(covers & np.isfinite(ranges)[None, :], ranges[None, :], math.inf)
+            nearest = np.minimum(nearest, per_bin.min(axis=1, initial=math.inf))
+            free |= (covers & cov.free[None, :]).any(axis=1)
+        out = np.where(np.isfinite(nearest), nearest, np.where(free, math.inf, math.nan))
+        return self._bins.copy(), out
+
+    def unknown_fraction(
+        self, direction_enu_rad: float, half_width_rad: float, t_s: float
+    ) -> float:
+        """Share of the cone ``direction +/- half_width`` (ENU, CCW from east) with no fresh
+        reading, 0..1 (1 with no sensor data at all)."""
+        in_cone = np.abs(wrap_pi(self._bins - float(direction_enu_rad))) <= max(
+            float(half_width_rad), self._bin_rad / 2.0
+        )
+        known = np.zeros(self._bins.shape, dtype=bool)
+        for cov in self._fresh(t_s):
+            seen = np.isfinite(cov.hit_x_m) | cov.free
+            covers = np.abs(wrap_pi(self._bins[:, None] - cov.directions_rad[None, :])) <= max(
+                cov.half_width_rad, self._bin_rad / 2.0
+            )
+            known |= (covers & seen[None, :]).any(axis=1)
+        return float(np.count_nonzero(in_cone & ~known)) / float(np.count_nonzero(in_cone))
+
+    def blind_in_direction(
+        self,
+        direction_enu_rad: float,
+        half_width_rad: float,
+        t_s: float,
+        max_unknown_fraction: float = 0.0,
+    ) -> bool:
+        """True when more than ``max_unknown_fraction`` of the cone has no fresh reading."""
+        return self.unknown_fraction(direction_enu_rad, half_width_rad, t_s) > max_unknown_fraction
+
+    # -- internals ---------------------------------------------------------------------------
+
+    def _remember_coverage(self, scan: RangeScan, pose: PoseEnu) -> None:
+        dirs = world_directions_rad(scan, pose)
+        hit = np.isfinite(scan.distances_m)
+        r = np.where(hit, scan.distances_m, math.nan)
+        cov = _Coverage(
+            t_s=scan.t_s,
+            directions_rad=dirs,
+            half_width_rad=scan.sector_width_rad / 2.0,
+            hit_x_m=pose.x_m + r * np.cos(dirs),
+            hit_y_m=pose.y_m + r * np.sin(dirs),
+            free=np.isposinf(scan.distances_m),
+        )
+        history = self._coverage.setdefault(scan.source_id, deque())
+        history.append(cov)
+        while history and history[0].t_s < scan.t_s - self.config.coverage_hold_s:
+            history.popleft()
+
+    def _fresh(self, t_s: float) -> list[_Coverage]:
+        hold = self.config.coverage_hold_s
+        return [
+            cov
+            for history in self._coverage.values()
+            for cov in history
+            if t_s - hold <= cov.t_s <= t_s + 1e-9
+        ]
+
+    def _associate(self, detections: list[Detection], t_s: float) -> None:
+        cfg = self.config
+        pairs = sorted(
+            (math.hypot(det.x_m - tr.x_m, det.y_m - tr.y_m), i, j)
+            for i, det in enumerate(detections)
+            for j, tr in enumerate(self._tracks)
+        )
+        used_det: set[int] = set()
+        used_track: set[int] = set()
+        for gap_m, i, j in pairs:
+            if gap_m > cfg.gate_m:
+                break
+            if i in used_det or j in used_track:
+                continue
+            used_det.add(i)
+            used_track.add(j)
+            self._update(self._tracks[j], detections[i], t_s)
+        for i, det in enumerate(detections):
+            if i not in used_det:
+                self._tracks.append(
+                    _Track(
+                        id=self._next_id,
+                        x_m=det.x_m,
+                        y_m=det.y_m,
+                        radius_m=det.radius_m,
+                        last_seen_s=t_s,
+                        n_hits=1,
+                        shaped=det.shaped,
+                    )
+                )
+                self._next_id += 1
+
+    def _update(self, track: _Track, det: Detection, t_s: float) -> None:
+        track.last_seen_s = max(track.last_seen_s, t_s)
+        track.n_hits += 1
+        if track.shaped and not det.shaped:
+            return  # a single beam confirms the obstacle but says nothing of its shape
+        if det.shaped and not track.shaped:
+            track.x_m, track.y_m, track.radius_m, track.shaped = (
+                det.x_m,
+                det.y_m,
+                det.radius_m,
+                True,
+            )
+            return
+        weight = max(self.config.smoothing, 1.0 / track.n_hits)
+        track.x_m += weight * (det.x_m - track.x_m)
+        track.y_m += weight * (det.y_m - track.y_m)
+        track.radius_m += weight * (det.radius_m - track.radius_m)
+
+    def _forget(self, t_s: float) -> None:
+        self._tracks = [tr for tr in self._tracks if t_s - tr.last_seen_s <= self.config.timeout_s]

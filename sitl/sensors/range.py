@@ -1,0 +1,292 @@
+"""The SITL's 2-D range sensor: a ray-cast of sector scans against vertical cylinders.
+
+Geometry (ENU paper frame, circles in 2-D): the vehicle at (x, y) with heading psi (CCW from
+east), obstacles as circles (centre, radius). Sector ``i`` is centred on the bearing
+``angle_offset + i * increment`` clockwise from the nose (MAV_FRAME_BODY_FRD, level flight) or
+from north (north-aligned scans), exactly as OBSTACLE_DISTANCE numbers its elements, and spans
+``+/- increment / 2`` around it.
+
+**A sector's reading is the nearest return anywhere within the sector's width**, not the ray
+along the sector centre. That is what a spinning 2-D lidar feeding OBSTACLE_DISTANCE reports
+(its many beams are binned to the nearest per sector, as ArduPilot's proximity library does),
+and it is the safe choice: an obstacle thinner than a sector is never missed. For a circle at
+distance ``d`` and body bearing ``theta`` with radius ``R`` the ray at offset ``delta`` from
+``theta`` hits at ``d cos(delta) - sqrt(R^2 - d^2 sin^2(delta))`` (when ``|delta| <= asin(R/d)``),
+which grows with ``|delta|``; so the nearest return of a sector is the ray at the offset inside
+``[delta_c - w/2, delta_c + w/2]`` nearest to zero. Closed form, no beam sampling.
+
+A sensor inside an obstacle reads 0 in every sector. True ranges beyond ``max_range_m`` are
+``inf`` (no obstacle). Noise (Gaussian, ``noise_std_m``) is added to hits; a noisy reading past
+``max_range_m`` becomes free and one nearer than ``min_range_m`` reads ``min_range_m`` (as the
+OBSTACLE_DISTANCE encoder writes it). Each sector independently drops out (``nan``, unknown)
+with probability ``dropout_prob``. Randomness comes from an injected ``numpy.random.Generator``.
+
+Every function broadcasts over a batch of B vehicles (the batch simulator) and M obstacles;
+the single-vehicle SITL passes B = 1.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from geoavoid_mav.errors import ConfigError
+from geoavoid_mav.frames import (
+    body_frd_from_bearing_ned,
+    wrap_pi,
+    yaw_ned_from_psi_enu,
+)
+from geoavoid_mav.perception.scan import OBSTACLE_DISTANCE_SECTORS, RangeScan, ScanFrame
+
+
+@dataclass(frozen=True)
+class RangeSensorConfig:
+    """The range sensor of a world file's ``sensor:`` section.
+
+    ``sectors``: number of sectors (1..72, OBSTACLE_DISTANCE's size); ``increment_deg``: width
+    and spacing of sectors, degrees (default ``360 / sectors``); ``angle_offset_deg``: bearing of
+    sector 0, degrees clockwise; ``min_range_m`` / ``max_range_m``: measurable range, metres;
+    ``rate_hz``: scans per second; ``noise_std_m``: standard deviation of the range noise,
+    metres; ``dropout_prob``: probability that a sector reads unknown, per scan;
+    ``frame``: BODY_FRD (bearings from the nose) or NORTH_ALIGNED (from north).
+    """
+
+    sectors: int = 72
+    increment_deg: float = 5.0
+    angle_offset_deg: float = 0.0
+    min_range_m: float = 0.2
+    max_range_m: float = 5.0
+    rate_hz: float = 10.0
+    noise_std_m: float = 0.0
+    dropout_prob: float = 0.0
+    frame: ScanFrame = ScanFrame.BODY_FRD
+
+    def __post_init__(self) -> None:
+        problems: list[str] = []
+        if not 1 <= self.sectors <= OBSTACLE_DISTANCE_SECTORS:
+            problems.append(f"sensor.sectors: {self.sectors} not in 1..72")
+        if not 0.0 < self.increment_deg * self.sectors <= 360.0 + 1e-9:
+            problems.append(
+                f"sensor.increment_deg: {self.increment_deg} x {self.sectors} sectors "
+                "must cover more than 0 and at most 360 degrees"
+            )
+        if not math.isfinite(self.angle_offset_deg):
+            problems.append(f"sensor.angle_offset_deg: {self.angle_offset_deg} is not finite")
+        if not 0.0 <= self.min_range_m < self.max_range_m <= 655.0:
+            problems.append(
+                f"sensor.min_range_m/max_range_m: {self.min_range_m}/{self.max_range_m}; "
+                "need 0 <= min < max <= 655 (the centimetre range of OBSTACLE_DISTANCE)"
+            )
+        if not 0.0 < self.rate_hz <= 1000.0:
+            problems.append(f"sensor.rate_hz: {self.rate_hz} not in (0, 1000]")
+        if not 0.0 <= self.noise_std_m < 10.0:
+            problems.append(f"sensor.noise_std_m: {self.noise_std_m} not in [0, 10)")
+        if not 0.0 <= self.dropout_prob <= 1.0:
+            problems.append(f"sensor.dropout_prob: {self.dropout_prob} not in [0, 1]")
+        if problems:
+            raise ConfigError(problems[0], tuple(problems))
+
+    @classmethod
+    def from_mapping(cls, section: Mapping[str, object], path: str = "sensor") -> RangeSensorConfig:
+        """Build from a world file's ``sensor:`` mapping; ConfigError names ``path.field``."""
+        known = {
+            "sectors": int,
+            "increment_deg": float,
+            "angle_offset_deg": float,
+            "min_range_m": float,
+            "max_range_m": float,
+            "rate_hz": float,
+            "noise_std_m": float,
+            "dropout_prob": float,
+        }
+        values: dict[str, object] = {}
+        problems: list[str] = []
+        for key, raw in section.items():
+            if key == "frame":
+                if raw in ("body_frd", "north_aligned"):
+                    values["frame"] = ScanFrame(raw)
+                else:
+                    problems.append(f"{path}.frame: {raw!r} is not body_frd or north_aligned")
+                continue
+            kind = known.get(str(key))
+            if kind is None:
+                problems.append(f"{path}.{key}: unknown field (expected one of {sorted(known)})")
+                continue
+            if isinstance(raw, bool) or not isinstance(raw, int | float):
+                problems.append(f"{path}.{key}: expected a number, got {raw!r}")
+                continue
+            if kind is int and float(raw) != int(raw):
+                problems.append(f"{path}.{key}: expected a whole number, got {raw!r}")
+                continue
+            if not math.isfinite(float(raw)):
+                problems.append(f"{path}.{key}: {raw!r} is not finite")
+                continue
+            values[str(key)] = kind(raw)
+        if "sectors" in values and "increment_deg" not in values:
+            values["increment_deg"] = 360.0 / float(values["sectors"])  # type: ignore[arg-type]
+        if problems:
+            raise ConfigError(problems[0], tuple(problems))
+        try:
+            return cls(**values)  # type: ignore[arg-type]
+        except ConfigError as error:
+            fixed = tuple(p.replace("sensor.", f"{path}.", 1) for p in error.problems)
+            raise ConfigError(fixed[0], fixed) from None
+
+    def bearings_rad(self) -> NDArray[np.float64]:
+        """Sector centre bearings, radians clockwise, shape (sectors,), wrapped to (-pi, pi]."""
+        deg = self.angle_offset_deg + self.increment_deg * np.arange(self.sectors)
+        return np.asarray(wrap_pi(np.radians(deg)), dtype=np.float64)
+
+
+def cast_nearest_ranges(
+    x_m: ArrayLike,
+    y_m: ArrayLike,
+    psi_rad: ArrayLike,
+    obstacles_x_m: ArrayLike,
+    obstacles_y_m: ArrayLike,
+    obstacles_radius_m: ArrayLike,
+    bearings_rad: ArrayLike,
+    half_width_rad: float,
+    max_range_m: float,
+    north_aligned: bool = False,
+    obstacles_valid: ArrayLike | None = None,
+) -> NDArray[np.float64]:
+    """True nearest-return range per sector, shape (B, N); ``inf`` where nothing is in range.
+
+    Vehicle ``x_m, y_m, psi_rad``: shape (B,) or scalars (ENU, psi CCW from east). Obstacles:
+    shape (M,) shared by the batch, or (B, M) per vehicle; ``obstacles_valid`` masks padding.
+    ``bearings_rad``: shape (N,), sector centres clockwise from the nose (or from north when
+    ``north_aligned``); each sector spans ``+/- half_width_rad``.
+    """
+    x = np.atleast_1d(np.asarray(x_m, dtype=np.float64))
+    y = np.atleast_1d(np.asarray(y_m, dtype=np.float64))
+    psi = np.atleast_1d(np.asarray(psi_rad, dtype=np.float64))
+    ox = np.asarray(obstacles_x_m, dtype=np.float64)
+    oy = np.asarray(obstacles_y_m, dtype=np.float64)
+    radius = np.asarray(obstacles_radius_m, dtype=np.float64)
+    bearings = np.asarray(bearings_rad, dtype=np.float64)
+    batch = max(x.shape[0], y.shape[0], psi.shape[0])
+    if ox.shape[-1] == 0:
+        return np.full((batch, bearings.shape[0]), math.inf)
+    dx = ox.reshape((-1, ox.shape[-1]) if ox.ndim > 1 else (1, -1)) - x[:, None]  # (B, M)
+    dy = oy.reshape((-1, oy.shape[-1]) if oy.ndim > 1 else (1, -1)) - y[:, None]
+    r = np.broadcast_to(radius, dx.shape)
+    d = np.hypot(dx, dy)
+    # Bearing of each obstacle centre: ENU direction -> clockwise from north -> from the nose.
+    bearing_ned = yaw_ned_from_psi_enu(np.arctan2(dy, dx))
+    if north_aligned:
+        theta = bearing_ned
+    else:
+        theta = body_frd_from_bearing_ned(bearing_ned, yaw_ned_from_psi_enu(psi)[:, None])
+    delta_c = wrap_pi(bearings[None, :, None] - theta[:, None, :])  # (B, N, M)
+    delta = np.minimum(np.maximum(0.0, delta_c - half_width_rad), delta_c + half_width_rad)
+    d3 = d[:, None, :]
+    r3 = r[:, None, :]
+    along = d3 * np.cos(delta)
+    across = d3 * np.sin(delta)
+    disc = r3 * r3 - across * across
+    hit = (disc >= 0.0) & (along > 0.0)
+    ranges = np.where(hit, along - np.sqrt(np.maximum(disc, 0.0)), math.inf)
+    ranges = np.where(d3 <= r3, 0.0, ranges)  # inside the obstacle: touching everywhere
+    if obstacles_valid is not None:
+        valid = np.broadcast_to(np.asarray(obstacles_valid, dtype=bool), dx.shape)
+        ranges = np.where(valid[:, None, :], ranges, math.inf)
+    nearest = ranges.min(axis=2)
+    nearest[nearest > max_range_m] = math.inf
+    return nearest
+
+
+def apply_sensor_effects(
+    true_ranges_m: NDArray[np.float64],
+    rng: np.random.Generator,
+    noise_std_m: float,
+    dropout_prob: float,
+    min_range_m: float,
+    max_range_m: float,
+) -> NDArray[np.float64]:
+    """Noise, range limits and dropout on true ranges (any shape); a new array."""
+    out = np.array(true_ranges_m, dtype=np.float64, copy=True)
+    if noise_std_m > 0.0:
+        noise = rng.normal(0.0, noise_std_m, size=out.shape)
+        finite = np.isfinite(out)
+        out[finite] += noise[finite]
+    out[out > max_range_m] = math.inf
+    out[out < min_range_m] = min_range_m
+    if dropout_prob > 0.0:
+        out[rng.random(size=out.shape) < dropout_prob] = math.nan
+    return out
+
+
+class RangeSensor:
+    """The SITL's range sensor: :class:`RangeSensorConfig` plus an injected random generator."""
+
+    def __init__(self, config: RangeSensorConfig, rng: np.random.Generator) -> None:
+        self.config = config
+        self._rng = rng
+        self._bearings_rad = config.bearings_rad()
+        self._half_width_rad = math.radians(config.increment_deg) / 2.0
+
+    @property
+    def bearings_rad(self) -> NDArray[np.float64]:
+        """Sector centre bearings, radians clockwise (nose or north), shape (N,)."""
+        return self._bearings_rad
+
+    def measure(
+        self,
+        x_m: ArrayLike,
+        y_m: ArrayLike,
+        psi_rad: ArrayLike,
+        obstacles_x_m: ArrayLike,
+        obstacles_y_m: ArrayLike,
+        obstacles_radius_m: ArrayLike,
+        obstacles_valid: ArrayLike | None = None,
+    ) -> NDArray[np.float64]:
+        """Measured ranges, shape (B, N): metres, ``inf`` free, ``nan`` dropout."""
+        cfg = self.config
+        true_m = cast_nearest_ranges(
+            x_m,
+            y_m,
+            psi_rad,
+            obstacles_x_m,
+            obstacles_y_m,
+            obstacles_radius_m,
+            self._bearings_rad,
+            self._half_width_rad,
+            cfg.max_range_m,
+            north_aligned=cfg.frame is ScanFrame.NORTH_ALIGNED,
+            obstacles_valid=obstacles_valid,
+        )
+        return apply_sensor_effects(
+            true_m, self._rng, cfg.noise_std_m, cfg.dropout_prob, cfg.min_range_m, cfg.max_range_m
+        )
+
+    def scan(
+        self,
+        t_s: float,
+        x_m: float,
+        y_m: float,
+        psi_rad: float,
+        obstacles_x_m: ArrayLike,
+        obstacles_y_m: ArrayLike,
+        obstacles_radius_m: ArrayLike,
+        source_id: int = 0,
+    ) -> RangeScan:
+        """One vehicle's scan at ``t_s`` as a :class:`RangeScan` (ready to encode)."""
+        distances = self.measure(
+            x_m, y_m, psi_rad, obstacles_x_m, obstacles_y_m, obstacles_radius_m
+        )[0]
+        cfg = self.config
+        return RangeScan(
+            t_s=float(t_s),
+            bearings_rad=self._bearings_rad.copy(),
+            distances_m=distances,
+            frame=cfg.frame,
+            min_range_m=cfg.min_range_m,
+            max_range_m=cfg.max_range_m,
+            sector_width_rad=2.0 * self._half_width_rad,
+            source_id=int(source_id),
+        )
