@@ -222,7 +222,7 @@ def test_fillet_too_large_names_the_waypoint() -> None:
 @pytest.mark.parametrize(
     ("points", "radii", "index", "fragment"),
     [
-        ([(0, 0), (0, 0), (5, 5)], [0, 0, 0], 1, "repeats waypoint 0"),
+        ([(0, 0), (0, 0), (5, 5)], [0, 0, 0], 1, "is the same point as waypoint 0"),
         ([(0, 0), (5, 0), (0, 0)], [0, 0, 0], 1, "reverses by 180 degrees"),
         ([(0, 0), (5, 0), (5, 5)], [0, -1.0, 0], 1, "turn radius must be >= 0 m, got -1"),
         ([(0, 0), (5, math.nan), (5, 5)], [0, 0, 0], 1, "finite"),

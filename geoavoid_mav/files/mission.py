@@ -14,6 +14,7 @@ waypoints make the line-and-arc path of the paper's Eq. (6) (see ``geoavoid_mav.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterable
 from enum import Enum
 from pathlib import Path
@@ -26,6 +27,8 @@ from msgspec import Meta
 from geoavoid_mav.errors import ConfigError
 from geoavoid_mav.files.world import Home
 from geoavoid_mav.files.yaml_struct import (
+    MAX_FILE_BYTES,
+    REJECTED,
     FieldPath,
     YamlDocument,
     enum_values,
@@ -225,46 +228,44 @@ def _global_to_enu(waypoints: Iterable[Waypoint], home: Home) -> list[tuple[floa
     return out
 
 
-def _normalise(document: YamlDocument) -> list[str]:
+def _normalise(document: YamlDocument) -> YamlDocument:
     """File conveniences -> the Mission schema: ``[x, y]`` -> ``{x:, y:}``; name from the stem.
 
-    Returns the problems found on the way (a waypoint list of the wrong length).
+    A waypoint list of the wrong length becomes a problem of the returned document (and its
+    value REJECTED), so validation still reports everything else.
     """
     data = document.data
     problems: list[str] = []
     if "name" not in data:
         data["name"] = Path(document.source).stem
     waypoints = data.get("waypoints")
-    if not isinstance(waypoints, list):
-        return problems
-    for i, item in enumerate(waypoints):
-        if not isinstance(item, list):
-            continue
-        if len(item) != 2:
-            problems.append(
-                document.problem(
-                    ("waypoints", i),
-                    "expected [x, y] or {x: .., y: .., turn_radius_m: ..}, "
-                    f"got a list of {len(item)} item{'' if len(item) == 1 else 's'}",
+    if isinstance(waypoints, list):
+        for i, item in enumerate(waypoints):
+            if not isinstance(item, list):
+                continue
+            if len(item) != 2:
+                problems.append(
+                    document.problem(
+                        ("waypoints", i),
+                        "expected [x, y] or {x: .., y: .., turn_radius_m: ..}, "
+                        f"got a list of {len(item)} item{'' if len(item) == 1 else 's'}",
+                    )
                 )
-            )
-            continue
-        waypoints[i] = {"x": item[0], "y": item[1]}
-        for j, axis in enumerate(("x", "y")):
-            line = document.lines.get(("waypoints", i, j))
-            if line is not None:
-                document.lines[("waypoints", i, axis)] = line
-    return problems
+                waypoints[i] = REJECTED
+                continue
+            waypoints[i] = {"x": item[0], "y": item[1]}
+            for j, axis in enumerate(("x", "y")):
+                line = document.lines.get(("waypoints", i, j))
+                if line is not None:
+                    document.lines[("waypoints", i, axis)] = line
+    return dataclasses.replace(document, problems=document.problems + tuple(problems))
 
 
 def load_mission_text(text: str, source_name: str = "<mission>") -> Mission:
     """Parse and validate mission YAML text; ConfigError lists every problem with its line."""
-    document = parse_yaml_text(text, source_name, what=WHAT)
-    problems = _normalise(document)
-    if problems:
-        if len(problems) == 1:
-            raise ConfigError(problems[0], problems=tuple(problems))
-        raise ConfigError(f"{source_name}: {len(problems)} problems in the {WHAT}", tuple(problems))
+    if len(text.encode("utf-8", errors="surrogatepass")) > MAX_FILE_BYTES:
+        raise ConfigError(f"{source_name}: the {WHAT} is larger than {MAX_FILE_BYTES} bytes")
+    document = _normalise(parse_yaml_text(text, source_name, what=WHAT))
     return validate_document(document, Mission, what=WHAT)
 
 

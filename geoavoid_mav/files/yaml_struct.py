@@ -108,20 +108,24 @@ class YamlDocument:
     key_lines: dict[FieldPath, int]
     problems: tuple[str, ...] = ()
 
-    def line_of(self, path: FieldPath, *, key: bool = False) -> int:
-        """Line of a field, or of its nearest ancestor present in the file."""
+    def line_of(self, path: FieldPath) -> int:
+        """Line of a field, or of its nearest ancestor present in the file.
+
+        A mapping entry is placed on its key's line (``waypoints:``, not the first item on the
+        line below it); a sequence item on its own line.
+        """
         for depth in range(len(path), -1, -1):
             prefix = path[:depth]
-            if key and depth == len(path) and prefix in self.key_lines:
+            if prefix in self.key_lines:
                 return self.key_lines[prefix]
             if prefix in self.lines:
                 return self.lines[prefix]
         return 1
 
-    def problem(self, path: FieldPath, message: str, *, key: bool = False) -> str:
+    def problem(self, path: FieldPath, message: str) -> str:
         """One problem line: ``source:line: field.path: message``."""
         where = format_field_path(path)
-        prefix = f"{self.source}:{self.line_of(path, key=key)}: "
+        prefix = f"{self.source}:{self.line_of(path)}: "
         return prefix + (f"{where}: {message}" if where else message)
 
 
@@ -375,13 +379,13 @@ def _length_problem(info: Any, value: Any, noun: str) -> str | None:
 
 
 class _Checker:
-    """Walks plain data against msgspec type info, collecting (path, message, on_key)."""
+    """Walks plain data against msgspec type info, collecting (path, message)."""
 
     def __init__(self) -> None:
-        self.found: list[tuple[FieldPath, str, bool]] = []
+        self.found: list[tuple[FieldPath, str]] = []
 
-    def add(self, path: FieldPath, message: str, *, key: bool = False) -> None:
-        self.found.append((path, message, key))
+    def add(self, path: FieldPath, message: str) -> None:
+        self.found.append((path, message))
 
     def check(self, value: Any, info: mi.Type, path: FieldPath) -> None:
         if value is REJECTED or isinstance(info, mi.AnyType | mi.CustomType):
@@ -457,7 +461,7 @@ class _Checker:
             if len(options) == 1:
                 self.check(value, options[0], path)
                 return
-        fallback: list[tuple[FieldPath, str, bool]] | None = None
+        fallback: list[tuple[FieldPath, str]] | None = None
         for option in options:
             trial = _Checker()
             trial.check(value, option, path)
@@ -487,7 +491,7 @@ class _Checker:
                         f"; did you mean {hint[0]!r}?" if hint else
                         "; allowed: " + ", ".join(names)
                     )
-                    self.add((*path, key), message, key=True)
+                    self.add((*path, key), message)
         for f in info.fields:
             if f.encode_name in value:
                 self.check(value[f.encode_name], f.type, (*path, f.encode_name))
@@ -542,8 +546,8 @@ def validate_document(document: YamlDocument, struct_type: type[T], *, what: str
     checker = _Checker()
     checker.check(document.data, mi.type_info(struct_type), ())
     problems = [
-        (document.line_of(path, key=key), i, document.problem(path, message, key=key))
-        for i, (path, message, key) in enumerate(checker.found)
+        (document.line_of(path), i, document.problem(path, message))
+        for i, (path, message) in enumerate(checker.found)
     ]
     problems += [(_line_of_problem(text), -1, text) for text in document.problems]
     raise_problems(document.source, what, [text for _, _, text in sorted(problems)])

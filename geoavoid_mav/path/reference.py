@@ -150,9 +150,7 @@ def fillet_problems(
     seg = np.diff(pts, axis=0)
     seg_len = np.hypot(seg[:, 0], seg[:, 1])
     for j in np.flatnonzero(seg_len < _MIN_SEGMENT_M):
-        problems.append(
-            (int(j) + 1, f"repeats waypoint {int(j)} ({pts[j + 1, 0]:g}, {pts[j + 1, 1]:g})")
-        )
+        problems.append((int(j) + 1, f"is the same point as waypoint {int(j)}"))
     for i in range(1, n - 1):
         if not math.isfinite(radii[i]) or radii[i] < 0.0:
             problems.append((i, f"turn radius must be >= 0 m, got {radii[i]:g}"))

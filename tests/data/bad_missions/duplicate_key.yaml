@@ -1,0 +1,8 @@
+name: duplicate_key
+frame: enu
+altitude_m: 5.0
+speed_mps: 2.0
+speed_mps: 3.0
+waypoints:
+  - [0.0, 0.0]
+  - [21.0, 15.0]

@@ -1,0 +1,7 @@
+# No frame: the file does not say what its coordinates mean.
+name: missing_frame
+altitude_m: 5.0
+speed_mps: 2.0
+waypoints:
+  - [0.0, 0.0]
+  - [21.0, 15.0]

@@ -1,0 +1,6 @@
+name: one_waypoint
+frame: enu
+altitude_m: 5.0
+speed_mps: 2.0
+waypoints:
+  - [0.0, 0.0]
