@@ -82,6 +82,17 @@ def f32_decimal(value: float) -> float:
     return float(np.format_float_positional(np.float32(value), unique=True, trim="-"))
 
 
+def _legacy_xy_scale(frame: int) -> float:
+    """MISSION_ITEM float x/y -> MISSION_ITEM_INT int32 x/y, as the MAVLink spec scales them."""
+    entry = mavlink.enums["MAV_FRAME"].get(frame)
+    name = entry.name if entry is not None else ""
+    if name.startswith("MAV_FRAME_GLOBAL"):
+        return 1e7  # degrees * 1e7
+    if frame == FRAME_MISSION:
+        return 1.0  # plain params
+    return 1e4  # local frames: metres * 1e4
+
+
 def _same(a: float, b: float) -> bool:
     return a == b or (math.isnan(a) and math.isnan(b))
 
@@ -166,7 +177,8 @@ class MissionItem:
         if kind == "MISSION_ITEM_INT":
             x, y = int(msg.x), int(msg.y)
         elif kind == "MISSION_ITEM":
-            x, y = round(float(msg.x) * 1e7), round(float(msg.y) * 1e7)
+            scale = _legacy_xy_scale(int(msg.frame))
+            x, y = round(float(msg.x) * scale), round(float(msg.y) * scale)
         else:
             raise ValueError(f"{kind} is not a mission item")
         return cls(
