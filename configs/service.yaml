@@ -1,0 +1,36 @@
+# geoavoid serve: the offboard guidance service (docs/service.md explains every field).
+# Installed as /etc/geoavoid/service.yaml by deploy/install.sh.
+connect: udpin:0.0.0.0:14540     # where the autopilot (or the SITL) sends the onboard stream
+target_system: 1
+target_component: 1
+guidance_rate_hz: 50.0           # guidance + setpoint rate; LOCAL_POSITION_NED/ATTITUDE asked at it
+rate_check_s: 2.0                # after this long, the arriving rates are checked
+rate_min_fraction: 0.7
+position_timeout_s: 0.5          # older LOCAL_POSITION_NED: zero velocity, then hold
+attitude_timeout_s: 0.5          # older ATTITUDE: zero velocity, then hold
+obstacle_timeout_s: 1.0          # obstacle data older than this while flying: stop
+heartbeat_timeout_s: 2.5         # autopilot HEARTBEAT older: stop streaming, autopilot failsafe acts
+blind_half_width_deg: 20.0       # unknown sectors within this of the direction of travel: stop
+takeoff_tolerance_m: 0.3
+phase_timeout_s: 60.0
+command_timeout_s: 0.5
+command_retries: 3
+mission_timeout_s: 10.0
+require_obstacle_data: true
+rerun: ""                        # spawn | connect | save:FILE
+guidance:                        # defaults of the GA_* MAVLink parameters of component 191
+  k1: 0.8                        # GA_K1       1/s   Eq. (8)
+  k2: 1.2                        # GA_K2       m     Eq. (8)
+  k3: 1.8                        # GA_K3       m/s   Eq. (8)
+  k_avoid: 10.0                  # GA_K_AVOID  m/s   Eq. (30)
+  d_active_m: 3.0                # GA_D_ACTIVE m     Eq. (23)
+  d_detect_m: 5.0                # GA_D_DETECT m     Eq. (9)
+  r_mc_m: 0.35                   # GA_R_MC     m     Table 1
+  r_safe_margin_m: 0.2           # GA_R_SAFE   m     R_safe = R_mc + margin, Eq. (12-13)
+  v_max_mps: 4.0                 # GA_V_MAX    m/s
+  omega_max_rad_s: 3.0           # GA_W_MAX    rad/s
+  k_pos_per_s: 1.0               # GA_K_POS    1/s   Eq. (31)
+  final_approach_m: 2.0          # GA_FIN_APP  m     Eq. (31)
+  arrive_tol_m: 0.1              # GA_ARR_TOL  m     ARRIVED within this of T
+  alt_kp_per_s: 1.0              # GA_ALT_KP   1/s   altitude hold P term
+  vz_max_mps: 1.0                # GA_VZ_MAX   m/s

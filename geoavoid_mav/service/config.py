@@ -1,0 +1,134 @@
+"""The schema of ``configs/service.yaml`` (read with the project's one YAML loader).
+
+Every field has a unit in its name and a default, so an empty mapping is a valid config; unknown
+keys are errors naming the key and line (``geoavoid_mav.files.load_yaml_struct``). The
+``guidance`` block gives the defaults of component 191's GA_* parameters by GuidanceParams field
+name (see :mod:`geoavoid_mav.service.params` for names, units and ranges); a ground tool may
+change them at run time with PARAM_SET.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from pathlib import Path
+
+import msgspec
+
+from geoavoid_mav.errors import ConfigError
+from geoavoid_mav.files import load_yaml_struct
+from geoavoid_mav.service.params import ParamStore
+
+
+class ServiceConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """``configs/service.yaml``.
+
+    Fields:
+        connect: pymavlink URL the service listens on (``udpin:0.0.0.0:14540``).
+        target_system / target_component: the autopilot's ids.
+        guidance_rate_hz: the guidance and setpoint rate; also the rate the service asks for
+            LOCAL_POSITION_NED and ATTITUDE with MAV_CMD_SET_MESSAGE_INTERVAL.
+        rate_check_s: autopilot-time seconds after the request when the arriving rates are
+            checked; rate_min_fraction: the least fraction of guidance_rate_hz that passes.
+        position_timeout_s / attitude_timeout_s: wall-clock age after which LOCAL_POSITION_NED /
+            ATTITUDE count as stale (zero velocity, then hold).
+        obstacle_timeout_s: age after which obstacle data counts as stale while flying (stop,
+            like PX4's CP_GO_NO_DATA = 0).
+        heartbeat_timeout_s: age of the autopilot's HEARTBEAT after which the link is lost
+            (setpoints stop so the autopilot's own failsafe acts).
+        blind_half_width_deg: half-width of the cone around the direction of travel in which
+            an unknown sensor sector stops the vehicle.
+        takeoff_tolerance_m: take-off counts as done this close below the mission altitude.
+        phase_timeout_s: autopilot-time limit of each transitional phase (arming, take-off...).
+        command_timeout_s / command_retries: wall-clock retry interval and count of commands.
+        mission_timeout_s: wall-clock limit of the mission download.
+        require_obstacle_data: stop when no obstacle data arrives (true); false lets a vehicle
+            without a range sensor fly (then nothing is avoided; logged at start).
+        guidance: defaults of the GA_* parameters by field name (k1, k2, ..., vz_max_mps).
+        rerun: ``spawn``, ``connect`` or ``save:FILE``; empty for no visualisation.
+    """
+
+    connect: str = "udpin:0.0.0.0:14540"
+    target_system: int = 1
+    target_component: int = 1
+    guidance_rate_hz: float = 50.0
+    rate_check_s: float = 2.0
+    rate_min_fraction: float = 0.7
+    position_timeout_s: float = 0.5
+    attitude_timeout_s: float = 0.5
+    obstacle_timeout_s: float = 1.0
+    heartbeat_timeout_s: float = 2.5
+    blind_half_width_deg: float = 20.0
+    takeoff_tolerance_m: float = 0.3
+    phase_timeout_s: float = 60.0
+    command_timeout_s: float = 0.5
+    command_retries: int = 3
+    mission_timeout_s: float = 10.0
+    require_obstacle_data: bool = True
+    guidance: dict[str, float] = msgspec.field(default_factory=dict)
+    rerun: str = ""
+
+    def field_problems(self) -> Iterable[tuple[tuple[str, ...], str]]:
+        """Range checks msgspec's types cannot express (the loader adds file and line)."""
+        return list(_field_problems(self))
+
+
+_POSITIVE = (
+    "guidance_rate_hz",
+    "rate_check_s",
+    "position_timeout_s",
+    "attitude_timeout_s",
+    "obstacle_timeout_s",
+    "heartbeat_timeout_s",
+    "phase_timeout_s",
+    "command_timeout_s",
+    "mission_timeout_s",
+)
+
+
+def _field_problems(config: ServiceConfig) -> Iterable[tuple[tuple[str, ...], str]]:
+    for name in _POSITIVE:
+        value = getattr(config, name)
+        if not (math.isfinite(value) and value > 0.0):
+            yield (name,), f"expected a positive number, got {value!r}"
+    if config.guidance_rate_hz > 500.0:
+        yield ("guidance_rate_hz",), f"{config.guidance_rate_hz:g} Hz is above 500 Hz"
+    if not 0.0 < config.rate_min_fraction <= 1.0:
+        yield ("rate_min_fraction",), f"expected (0, 1], got {config.rate_min_fraction!r}"
+    if not 0.0 <= config.blind_half_width_deg <= 180.0:
+        yield ("blind_half_width_deg",), f"expected [0, 180], got {config.blind_half_width_deg!r}"
+    if config.command_retries < 0:
+        yield ("command_retries",), f"expected >= 0, got {config.command_retries}"
+    if not 1 <= config.target_system <= 255:
+        yield ("target_system",), f"expected 1..255, got {config.target_system}"
+    if not 0 <= config.target_component <= 255:
+        yield ("target_component",), f"expected 0..255, got {config.target_component}"
+    rerun = config.rerun
+    if rerun and rerun not in ("spawn", "connect") and not rerun.startswith("save:"):
+        yield ("rerun",), f"expected spawn, connect or save:FILE, got {rerun!r}"
+    try:
+        ParamStore(config.guidance)
+    except ConfigError as error:
+        for problem in error.problems:
+            key, _, message = problem.partition(": ")
+            yield ("guidance", key), message
+
+
+def check_config(config: ServiceConfig, source: str = "service config") -> ServiceConfig:
+    """The range checks, for a config built in code (files are checked while loading)."""
+    problems = [
+        f"{source}: {'.'.join(path)}: {message}" for path, message in _field_problems(config)
+    ]
+    if problems:
+        raise ConfigError(problems[0], tuple(problems))
+    return config
+
+
+def load_service_config(path: str | Path) -> ServiceConfig:
+    """Read and check ``service.yaml`` (errors name the field and line)."""
+    return load_yaml_struct(path, ServiceConfig, what="service config")
+
+
+def default_config_path() -> Path:
+    """``configs/service.yaml`` of the repository checkout the package runs from."""
+    return Path(__file__).resolve().parents[2] / "configs" / "service.yaml"

@@ -1,0 +1,70 @@
+"""What the service tells the ground, and the altitude hold of its setpoints.
+
+- STATUSTEXT on every state change (``geoavoid: FLYING``, ``geoavoid: STOPPED (position
+  stale)``), severity by kind;
+- NAMED_VALUE_FLOAT for the paper's quantities of the governing obstacle and the tracking
+  errors: ``D_t`` (Eq. 10), ``alpha`` (Eq. 17), ``beta`` (Eq. 15), ``e`` (Eq. 24), ``e1``,
+  ``e2``, ``e3`` (Eq. 7) — names at most 10 characters (the field is char[10]);
+- :func:`altitude_hold_vz_up`: the vertical velocity that holds the flight altitude h, a
+  saturated P term, since the paper's laws are planar (Section 5.1: constant altitude h).
+"""
+
+from __future__ import annotations
+
+import math
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from geoavoid_mav.guidance import Diagnostics
+
+STATUSTEXT_MAX_LEN = 50
+NAMED_VALUE_MAX_LEN = 10
+
+#: NAMED_VALUE_FLOAT names, in the order they are sent, and the Diagnostics field of each.
+NAMED_VALUES: tuple[tuple[str, str], ...] = (
+    ("D_t", "d_m"),
+    ("alpha", "alpha_rad"),
+    ("beta", "beta_rad"),
+    ("e", "e_rad"),
+    ("e1", "e1_m"),
+    ("e2", "e2_m"),
+    ("e3", "e3_rad"),
+)
+assert all(len(name) <= NAMED_VALUE_MAX_LEN for name, _ in NAMED_VALUES)  # table constant
+
+
+def statustext(text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> mavlink.MAVLink_message:
+    """STATUSTEXT, cut to the 50 characters the field holds (ASCII, unknowns as '?')."""
+    data = text.encode("ascii", errors="replace")[:STATUSTEXT_MAX_LEN]
+    return mavlink.MAVLink_statustext_message(severity=severity, text=data)
+
+
+def named_values(time_boot_ms: int, diagnostics: Diagnostics) -> list[mavlink.MAVLink_message]:
+    """NAMED_VALUE_FLOAT messages for vehicle 0 of ``diagnostics`` (NaN-free by contract)."""
+    out: list[mavlink.MAVLink_message] = []
+    for name, field in NAMED_VALUES:
+        value = float(getattr(diagnostics, field)[0])
+        if not math.isfinite(value):
+            value = 0.0
+        out.append(
+            mavlink.MAVLink_named_value_float_message(
+                time_boot_ms=int(time_boot_ms) & 0xFFFFFFFF,
+                name=name.encode("ascii"),
+                value=value,
+            )
+        )
+    return out
+
+
+def altitude_hold_vz_up(
+    z_ned_m: float, altitude_m: float, kp_per_s: float, vz_max_mps: float
+) -> float:
+    """vz (ENU, up positive) = kp (h - altitude), clipped to +/- vz_max; 0 if unknown.
+
+    ``z_ned_m`` is LOCAL_POSITION_NED.z (down), ``altitude_m`` the flight altitude h above home
+    (up). A NaN or infinite input gives 0 (no vertical motion), never a NaN setpoint.
+    """
+    error_up_m = altitude_m + z_ned_m  # h - (-z)
+    if not math.isfinite(error_up_m) or not math.isfinite(kp_per_s):
+        return 0.0
+    return max(-vz_max_mps, min(vz_max_mps, kp_per_s * error_up_m))
