@@ -23,13 +23,13 @@ control:
   pos_xy_p_per_s: 1.0
   pos_z_p_per_s: 1.5
   heading_p_per_s: 2.5
-  # Velocity PIDs: output m/s^2 (kp 1/s, ki 1/s^2, i_limit m/s^2, kaw 1/s)
-  vel_xy: {kp: 3.0, ki: 0.6, kd: 0.0, i_limit: 2.0, kaw: 4.0}
-  vel_z: {kp: 5.0, ki: 2.0, kd: 0.0, i_limit: 3.0, kaw: 4.0}
+  # Velocity PIDs: output m/s^2 (kp 1/s, ki 1/s^2, i_limit m/s^2)
+  vel_xy: {kp: 3.0, ki: 1.0, kd: 0.0, i_limit: 3.0}
+  vel_z: {kp: 5.0, ki: 2.0, kd: 0.0, i_limit: 3.0}
   # Attitude P (1/s) -> body-rate PIDs: output rad/s^2, times the inertia gives U2..U4
   att_p_per_s: 8.0
-  rate_rp: {kp: 20.0, ki: 10.0, kd: 0.0, i_limit: 20.0, kaw: 10.0}
-  rate_yaw: {kp: 10.0, ki: 4.0, kd: 0.0, i_limit: 2.0, kaw: 10.0}
+  rate_rp: {kp: 20.0, ki: 10.0, kd: 0.0, i_limit: 20.0}
+  rate_yaw: {kp: 10.0, ki: 4.0, kd: 0.0, i_limit: 2.0}
   # Limits
   max_tilt_deg: 35.0
   max_speed_xy_mps: 12.0

@@ -23,6 +23,7 @@ Mode flags are floats 0/1 blended by multiplication (see ``sitl.dynamics.ops``).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 from sitl.control.params import ControlParams
 from sitl.control.pid import Pid
@@ -94,6 +95,49 @@ def target_from_setpoint(setpoint: Setpoint, control: ControlParams) -> Target:
     raise TypeError(f"not a set-point: {setpoint!r}")
 
 
+def make_mixer(
+    airframe: AirframeParams, ops: Ops
+) -> Callable[[Num, Num, Num, Num], Motors]:
+    """The inverse of Eq. (2): (U1 N, U2, U3, U4 N m) -> motor speed commands W_1..4 (rad/s).
+
+    W1^2 = U1/4b - U3/2lb + U4/4d      W2^2 = U1/4b - U2/2lb - U4/4d
+    W3^2 = U1/4b + U3/2lb + U4/4d      W4^2 = U1/4b + U2/2lb - U4/4d
+
+    When a W_i^2 leaves [W_min^2, W_max^2] the common (collective) part is shifted so the
+    differences, i.e. the torques, survive (torques have priority over thrust); what still
+    does not fit is clipped.
+    """
+    b = airframe.thrust_coeff_n_s2
+    inv_4b = 1.0 / (4.0 * b)
+    inv_2lb = 1.0 / (2.0 * airframe.arm_length_m * b)
+    inv_4d = 1.0 / (4.0 * airframe.torque_coeff_n_m_s2)
+    w2_min = airframe.motor_min_rad_s**2
+    w2_max = airframe.motor_max_rad_s**2
+    sqrt, clip, minimum, maximum = ops.sqrt, ops.clip, ops.minimum, ops.maximum
+    max4, min4 = ops.max4, ops.min4
+
+    def mix(u1: Num, u2: Num, u3: Num, u4: Num) -> Motors:
+        coll = u1 * inv_4b
+        roll = u2 * inv_2lb
+        pitch = u3 * inv_2lb
+        yaw = u4 * inv_4d
+        s1 = coll - pitch + yaw
+        s2 = coll - roll - yaw
+        s3 = coll + pitch + yaw
+        s4 = coll + roll - yaw
+        shift = minimum(0.0, w2_max - max4(s1, s2, s3, s4)) + maximum(
+            0.0, w2_min - min4(s1, s2, s3, s4)
+        )
+        return (
+            sqrt(clip(s1 + shift, w2_min, w2_max)),
+            sqrt(clip(s2 + shift, w2_min, w2_max)),
+            sqrt(clip(s3 + shift, w2_min, w2_max)),
+            sqrt(clip(s4 + shift, w2_min, w2_max)),
+        )
+
+    return mix
+
+
 class Cascade:
     """The controller of one vehicle (scalar backend) or of N vehicles (numpy backend).
 
@@ -120,13 +164,8 @@ class Cascade:
         self.p = Pid(control.rate_rp, control.max_rp_accel_rad_s2, dt_s, ops, zero)
         self.q = Pid(control.rate_rp, control.max_rp_accel_rad_s2, dt_s, ops, zero)
         self.r = Pid(control.rate_yaw, control.max_yaw_accel_rad_s2, dt_s, ops, zero)
-        b = airframe.thrust_coeff_n_s2
-        self._inv_4b = 1.0 / (4.0 * b)
-        self._inv_2lb = 1.0 / (2.0 * airframe.arm_length_m * b)
-        self._inv_4d = 1.0 / (4.0 * airframe.torque_coeff_n_m_s2)
-        self._w2_min = airframe.motor_min_rad_s**2
-        self._w2_max = airframe.motor_max_rad_s**2
-        self._u1_max = 4.0 * b * self._w2_max
+        self._mix = make_mixer(airframe, ops)
+        self._u1_max = 4.0 * airframe.thrust_coeff_n_s2 * airframe.motor_max_rad_s**2
 
     def reset(self, keep: Num = 0.0) -> None:
         """Clear every integrator and derivative history (``keep`` 1.0 spares a vehicle)."""
@@ -201,22 +240,11 @@ class Cascade:
         u4 = a.izz_kg_m2 * self.r.update(rr - r, r)
 
         # 8. inverse of Eq. (2) with desaturation by the collective
-        coll = u1 * self._inv_4b
-        roll = u2 * self._inv_2lb
-        pitch = u3 * self._inv_2lb
-        yaw = u4 * self._inv_4d
-        s1 = coll - pitch + yaw
-        s2 = coll - roll - yaw
-        s3 = coll + pitch + yaw
-        s4 = coll + roll - yaw
-        w2_min, w2_max = self._w2_min, self._w2_max
-        shift = minimum(0.0, w2_max - o.max4(s1, s2, s3, s4)) + maximum(
-            0.0, w2_min - o.min4(s1, s2, s3, s4)
-        )
-        w1 = sqrt(clip(s1 + shift, w2_min, w2_max)) * active
-        w2 = sqrt(clip(s2 + shift, w2_min, w2_max)) * active
-        w3 = sqrt(clip(s3 + shift, w2_min, w2_max)) * active
-        w4 = sqrt(clip(s4 + shift, w2_min, w2_max)) * active
+        w1, w2, w3, w4 = self._mix(u1, u2, u3, u4)
+        w1 = w1 * active
+        w2 = w2 * active
+        w3 = w3 * active
+        w4 = w4 * active
         # Disarmed: nothing integrates while the motors are stopped.
         for pid in (self.vx, self.vy, self.vz, self.p, self.q, self.r):
             pid.integral = pid.integral * active

@@ -15,19 +15,19 @@ from sitl.control.pid import PidGains, validate_gains
 
 
 def _default_vel_xy() -> PidGains:
-    return PidGains(kp=3.0, ki=0.6, kd=0.0, i_limit=2.0, kaw=4.0)
+    return PidGains(kp=3.0, ki=1.0, kd=0.0, i_limit=3.0)
 
 
 def _default_vel_z() -> PidGains:
-    return PidGains(kp=5.0, ki=2.0, kd=0.0, i_limit=3.0, kaw=4.0)
+    return PidGains(kp=5.0, ki=2.0, kd=0.0, i_limit=3.0)
 
 
 def _default_rate_rp() -> PidGains:
-    return PidGains(kp=20.0, ki=10.0, kd=0.0, i_limit=20.0, kaw=10.0)
+    return PidGains(kp=20.0, ki=10.0, kd=0.0, i_limit=20.0)
 
 
 def _default_rate_yaw() -> PidGains:
-    return PidGains(kp=10.0, ki=4.0, kd=0.0, i_limit=2.0, kaw=10.0)
+    return PidGains(kp=10.0, ki=4.0, kd=0.0, i_limit=2.0)
 
 
 class ControlParams(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):

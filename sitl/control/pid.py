@@ -1,13 +1,17 @@
 """A reusable PID for the inner loops, written once for both backends of ``sitl.dynamics.ops``.
 
     u = kp e + I - kd d(measurement)/dt,   u_applied = clip(u, -out_limit, out_limit)
-    dI/dt = ki e + kaw (u_applied - u),    I clipped to [-i_limit, i_limit]
+    dI/dt = ki e, except 0 while u is saturated and e pushes further into the limit;
+    I clipped to [-i_limit, i_limit]
 
 - derivative on the measurement, so a set-point step gives no derivative kick; the first call
   after a reset has no derivative; an optional first-order filter of cut-off ``d_cutoff_hz``;
-- anti-windup twice over: the integral clamp ``i_limit`` and back-calculation with gain ``kaw``
-  (1/s), which bleeds the integral while the output is saturated, by the caller's own limit
-  when the caller saturates the output itself (``compute`` then ``integrate``);
+- anti-windup twice over: the integral clamp ``i_limit`` and conditional integration (the
+  integral freezes while the output is saturated in the direction the error pushes), judged
+  against the caller's own limit when the caller saturates the output itself (``compute`` then
+  ``integrate``, as the tilt cap does). Back-calculation was tried and dropped: while the P
+  term alone exceeds the limit it drives the integral negative, which slowed a tilt-limited
+  10 m/s step to 3.9 s (t90) against 2 s;
 - ``dt_s`` is injected on every call (the controller's fixed step); no clock is read here.
 
 State (``integral``, previous measurement, filtered derivative) is a float for the scalar path
@@ -31,14 +35,13 @@ class PidGains(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=
     ki: float = 0.0
     kd: float = 0.0
     i_limit: float = 0.0  # |I| bound, in the output's unit
-    kaw: float = 0.0  # back-calculation gain, 1/s
     d_cutoff_hz: float = 0.0  # 0: unfiltered derivative
 
 
 def validate_gains(gains: PidGains, where: str) -> list[str]:
     """Problems with one loop's gains, each naming its field."""
     problems = []
-    for name in ("kp", "ki", "kd", "i_limit", "kaw", "d_cutoff_hz"):
+    for name in ("kp", "ki", "kd", "i_limit", "d_cutoff_hz"):
         value = getattr(gains, name)
         if not (math.isfinite(value) and value >= 0.0):
             problems.append(f"{where}.{name}: must be a finite number >= 0, got {value!r}")
@@ -49,8 +52,8 @@ class Pid:
     """One PID loop (see the module docstring for the law)."""
 
     __slots__ = (
-        "_clip", "_d_alpha", "_d_filtered", "_dt_s", "_i_limit", "_kaw", "_kd", "_ki", "_kp",
-        "_out_limit", "_prev", "_primed", "integral",
+        "_clip", "_d_alpha", "_d_filtered", "_dt_s", "_i_limit", "_kd", "_ki", "_kp",
+        "_out_limit", "_prev", "_primed", "_where", "integral",
     )
 
     def __init__(
@@ -60,10 +63,10 @@ class Pid:
             raise ConfigError(f"pid dt_s: must be a finite number > 0, got {dt_s!r}")
         self._kp, self._ki, self._kd = gains.kp, gains.ki, gains.kd
         self._i_limit = gains.i_limit
-        self._kaw = gains.kaw
         self._out_limit = out_limit
         self._dt_s = dt_s
         self._clip = ops.clip
+        self._where = ops.where
         if gains.d_cutoff_hz > 0.0:
             tau_s = 1.0 / (2.0 * math.pi * gains.d_cutoff_hz)
             self._d_alpha = dt_s / (dt_s + tau_s)
@@ -89,11 +92,10 @@ class Pid:
         return self._kp * error + self.integral - self._kd * self._d_filtered
 
     def integrate(self, error: Num, unsaturated: Num, applied: Num) -> None:
-        """Advance the integral by one step, bled by back-calculation on (applied - unsat)."""
-        integral = self.integral + (self._ki * error + self._kaw * (applied - unsaturated)) * (
-            self._dt_s
-        )
-        self.integral = self._clip(integral, -self._i_limit, self._i_limit)
+        """Advance the integral by one step unless the output saturates the way e pushes."""
+        frozen = (unsaturated - applied) * error > 0.0
+        increment = self._where(frozen, 0.0 * error, self._ki * error * self._dt_s)
+        self.integral = self._clip(self.integral + increment, -self._i_limit, self._i_limit)
 
     def update(self, error: Num, measurement: Num) -> Num:
         """compute, saturate at +/- out_limit, integrate; returns the saturated output."""

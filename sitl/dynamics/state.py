@@ -55,8 +55,11 @@ class VehicleState:
 
     @classmethod
     def from_tuple(cls, s: StateTuple) -> VehicleState:
+        psi = s[8]
+        if not -math.pi < psi <= math.pi:  # wrap only when needed: wrap_pi costs an ulp
+            psi = frames.wrap_pi(float(psi))
         return cls(
-            s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7], frames.wrap_pi(float(s[8])),
+            s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7], psi,
             s[9], s[10], s[11], (s[12], s[13], s[14], s[15]),
         )
 
