@@ -95,6 +95,7 @@ class DetectionConfig:
     jump_m: float = 1.0
     split_prominence_m: float = 0.25
     range_tolerance_m: float = 0.011
+    max_unknown_gap: int = 3
     radius_min_m: float = 0.1
     radius_max_m: float = 3.0
     fit_iterations: int = 12
@@ -107,7 +108,8 @@ class Detection:
     ``x_m``, ``y_m``: centre, metres ENU; ``radius_m``: metres (clamped); ``range_m``: nearest
     return, metres from the vehicle; ``n_sectors``: hit sectors in the cluster; ``shaped``:
     the radius came from the cluster's shape (at least three sectors) rather than the clamp;
-    ``truncated``: the cluster ends against an unknown sector, so it may be wider than seen.
+    ``truncated``: the cluster ends against an unknown sector, so it may be wider than seen;
+    ``near_x_m``, ``near_y_m``: the obstacle's point nearest the vehicle, metres ENU.
     """
 
     t_s: float
@@ -117,8 +119,25 @@ class Detection:
     range_m: float
     n_sectors: int
     shaped: bool
+    sensor_x_m: float
+    sensor_y_m: float
     truncated: bool
     source_id: int
+
+    @property
+    def near_x_m(self) -> float:
+        return self.x_m - self.radius_m * self._towards_sensor()[0]
+
+    @property
+    def near_y_m(self) -> float:
+        return self.y_m - self.radius_m * self._towards_sensor()[1]
+
+    def _towards_sensor(self) -> tuple[float, float]:
+        reach = self.range_m + self.radius_m
+        return (
+            (self.x_m - self.sensor_x_m) / reach if reach > 0 else 0.0,
+            (self.y_m - self.sensor_y_m) / reach if reach > 0 else 0.0,
+        )
 
 
 def world_directions_rad(scan: RangeScan, pose: PoseEnu) -> NDArray[np.float64]:
@@ -183,30 +202,53 @@ def detect(scan: RangeScan, pose: PoseEnu, cfg: DetectionConfig) -> list[Detecti
     unknown = np.isnan(dist)
     if not hit.any():
         return []
-    # Runs of adjacent hits; a full circle starts the walk just after a non-hit.
+    # Runs of adjacent hits; a full circle starts the walk on a free sector (a run cannot
+    # span it), or failing that on an unknown one.
     if full and not hit.all():
-        start = int(np.nonzero(~hit)[0][0])
+        free = np.nonzero(np.isposinf(dist))[0]
+        start = int(free[0]) if free.size else int(np.nonzero(~hit)[0][0])
         walk = [(start + k) % n for k in range(n)]
     else:
         walk = list(range(n))
     runs: list[list[int]] = []
+    bridged: list[bool] = []
     current: list[int] = []
+    gap: list[int] = []  # unknown sectors since the last hit of ``current``
+    crossed = False
     for k in walk:
         if hit[k]:
+            if current and gap:
+                # A dropout inside an obstacle does not split it: bridge a short unknown gap
+                # when the ranges on both sides agree.
+                if (
+                    len(gap) <= cfg.max_unknown_gap
+                    and abs(dist[k] - dist[current[-1]]) <= cfg.jump_m
+                ):
+                    crossed = True
+                else:
+                    runs.append(current)
+                    bridged.append(crossed)
+                    current, crossed = [], False
+            gap = []
             current.append(k)
-        elif current:
-            runs.append(current)
-            current = []
+        elif unknown[k] and current:
+            gap.append(k)
+        else:
+            if current:
+                runs.append(current)
+                bridged.append(crossed)
+            current, gap, crossed = [], [], False
     if current:
         runs.append(current)
+        bridged.append(crossed)
     detections: list[Detection] = []
-    for run in runs:
+    for run, crossed in zip(runs, bridged, strict=True):
         run_ranges = dist[run]
         for a, b in _split_runs(run_ranges, cfg):
             idx = run[a:b]
             before = (idx[0] - 1) % n if (full or idx[0] > 0) else None
             after = (idx[-1] + 1) % n if (full or idx[-1] < n - 1) else None
-            truncated = any(
+            truncated = crossed or any(
                 nb is None or unknown[nb] or (hit[nb] and nb not in idx) for nb in (before, after)
             )
             detections.append(_estimate(np.asarray(idx), dist, dirs, scan, pose, cfg, truncated))
@@ -237,6 +279,13 @@ def _estimate(
     m_hi = m
     while m_hi < len(r) - 1 and near[m_hi + 1]:
         m_hi += 1
+    # A bridged dropout next to the nearest block hides the true nearest point: every visible
+    # sector then has its inner edge towards the gap, and r_min is unknown.
+    steps = np.abs(np.diff(a))
+    gaps = [g for g in np.nonzero(steps > 1.5 * w)[0] if m_lo - 1 <= g <= m_hi]
+    hidden_nearest = bool(gaps)
+    if hidden_nearest:
+        m_hi, m_lo = int(gaps[0]), int(gaps[0]) + 1  # the walk crosses the gap between them
     # Inner edges: a sector clockwise of the nearest block (smaller ENU angle) has its inner
     # edge at +w/2, one counter-clockwise of it at -w/2.
     k = np.arange(len(idx))
@@ -244,15 +293,41 @@ def _estimate(
     others = (k < m_lo) | (k > m_hi)
     px = pose.x_m + r[others] * np.cos(edge[others])
     py = pose.y_m + r[others] * np.sin(edge[others])
-    theta_bounds = (float(a[m_hi]) - w / 2.0, float(a[m_lo]) + w / 2.0)
+    if hidden_nearest:
+        circle = _kasa_circle(px, py)
+        if circle is not None and circle[2] > 0.0:
+            cx, cy, radius = circle
+            radius_c = min(max(radius, cfg.radius_min_m), cfg.radius_max_m)
+            theta = math.atan2(cy - pose.y_m, cx - pose.x_m)
+            reach = math.hypot(cx - pose.x_m, cy - pose.y_m) - radius + radius_c
+            return Detection(
+                t_s=scan.t_s,
+                x_m=pose.x_m + reach * math.cos(theta),
+                y_m=pose.y_m + reach * math.sin(theta),
+                radius_m=radius_c,
+                range_m=max(reach - radius_c, 0.0),
+                n_sectors=len(idx),
+                sensor_x_m=pose.x_m,
+                sensor_y_m=pose.y_m,
+                shaped=len(idx) >= 3 and cfg.radius_min_m <= radius <= cfg.radius_max_m,
+                truncated=True,
+                source_id=scan.source_id,
+            )
+        m_lo = m_hi = m  # too few points for a free circle: fall back to the visible nearest
+        k_all = np.arange(len(idx))
+        edge_all = a + np.where(k_all > m, w / 2.0, -w / 2.0)
+        keep = k_all != m
+        px = pose.x_m + r[keep] * np.cos(edge_all[keep])
+        py = pose.y_m + r[keep] * np.sin(edge_all[keep])
+    theta_bounds = (float(a[max(m_hi, m_lo)]) - w / 2.0, float(a[min(m_lo, m_hi)]) + w / 2.0)
     # The cluster's width bounds the true angular half-width phi: every hit sector touches the
-    # circle, so 2 phi lies in [(n - 2) w, n w]; an end against an unknown sector or near the
-    # maximum range may hide more of the circle, which lifts the upper bound.
-    n_sec = len(idx)
+    # circle, so over a span of n sectors 2 phi lies in [(n - 2) w, n w]; an end against an
+    # unknown sector or near the maximum range may hide more of it, lifting the upper bound.
+    span = abs(float(a[0] - a[-1])) + w  # angular width of the cluster, bridged gaps included
     open_end = truncated or float(max(r[0], r[-1])) >= 0.9 * scan.max_range_m
-    phi = max((n_sec * w - w) / 2.0, 0.0)
-    phi_lo = max((n_sec - 2) * w / 2.0, 0.0)
-    phi_hi = math.pi / 2.0 - 1e-3 if open_end else min(n_sec * w / 2.0, math.pi / 2.0 - 1e-3)
+    phi = max((span - w) / 2.0, 0.0)
+    phi_lo = max((span - 2.0 * w) / 2.0, 0.0)
+    phi_hi = math.pi / 2.0 - 1e-3 if open_end else min(span / 2.0, math.pi / 2.0 - 1e-3)
     radius = _radius_from_half_width(r_min, phi)
     radius_lo = _radius_from_half_width(r_min, phi_lo)
     radius_hi = min(_radius_from_half_width(r_min, phi_hi), cfg.radius_max_m)
@@ -284,10 +359,30 @@ def _estimate(
         radius_m=radius,
         range_m=r_min,
         n_sectors=len(idx),
+        sensor_x_m=pose.x_m,
+        sensor_y_m=pose.y_m,
         shaped=shaped,
         truncated=truncated,
         source_id=scan.source_id,
     )
+
+
+def _kasa_circle(
+    px: NDArray[np.float64], py: NDArray[np.float64]
+) -> tuple[float, float, float] | None:
+    """Algebraic (Kasa) circle through points: exact for points on a circle, None if < 3."""
+    if px.size < 3:
+        return None
+    design = np.column_stack([px, py, np.ones_like(px)])
+    rhs = px * px + py * py
+    solution, _, rank, _ = np.linalg.lstsq(design, rhs, rcond=None)
+    if rank < 3:
+        return None
+    cx, cy = solution[0] / 2.0, solution[1] / 2.0
+    r2 = solution[2] + cx * cx + cy * cy
+    if not math.isfinite(r2) or r2 <= 0.0:
+        return None
+    return float(cx), float(cy), math.sqrt(r2)
 
 
 def _radius_from_half_width(r_min: float, phi: float) -> float:

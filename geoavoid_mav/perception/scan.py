@@ -329,14 +329,14 @@ class RangeScan:
         rounded = round(step_deg)
         whole = abs(step_deg - rounded) < 1e-6 and 1 <= rounded <= 255
         frame = MAV_FRAME_BODY_FRD if self.frame is ScanFrame.BODY_FRD else MAV_FRAME_LOCAL_NED
-        if whole:
-            step_deg = float(rounded)  # undo the float noise of the bearing differences
+        # Undo the float noise of wrapping and differencing (the wire holds float32 anyway).
+        step_deg = float(rounded) if whole else round(step_deg, 9)
         return ObstacleDistanceFields(
             time_usec=round(self.t_s * 1e6) if time_usec is None else int(time_usec),
             distances_cm=tuple(int(v) for v in cm),
             increment_deg=int(rounded) if whole else 0,
             increment_f_deg=float(step_deg),
-            angle_offset_deg=float(math.degrees(self.bearings_rad[0])),
+            angle_offset_deg=round(math.degrees(float(self.bearings_rad[0])), 9),
             min_distance_cm=int(min_cm),
             max_distance_cm=int(max_cm),
             frame=frame,

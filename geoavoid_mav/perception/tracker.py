@@ -5,7 +5,7 @@ sources (each with the vehicle pose at the scan's time, local ENU), turns each i
 detections (:mod:`.detect`), and keeps **tracks**:
 
 - *association*: greedy nearest neighbour between detection and track centres, within
-  ``gate_m``;
+  ``gate_m`` (for a one-beam detection, between its return and the track's surface);
 - *smoothing*: centre and radius move towards each associated detection by
   ``max(smoothing, 1 / n_hits)`` (a running mean over the first hits, then exponential), so a
   5-degree sector boundary crossing does not make the obstacle jump. A detection that says
@@ -323,7 +323,7 @@ class Perception:
     def _associate(self, detections: list[Detection], t_s: float) -> None:
         cfg = self.config
         pairs = sorted(
-            (math.hypot(det.x_m - tr.x_m, det.y_m - tr.y_m), i, j)
+            (_gap_m(det, tr), i, j)
             for i, det in enumerate(detections)
             for j, tr in enumerate(self._tracks)
         )
@@ -372,3 +372,11 @@ class Perception:
 
     def _forget(self, t_s: float) -> None:
         self._tracks = [tr for tr in self._tracks if t_s - tr.last_seen_s <= self.config.timeout_s]
+
+
+def _gap_m(det: Detection, track: _Track) -> float:
+    """Association distance: between centres, or for a detection without a shape (one beam,
+    radius unknown) between its nearest point and the track's surface."""
+    if det.shaped:
+        return math.hypot(det.x_m - track.x_m, det.y_m - track.y_m)
+    return abs(math.hypot(det.near_x_m - track.x_m, det.near_y_m - track.y_m) - track.radius_m)
