@@ -299,13 +299,17 @@ def parse_yaml_text(text: str, source: str, *, what: str = "file") -> YamlDocume
             mark = error.problem_mark or error.context_mark
             line = mark.line + 1 if mark is not None else 1
             column = f" (column {mark.column + 1})" if mark is not None else ""
-            context = f" {error.context}" if error.context else ""
             problem = error.problem or "invalid YAML"
-            if error.context_mark is not None and error.context_mark is not mark:
-                context += f" (started on line {error.context_mark.line + 1})"
-            raise ConfigError(
-                f"{source}:{line}: YAML syntax error{column}: {problem}{context}"
-            ) from None
+            if error.context:
+                started = ""
+                if error.context_mark is not None and error.context_mark is not mark:
+                    started = f" (started on line {error.context_mark.line + 1})"
+                # PyYAML splits "expected X" / "but found Y" across context and problem.
+                if problem.startswith("but "):
+                    problem = f"{error.context}{started}, {problem}"
+                else:
+                    problem = f"{problem} {error.context}{started}"
+            raise ConfigError(f"{source}:{line}: YAML syntax error{column}: {problem}") from None
         except yaml.YAMLError as error:
             raise ConfigError(f"{source}: YAML error: {error}") from None
         except RecursionError:
@@ -331,6 +335,8 @@ def parse_yaml_text(text: str, source: str, *, what: str = "file") -> YamlDocume
 
 def _type_name(info: mi.Type) -> str:
     """A schema type in words, for 'expected ...' messages."""
+    while isinstance(info, mi.Metadata):
+        info = info.type
     if isinstance(info, mi.FloatType):
         return "a number"
     if isinstance(info, mi.IntType):
@@ -388,6 +394,8 @@ class _Checker:
         self.found.append((path, message))
 
     def check(self, value: Any, info: mi.Type, path: FieldPath) -> None:
+        while isinstance(info, mi.Metadata):  # Meta(description=...) wraps the real type
+            info = info.type
         if value is REJECTED or isinstance(info, mi.AnyType | mi.CustomType):
             return
         if isinstance(info, mi.UnionType):
@@ -502,10 +510,14 @@ class _Checker:
 
 
 def _is_array(info: mi.Type) -> bool:
+    while isinstance(info, mi.Metadata):
+        info = info.type
     return isinstance(info, mi.TupleType | mi.ListType | mi.VarTupleType | mi.SetType)
 
 
 def _is_mapping(info: mi.Type) -> bool:
+    while isinstance(info, mi.Metadata):
+        info = info.type
     return isinstance(info, mi.StructType | mi.DictType | mi.TypedDictType | mi.DataclassType)
 
 
