@@ -19,11 +19,11 @@ from pathlib import Path
 from typing import Protocol
 
 import msgspec
-import yaml
 
 from geoavoid_mav.errors import ConfigError, FlightError
+from geoavoid_mav.files.yaml_struct import load_yaml_struct
 from sitl.control.cascade import Cascade, target_from_setpoint
-from sitl.control.params import ControlParams, validate_control
+from sitl.control.params import ControlParams, control_problems
 from sitl.control.setpoints import (
     AttitudeHold,
     Idle,
@@ -34,7 +34,7 @@ from sitl.control.setpoints import (
 )
 from sitl.dynamics.model import make_derivative, make_ground_contact, make_rk4_step
 from sitl.dynamics.ops import SCALAR_OPS
-from sitl.dynamics.params import AirframeParams, validate_airframe
+from sitl.dynamics.params import AirframeParams, FieldProblem, airframe_problems
 from sitl.dynamics.state import VehicleState, hover_state, resting_state
 from sitl.dynamics.wind import GustProcess, WindModel
 
@@ -67,40 +67,32 @@ class VehicleParams(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_
     airframe: AirframeParams = msgspec.field(default_factory=AirframeParams)
     control: ControlParams = msgspec.field(default_factory=ControlParams)
 
+    def field_problems(self) -> list[FieldProblem]:
+        """Range checks beyond the types (the YAML loader's ``SelfChecking``)."""
+        return [(("airframe", *path), msg) for path, msg in airframe_problems(self.airframe)] + [
+            (("control", *path), msg) for path, msg in control_problems(self.control)
+        ]
+
 
 def validate_vehicle_params(params: VehicleParams) -> VehicleParams:
-    """Range checks beyond the types; raises ConfigError naming each bad field."""
-    problems: list[str] = []
-    for check, part, where in (
-        (validate_airframe, params.airframe, "airframe"),
-        (validate_control, params.control, "control"),
-    ):
-        try:
-            check(part, where)  # type: ignore[operator]
-        except ConfigError as error:
-            problems += error.problems
+    """Raise ConfigError naming each out-of-range field (``airframe.mass_kg: ...``)."""
+    problems = params.field_problems()
     if problems:
-        raise ConfigError(problems[0] if len(problems) == 1 else
-                          f"vehicle {params.name!r}: {len(problems)} problems", tuple(problems))
+        lines = tuple(f"{'.'.join(str(p) for p in path)}: {msg}" for path, msg in problems)
+        raise ConfigError(
+            lines[0] if len(lines) == 1 else f"vehicle {params.name!r}: {len(lines)} problems",
+            lines,
+        )
     return params
 
 
 def load_vehicle_params(path: str | Path) -> VehicleParams:
-    """Read and check a vehicle YAML file (``configs/vehicles/quad_table1.yaml`` is the model)."""
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as error:
-        raise ConfigError(f"vehicle file {path}: cannot read: {error.strerror}") from error
-    try:
-        raw = yaml.safe_load(text)
-    except yaml.YAMLError as error:
-        raise ConfigError(f"vehicle file {path}: not valid YAML: {error}") from error
-    try:
-        params = msgspec.convert(raw, VehicleParams)
-    except msgspec.ValidationError as error:
-        raise ConfigError(f"vehicle file {path}: {error}") from error
-    return validate_vehicle_params(params)
+    """Read and check a vehicle YAML file (``configs/vehicles/quad_table1.yaml`` is the model).
+
+    Every problem is reported at once as ``<file>:<line>: <field path>: <message>``. Fields
+    left out take the Table 1 / tuned defaults of ``AirframeParams`` and ``ControlParams``.
+    """
+    return load_yaml_struct(path, VehicleParams, what="vehicle file")
 
 
 class SetpointConsumer(Protocol):

@@ -10,8 +10,8 @@ import math
 
 import msgspec
 
-from geoavoid_mav.errors import ConfigError
-from sitl.control.pid import PidGains, validate_gains
+from sitl.control.pid import PidGains, gains_problems
+from sitl.dynamics.params import FieldProblem, raise_field_problems
 
 
 def _default_vel_xy() -> PidGains:
@@ -57,11 +57,11 @@ class ControlParams(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_
     max_yaw_accel_rad_s2: float = 5.0
 
 
-def validate_control(params: ControlParams, where: str = "control") -> None:
-    """Raise ConfigError naming every field that is out of range."""
-    problems: list[str] = []
+def control_problems(params: ControlParams) -> list[FieldProblem]:
+    """Every field that is out of range, as (field path, message)."""
+    problems: list[FieldProblem] = []
     for name in ("vel_xy", "vel_z", "rate_rp", "rate_yaw"):
-        problems += validate_gains(getattr(params, name), f"{where}.{name}")
+        problems += [((name, *path), msg) for path, msg in gains_problems(getattr(params, name))]
     for name in (
         "pos_xy_p_per_s", "pos_z_p_per_s", "heading_p_per_s", "att_p_per_s", "max_speed_xy_mps",
         "max_climb_mps", "max_descent_mps", "max_accel_up_mps2", "max_accel_down_mps2",
@@ -69,11 +69,14 @@ def validate_control(params: ControlParams, where: str = "control") -> None:
     ):
         value = getattr(params, name)
         if not (math.isfinite(value) and value > 0.0):
-            problems.append(f"{where}.{name}: must be a finite number > 0, got {value!r}")
+            problems.append(((name,), f"must be a finite number > 0, got {value!r}"))
     if not (0.0 < params.max_tilt_deg < 80.0):
         problems.append(
-            f"{where}.max_tilt_deg: must be in (0, 80) degrees, got {params.max_tilt_deg!r}"
+            (("max_tilt_deg",), f"must be in (0, 80) degrees, got {params.max_tilt_deg!r}")
         )
-    if problems:
-        raise ConfigError(problems[0] if len(problems) == 1 else
-                          f"{len(problems)} problems in {where}", tuple(problems))
+    return problems
+
+
+def validate_control(params: ControlParams, where: str = "control") -> None:
+    """Raise ConfigError naming every field that is out of range."""
+    raise_field_problems(control_problems(params), where)

@@ -26,6 +26,7 @@ import msgspec
 
 from geoavoid_mav.errors import ConfigError
 from sitl.dynamics.ops import Num, Ops
+from sitl.dynamics.params import FieldProblem
 
 
 class PidGains(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
@@ -38,13 +39,13 @@ class PidGains(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=
     d_cutoff_hz: float = 0.0  # 0: unfiltered derivative
 
 
-def validate_gains(gains: PidGains, where: str) -> list[str]:
-    """Problems with one loop's gains, each naming its field."""
-    problems = []
+def gains_problems(gains: PidGains) -> list[FieldProblem]:
+    """Problems with one loop's gains, as (field path, message)."""
+    problems: list[FieldProblem] = []
     for name in ("kp", "ki", "kd", "i_limit", "d_cutoff_hz"):
         value = getattr(gains, name)
         if not (math.isfinite(value) and value >= 0.0):
-            problems.append(f"{where}.{name}: must be a finite number >= 0, got {value!r}")
+            problems.append(((name,), f"must be a finite number >= 0, got {value!r}"))
     return problems
 
 

@@ -61,9 +61,23 @@ class AirframeParams(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw
         return math.sqrt(self.mass_kg * self.g_mps2 / (4.0 * self.thrust_coeff_n_s2))
 
 
-def validate_airframe(params: AirframeParams, where: str = "airframe") -> None:
-    """Raise ConfigError naming every field that is out of range."""
-    problems: list[str] = []
+FieldProblem = tuple[tuple[str | int, ...], str]  # (field path, message), for the YAML loader
+
+
+def raise_field_problems(problems: list[FieldProblem], where: str) -> None:
+    """Raise one ConfigError listing every problem as ``where.field: message`` (none: return)."""
+    if not problems:
+        return
+    lines = tuple(
+        ".".join([where, *(str(part) for part in path)]) + f": {message}"
+        for path, message in problems
+    )
+    raise ConfigError(lines[0] if len(lines) == 1 else f"{len(lines)} problems in {where}", lines)
+
+
+def airframe_problems(params: AirframeParams) -> list[FieldProblem]:
+    """Every field that is out of range, as (field path, message)."""
+    problems: list[FieldProblem] = []
     positive = (
         "mass_kg", "ixx_kg_m2", "iyy_kg_m2", "izz_kg_m2", "g_mps2", "thrust_coeff_n_s2",
         "torque_coeff_n_m_s2", "arm_length_m", "radius_m", "motor_max_rad_s",
@@ -72,23 +86,25 @@ def validate_airframe(params: AirframeParams, where: str = "airframe") -> None:
     for name in positive:
         value = getattr(params, name)
         if not (math.isfinite(value) and value > 0.0):
-            problems.append(f"{where}.{name}: must be a finite number > 0, got {value!r}")
+            problems.append(((name,), f"must be a finite number > 0, got {value!r}"))
     for name in ("motor_min_rad_s", "drag_xy_n_s_m", "drag_z_n_s_m"):
         value = getattr(params, name)
         if not (math.isfinite(value) and value >= 0.0):
-            problems.append(f"{where}.{name}: must be a finite number >= 0, got {value!r}")
+            problems.append(((name,), f"must be a finite number >= 0, got {value!r}"))
     if not problems:
         hover = params.hover_motor_rad_s
         if params.motor_max_rad_s < 1.2 * hover:
-            problems.append(
-                f"{where}.motor_max_rad_s: {params.motor_max_rad_s} leaves no climb margin; "
-                f"hover needs {hover:.1f} rad/s, so it must be >= {1.2 * hover:.1f}"
-            )
+            problems.append((("motor_max_rad_s",), (
+                f"{params.motor_max_rad_s} leaves no climb margin; hover needs {hover:.1f} "
+                f"rad/s, so it must be >= {1.2 * hover:.1f}"
+            )))
         if params.motor_min_rad_s >= hover:
-            problems.append(
-                f"{where}.motor_min_rad_s: {params.motor_min_rad_s} must be below the hover "
-                f"speed {hover:.1f} rad/s"
-            )
-    if problems:
-        raise ConfigError(problems[0] if len(problems) == 1 else
-                          f"{len(problems)} problems in {where}", tuple(problems))
+            problems.append((("motor_min_rad_s",), (
+                f"{params.motor_min_rad_s} must be below the hover speed {hover:.1f} rad/s"
+            )))
+    return problems
+
+
+def validate_airframe(params: AirframeParams, where: str = "airframe") -> None:
+    """Raise ConfigError naming every field that is out of range."""
+    raise_field_problems(airframe_problems(params), where)
