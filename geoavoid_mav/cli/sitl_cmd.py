@@ -1,0 +1,80 @@
+"""``geoavoid sitl``: run the bundled SITL quadcopter behind a PX4 or ArduPilot personality.
+
+    geoavoid sitl [--world FILE] [--vehicle FILE] [--autopilot px4|ardupilot] [--out URL]...
+                  [--lockstep | --speedup X] [--truth FILE]
+
+Runs until SIGTERM or SIGINT (exit 0, truth file flushed). Bad flags or files exit 2 naming
+the field. See docs/sitl.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from pathlib import Path
+from types import FrameType
+
+from geoavoid_mav.errors import ConfigError, ExitCode
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    parser = subparsers.add_parser(
+        "sitl",
+        help="run the bundled SITL vehicle (MAVLink over UDP)",
+        description="Run the bundled SITL quadcopter; MAVLink over UDP to every --out.",
+    )
+    parser.add_argument("--world", type=Path, help="world YAML (default: empty world)")
+    parser.add_argument("--vehicle", type=Path, help="vehicle YAML (default: quad_table1)")
+    parser.add_argument("--autopilot", choices=("px4", "ardupilot"), default="ardupilot")
+    parser.add_argument(
+        "--out", action="append", metavar="URL",
+        help="udpout:HOST:PORT endpoint (repeatable; default 127.0.0.1:14550 and :14540)",
+    )
+    pace = parser.add_mutually_exclusive_group()
+    pace.add_argument("--lockstep", action="store_true",
+                      help="wait for the companion's setpoint after each LOCAL_POSITION_NED")
+    pace.add_argument("--speedup", type=float, default=1.0,
+                      help="simulated seconds per wall second (default 1)")
+    parser.add_argument("--truth", type=Path, help="write the true state (CSV) to FILE")
+    parser.add_argument("--duration", type=float, default=None, metavar="SECONDS",
+                        help="stop after this much simulated time (default: run until killed)")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    # imported here so ``geoavoid --help`` does not pay for the simulator
+    from sitl.autopilot.runner import DEFAULT_OUT_URLS, SitlOptions, build_sitl  # noqa: PLC0415
+    from sitl.vehicle import DEFAULT_VEHICLE_FILE, load_vehicle_params  # noqa: PLC0415
+    from sitl.world import DEFAULT_WORLD, load_sim_world  # noqa: PLC0415
+
+    if args.duration is not None and not args.duration > 0:
+        raise ConfigError(f"--duration {args.duration!r}: expected a positive number of seconds")
+    world = load_sim_world(args.world) if args.world is not None else DEFAULT_WORLD
+    vehicle = load_vehicle_params(args.vehicle or DEFAULT_VEHICLE_FILE)
+    options = SitlOptions(
+        world=world,
+        vehicle=vehicle,
+        autopilot=args.autopilot,
+        out_urls=tuple(args.out) if args.out else DEFAULT_OUT_URLS,
+        lockstep=bool(args.lockstep),
+        speedup=float(args.speedup),
+        truth_path=args.truth,
+    )
+    sitl = build_sitl(options)
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:  # noqa: ARG001
+        sitl.stop()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    print(
+        f"geoavoid sitl: {options.autopilot} on {', '.join(options.out_urls)}"
+        f" ({'lockstep' if options.lockstep else f'speedup {options.speedup:g}'})",
+        file=sys.stderr, flush=True,
+    )
+    try:
+        sitl.run(until_s=args.duration)
+    finally:
+        sitl.close()
+    return int(ExitCode.OK)

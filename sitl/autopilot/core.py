@@ -1,0 +1,782 @@
+"""The SITL autopilot core: arming, modes, take-off, land, setpoints, commands, telemetry.
+
+One :class:`Autopilot` drives one vehicle (``sitl.vehicle.SimVehicle`` or anything with its
+:class:`Vehicle` shape) on one simulation clock (:class:`sitl.autopilot.clock.SimClock`) behind
+one personality (:mod:`sitl.autopilot.personality`). It does no I/O of its own: received
+messages come in through :meth:`Autopilot.handle`, outgoing ones leave through the
+:class:`Transport` it is given, and wall-clock pacing belongs to :mod:`sitl.autopilot.runner`.
+
+One control step (:meth:`Autopilot.step`), ``dt = 1 / control_rate_hz`` of simulated time:
+
+1. messages received since the last step have been handled (commands acted on at once);
+2. the flight state (armed, mode, phase, setpoint stream) gives the inner-loop set-point;
+3. the vehicle advances ``dt``; the clock advances one step;
+4. periodic messages due at the new time are sent, stamped with it;
+5. a truth row is written; the protocol servers tick.
+
+Companion setpoints (SET_POSITION_TARGET_LOCAL_NED): type_mask 0x05C7 (velocity + yaw rate)
+in MAV_FRAME_LOCAL_NED or MAV_FRAME_BODY_NED (velocity rotated by the current yaw, as both
+autopilots do); any other mask or frame, or a non-finite field, is refused (counted, one
+STATUSTEXT warning per reason). Accepted setpoints are saturated (``SetpointLimits``) and
+converted to the paper frame through ``geoavoid_mav.frames``. A zero climb rate holds the
+altitude at which it was first asked for, as both autopilots' position controllers do.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from geoavoid_mav import frames
+from geoavoid_mav.mavlink.messages import (
+    AUTOPILOT_COMPONENT_ID,
+    SYSTEM_ID,
+    TYPE_MASK_VELOCITY_YAW_RATE,
+    VELOCITY_SETPOINT_FRAMES,
+    time_boot_ms,
+)
+from geoavoid_mav.mavlink.modes import FlightMode
+from sitl.autopilot.clock import MessageSchedule, SimClock
+from sitl.autopilot.handlers import MessageHandler, ParameterRegistry, SendFn
+from sitl.autopilot.personality import (
+    FlightView,
+    ModeRequest,
+    Personality,
+    Phase,
+    StreamLossAction,
+)
+from sitl.autopilot.truth import TruthWriter
+from sitl.control.setpoints import Idle, Land, PositionHold, Setpoint, VelocityYawRate
+from sitl.sensors import nav
+from sitl.sensors.nav import NavState
+from sitl.world import SimWorld
+
+FORCE_DISARM_MAGIC = 21196.0  # MAV_CMD_COMPONENT_ARM_DISARM param2: disarm even in flight
+
+
+class Vehicle(Protocol):
+    """What the core needs of the simulated vehicle (``sitl.vehicle.SimVehicle``)."""
+
+    @property
+    def state(self) -> Any: ...  # VehicleState: NavState fields, ENU paper frame
+
+    @property
+    def on_ground(self) -> bool: ...
+
+    def command(self, setpoint: Setpoint) -> None: ...
+
+    def advance(self, duration_s: float) -> None: ...
+
+
+class Transport(Protocol):
+    """Where the core's messages go: ``send`` to every endpoint, ``reply`` to one."""
+
+    def send(self, msg: mavlink.MAVLink_message) -> None: ...
+
+    def reply_to(self, link: int) -> SendFn: ...
+
+
+@dataclass(frozen=True)
+class SetpointLimits:
+    """Saturation of companion setpoints (paper frame): every setpoint is clipped to these."""
+
+    max_speed_xy_mps: float = 10.0
+    max_climb_mps: float = 3.0
+    max_descent_mps: float = 2.0
+    max_yaw_rate_rad_s: float = 3.0
+
+
+@dataclass(frozen=True)
+class FlightProfile:
+    """Take-off and landing as the emulated autopilots fly them."""
+
+    climb_rate_mps: float = 1.5  # take-off climb
+    takeoff_done_margin_m: float = 0.2  # take-off complete within this of the target
+    descent_rate_mps: float = 0.7  # LAND
+    landed_hold_s: float = 0.5  # on the ground this long before disarming
+    max_arming_tilt_rad: float = math.radians(25.0)
+    default_takeoff_alt_m: float = 2.5
+
+
+@dataclass(frozen=True)
+class CompanionSetpoint:
+    """An accepted velocity setpoint, paper frame: m/s ENU (z up), omega CCW positive."""
+
+    time_boot_ms: int
+    received_step: int
+    vx_mps: float
+    vy_mps: float
+    vz_mps: float
+    omega_rad_s: float
+
+
+# Periodic messages and their default rates (Hz). Heartbeat and the navigation stream are the
+# contract's; the rest are what the real autopilots send by default, roughly.
+STREAM_IDS = {
+    "HEARTBEAT": mavlink.MAVLINK_MSG_ID_HEARTBEAT,
+    "SYS_STATUS": mavlink.MAVLINK_MSG_ID_SYS_STATUS,
+    "EXTENDED_SYS_STATE": mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+    "LOCAL_POSITION_NED": mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+    "ATTITUDE": mavlink.MAVLINK_MSG_ID_ATTITUDE,
+    "GLOBAL_POSITION_INT": mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+    "GPS_RAW_INT": mavlink.MAVLINK_MSG_ID_GPS_RAW_INT,
+    "HOME_POSITION": mavlink.MAVLINK_MSG_ID_HOME_POSITION,
+    "GPS_GLOBAL_ORIGIN": mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN,
+    "OBSTACLE_DISTANCE": mavlink.MAVLINK_MSG_ID_OBSTACLE_DISTANCE,
+    "DISTANCE_SENSOR": mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR,
+}
+DEFAULT_RATES_HZ: dict[str, float] = {
+    "HEARTBEAT": 1.0,
+    "SYS_STATUS": 1.0,
+    "EXTENDED_SYS_STATE": 1.0,
+    "LOCAL_POSITION_NED": 50.0,
+    "ATTITUDE": 50.0,
+    "GLOBAL_POSITION_INT": 10.0,
+    "GPS_RAW_INT": 5.0,
+    "HOME_POSITION": 1.0,
+    "GPS_GLOBAL_ORIGIN": 1.0,
+}
+
+_SENSORS_PRESENT = (
+    mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG
+    | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+    | mavlink.MAV_SYS_STATUS_SENSOR_GPS
+    | mavlink.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+    | mavlink.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+    | mavlink.MAV_SYS_STATUS_SENSOR_YAW_POSITION
+    | mavlink.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+    | mavlink.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+    | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+    | mavlink.MAV_SYS_STATUS_AHRS
+    | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
+)
+
+
+class RangeSensor(Protocol):
+    """The range sensor's message source (``sitl.sensors.obstacle``)."""
+
+    def messages(
+        self, t_us: int, state: Any, obstacles_xy: Sequence[tuple[float, float]]
+    ) -> list[mavlink.MAVLink_message]: ...
+
+
+def statustext(text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> mavlink.MAVLink_message:
+    """STATUSTEXT (text cut to the 50 bytes the field holds)."""
+    return mavlink.MAVLink_statustext_message(severity, text.encode("ascii", "replace")[:50])
+
+
+class Autopilot:
+    """The emulated autopilot. See the module docstring for the step; ``handle`` for input."""
+
+    def __init__(
+        self,
+        personality: Personality,
+        vehicle: Vehicle,
+        world: SimWorld,
+        clock: SimClock,
+        transport: Transport,
+        *,
+        params: ParameterRegistry,
+        handlers: Sequence[MessageHandler] = (),
+        range_sensor: RangeSensor | None = None,
+        truth: TruthWriter | None = None,
+        limits: SetpointLimits = SetpointLimits(),
+        profile: FlightProfile = FlightProfile(),
+        capability_flags: int = 0,
+    ) -> None:
+        self.personality = personality
+        self.vehicle = vehicle
+        self.world = world
+        self.clock = clock
+        self.transport = transport
+        self.params = params
+        self.handlers = list(handlers)
+        self.range_sensor = range_sensor
+        self.truth = truth
+        self.limits = limits
+        self.profile = profile
+        self.capability_flags = capability_flags
+
+        rates = {name: (hz, f"{name} rate") for name, hz in DEFAULT_RATES_HZ.items()}
+        if range_sensor is not None:
+            rates["OBSTACLE_DISTANCE"] = (world.sensor.rate_hz, "sensor.rate_hz")
+            if world.sensor.distance_sensor:
+                rates["DISTANCE_SENSOR"] = (world.sensor.rate_hz, "sensor.rate_hz")
+        self.schedule = MessageSchedule(
+            clock, {STREAM_IDS[name]: spec for name, spec in rates.items()}
+        )
+        for spec in personality.params():
+            params.register(spec.name, spec.default, param_type=spec.param_type,
+                            min_value=spec.min_value, max_value=spec.max_value)
+
+        self.armed = False
+        self.mode: FlightMode = personality.initial_mode
+        self.phase = Phase.ON_GROUND
+        self.setpoint: CompanionSetpoint | None = None
+        self.hold_altitude_m: float | None = None  # latched while the climb rate is zero
+        self.hold_target: PositionHold | None = None
+        self.takeoff_alt_m = 0.0
+        self.landed_steps = 0
+        self.last_command: Setpoint = Idle()
+        self.refused_setpoints = 0
+        self.saturated_setpoints = 0
+        self.lockstep_stamp_ms = -1  # largest time_boot_ms seen on an accepted setpoint
+        self._lockstep_given_up_ms = -1  # no waiting until a setpoint newer than this
+        self._warned: set[str] = set()
+        self._last_cmd: dict[tuple[int, int, int], tuple[tuple[float, ...], int]] = {}
+        self.command_acks = 0
+
+    # --- time and views ------------------------------------------------------------------
+
+    @property
+    def t_us(self) -> int:
+        return self.clock.t_us
+
+    @property
+    def t_s(self) -> float:
+        return self.clock.t_s
+
+    def stream_timeout_s(self) -> float:
+        return float(self.params.get(self.personality.stream_timeout_param))
+
+    def stream_active(self) -> bool:
+        """A valid companion setpoint arrived within the personality's stream timeout."""
+        sp = self.setpoint
+        if sp is None:
+            return False
+        age_s = (self.clock.step - sp.received_step) * self.clock.step_us / 1e6
+        return age_s <= self.stream_timeout_s()
+
+    def view(self) -> FlightView:
+        return FlightView(self.armed, self.mode, self.phase, self.stream_active())
+
+    def mode_name(self) -> str:
+        return self.personality.modes.name(self.personality.modes.custom_mode(self.mode))
+
+    # --- outgoing ------------------------------------------------------------------------
+
+    def heartbeat(self) -> mavlink.MAVLink_heartbeat_message:
+        base_mode = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if self.armed:
+            base_mode |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        if self.mode is FlightMode.GUIDED:
+            base_mode |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+        status = mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY
+        return mavlink.MAVLink_heartbeat_message(
+            mavlink.MAV_TYPE_QUADROTOR, self.personality.autopilot, base_mode,
+            self.personality.modes.custom_mode(self.mode), status, 3,
+        )
+
+    def sys_status(self) -> mavlink.MAVLink_sys_status_message:
+        present = _SENSORS_PRESENT
+        if self.range_sensor is not None:
+            present |= mavlink.MAV_SYS_STATUS_SENSOR_PROXIMITY
+        return mavlink.MAVLink_sys_status_message(
+            present, present, present, 100, 16800, -1, 100, 0, 0, 0, 0, 0, 0
+        )
+
+    def autopilot_version(self) -> mavlink.MAVLink_autopilot_version_message:
+        caps = (
+            mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+            | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+            | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+            | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+            | self.capability_flags
+        )
+        if self.personality.name == "px4":
+            version = (1 << 24) | (14 << 16) | (0 << 8) | 255
+        else:
+            version = (4 << 24) | (5 << 16) | (0 << 8) | 255
+        return mavlink.MAVLink_autopilot_version_message(
+            caps, version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0x47454F41564F4944,
+        )
+
+    def _message(self, msg_id: int) -> list[mavlink.MAVLink_message]:
+        s: NavState = self.vehicle.state
+        t_us = self.t_us
+        ids = mavlink
+        if msg_id == ids.MAVLINK_MSG_ID_HEARTBEAT:
+            return [self.heartbeat()]
+        if msg_id == ids.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+            return [nav.local_position_ned(t_us, s)]
+        if msg_id == ids.MAVLINK_MSG_ID_ATTITUDE:
+            return [nav.attitude(t_us, s)]
+        if msg_id == ids.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+            return [nav.global_position_int(t_us, self.world, s)]
+        if msg_id == ids.MAVLINK_MSG_ID_GPS_RAW_INT:
+            return [nav.gps_raw_int(t_us, self.world, s)]
+        if msg_id == ids.MAVLINK_MSG_ID_HOME_POSITION:
+            return [nav.home_position(t_us, self.world)]
+        if msg_id == ids.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN:
+            return [nav.gps_global_origin(t_us, self.world)]
+        if msg_id == ids.MAVLINK_MSG_ID_SYS_STATUS:
+            return [self.sys_status()]
+        if msg_id == ids.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
+            return [mavlink.MAVLink_extended_sys_state_message(
+                mavlink.MAV_VTOL_STATE_UNDEFINED, self.phase.value)]
+        if msg_id == ids.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            return [self.autopilot_version()]
+        if msg_id in (ids.MAVLINK_MSG_ID_OBSTACLE_DISTANCE, ids.MAVLINK_MSG_ID_DISTANCE_SENSOR):
+            if self.range_sensor is None:
+                return []
+            msgs = self.range_sensor.messages(t_us, s, self.world.obstacle_positions(self.t_s))
+            return [m for m in msgs if m.get_msgId() == msg_id]
+        return []
+
+    def can_send(self, msg_id: int) -> bool:
+        if msg_id in (mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,):
+            return True
+        if msg_id in (mavlink.MAVLINK_MSG_ID_OBSTACLE_DISTANCE,
+                      mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR):
+            return self.schedule.streamable(msg_id)
+        return msg_id in STREAM_IDS.values()
+
+    def warn_once(self, key: str, text: str) -> None:
+        if key not in self._warned:
+            self._warned.add(key)
+            self.transport.send(statustext(text, mavlink.MAV_SEVERITY_WARNING))
+
+    def _set_mode(self, mode: FlightMode) -> None:
+        changed = mode is not self.mode
+        self.mode = mode
+        if mode in (FlightMode.HOLD, FlightMode.BRAKE, FlightMode.LAND):
+            self.hold_target = self._hold_here()
+        if changed:
+            self.transport.send(self.heartbeat())
+
+    def _set_armed(self, armed: bool) -> None:
+        if armed == self.armed:
+            return
+        self.armed = armed
+        if not armed:
+            self.phase = Phase.ON_GROUND if self.vehicle.on_ground else self.phase
+            self.hold_altitude_m = None
+        self.transport.send(self.heartbeat())
+        self.transport.send(statustext("Armed" if armed else "Disarmed"))
+
+    def _hold_here(self) -> PositionHold:
+        s = self.vehicle.state
+        return PositionHold(s.x_m, s.y_m, max(s.z_m, 0.0), s.psi_rad)
+
+    # --- input ---------------------------------------------------------------------------
+
+    def handle(self, msg: mavlink.MAVLink_message, link: int) -> None:
+        """One received message addressed to the autopilot (or broadcast)."""
+        reply = self.transport.reply_to(link)
+        kind = msg.get_type()
+        if kind == "SET_POSITION_TARGET_LOCAL_NED":
+            self._on_setpoint(msg)
+        elif kind in ("COMMAND_LONG", "COMMAND_INT"):
+            self._on_command(msg, reply)
+        elif kind == "SET_MODE":
+            result = self._request_mode_word(int(msg.custom_mode))
+            self._ack(mavlink.MAVLINK_MSG_ID_SET_MODE, result, msg, reply)
+        elif kind == "HEARTBEAT":
+            return
+        else:
+            for handler in self.handlers:
+                if handler.handle(msg, reply, self.t_s):
+                    return
+
+    def _on_setpoint(self, msg: mavlink.MAVLink_message) -> None:
+        frame = int(msg.coordinate_frame)
+        mask = int(msg.type_mask)
+        values = (msg.vx, msg.vy, msg.vz, msg.yaw_rate)
+        if mask != TYPE_MASK_VELOCITY_YAW_RATE:
+            reason = f"type_mask 0x{mask:04X}"
+        elif frame not in VELOCITY_SETPOINT_FRAMES:
+            reason = f"coordinate_frame {frame}"
+        elif not all(math.isfinite(v) for v in values):
+            reason = "a non-finite velocity or yaw rate"
+        else:
+            reason = ""
+        if reason:
+            self.refused_setpoints += 1
+            self.warn_once(reason, f"Setpoint refused: {reason}")
+            return
+        vx_ned, vy_ned, vz_ned, yaw_rate_ned = (float(v) for v in values)
+        if frame == mavlink.MAV_FRAME_BODY_NED:
+            # velocity given forward/right/down of the current heading (level)
+            yaw = frames.yaw_ned_from_psi_enu(self.vehicle.state.psi_rad)
+            c, s = math.cos(yaw), math.sin(yaw)
+            vx_ned, vy_ned = c * vx_ned - s * vy_ned, s * vx_ned + c * vy_ned
+        vx, vy, vz = frames.enu_from_ned(vx_ned, vy_ned, vz_ned)
+        omega = frames.omega_enu_from_yawrate_ned(yaw_rate_ned)
+        vx, vy, vz, omega, saturated = self._saturate(vx, vy, vz, omega)
+        if saturated:
+            self.saturated_setpoints += 1
+        stamp = int(msg.time_boot_ms)
+        self.lockstep_stamp_ms = max(self.lockstep_stamp_ms, stamp)
+        self.setpoint = CompanionSetpoint(stamp, self.clock.step, vx, vy, vz, omega)
+
+    def _saturate(
+        self, vx: float, vy: float, vz: float, omega: float
+    ) -> tuple[float, float, float, float, bool]:
+        lim = self.limits
+        saturated = False
+        speed = math.hypot(vx, vy)
+        if speed > lim.max_speed_xy_mps:
+            scale = lim.max_speed_xy_mps / speed
+            vx, vy, saturated = vx * scale, vy * scale, True
+        vz_sat = min(lim.max_climb_mps, max(-lim.max_descent_mps, vz))
+        omega_sat = min(lim.max_yaw_rate_rad_s, max(-lim.max_yaw_rate_rad_s, omega))
+        saturated = saturated or vz_sat != vz or omega_sat != omega
+        return vx, vy, vz_sat, omega_sat, saturated
+
+    # --- commands ------------------------------------------------------------------------
+
+    def _ack(self, command: int, result: int, msg: mavlink.MAVLink_message,
+             reply: SendFn) -> None:
+        self.command_acks += 1
+        reply(mavlink.MAVLink_command_ack_message(
+            command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
+
+    def _on_command(self, msg: mavlink.MAVLink_message, reply: SendFn) -> None:
+        command = int(msg.command)
+        if msg.get_type() == "COMMAND_LONG":
+            params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5,
+                      msg.param6, msg.param7)
+            confirmation = int(msg.confirmation)
+        else:
+            params = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x),
+                      float(msg.y), float(msg.z))
+            confirmation = 0
+        key = (msg.get_srcSystem(), msg.get_srcComponent(), command)
+        previous = self._last_cmd.get(key)
+        if confirmation > 0 and previous is not None and _same(previous[0], params):
+            # a retransmission of a command already acted on: same answer, no second action
+            self._ack(command, previous[1], msg, reply)
+            return
+        result, after = self._execute(command, params)
+        self._last_cmd[key] = (params, result)
+        self._ack(command, result, msg, reply)
+        for follow_up in after:
+            reply(follow_up)
+
+    def _execute(
+        self, command: int, p: tuple[float, ...]
+    ) -> tuple[int, list[mavlink.MAVLink_message]]:
+        c = mavlink
+        handlers: dict[int, Callable[[tuple[float, ...]], tuple[int, list[Any]]]] = {
+            c.MAV_CMD_COMPONENT_ARM_DISARM: self._cmd_arm,
+            c.MAV_CMD_DO_SET_MODE: self._cmd_set_mode,
+            c.MAV_CMD_NAV_TAKEOFF: self._cmd_takeoff,
+            c.MAV_CMD_NAV_LAND: lambda _p: (self._request_mode(FlightMode.LAND), []),
+            c.MAV_CMD_NAV_RETURN_TO_LAUNCH: lambda _p: (self._request_mode(FlightMode.RTL), []),
+            c.MAV_CMD_NAV_LOITER_UNLIM: lambda _p: (self._request_mode(FlightMode.HOLD), []),
+            c.MAV_CMD_REQUEST_MESSAGE: self._cmd_request_message,
+            c.MAV_CMD_SET_MESSAGE_INTERVAL: self._cmd_set_interval,
+            c.MAV_CMD_GET_MESSAGE_INTERVAL: self._cmd_get_interval,
+            c.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self._cmd_capabilities,
+            c.MAV_CMD_GET_HOME_POSITION: lambda _p: (
+                c.MAV_RESULT_ACCEPTED, [nav.home_position(self.t_us, self.world)]),
+        }
+        handler = handlers.get(command)
+        if handler is None:
+            return c.MAV_RESULT_UNSUPPORTED, []
+        return handler(p)
+
+    def _refuse(self, request: ModeRequest) -> int:
+        if request.result != mavlink.MAV_RESULT_ACCEPTED and request.reason:
+            self.transport.send(statustext(request.reason, mavlink.MAV_SEVERITY_WARNING))
+        return request.result
+
+    def _cmd_arm(self, p: tuple[float, ...]) -> tuple[int, list[Any]]:
+        arm = p[0] == 1.0
+        if not arm and p[0] != 0.0:
+            return self._refuse(ModeRequest(mavlink.MAV_RESULT_DENIED,
+                                            f"Arm: param1 {p[0]!r} is neither 0 nor 1")), []
+        if arm:
+            if self.armed:
+                return mavlink.MAV_RESULT_ACCEPTED, []
+            s = self.vehicle.state
+            if not self.vehicle.on_ground:
+                reason = "Arming refused: not on the ground"
+            elif max(abs(s.phi_rad), abs(s.theta_rad)) > self.profile.max_arming_tilt_rad:
+                reason = "Arming refused: vehicle tilted"
+            elif self.mode in (FlightMode.LAND, FlightMode.BRAKE, FlightMode.RTL,
+                               FlightMode.MISSION, FlightMode.TAKEOFF):
+                reason = f"Arming refused in mode {self.mode_name()}"
+            elif self.mode is FlightMode.GUIDED and not self.stream_active() and (
+                self.personality.name == "px4"
+            ):
+                reason = "Arming refused: OFFBOARD without setpoints"
+            else:
+                reason = ""
+            if reason:
+                return self._refuse(ModeRequest(mavlink.MAV_RESULT_DENIED, reason)), []
+            self._set_armed(True)
+            self.phase = Phase.ON_GROUND
+            return mavlink.MAV_RESULT_ACCEPTED, []
+        if not self.armed:
+            return mavlink.MAV_RESULT_ACCEPTED, []
+        if not self.vehicle.on_ground and p[1] != FORCE_DISARM_MAGIC:
+            return self._refuse(ModeRequest(mavlink.MAV_RESULT_DENIED,
+                                            "Disarm refused: in flight (force: 21196)")), []
+        self._set_armed(False)
+        return mavlink.MAV_RESULT_ACCEPTED, []
+
+    def _cmd_set_mode(self, p: tuple[float, ...]) -> tuple[int, list[Any]]:
+        if not math.isfinite(p[0]) or not int(p[0]) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return self._refuse(ModeRequest(
+                mavlink.MAV_RESULT_DENIED, "Set mode: param1 needs CUSTOM_MODE_ENABLED (1)")), []
+        word = self.personality.modes.custom_mode_from_set_mode(p[1], p[2])
+        if word is None:
+            return self._refuse(ModeRequest(
+                mavlink.MAV_RESULT_DENIED, f"Set mode: unknown mode {p[1]!r}/{p[2]!r}")), []
+        return self._request_mode_word(word), []
+
+    def _request_mode_word(self, word: int) -> int:
+        mode = self.personality.modes.flight_mode(word)
+        if mode is FlightMode.UNKNOWN:
+            return self._refuse(ModeRequest(mavlink.MAV_RESULT_DENIED,
+                                            f"Set mode: {self.personality.modes.name(word)}"
+                                            " is not emulated"))
+        return self._request_mode(mode)
+
+    def _request_mode(self, mode: FlightMode) -> int:
+        if mode is self.mode:
+            return mavlink.MAV_RESULT_ACCEPTED
+        if mode is FlightMode.TAKEOFF:
+            return self._cmd_takeoff((math.nan,) * 7)[0]
+        decision = self.personality.check_mode(mode, self.view())
+        if decision.result != mavlink.MAV_RESULT_ACCEPTED:
+            return self._refuse(decision)
+        if mode is FlightMode.LAND:
+            if not self.armed or self.vehicle.on_ground:
+                self._set_mode(mode)
+                return mavlink.MAV_RESULT_ACCEPTED
+            self.phase = Phase.LANDING
+        elif self.phase is Phase.LANDING:
+            self.phase = Phase.IN_AIR
+        if self.phase is Phase.TAKEOFF:
+            self.phase = Phase.IN_AIR  # any mode change ends the take-off where it is
+        self._set_mode(mode)
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _cmd_takeoff(self, p: tuple[float, ...]) -> tuple[int, list[Any]]:
+        alt_m, warning = self.personality.takeoff_altitude_m(
+            p[6], self.world.home_alt_m, self._default_takeoff_alt()
+        )
+        if warning:
+            self.transport.send(statustext(warning, mavlink.MAV_SEVERITY_WARNING))
+        if not math.isfinite(alt_m) or alt_m < 0.5 or alt_m > 100.0:
+            return self._refuse(ModeRequest(
+                mavlink.MAV_RESULT_DENIED, f"Takeoff: altitude {alt_m!r} m outside 0.5..100")), []
+        if self.phase is Phase.TAKEOFF and abs(alt_m - self.takeoff_alt_m) < 1e-6:
+            return mavlink.MAV_RESULT_ACCEPTED, []  # already climbing there
+        if self.phase is Phase.IN_AIR:
+            if abs(self.vehicle.state.z_m - alt_m) <= self.profile.takeoff_done_margin_m * 2:
+                return mavlink.MAV_RESULT_ACCEPTED, []  # already where it would go
+            return self._refuse(ModeRequest(mavlink.MAV_RESULT_FAILED,
+                                            "Takeoff: already flying")), []
+        decision = self.personality.check_takeoff(self.view())
+        if decision.result != mavlink.MAV_RESULT_ACCEPTED:
+            return self._refuse(decision), []
+        s = self.vehicle.state
+        takeoff_target = PositionHold(s.x_m, s.y_m, alt_m, s.psi_rad,
+                                      max_climb_mps=self.profile.climb_rate_mps)
+        if self.personality.takeoff_mode is not None:
+            self._set_mode(self.personality.takeoff_mode)
+        self.takeoff_alt_m = alt_m
+        self.hold_target = takeoff_target
+        self.phase = Phase.TAKEOFF
+        self.transport.send(statustext(f"Takeoff to {alt_m:.1f} m"))
+        return mavlink.MAV_RESULT_ACCEPTED, []
+
+    def _default_takeoff_alt(self) -> float:
+        try:
+            return float(self.params.get("MIS_TAKEOFF_ALT"))
+        except KeyError:
+            return self.profile.default_takeoff_alt_m
+
+    def _cmd_request_message(self, p: tuple[float, ...]) -> tuple[int, list[Any]]:
+        msg_id = int(p[0]) if math.isfinite(p[0]) else -1
+        if not self.can_send(msg_id):
+            return mavlink.MAV_RESULT_DENIED, []
+        return mavlink.MAV_RESULT_ACCEPTED, self._message(msg_id)
+
+    def _cmd_capabilities(self, p: tuple[float, ...]) -> tuple[int, list[Any]]:
+        if p[0] != 1.0:
+            return mavlink.MAV_RESULT_ACCEPTED, []
+        return mavlink.MAV_RESULT_ACCEPTED, [self.autopilot_version()]
+
+    def _cmd_set_interval(self, p: tuple[float, ...]) -> tuple[int, list[Any]]:
+        msg_id = int(p[0]) if math.isfinite(p[0]) else -1
+        if not math.isfinite(p[1]) or not self.schedule.streamable(msg_id):
+            return mavlink.MAV_RESULT_DENIED, []
+        self.schedule.set_interval_us(msg_id, p[1])
+        return mavlink.MAV_RESULT_ACCEPTED, []
+
+    def _cmd_get_interval(self, p: tuple[float, ...]) -> tuple[int, list[Any]]:
+        msg_id = int(p[0]) if math.isfinite(p[0]) else -1
+        if not self.schedule.streamable(msg_id):
+            return mavlink.MAV_RESULT_DENIED, []
+        interval = self.schedule.interval_us(msg_id)
+        return mavlink.MAV_RESULT_ACCEPTED, [
+            mavlink.MAVLink_message_interval_message(msg_id, interval)
+        ]
+
+    # --- the step ------------------------------------------------------------------------
+
+    def start(self) -> None:
+        """Send what a booting autopilot sends at t = 0 (everything due at step 0)."""
+        self._emit_due()
+
+    def _guided_setpoint(self) -> Setpoint | None:
+        sp = self.setpoint
+        if sp is None or not self.stream_active():
+            return None
+        if abs(sp.vz_mps) < 1e-3:
+            if self.hold_altitude_m is None:
+                self.hold_altitude_m = self._altitude_target()
+            return VelocityYawRate(sp.vx_mps, sp.vy_mps, hold_altitude_m=self.hold_altitude_m,
+                                   yaw_rate_rad_s=sp.omega_rad_s)
+        self.hold_altitude_m = None
+        return VelocityYawRate(sp.vx_mps, sp.vy_mps, vz_mps=sp.vz_mps,
+                               yaw_rate_rad_s=sp.omega_rad_s)
+
+    def _flight_setpoint(self) -> Setpoint:
+        if not self.armed:
+            return Idle()
+        s = self.vehicle.state
+        if self.phase is Phase.TAKEOFF:
+            if s.z_m >= self.takeoff_alt_m - self.profile.takeoff_done_margin_m:
+                self.phase = Phase.IN_AIR
+                self.transport.send(statustext("Takeoff complete"))
+                after = self.personality.mode_after_takeoff
+                if after is not None:
+                    self._set_mode(after)
+                self.hold_target = PositionHold(s.x_m, s.y_m, self.takeoff_alt_m, s.psi_rad)
+            assert self.hold_target is not None  # set by _cmd_takeoff
+            return self.hold_target
+        if self.phase is Phase.LANDING or self.mode is FlightMode.LAND:
+            if self.phase is not Phase.LANDING:
+                self.phase = Phase.LANDING
+            if self.vehicle.on_ground:
+                self.landed_steps += 1
+                if self.landed_steps * self.clock.step_us >= self.profile.landed_hold_s * 1e6:
+                    self.landed_steps = 0
+                    self.phase = Phase.ON_GROUND
+                    self._set_armed(False)
+                    return Idle()
+            else:
+                self.landed_steps = 0
+            hold = self.hold_target or self._hold_here()
+            return Land(hold.x_m, hold.y_m, hold.psi_rad, self.profile.descent_rate_mps)
+        if self.phase is Phase.ON_GROUND:
+            guided = self._guided_setpoint() if self.mode is FlightMode.GUIDED else None
+            lift = (self.personality.setpoints_lift_off and guided is not None
+                    and self.setpoint is not None and self.setpoint.vz_mps > 0.2)
+            if not lift:
+                return Idle()
+            self.phase = Phase.IN_AIR
+            return guided  # type: ignore[return-value]
+        # in the air
+        if self.mode is FlightMode.GUIDED:
+            if self.personality.accepts_setpoints(self.view()):
+                guided = self._guided_setpoint()
+                if guided is not None:
+                    return guided
+                if self.setpoint is not None:
+                    return self._stream_lost()
+            if self.hold_target is None:
+                self.hold_target = self._hold_here()
+            return self.hold_target
+        if self.hold_target is None:
+            self.hold_target = self._hold_here()
+        return self.hold_target
+
+    def _stream_lost(self) -> Setpoint:
+        if self.personality.stream_loss_action is StreamLossAction.SWITCH_TO_HOLD:
+            self.transport.send(statustext("Offboard lost: holding", mavlink.MAV_SEVERITY_WARNING))
+            self.setpoint = None
+            self._set_mode(FlightMode.HOLD)
+            assert self.hold_target is not None
+            return self.hold_target
+        self.warn_once(f"guided-timeout-{self.setpoint.received_step if self.setpoint else 0}",
+                       "Guided: setpoints timed out, velocity zeroed")
+        if self.hold_altitude_m is None:
+            self.hold_altitude_m = self._altitude_target()
+        return VelocityYawRate(0.0, 0.0, hold_altitude_m=self.hold_altitude_m)
+
+    def _altitude_target(self) -> float:
+        """The altitude to hold when the climb rate goes to zero: the position controller's
+        target carries over (as on both autopilots), else where the vehicle is."""
+        last = self.last_command
+        if isinstance(last, PositionHold):
+            return last.z_m
+        if isinstance(last, VelocityYawRate) and last.hold_altitude_m is not None:
+            return last.hold_altitude_m
+        return max(self.vehicle.state.z_m, 0.0)
+
+    def step(self) -> None:
+        """Advance one control period (see the module docstring)."""
+        command = self._flight_setpoint()
+        if command is not self.last_command:
+            self.vehicle.command(command)
+            self.last_command = command
+        self.vehicle.advance(self.clock.step_us / 1e6)
+        self.clock.advance()
+        self._emit_due()
+        if self.truth is not None:
+            self._truth_row()
+        send = self.transport.send
+        now_s = self.t_s
+        for handler in self.handlers:
+            handler.tick(now_s, send)
+
+    def _emit_due(self) -> None:
+        for msg_id in self.schedule.due(self.clock.step):
+            for msg in self._message(msg_id):
+                self.transport.send(msg)
+
+    def _truth_row(self) -> None:
+        assert self.truth is not None
+        s = self.vehicle.state
+        sp = self.setpoint
+        row: list[object] = [
+            self.t_s, s.x_m, s.y_m, s.z_m, s.vx_mps, s.vy_mps, s.vz_mps,
+            s.phi_rad, s.theta_rad, s.psi_rad, s.psi_dot_rad_s,
+            int(self.armed), self.mode_name(), self.phase.name,
+        ]
+        if sp is None:
+            row += [-1, math.nan, math.nan, math.nan, math.nan]
+        else:
+            row += [sp.time_boot_ms, sp.vx_mps, sp.vy_mps, sp.vz_mps, sp.omega_rad_s]
+        row.append(type(self.last_command).__name__)
+        for x, y in self.world.obstacle_positions(self.t_s):
+            row += [x, y]
+        self.truth.row(row)
+
+    # --- lockstep ------------------------------------------------------------------------
+
+    def lockstep_wait_stamp_ms(self) -> int | None:
+        """The time_boot_ms a setpoint must carry before the next step, or None (free-run).
+
+        Waiting applies while the companion stream is active: the last LOCAL_POSITION_NED was
+        stamped with the current time, and the service answers it with that stamp.
+        """
+        if not self.stream_active() or self.lockstep_stamp_ms <= self._lockstep_given_up_ms:
+            return None
+        if self.schedule.due(self.clock.step).count(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED):
+            stamp = time_boot_ms(self.t_us)
+            return None if self.lockstep_stamp_ms >= stamp else stamp
+        return None
+
+    def lockstep_timed_out(self) -> None:
+        """The wall-clock wait for a setpoint expired: free-run until a newer one arrives."""
+        self._lockstep_given_up_ms = self.lockstep_stamp_ms
+
+
+def _same(a: Sequence[float], b: Sequence[float]) -> bool:
+    return all((x == y) or (math.isnan(x) and math.isnan(y)) for x, y in zip(a, b, strict=True))
+
+
+__all__ = ["AUTOPILOT_COMPONENT_ID", "SYSTEM_ID", "Autopilot", "SetpointLimits", "Vehicle"]

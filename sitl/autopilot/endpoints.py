@@ -1,0 +1,146 @@
+"""The SITL's UDP endpoints and the routing between them (as an autopilot routes).
+
+One UDP socket per ``--out udpout:HOST:PORT``: the SITL sends every message it emits to every
+endpoint, and accepts datagrams arriving at each socket's own ephemeral port (where a
+``udpin`` peer's replies land). Each endpoint has its own MAVLink parser, so a datagram split
+over reads on one link never mixes with another's bytes.
+
+Routing (``Router.route``), per received message, with targets from target_system /
+target_component (absent = broadcast 0):
+
+- to this vehicle's autopilot (system 1, component 1 or 0) or broadcast: handled locally;
+- to anything else, or broadcast: forwarded, unchanged bytes, to the endpoints where that
+  (system, component) was last heard from, or to every other endpoint while it is unknown;
+- never sent back to the endpoint it came from.
+"""
+
+from __future__ import annotations
+
+import select
+import socket
+from dataclasses import dataclass, field
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from geoavoid_mav.errors import ConfigError
+from geoavoid_mav.mavlink.messages import AUTOPILOT_COMPONENT_ID, SYSTEM_ID, new_encoder
+
+
+def parse_out_url(url: str) -> tuple[str, int]:
+    """``udpout:HOST:PORT`` -> (host, port); ConfigError naming ``--out`` otherwise.
+
+    Only the loopback and literal IPv4 addresses are taken (no name lookups)."""
+    scheme, _, rest = url.partition(":")
+    host, _, port_text = rest.rpartition(":")
+    if scheme != "udpout" or not host or not port_text:
+        raise ConfigError(f"--out {url!r}: expected udpout:HOST:PORT")
+    try:
+        port = int(port_text)
+    except ValueError:
+        raise ConfigError(f"--out {url!r}: port {port_text!r} is not a number") from None
+    if not 1 <= port <= 65535:
+        raise ConfigError(f"--out {url!r}: port {port} is outside 1..65535")
+    if host == "localhost":
+        host = "127.0.0.1"
+    try:
+        socket.inet_aton(host)
+    except OSError:
+        raise ConfigError(f"--out {url!r}: host {host!r} is not an IPv4 address") from None
+    return host, port
+
+
+@dataclass
+class Endpoint:
+    """One ``udpout`` link: its socket, peer address and parser."""
+
+    index: int
+    url: str
+    address: tuple[str, int]
+    sock: socket.socket
+    parser: mavlink.MAVLink = field(repr=False)
+    rx_packets: int = 0
+    tx_errors: int = 0
+
+    @classmethod
+    def open(cls, index: int, url: str) -> Endpoint:
+        address = parse_out_url(url)
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        sock.bind(("127.0.0.1" if address[0].startswith("127.") else "0.0.0.0", 0))
+        sock.setblocking(False)
+        return cls(index, url, address, sock, new_encoder(255, 0))
+
+    def send(self, data: bytes) -> None:
+        try:
+            self.sock.sendto(data, self.address)
+        except OSError:
+            # a peer that is not up yet (or a full buffer) costs that datagram only
+            self.tx_errors += 1
+
+    def receive(self) -> list[mavlink.MAVLink_message]:
+        """Every message in the datagrams waiting on this socket (non-blocking)."""
+        out: list[mavlink.MAVLink_message] = []
+        while True:
+            try:
+                data = self.sock.recv(65535)
+            except (BlockingIOError, InterruptedError):
+                return out
+            except OSError:
+                return out
+            self.rx_packets += 1
+            try:
+                msgs = self.parser.parse_buffer(data) or []
+            except mavlink.MAVError:
+                continue
+            out.extend(m for m in msgs if m.get_type() != "BAD_DATA")
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+class Router:
+    """Decides, per received message, local handling and forwarding (see module docstring)."""
+
+    def __init__(self, endpoints: list[Endpoint]) -> None:
+        self.endpoints = endpoints
+        self._routes: dict[tuple[int, int], int] = {}
+        self.forwarded = 0
+
+    def learn(self, endpoint: Endpoint, msg: mavlink.MAVLink_message) -> None:
+        self._routes[(msg.get_srcSystem(), msg.get_srcComponent())] = endpoint.index
+
+    def route(self, endpoint: Endpoint, msg: mavlink.MAVLink_message) -> bool:
+        """Forward ``msg`` where it is going; return True when the autopilot should handle it."""
+        self.learn(endpoint, msg)
+        target_system = int(getattr(msg, "target_system", 0) or 0)
+        target_component = int(getattr(msg, "target_component", 0) or 0)
+        for_us = target_system in (0, SYSTEM_ID) and target_component in (
+            0, AUTOPILOT_COMPONENT_ID
+        )
+        if target_system == SYSTEM_ID and target_component == AUTOPILOT_COMPONENT_ID:
+            return True
+        if len(self.endpoints) > 1:
+            dest = self._routes.get((target_system, target_component))
+            if target_system == 0 or target_component == 0 or dest is None:
+                targets = [e for e in self.endpoints if e.index != endpoint.index]
+            else:
+                targets = [] if dest == endpoint.index else [self.endpoints[dest]]
+            if targets:
+                data = bytes(msg.get_msgbuf())
+                for e in targets:
+                    e.send(data)
+                self.forwarded += 1
+        return for_us
+
+    def wait_readable(self, timeout_s: float) -> list[Endpoint]:
+        """Endpoints with datagrams waiting, after at most ``timeout_s`` of wall time."""
+        if not self.endpoints:
+            return []
+        ready, _, _ = select.select(
+            [e.sock for e in self.endpoints], [], [], max(0.0, timeout_s)
+        )
+        return [e for e in self.endpoints if e.sock in ready]
+
+    def close(self) -> None:
+        for e in self.endpoints:
+            e.close()

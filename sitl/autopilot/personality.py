@@ -1,0 +1,238 @@
+"""The two autopilot personalities: what differs between PX4 and ArduPilot Copter, one class each.
+
+The core (``sitl.autopilot.core``) owns the flight state (armed, mode, phase) and asks its
+personality every question whose answer depends on the autopilot. Nothing else in the SITL
+branches on the autopilot.
+
+Parameters each personality registers (names and defaults as the real autopilot's):
+
+- ArduPilot: ``GUID_TIMEOUT`` 3 s (GUIDED velocity setpoints older than this are zeroed),
+  ``SYSID_THISMAV`` 1.
+- PX4: ``COM_OF_LOSS_T`` 1 s (OFFBOARD left to AUTO.LOITER when setpoints stop this long),
+  ``MIS_TAKEOFF_ALT`` 2.5 m (take-off altitude when MAV_CMD_NAV_TAKEOFF param7 is NaN),
+  ``MAV_SYS_ID`` 1.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import Enum
+from typing import Protocol
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from geoavoid_mav.mavlink.modes import ARDUPILOT_MODES, PX4_MODES, FlightMode, ModeTable
+
+
+class Phase(Enum):
+    """Where the vehicle is in its flight (EXTENDED_SYS_STATE.landed_state)."""
+
+    ON_GROUND = mavlink.MAV_LANDED_STATE_ON_GROUND
+    TAKEOFF = mavlink.MAV_LANDED_STATE_TAKEOFF
+    IN_AIR = mavlink.MAV_LANDED_STATE_IN_AIR
+    LANDING = mavlink.MAV_LANDED_STATE_LANDING
+
+
+class StreamLossAction(Enum):
+    """What the autopilot does when companion setpoints stop in GUIDED / OFFBOARD."""
+
+    ZERO_VELOCITY = "zero_velocity"  # ArduPilot: stay in GUIDED, velocity set to zero
+    SWITCH_TO_HOLD = "switch_to_hold"  # PX4: leave OFFBOARD for AUTO.LOITER
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """A parameter the personality registers: name, default, MAV_PARAM_TYPE, range."""
+
+    name: str
+    default: float
+    param_type: int
+    min_value: float
+    max_value: float
+
+
+@dataclass(frozen=True)
+class ModeRequest:
+    """A decision about a requested mode: ``result`` is a MAV_RESULT; ``reason`` for STATUSTEXT."""
+
+    result: int
+    reason: str = ""
+
+
+@dataclass(frozen=True)
+class FlightView:
+    """What a personality may look at to decide: the core's state, read-only."""
+
+    armed: bool
+    mode: FlightMode
+    phase: Phase
+    stream_active: bool  # a valid companion setpoint received within the stream timeout
+
+
+class Personality(Protocol):
+    """The autopilot-specific rules."""
+
+    name: str
+    autopilot: int  # HEARTBEAT.autopilot
+    modes: ModeTable
+    initial_mode: FlightMode
+    stream_timeout_param: str  # the parameter holding the setpoint-stream timeout, seconds
+    stream_loss_action: StreamLossAction
+    mission_home_item: bool  # ArduPilot keeps seq 0 = home
+    bytewise_param_encoding: bool  # PX4 PARAM_ENCODE_BYTEWISE, ArduPilot C cast
+    takeoff_mode: FlightMode | None  # the mode shown while taking off (None: unchanged)
+    mode_after_takeoff: FlightMode | None  # None: stay in the mode the take-off ran in
+    setpoints_lift_off: bool  # velocity setpoints with a climb lift an armed vehicle off
+
+    def params(self) -> tuple[ParamSpec, ...]:
+        """Parameters the core registers with the parameter server."""
+        ...
+
+    def check_mode(self, mode: FlightMode, view: FlightView) -> ModeRequest:
+        """May the vehicle enter ``mode`` now?"""
+        ...
+
+    def check_takeoff(self, view: FlightView) -> ModeRequest:
+        """May the vehicle take off now?"""
+        ...
+
+    def takeoff_altitude_m(
+        self, param7: float, home_alt_m: float, default_alt_m: float
+    ) -> tuple[float, str]:
+        """Relative take-off altitude from MAV_CMD_NAV_TAKEOFF param7, and a warning or ''."""
+        ...
+
+    def accepts_setpoints(self, view: FlightView) -> bool:
+        """Are velocity setpoints applied in this state (else only counted toward the stream)?"""
+        ...
+
+
+_EMULATED_IN_AIR = frozenset({FlightMode.GUIDED, FlightMode.HOLD, FlightMode.BRAKE,
+                              FlightMode.LAND})
+_GROUND_ONLY = frozenset({FlightMode.MANUAL, FlightMode.ALTITUDE, FlightMode.READY})
+_NOT_EMULATED = frozenset({FlightMode.RTL, FlightMode.MISSION})
+
+
+def _common_mode_check(mode: FlightMode, view: FlightView) -> ModeRequest | None:
+    if mode in _NOT_EMULATED:
+        return ModeRequest(mavlink.MAV_RESULT_DENIED, f"{mode.name} is not emulated by this SITL")
+    if mode in _GROUND_ONLY and view.phase is not Phase.ON_GROUND:
+        return ModeRequest(
+            mavlink.MAV_RESULT_DENIED, f"{mode.name} needs a pilot; refused in flight"
+        )
+    return None
+
+
+class ArduPilotPersonality:
+    """ArduPilot Copter 4.x as seen over MAVLink."""
+
+    name = "ardupilot"
+    autopilot = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+    modes = ARDUPILOT_MODES
+    initial_mode = FlightMode.MANUAL  # STABILIZE
+    stream_timeout_param = "GUID_TIMEOUT"
+    stream_loss_action = StreamLossAction.ZERO_VELOCITY
+    mission_home_item = True
+    bytewise_param_encoding = False
+    takeoff_mode = None  # ArduPilot takes off inside GUIDED
+    mode_after_takeoff = None
+    setpoints_lift_off = False  # ArduPilot needs MAV_CMD_NAV_TAKEOFF
+
+    def params(self) -> tuple[ParamSpec, ...]:
+        return (
+            ParamSpec("GUID_TIMEOUT", 3.0, mavlink.MAV_PARAM_TYPE_REAL32, 0.1, 5.0),
+            ParamSpec("SYSID_THISMAV", 1, mavlink.MAV_PARAM_TYPE_INT16, 1, 255),
+        )
+
+    def check_mode(self, mode: FlightMode, view: FlightView) -> ModeRequest:
+        refused = _common_mode_check(mode, view)
+        if refused is not None:
+            return refused
+        if mode is FlightMode.TAKEOFF:
+            return ModeRequest(mavlink.MAV_RESULT_DENIED, "no TAKEOFF mode on ArduPilot")
+        return ModeRequest(mavlink.MAV_RESULT_ACCEPTED)
+
+    def check_takeoff(self, view: FlightView) -> ModeRequest:
+        if view.mode is not FlightMode.GUIDED:
+            return ModeRequest(mavlink.MAV_RESULT_FAILED, "Takeoff: switch to GUIDED first")
+        if not view.armed:
+            return ModeRequest(mavlink.MAV_RESULT_FAILED, "Takeoff: arm first")
+        return ModeRequest(mavlink.MAV_RESULT_ACCEPTED)
+
+    def takeoff_altitude_m(
+        self, param7: float, home_alt_m: float, default_alt_m: float  # noqa: ARG002
+    ) -> tuple[float, str]:
+        # ArduPilot: param7 is the altitude above home.
+        if not math.isfinite(param7):
+            return default_alt_m, "Takeoff: param7 is not a number; using the default altitude"
+        return param7, ""
+
+    def accepts_setpoints(self, view: FlightView) -> bool:
+        return view.armed and view.mode is FlightMode.GUIDED and view.phase is Phase.IN_AIR
+
+
+class Px4Personality:
+    """PX4 1.14+ multicopter as seen over MAVLink."""
+
+    name = "px4"
+    autopilot = mavlink.MAV_AUTOPILOT_PX4
+    modes = PX4_MODES
+    initial_mode = FlightMode.HOLD  # AUTO.LOITER, PX4's default with a position estimate
+    stream_timeout_param = "COM_OF_LOSS_T"
+    stream_loss_action = StreamLossAction.SWITCH_TO_HOLD
+    mission_home_item = False
+    bytewise_param_encoding = True
+    takeoff_mode = FlightMode.TAKEOFF
+    mode_after_takeoff = FlightMode.HOLD
+    setpoints_lift_off = True  # OFFBOARD with a climb setpoint takes off
+
+    def params(self) -> tuple[ParamSpec, ...]:
+        return (
+            ParamSpec("COM_OF_LOSS_T", 1.0, mavlink.MAV_PARAM_TYPE_REAL32, 0.0, 60.0),
+            ParamSpec("MIS_TAKEOFF_ALT", 2.5, mavlink.MAV_PARAM_TYPE_REAL32, 1.0, 100.0),
+            ParamSpec("MAV_SYS_ID", 1, mavlink.MAV_PARAM_TYPE_INT32, 1, 255),
+        )
+
+    def check_mode(self, mode: FlightMode, view: FlightView) -> ModeRequest:
+        refused = _common_mode_check(mode, view)
+        if refused is not None:
+            return refused
+        if mode is FlightMode.BRAKE:
+            return ModeRequest(mavlink.MAV_RESULT_DENIED, "no BRAKE mode on PX4")
+        if mode is FlightMode.GUIDED and not view.stream_active:
+            # PX4 enters OFFBOARD only while the setpoint stream is alive
+            return ModeRequest(
+                mavlink.MAV_RESULT_TEMPORARILY_REJECTED, "OFFBOARD: no setpoint stream"
+            )
+        if mode is FlightMode.TAKEOFF:
+            return self.check_takeoff(view)
+        return ModeRequest(mavlink.MAV_RESULT_ACCEPTED)
+
+    def check_takeoff(self, view: FlightView) -> ModeRequest:
+        if not view.armed:
+            return ModeRequest(mavlink.MAV_RESULT_TEMPORARILY_REJECTED, "Takeoff: arm first")
+        return ModeRequest(mavlink.MAV_RESULT_ACCEPTED)
+
+    def takeoff_altitude_m(
+        self, param7: float, home_alt_m: float, default_alt_m: float
+    ) -> tuple[float, str]:
+        # PX4: param7 is AMSL; NaN means MIS_TAKEOFF_ALT above home.
+        if not math.isfinite(param7):
+            return default_alt_m, ""
+        relative = param7 - home_alt_m
+        if relative < 1.0:
+            return default_alt_m, (
+                f"Takeoff: param7 {param7:g} m is AMSL on PX4 (home {home_alt_m:g} m);"
+                " using MIS_TAKEOFF_ALT"
+            )
+        return relative, ""
+
+    def accepts_setpoints(self, view: FlightView) -> bool:
+        return view.armed and view.mode is FlightMode.GUIDED
+
+
+PERSONALITIES: dict[str, type[ArduPilotPersonality] | type[Px4Personality]] = {
+    "ardupilot": ArduPilotPersonality,
+    "px4": Px4Personality,
+}

@@ -1,0 +1,238 @@
+"""The SITL process: builds the parts, then the one outer loop that paces simulated time.
+
+:func:`build_sitl` wires a :class:`sitl.vehicle.SimVehicle`, the world's range sensor, the
+protocol servers (parameters, mission, MAVFTP) and one personality into an
+:class:`sitl.autopilot.core.Autopilot` over UDP endpoints. :meth:`Sitl.run` is the only place
+that reads the wall clock (``time.monotonic``):
+
+- real time (``speedup`` X, default 1): simulated time runs X times the wall clock; when the
+  loop falls behind by more than ``MAX_LAG_S`` it stops catching up (re-anchors) instead of
+  bursting.
+- lockstep: while the companion setpoint stream is active, after sending LOCAL_POSITION_NED
+  stamped T the loop waits for a setpoint stamped >= T (or ``lockstep_timeout_s`` of wall time;
+  after a timeout it free-runs until a newer setpoint arrives, so a stopped client costs one
+  timeout, not one per period). Otherwise it free-runs at ``free_run_speedup`` (20x).
+  Before the first message from any peer arrives, the clock stays at 0 and a HEARTBEAT goes
+  out every wall second: the flight starts when its peers are there, so the same world, seed
+  and command sequence give the same truth, bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from geoavoid_mav.errors import ConfigError
+from geoavoid_mav.mavlink.messages import AUTOPILOT_COMPONENT_ID, SYSTEM_ID, new_encoder
+from sitl.autopilot.clock import SimClock
+from sitl.autopilot.core import Autopilot
+from sitl.autopilot.endpoints import Endpoint, Router
+from sitl.autopilot.ftp import FtpServer
+from sitl.autopilot.handlers import SendFn
+from sitl.autopilot.mission_server import MissionServer
+from sitl.autopilot.param_server import ParamServer
+from sitl.autopilot.personality import PERSONALITIES
+from sitl.autopilot.truth import TruthWriter
+from sitl.dynamics.wind import WindModel
+from sitl.sensors.obstacle import ObstacleSensor
+from sitl.vehicle import SimVehicle, VehicleParams
+from sitl.world import SimWorld
+
+DEFAULT_OUT_URLS = ("udpout:127.0.0.1:14550", "udpout:127.0.0.1:14540")
+CONTROL_RATE_HZ = 200  # the core's step: LOCAL_POSITION_NED every 4th, truth every one
+PHYSICS_RATE_HZ = 1000
+INNER_CONTROL_RATE_HZ = 500
+MAX_LAG_S = 0.25
+
+
+@dataclass(frozen=True)
+class SitlOptions:
+    """Everything ``geoavoid sitl`` takes (validated values)."""
+
+    world: SimWorld
+    vehicle: VehicleParams
+    autopilot: str = "ardupilot"
+    out_urls: tuple[str, ...] = DEFAULT_OUT_URLS
+    lockstep: bool = False
+    speedup: float = 1.0
+    truth_path: Path | None = None
+    control_rate_hz: int = CONTROL_RATE_HZ
+    lockstep_timeout_s: float = 0.2
+    free_run_speedup: float = 20.0
+
+
+class UdpTransport:
+    """The core's :class:`sitl.autopilot.core.Transport` over the router's endpoints."""
+
+    def __init__(self, router: Router) -> None:
+        self.router = router
+        self.encoder = new_encoder(SYSTEM_ID, AUTOPILOT_COMPONENT_ID)
+        self.sent = 0
+
+    def send(self, msg: mavlink.MAVLink_message) -> None:
+        data = msg.pack(self.encoder)
+        for e in self.router.endpoints:
+            e.send(data)
+        self.sent += 1
+
+    def reply_to(self, link: int) -> SendFn:
+        endpoint = self.router.endpoints[link]
+
+        def reply(msg: mavlink.MAVLink_message) -> None:
+            endpoint.send(msg.pack(self.encoder))
+            self.sent += 1
+
+        return reply
+
+
+def wind_model(world: SimWorld) -> WindModel:
+    """World wind (speed, compass direction it blows FROM) -> the air's ENU velocity."""
+    to_rad = math.radians(world.wind.from_deg + 180.0)  # the direction the air moves to
+    speed = world.wind.speed_mps
+    return WindModel(
+        mean_east_mps=speed * math.sin(to_rad),
+        mean_north_mps=speed * math.cos(to_rad),
+        gust_std_mps=world.wind.gust_mps,
+    )
+
+
+class Sitl:
+    """A built SITL: the autopilot, its endpoints and the outer loop."""
+
+    def __init__(self, options: SitlOptions) -> None:
+        if options.autopilot not in PERSONALITIES:
+            raise ConfigError(
+                f"--autopilot {options.autopilot!r}: expected one of {sorted(PERSONALITIES)}"
+            )
+        if not (math.isfinite(options.speedup) and 0.0 < options.speedup <= 1000.0):
+            raise ConfigError(f"--speedup {options.speedup!r}: expected a number in (0, 1000]")
+        self.options = options
+        world = options.world
+        personality = PERSONALITIES[options.autopilot]()
+        clock = SimClock.at_rate(options.control_rate_hz)
+        if PHYSICS_RATE_HZ % options.control_rate_hz:
+            raise ConfigError(
+                f"control_rate_hz: {options.control_rate_hz} Hz does not divide the "
+                f"{PHYSICS_RATE_HZ} Hz physics rate"
+            )
+        vehicle = SimVehicle(
+            options.vehicle, (world.start_x_m, world.start_y_m), world.start_psi_rad,
+            physics_rate_hz=PHYSICS_RATE_HZ, control_rate_hz=INNER_CONTROL_RATE_HZ,
+            wind=wind_model(world), seed=world.seed,
+        )
+        endpoints = [Endpoint.open(i, url) for i, url in enumerate(options.out_urls)]
+        self.router = Router(endpoints)
+        self.transport = UdpTransport(self.router)
+        params = ParamServer(bytewise_encoding=personality.bytewise_param_encoding)
+        self.mission = MissionServer(home_item=personality.mission_home_item)
+        truth = None
+        if options.truth_path is not None:
+            truth = TruthWriter(options.truth_path, self._truth_meta(), [o.id for o in
+                                                                         world.obstacles])
+        self.truth = truth
+        self.autopilot = Autopilot(
+            personality, vehicle, world, clock, self.transport,
+            params=params,
+            handlers=(params, self.mission, FtpServer()),
+            range_sensor=ObstacleSensor(world, np.random.default_rng(world.seed)),
+            truth=truth,
+            capability_flags=params.capability_flag,
+        )
+        self.received = 0
+        self._stop = False
+
+    def _truth_meta(self) -> dict[str, object]:
+        w = self.options.world
+        return {
+            "autopilot": self.options.autopilot,
+            "control_rate_hz": self.options.control_rate_hz,
+            "frame": "enu",
+            "home": {"lat": w.home_lat_deg, "lon": w.home_lon_deg, "alt_m": w.home_alt_m},
+            "obstacles": [
+                {"id": o.id, "radius_m": o.radius_m, "x_m": o.x_m, "y_m": o.y_m,
+                 "vx_mps": o.vx_mps, "vy_mps": o.vy_mps}
+                for o in w.obstacles
+            ],
+            "vehicle_radius_m": self.options.vehicle.airframe.radius_m,
+        }
+
+    # --- input ---------------------------------------------------------------------------
+
+    def poll(self, timeout_s: float) -> int:
+        """Wait up to ``timeout_s`` (wall) for datagrams; route and handle them. Count them."""
+        count = 0
+        for endpoint in self.router.wait_readable(timeout_s):
+            for msg in endpoint.receive():
+                count += 1
+                if self.router.route(endpoint, msg):
+                    self.autopilot.handle(msg, endpoint.index)
+        self.received += count
+        return count
+
+    def stop(self) -> None:
+        self._stop = True
+
+    # --- the outer loop --------------------------------------------------------------------
+
+    def run(self, *, until_s: float | None = None,
+            should_stop: Callable[[], bool] | None = None) -> None:
+        """Run until :meth:`stop`, ``should_stop()`` or simulated time ``until_s``."""
+        ap = self.autopilot
+        opts = self.options
+        speedup = opts.free_run_speedup if opts.lockstep else opts.speedup
+
+        def stopping() -> bool:
+            return self._stop or (should_stop is not None and should_stop()) or (
+                until_s is not None and ap.t_s >= until_s - 1e-9)
+
+        if opts.lockstep:
+            while not stopping() and self.received == 0:
+                ap.transport.send(ap.heartbeat())
+                deadline = time.monotonic() + 1.0
+                while not stopping() and self.received == 0 and time.monotonic() < deadline:
+                    self.poll(min(0.05, deadline - time.monotonic()))
+        ap.start()
+        anchor_wall = time.monotonic()
+        anchor_sim = ap.t_s
+        while not stopping():
+            wait_stamp = ap.lockstep_wait_stamp_ms() if opts.lockstep else None
+            if wait_stamp is not None:
+                deadline = time.monotonic() + opts.lockstep_timeout_s
+                self.poll(0.0)
+                while ap.lockstep_stamp_ms < wait_stamp and not stopping():
+                    left = deadline - time.monotonic()
+                    if left <= 0.0:
+                        ap.lockstep_timed_out()
+                        break
+                    self.poll(left)
+                anchor_wall, anchor_sim = time.monotonic(), ap.t_s
+            else:
+                target = anchor_wall + (ap.t_s - anchor_sim) / speedup
+                now = time.monotonic()
+                if now < target:
+                    self.poll(target - now)
+                else:
+                    self.poll(0.0)
+                    if now - target > MAX_LAG_S:
+                        anchor_wall, anchor_sim = now, ap.t_s
+            if stopping():
+                break
+            ap.step()
+
+    def close(self) -> None:
+        if self.truth is not None:
+            self.truth.close()
+        self.router.close()
+
+
+def build_sitl(options: SitlOptions) -> Sitl:
+    return Sitl(options)
+
+
+__all__ = ["DEFAULT_OUT_URLS", "Sitl", "SitlOptions", "build_sitl"]
