@@ -1,0 +1,135 @@
+"""MAVProxy, the outside ground tool, against the real ``geoavoid sitl`` over UDP on 127.0.0.1.
+
+MAVProxy runs as a subprocess with its commands written to its stdin (``--cmd`` would run before
+the link is up), no GUI modules, its state and logs in a temporary directory. A pymavlink ground
+tool on a second SITL endpoint checks what the vehicle itself reports.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import re
+import sys
+import time
+from pathlib import Path
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from tests.tools.ground import UdpGround
+from tests.tools.net import free_udp_port
+from tests.tools.processes import Process, geoavoid
+
+MAVPROXY = Path(sys.executable).with_name("mavproxy.py")
+MODULES = "link,param,wp,mode,arm,cmdlong,ftp"  # no console, map or other GUI module
+STEP_TIMEOUT_S = 20.0
+GUIDED = 4  # ArduCopter custom_mode
+
+# QGC WPL 110: seq, current, frame, command, p1..p4, lat, lon, alt, autocontinue (tab-separated).
+WAYPOINTS = [
+    (0, 1, 0, 16, 0, 0, 0, 0, 47.397742, 8.545594, 488.0, 1),  # home (ArduPilot seq 0)
+    (1, 0, 3, 178, 1, 2.0, -1, 0, 0.0, 0.0, 0.0, 1),  # DO_CHANGE_SPEED 2 m/s
+    (2, 0, 3, 16, 0, 0, 1.5, 0, 47.3978773, 8.5457672, 5.0, 1),
+    (3, 0, 3, 16, 0, 0, 0, 0, 47.3979774, 8.5458300, 5.0, 1),
+]
+
+
+def write_wpl(path: Path) -> None:
+    lines = ["QGC WPL 110"]
+    lines += ["\t".join(str(v) for v in row) for row in WAYPOINTS]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def mavproxy(port: int, workdir: Path) -> Process:
+    env = dict(os.environ)
+    env["HOME"] = str(workdir)  # no ~/.mavinit.scr or other user state, nothing left behind
+    return Process(
+        [sys.executable, str(MAVPROXY), f"--master=udpin:127.0.0.1:{port}",
+         f"--state-basedir={workdir}", f"--default-modules={MODULES}", "--mav20"],
+        cwd=workdir, env=env, stdin=True,
+    )  # fmt: skip
+
+
+def heartbeat(tool: UdpGround, predicate, timeout_s: float = STEP_TIMEOUT_S):
+    return tool.wait(
+        lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1 and predicate(m),
+        timeout_s,
+    )
+
+
+def download(tool: UdpGround) -> list:
+    tool.send(mavlink.MAVLink_mission_request_list_message(1, 1, 0))
+    count = tool.wait("MISSION_COUNT", STEP_TIMEOUT_S).count
+    items = []
+    for seq in range(count):
+        tool.send(mavlink.MAVLink_mission_request_int_message(1, 1, seq, 0))
+        items.append(tool.wait(lambda m, s=seq: m.get_type() == "MISSION_ITEM_INT" and m.seq == s,
+                               STEP_TIMEOUT_S))  # fmt: skip
+    tool.send(mavlink.MAVLink_mission_ack_message(1, 1, mavlink.MAV_MISSION_ACCEPTED, 0))
+    return items
+
+
+def test_mavproxy_params_arm_mode_takeoff_and_wp_load(tmp_path: Path) -> None:
+    t_start = time.monotonic()
+    wpl = tmp_path / "mission.waypoints"
+    write_wpl(wpl)
+    mavproxy_port = free_udp_port()
+    client = UdpGround(250, 190)
+    gcs = mavproxy(mavproxy_port, tmp_path)
+    sitl = geoavoid(
+        "sitl", "--autopilot", "ardupilot", "--speedup", "2",
+        "--out", f"udpout:127.0.0.1:{mavproxy_port}", "--out", client.out_url,
+    )  # fmt: skip
+    try:
+        # Connect, then the parameter list: MAVProxy tries MAVFTP first; the NAK sends it to
+        # the parameter protocol at once.
+        gcs.wait_for(r"Detected vehicle 1:1", 30.0)
+        received = gcs.wait_for(r"Received (\d+) parameters", STEP_TIMEOUT_S)
+        n_params = int(received.group(1))
+        client.wait("HEARTBEAT", STEP_TIMEOUT_S)
+        client.send(mavlink.MAVLink_param_request_list_message(1, 1))
+        values = client.collect("PARAM_VALUE", 1.0)
+        assert n_params == values[0].param_count
+        assert sorted({v.param_index for v in values}) == list(range(n_params))
+        gcs.write("param fetch")
+        again = gcs.wait_for(r"Received (\d+) parameters", STEP_TIMEOUT_S)
+        assert int(again.group(1)) == n_params
+        gcs.write("param show GUID_TIMEOUT")
+        gcs.wait_for(r"GUID_TIMEOUT\s+3(\.0+)?\b", STEP_TIMEOUT_S)
+
+        gcs.write("mode guided")
+        gcs.wait_for(r"DO_SET_MODE: ACCEPTED", STEP_TIMEOUT_S)
+        heartbeat(client, lambda m: m.custom_mode == GUIDED)
+
+        gcs.write("arm throttle")
+        gcs.wait_for(r"COMPONENT_ARM_DISARM: ACCEPTED", STEP_TIMEOUT_S)
+        heartbeat(client, lambda m: m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+
+        gcs.write("takeoff 5")
+        gcs.wait_for(r"NAV_TAKEOFF: ACCEPTED", STEP_TIMEOUT_S)
+        high = client.wait(lambda m: m.get_type() == "LOCAL_POSITION_NED" and m.z < -4.5,
+                           STEP_TIMEOUT_S)  # fmt: skip
+        assert high.z > -5.5  # climbed to about 5 m, not beyond
+
+        gcs.write(f"wp load {wpl}")
+        gcs.wait_for(r"Loaded 4 waypoints? from", STEP_TIMEOUT_S)
+        gcs.wait_for(r"MISSION_ACK: TYPE_MISSION: ACCEPTED|Sent all 4 waypoints", STEP_TIMEOUT_S)
+        items = download(client)
+        assert len(items) == 4
+        for item, row in zip(items[1:], WAYPOINTS[1:], strict=True):
+            assert (item.seq, item.frame, item.command) == (row[0], row[2], row[3])
+            assert (item.param1, item.param2, item.param3) == (row[4], row[5], row[6])
+            if row[3] == mavlink.MAV_CMD_NAV_WAYPOINT:
+                assert abs(item.x - round(row[8] * 1e7)) <= 1
+                assert abs(item.y - round(row[9] * 1e7)) <= 1
+            assert item.z == row[10]
+        output = "\n".join(gcs.drain())
+        assert not re.search(r"FTP: request timed out", output), output
+    finally:
+        if gcs.proc.poll() is None:
+            with contextlib.suppress(BrokenPipeError):
+                gcs.write("exit")
+        gcs.stop()
+        sitl.stop()
+        client.close()
+    assert time.monotonic() - t_start < 60.0
