@@ -41,4 +41,5 @@ control:
   max_yaw_rate_rad_s: 3.0
   max_rp_accel_rad_s2: 80.0
   max_yaw_accel_rad_s2: 5.0
-# Measured (docs/sitl-physics.md): 2 m/s velocity step settles to 5 % in 0.70 s, no overshoot.
+# Measured (docs/sitl-physics.md): a 2 m/s velocity step settles to 5 % in 0.63 s with 2.9 %
+# overshoot (t90 0.55 s); a 0.5 rad/s yaw-rate step is within 10 % after 0.18 s.

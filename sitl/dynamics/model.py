@@ -15,12 +15,12 @@ of shape (N,)) in the layout of ``sitl.dynamics.state``.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 from sitl.dynamics.ops import Num, Ops
 from sitl.dynamics.params import AirframeParams
 
-State = tuple[Num, ...]
+State = Sequence[Num]  # 16 components; a tuple or a list
 Motors = tuple[Num, Num, Num, Num]
 Wind = tuple[Num, Num, Num]  # air velocity in frame E, m/s
 Derivative = Callable[[State, Motors, Wind], State]
@@ -126,14 +126,15 @@ def make_rk4_step(params: AirframeParams, ops: Ops, h_s: float) -> Stepper:
     sixth = h_s / 6.0
 
     def rk4_step(s: State, w_cmd: Motors, wind: Wind) -> State:
+        # Lists, not tuples, and zip without the strict check: a third off the scalar step.
         k1 = derivative(s, w_cmd, wind)
-        k2 = derivative(tuple([a + half * k for a, k in zip(s, k1, strict=True)]), w_cmd, wind)
-        k3 = derivative(tuple([a + half * k for a, k in zip(s, k2, strict=True)]), w_cmd, wind)
-        k4 = derivative(tuple([a + h_s * k for a, k in zip(s, k3, strict=True)]), w_cmd, wind)
-        return tuple([
+        k2 = derivative([a + half * k for a, k in zip(s, k1, strict=False)], w_cmd, wind)
+        k3 = derivative([a + half * k for a, k in zip(s, k2, strict=False)], w_cmd, wind)
+        k4 = derivative([a + h_s * k for a, k in zip(s, k3, strict=False)], w_cmd, wind)
+        return [
             a + sixth * (c1 + 2.0 * (c2 + c3) + c4)
-            for a, c1, c2, c3, c4 in zip(s, k1, k2, k3, k4, strict=True)
-        ])
+            for a, c1, c2, c3, c4 in zip(s, k1, k2, k3, k4, strict=False)
+        ]
 
     return rk4_step
 

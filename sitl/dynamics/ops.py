@@ -30,14 +30,6 @@ def _clip_scalar(value: float, low: float, high: float) -> float:
     return value
 
 
-def _minimum_scalar(a: float, b: float) -> float:
-    return a if a < b else b
-
-
-def _maximum_scalar(a: float, b: float) -> float:
-    return a if a > b else b
-
-
 def _max4_scalar(a: float, b: float, c: float, d: float) -> float:
     return max(a, b, c, d)
 
@@ -88,8 +80,8 @@ SCALAR_OPS = Ops(
     atan2=math.atan2,
     exp=math.exp,
     clip=_clip_scalar,
-    minimum=_minimum_scalar,
-    maximum=_maximum_scalar,
+    minimum=min,  # the C builtins: no Python frame per call
+    maximum=max,
     max4=_max4_scalar,
     min4=_min4_scalar,
     where=_where_scalar,
