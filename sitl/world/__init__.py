@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from geoavoid_mav.errors import ConfigError
+from geoavoid_mav.files import load_world
 
 
 @dataclass(frozen=True)
@@ -148,8 +148,4 @@ def sim_world_from(world: Any) -> SimWorld:
 
 def load_sim_world(path: str | Path) -> SimWorld:
     """Load and validate a world file (ConfigError naming the field when it is wrong)."""
-    try:
-        from geoavoid_mav.files import load_world  # noqa: PLC0415
-    except ImportError as error:  # the loader is a sibling package; say so rather than guess
-        raise ConfigError(f"--world {path}: the world loader is unavailable ({error})") from error
     return sim_world_from(load_world(Path(path)))
