@@ -242,3 +242,45 @@ def test_too_few_points_and_radius_count() -> None:
         ReferencePath.from_waypoints([(0.0, 0.0)], [0.0])
     with pytest.raises(PathError, match="2 turn radii given for 3 waypoints"):
         ReferencePath.from_waypoints([(0, 0), (1, 0), (1, 1)], [0.0, 0.0])
+
+
+def test_one_sample_fast_path_matches_the_vectorised_path(ex2: ReferencePath) -> None:
+    rng = np.random.default_rng(7)
+    s = np.concatenate(
+        (rng.uniform(-2.0, ex2.length_m + 2.0, 500), [seg.s0_m for seg in ex2.segments])
+    )
+    batch = ex2.sample(s)
+    one = [ex2.sample(float(v)) for v in s]
+    for name in ("x_m", "y_m", "psi_rad", "curvature_1_m"):
+        got = np.array([getattr(p, name) for p in one])
+        assert np.max(np.abs(got - getattr(batch, name))) < 1e-12, name
+    # A one-element array takes the fast path but keeps its shape.
+    p = ex2.sample(np.array([[3.0]]))
+    assert np.shape(p.x_m) == (1, 1)
+    assert float(p.x_m[0, 0]) == ex2.sample(3.0).x_m
+
+
+def test_one_point_closest_s_matches_the_vectorised_path(ex2: ReferencePath) -> None:
+    rng = np.random.default_rng(11)
+    x = rng.uniform(-8.0, 20.0, 400)
+    y = rng.uniform(-2.0, 19.0, 400)
+    for window in ({}, {"s_min_m": 6.0, "s_max_m": 22.5}, {"s_min_m": 27.8}):
+        batch = ex2.closest_s(x, y, **window)
+        pairs = zip(x.tolist(), y.tolist(), strict=True)
+        one = np.array([ex2.closest_s(a, b, **window) for a, b in pairs])
+        assert np.max(np.abs(one - batch)) < 1e-9, window
+        lo = window.get("s_min_m", 0.0)
+        hi = window.get("s_max_m", ex2.length_m)
+        assert np.all((batch >= lo) & (batch <= hi))
+    with pytest.raises(ValueError, match="finite"):
+        ex2.closest_s(math.nan, 0.0)
+
+
+def test_closest_s_is_the_nearest_point_by_brute_force(ex2: ReferencePath) -> None:
+    dense = np.linspace(0.0, ex2.length_m, 100_001)
+    p = ex2.sample(dense)
+    rng = np.random.default_rng(3)
+    for x, y in rng.uniform([-8.0, -2.0], [20.0, 19.0], size=(50, 2)):
+        brute = np.min(np.hypot(p.x_m - x, p.y_m - y))
+        q = ex2.sample(ex2.closest_s(float(x), float(y)))
+        assert math.hypot(q.x_m - x, q.y_m - y) <= brute + 1e-9

@@ -15,6 +15,7 @@ so one closed form evaluates both (see ``_evaluate``).
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -123,6 +124,18 @@ def _evaluate(
     return x0 + chord * np.cos(mid), y0 + chord * np.sin(mid), wrap_pi(psi0 + dpsi)
 
 
+def _evaluate_scalar(
+    x0: float, y0: float, psi0: float, kappa: float, ds: float
+) -> tuple[float, float, float]:
+    """``_evaluate`` for one sample in plain floats (numpy's per-call overhead dominates for
+    one point; tests hold both to the same numbers)."""
+    dpsi = kappa * ds
+    half = 0.5 * dpsi
+    mid = psi0 + half
+    chord = ds * (math.sin(half) / half) if half != 0.0 else ds
+    return x0 + chord * math.cos(mid), y0 + chord * math.sin(mid), wrap_pi(psi0 + dpsi)
+
+
 def fillet_problems(
     points_xy_m: Sequence[tuple[float, float]], turn_radii_m: Sequence[float]
 ) -> list[tuple[int, str]]:
@@ -215,6 +228,11 @@ class ReferencePath:
     _y0: NDArray[np.float64] = field(init=False, repr=False, compare=False)
     _psi0: NDArray[np.float64] = field(init=False, repr=False, compare=False)
     _kappa: NDArray[np.float64] = field(init=False, repr=False, compare=False)
+    # The same columns as Python floats, for the one-sample fast path.
+    _rows: tuple[tuple[float, float, float, float, float, float], ...] = field(
+        init=False, repr=False, compare=False
+    )
+    _s0_list: tuple[float, ...] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not self.segments:
@@ -231,6 +249,13 @@ class ReferencePath:
             array = np.asarray(values, dtype=np.float64)
             array.setflags(write=False)
             object.__setattr__(self, name, array)
+        rows = tuple(
+            (seg.s0_m, seg.length_m, seg.start_xy_m[0], seg.start_xy_m[1], seg.start_psi_rad,
+             seg.curvature_1_m)
+            for seg in self.segments
+        )
+        object.__setattr__(self, "_rows", rows)
+        object.__setattr__(self, "_s0_list", tuple(row[0] for row in rows))
 
     @classmethod
     def from_waypoints(
@@ -308,7 +333,7 @@ class ReferencePath:
     def _segment_index(self, s: NDArray[np.float64]) -> NDArray[np.intp]:
         # side="right": at a joint, the segment that starts there (psi_r after a sharp corner).
         index = np.searchsorted(self._s0, s, side="right") - 1
-        return np.clip(index, 0, len(self.segments) - 1)
+        return np.minimum(np.maximum(index, 0), len(self.segments) - 1)
 
     @overload
     def sample(self, s_m: float) -> PathPoint: ...
@@ -322,17 +347,37 @@ class ReferencePath:
         arrays of that shape. At a sharp corner the heading after the corner is returned.
         Raises ValueError for a non-finite arc length (NaN must never reach a setpoint).
         """
+        if isinstance(s_m, float | int):
+            return PathPoint(*self._sample_one(float(s_m)))
         s = np.asarray(s_m, dtype=np.float64)
+        if s.size == 1:
+            x, y, psi, kappa = self._sample_one(float(s.reshape(())))
+            if s.ndim == 0:
+                return PathPoint(x, y, psi, kappa)
+            return PathPoint(
+                np.full(s.shape, x), np.full(s.shape, y), np.full(s.shape, psi),
+                np.full(s.shape, kappa),
+            )
         if not np.all(np.isfinite(s)):
             raise ValueError("ReferencePath.sample: arc length s_m must be finite")
-        s = np.clip(s, 0.0, self.length_m)
+        s = np.minimum(np.maximum(s, 0.0), self.length_m)
         index = self._segment_index(s)
-        ds = np.clip(s - self._s0[index], 0.0, self._len[index])
+        ds = np.minimum(np.maximum(s - self._s0[index], 0.0), self._len[index])
         kappa = self._kappa[index]
         x, y, psi = _evaluate(self._x0[index], self._y0[index], self._psi0[index], kappa, ds)
-        if s.ndim == 0:
-            return PathPoint(float(x), float(y), float(psi), float(kappa))
         return PathPoint(x, y, psi, kappa)
+
+    def _sample_one(self, s: float) -> tuple[float, float, float, float]:
+        """``sample`` for one arc length, in plain floats: the same clamp, segment choice and
+        closed form as the vectorised path."""
+        if not math.isfinite(s):
+            raise ValueError("ReferencePath.sample: arc length s_m must be finite")
+        s = min(max(s, 0.0), self.length_m)
+        index = min(max(bisect.bisect_right(self._s0_list, s) - 1, 0), len(self._rows) - 1)
+        s0, length, x0, y0, psi0, kappa = self._rows[index]
+        ds = min(max(s - s0, 0.0), length)
+        x, y, psi = _evaluate_scalar(x0, y0, psi0, kappa, ds)
+        return x, y, psi, kappa
 
     def sample_time(self, t_s: float | ArrayLike, speed_mps: float) -> PathPoint:
         """The reference point after ``t_s`` seconds at constant speed v_r: ``sample(v_r t)``."""
@@ -354,25 +399,29 @@ class ReferencePath:
         ``s_max_m`` restrict the search to a window of arc length (progress tracking on a
         path that comes back near itself). On a tie the smaller arc length wins.
         """
+        lo = max(0.0, float(s_min_m))
+        hi = self.length_m if s_max_m is None else min(self.length_m, float(s_max_m))
+        if not hi >= lo:
+            raise ValueError(f"ReferencePath.closest_s: empty window [{s_min_m}, {s_max_m}]")
+        if isinstance(x_m, float | int) and isinstance(y_m, float | int):
+            return self._closest_one(float(x_m), float(y_m), lo, hi)
         x = np.asarray(x_m, dtype=np.float64)
         y = np.asarray(y_m, dtype=np.float64)
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
             raise ValueError("ReferencePath.closest_s: x_m and y_m must be finite")
-        lo = max(0.0, float(s_min_m))
-        hi = self.length_m if s_max_m is None else min(self.length_m, float(s_max_m))
-        if hi < lo:
-            raise ValueError(f"ReferencePath.closest_s: empty window [{s_min_m}, {s_max_m}]")
+        if x.ndim == 0 and y.ndim == 0:
+            return self._closest_one(float(x), float(y), lo, hi)
         qx = x[..., None]
         qy = y[..., None]
         # The window in each segment's own arc length; segments outside it are excluded.
-        ds_lo = np.clip(lo - self._s0, 0.0, self._len)
-        ds_hi = np.clip(hi - self._s0, 0.0, self._len)
+        ds_lo = np.minimum(np.maximum(lo - self._s0, 0.0), self._len)
+        ds_hi = np.minimum(np.maximum(hi - self._s0, 0.0), self._len)
         inside = (self._s0 <= hi) & (self._s0 + self._len >= lo)
 
         cos0, sin0 = np.cos(self._psi0), np.sin(self._psi0)
         # Lines: the projection onto the direction, clamped to the window.
         along = (qx - self._x0) * cos0 + (qy - self._y0) * sin0
-        ds_line = np.clip(along, ds_lo, ds_hi)
+        ds_line = np.minimum(np.maximum(along, ds_lo), ds_hi)
         # Arcs: the angle swept from the start to the query's radial, measured in the turning
         # direction; outside the window, whichever window end is angularly nearer.
         is_arc = self._kappa != 0.0
@@ -398,3 +447,35 @@ class ReferencePath:
         if s.ndim == 0:
             return float(s)
         return s
+
+    def _closest_one(self, x: float, y: float, lo: float, hi: float) -> float:
+        """``closest_s`` for one point, in plain floats: the same per-segment projection and
+        window rule as the vectorised path, segment by segment."""
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise ValueError("ReferencePath.closest_s: x_m and y_m must be finite")
+        best_d2 = math.inf
+        best_s = lo
+        for s0, length, x0, y0, psi0, kappa in self._rows:
+            if s0 > hi or s0 + length < lo:
+                continue
+            ds_lo = min(max(lo - s0, 0.0), length)
+            ds_hi = min(max(hi - s0, 0.0), length)
+            cos0, sin0 = math.cos(psi0), math.sin(psi0)
+            if kappa == 0.0:
+                along = (x - x0) * cos0 + (y - y0) * sin0
+                ds = min(max(along, ds_lo), ds_hi)
+            else:
+                radius = 1.0 / abs(kappa)
+                cx = x0 - sin0 / kappa
+                cy = y0 + cos0 / kappa
+                phi0 = math.atan2(y0 - cy, x0 - cx)
+                u = math.copysign(1.0, kappa) * (math.atan2(y - cy, x - cx) - phi0) % TWO_PI
+                a, b = ds_lo / radius, ds_hi / radius
+                if not a <= u <= b:
+                    u = a if (a - u) % TWO_PI < (u - b) % TWO_PI else b
+                ds = u * radius
+            px, py, _ = _evaluate_scalar(x0, y0, psi0, kappa, ds)
+            d2 = (px - x) ** 2 + (py - y) ** 2
+            if d2 < best_d2:
+                best_d2, best_s = d2, s0 + ds
+        return best_s
