@@ -232,6 +232,24 @@ def _geodetic_waypoints(mission: Mission, home: Home | None) -> list[tuple[float
     return out
 
 
+def home_from_message(msg: Message) -> Home:
+    """The home of HOME_POSITION or GPS_GLOBAL_ORIGIN (degE7, millimetres AMSL).
+
+    ConfigError naming the field when the autopilot sent something that is not a position.
+    """
+    kind = msg.get_type()
+    if kind not in ("HOME_POSITION", "GPS_GLOBAL_ORIGIN"):
+        raise ValueError(f"{kind} carries no home position")
+    lat, lon, alt_m = int(msg.latitude) / 1e7, int(msg.longitude) / 1e7, int(msg.altitude) / 1e3
+    if not -90.0 <= lat <= 90.0:
+        raise ConfigError(f"{kind}.latitude: {lat:g} degrees out of range")
+    if not -180.0 <= lon <= 180.0:
+        raise ConfigError(f"{kind}.longitude: {lon:g} degrees out of range")
+    if not -500.0 <= alt_m <= 9000.0:
+        raise ConfigError(f"{kind}.altitude: {alt_m:g} m AMSL out of range")
+    return Home(lat=lat, lon=lon, alt_m=alt_m)
+
+
 def home_item(home: Home) -> MissionItem:
     """ArduPilot's seq 0: the home position, absolute altitude (MAV_FRAME_GLOBAL)."""
     x, y = _lat_lon_e7(home.lat, home.lon)
