@@ -56,6 +56,7 @@ from sitl.sensors.nav import NavState
 from sitl.world import SimWorld
 
 FORCE_DISARM_MAGIC = 21196.0  # MAV_CMD_COMPONENT_ARM_DISARM param2: disarm even in flight
+IDLE = Idle()  # one instance: the vehicle is re-commanded only when the set-point changes
 
 
 class Vehicle(Protocol):
@@ -223,7 +224,7 @@ class Autopilot:
         self.hold_target: PositionHold | None = None
         self.takeoff_alt_m = 0.0
         self.landed_steps = 0
-        self.last_command: Setpoint = Idle()
+        self.last_command: Setpoint = IDLE
         self.refused_setpoints = 0
         self.saturated_setpoints = 0
         self.lockstep_stamp_ms = -1  # largest time_boot_ms seen on an accepted setpoint
@@ -633,6 +634,8 @@ class Autopilot:
         sp = self.setpoint
         if sp is None or not self.stream_active():
             return None
+        if not isinstance(self.last_command, VelocityYawRate):
+            self.hold_altitude_m = None  # a new velocity stream: latch afresh
         if abs(sp.vz_mps) < 1e-3:
             if self.hold_altitude_m is None:
                 self.hold_altitude_m = self._altitude_target()
@@ -644,7 +647,7 @@ class Autopilot:
 
     def _flight_setpoint(self) -> Setpoint:
         if not self.armed:
-            return Idle()
+            return IDLE
         s = self.vehicle.state
         if self.phase is Phase.TAKEOFF:
             if s.z_m >= self.takeoff_alt_m - self.profile.takeoff_done_margin_m:
@@ -665,19 +668,20 @@ class Autopilot:
                     self.landed_steps = 0
                     self.phase = Phase.ON_GROUND
                     self._set_armed(False)
-                    return Idle()
+                    return IDLE
             else:
                 self.landed_steps = 0
             hold = self.hold_target or self._hold_here()
             return Land(hold.x_m, hold.y_m, hold.psi_rad, self.profile.descent_rate_mps)
         if self.phase is Phase.ON_GROUND:
-            guided = self._guided_setpoint() if self.mode is FlightMode.GUIDED else None
-            lift = (self.personality.setpoints_lift_off and guided is not None
-                    and self.setpoint is not None and self.setpoint.vz_mps > 0.2)
-            if not lift:
-                return Idle()
+            sp = self.setpoint
+            lift = (self.personality.setpoints_lift_off and self.mode is FlightMode.GUIDED
+                    and sp is not None and self.stream_active() and sp.vz_mps > 0.2)
+            guided = self._guided_setpoint() if lift else None
+            if guided is None:
+                return IDLE
             self.phase = Phase.IN_AIR
-            return guided  # type: ignore[return-value]
+            return guided
         # in the air
         if self.mode is FlightMode.GUIDED:
             if self.personality.accepts_setpoints(self.view()):

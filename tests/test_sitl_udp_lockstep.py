@@ -1,0 +1,128 @@
+"""Lockstep: a client answering every LOCAL_POSITION_NED drives the SITL's clock.
+
+The client plays the service's part of the contract: each LOCAL_POSITION_NED stamped T is
+answered with one SET_POSITION_TARGET_LOCAL_NED stamped T, and its commands are sent at fixed
+simulated times, just before that answer. Two runs of the same sequence must write the same
+truth, bit for bit; the simulated-seconds-per-wall-second figure is printed (run with -s).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from sitl.autopilot.truth import read_truth
+from tests.test_sitl_udp import GroundClient
+from tests.tools.net import free_udp_port
+from tests.tools.processes import geoavoid
+
+END_MS = 10_000
+WORLD = (
+    "home: {lat: 47.397742, lon: 8.545594, alt_m: 488.0}\n"
+    "start: {x: 1.0, y: 2.0, yaw_deg: 35.54}\n"
+    "obstacles:\n"
+    "  - {id: O1, x: 6.5, y: 4.0, radius_m: 1.0}\n"
+    "  - {id: M1, x: -3.0, y: 0.0, radius_m: 0.5, vx: 0.25, vy: 0.1}\n"
+    "sensor: {sectors: 72, max_range_m: 5.0, rate_hz: 10.0, noise_std_m: 0.02}\n"
+    "seed: 7\n"
+)
+
+
+def fly_lockstep(tmp_path: Path, name: str, autopilot: str = "ardupilot") -> dict[str, float]:
+    """One scripted lockstep flight; returns timing figures. Truth in tmp_path/name."""
+    world = tmp_path / "world.yaml"
+    world.write_text(WORLD)
+    port = free_udp_port()
+    client = GroundClient(port)
+    proc = geoavoid("sitl", "--lockstep", "--autopilot", autopilot, "--world", str(world),
+                    "--out", f"udpout:127.0.0.1:{port}", "--truth", str(tmp_path / name))
+    script = {
+        0: (mavlink.MAV_CMD_DO_SET_MODE, 1, 4),
+        200: (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1),
+        400: (mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 3.0),
+    }
+    figures: dict[str, float] = {}
+    try:
+        client.wait("HEARTBEAT", timeout_s=30.0)
+        # the first message starts the SITL clock; a setpoint stamped 0 starts the lockstep
+        client.setpoint(0, 0.0, 0.0)
+        wall_start: float | None = None
+        deadline = time.monotonic() + 120.0
+        while time.monotonic() < deadline:
+            msg = client.recv(0.5)
+            if msg is None or msg.get_type() != "LOCAL_POSITION_NED":
+                continue
+            t = int(msg.time_boot_ms)
+            if t == 5000:
+                wall_start = time.monotonic()
+            if t >= END_MS:
+                assert wall_start is not None
+                figures["lockstep_sim_s_per_wall_s"] = 5.0 / (time.monotonic() - wall_start)
+                break
+            if t in script:
+                client.send_command(*script.pop(t))
+            if t < 5000:
+                sp = (0.0, 0.0, 0.0, 0.0)
+            elif t < 7500:
+                sp = (1.0, 0.0, 0.0, 0.2)  # north, turning clockwise
+            else:
+                sp = (0.0, -0.8, -0.3, 0.0)  # west, climbing
+            client.setpoint(t, *sp)
+        else:
+            raise AssertionError("lockstep flight did not reach its end in 120 s wall")
+        assert not script, f"commands never sent: {script}"
+        acks = [m for m in client.seen if m.get_type() == "COMMAND_ACK"]
+        assert [a.result for a in acks] == [0, 0, 0]
+        # the client falls silent: the SITL waits 0.2 s once, then free-runs (no hang)
+        t_silent = client.wait("LOCAL_POSITION_NED").time_boot_ms
+        wall = time.monotonic()
+        later = client.wait("LOCAL_POSITION_NED",
+                            lambda m: m.time_boot_ms >= t_silent + 2000, timeout_s=10.0)
+        figures["silent_wall_s_for_2_sim_s"] = time.monotonic() - wall
+        assert later.time_boot_ms >= t_silent + 2000
+    finally:
+        rc = proc.stop()
+        client.close()
+    assert rc == 0, "\n".join(proc.lines[-20:])
+    return figures
+
+
+def test_lockstep_is_deterministic_and_paced_by_the_client(tmp_path: Path) -> None:
+    first = fly_lockstep(tmp_path, "a.csv")
+    second = fly_lockstep(tmp_path, "b.csv")
+    print(f"\nlockstep figures: {first} / {second}")
+    a = read_truth(tmp_path / "a.csv")
+    b = read_truth(tmp_path / "b.csv")
+    n = int(np.count_nonzero(a.columns["t_s"] <= END_MS / 1000.0))
+    assert n >= END_MS // 5 - 1  # a row every 5 ms
+    assert n <= len(b)
+    for column, values in a.columns.items():
+        np.testing.assert_array_equal(values[:n], b.columns[column][:n], err_msg=column)
+    for column, values in a.text.items():
+        assert values[:n] == b.text[column][:n], column
+    # and it flew the script: took off, went north while turning, then west while climbing
+    t = a.columns["t_s"][:n]
+    i5, i75, i10 = (int(np.searchsorted(t, s)) for s in (5.0, 7.5, 9.99))
+    assert a.columns["z_m"][i5] == pytest.approx(3.0, abs=0.2)
+    assert a.columns["y_m"][i75] - a.columns["y_m"][i5] == pytest.approx(2.1, abs=0.4)
+    assert a.columns["x_m"][i10] < a.columns["x_m"][i75] - 1.0
+    assert a.columns["z_m"][i10] > a.columns["z_m"][i75] + 0.3
+    assert a.columns["psi_rad"][i75] < a.columns["psi_rad"][i5] - 0.3  # clockwise
+    assert a.text["mode"][i10] == "GUIDED"
+    # the moving obstacle moved at its velocity; the setpoint column is the ENU conversion
+    assert a.obstacle_xy("M1")[i10] == pytest.approx((-3.0 + 0.25 * t[i10], 0.1 * t[i10]))
+    assert a.columns["sp_vy_mps"][i75 - 10] == pytest.approx(1.0)  # north is ENU +y
+    assert a.columns["sp_omega_rad_s"][i75 - 10] == pytest.approx(-0.2)
+    assert math.isclose(a.meta["control_rate_hz"], 200)
+    assert [o["id"] for o in a.meta["obstacles"]] == ["O1", "M1"]
+    # pacing: the lockstep ran faster than real time even on a loaded machine, and a silent
+    # client cost one 0.2 s timeout, not one per period (2 s simulated free-run at 20x ~ 0.1 s)
+    for figures in (first, second):
+        assert figures["lockstep_sim_s_per_wall_s"] > 1.0
+        assert figures["silent_wall_s_for_2_sim_s"] < 2.0
+
