@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from geoavoid_mav.errors import ConfigError
@@ -254,3 +255,63 @@ def test_dump_of_a_shipped_config_reads_back_equal() -> None:
     for config in sorted(MISSIONS.glob("*.yaml")):
         m = load_mission(config)
         assert load_mission_text(dump_mission_yaml(m), "x.yaml") == m
+
+
+def test_local_waypoints_far_from_home_are_rejected() -> None:
+    text = "frame: ned\naltitude_m: 5\nspeed_mps: 2\nwaypoints: [[0, 0], [150000, 10]]\n"
+    assert problems_of(text) == (
+        "m.yaml:4: waypoints[1].x: 150000 m is more than 100 km from home; a mission is local",
+    )
+
+
+def test_global_waypoints_far_apart_or_far_from_home_are_rejected() -> None:
+    text = "frame: global\naltitude_m: 5\nspeed_mps: 2\nwaypoints: [[47.0, 8.5], [49.0, 8.5]]\n"
+    (problem,) = problems_of(text)
+    assert problem == (
+        "m.yaml:4: waypoints[1]: 222 km from the first waypoint; a mission spans at most 100 km"
+    )
+    m = load_mission_text(
+        "frame: global\naltitude_m: 5\nspeed_mps: 2\n"
+        "waypoints: [[-33.9, 151.2], [-33.9, 151.21]]\n",
+        "sydney.yaml",
+    )
+    with pytest.raises(ConfigError, match=r"waypoint 0 is \d+ km from home \(47.3977, 8.54559\)"):
+        m.waypoints_enu_m(HOME)
+
+
+def test_random_missions_round_trip_through_dump(tmp_path: Path) -> None:
+    rng = np.random.default_rng(2024)
+    for trial in range(40):
+        n = int(rng.integers(2, 7))
+        frame = [Frame.ENU, Frame.NED, Frame.GLOBAL][trial % 3]
+        if frame is Frame.GLOBAL:
+            lat = rng.uniform(-60, 60) + rng.uniform(-1e-3, 1e-3, n)
+            lon = rng.uniform(-170, 170) + rng.uniform(-1e-3, 1e-3, n)
+            xy = np.column_stack((lat, lon))
+        else:
+            xy = rng.uniform(-1e3, 1e3, (n, 2)) * 10.0 ** rng.integers(-3, 2)
+        waypoints = tuple(
+            Waypoint(
+                x=float(x),
+                y=float(y),
+                turn_radius_m=None if rng.random() < 0.7 else 0.0,
+            )
+            for x, y in xy
+        )
+        guidance = GuidanceOverrides(
+            k1=float(rng.uniform(0.01, 5)), k_avoid=float(10 ** rng.uniform(-8, 3))
+        ) if trial % 2 else None
+        mission = Mission(
+            name=f"trial_{trial}",
+            frame=frame,
+            altitude_m=float(rng.uniform(1e-6, 120)),
+            speed_mps=float(rng.uniform(1e-6, 20)),
+            turn_radius_m=0.0,
+            final_approach_m=float(rng.uniform(0, 5)),
+            on_arrival=OnArrival.LAND if trial % 4 == 1 else OnArrival.HOLD,
+            waypoints=waypoints,
+            guidance=guidance,
+        )
+        path = tmp_path / f"trial_{trial}.yaml"
+        path.write_text(dump_mission_yaml(mission))
+        assert load_mission(path) == mission, path.read_text()

@@ -284,3 +284,8 @@ def test_closest_s_is_the_nearest_point_by_brute_force(ex2: ReferencePath) -> No
         brute = np.min(np.hypot(p.x_m - x, p.y_m - y))
         q = ex2.sample(ex2.closest_s(float(x), float(y)))
         assert math.hypot(q.x_m - x, q.y_m - y) <= brute + 1e-9
+
+
+def test_absurd_coordinates_are_rejected() -> None:
+    with pytest.raises(WaypointPathError, match=r"^waypoint 1: coordinates must be within 1e\+07"):
+        ReferencePath.from_waypoints([(0.0, 0.0), (1e300, 0.0)], [0.0, 0.0])

@@ -15,6 +15,7 @@ waypoints make the line-and-arc path of the paper's Eq. (6) (see ``geoavoid_mav.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Iterable
 from enum import Enum
 from pathlib import Path
@@ -43,6 +44,9 @@ WHAT = "mission file"
 
 MAX_ALTITUDE_M = 120.0  # the usual legal ceiling for small drones above ground
 MAX_SPEED_MPS = 20.0
+# A mission is local: its waypoints lie within this of home (enu / ned) or of S (global), so
+# the tangent-plane placement of geoavoid_mav.frames stays far below a centimetre.
+MAX_MISSION_RADIUS_M = 100_000.0
 
 Positive = Annotated[float, Meta(gt=0.0)]
 NonNegative = Annotated[float, Meta(ge=0.0)]
@@ -168,16 +172,36 @@ class Mission(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=T
             raise ConfigError(
                 f"mission {self.name!r} is in frame global: placing it needs the home position"
             )
-        return _global_to_enu(self.waypoints, home)
+        points = _global_to_enu(self.waypoints, home)
+        for i, (x, y) in enumerate(points):
+            if math.hypot(x, y) > MAX_MISSION_RADIUS_M:
+                raise ConfigError(
+                    f"mission {self.name!r}: waypoint {i} is {math.hypot(x, y) / 1000:.0f} km "
+                    f"from home ({home.lat:g}, {home.lon:g}); a mission stays within "
+                    f"{MAX_MISSION_RADIUS_M / 1000:.0f} km"
+                )
+        return points
 
     def reference_path(self, home: Home | None = None) -> ReferencePath:
         """The line-and-arc reference path (Eq. 6) through the waypoints, ENU metres."""
         return ReferencePath.from_waypoints(self.waypoints_enu_m(home), self.turn_radii_m())
 
     def field_problems(self) -> Iterable[tuple[FieldPath, str]]:
-        """Cross-field checks: coordinate ranges for ``global``, fillets that fit, D_active."""
+        """Cross-field checks: D_active <= D_detect, coordinate ranges, fillets that fit."""
+        guidance = self.guidance
+        if (
+            guidance is not None
+            and guidance.d_active_m is not None
+            and guidance.d_detect_m is not None
+            and guidance.d_active_m > guidance.d_detect_m
+        ):
+            yield (
+                ("guidance", "d_active_m"),
+                f"must not exceed d_detect_m ({guidance.d_detect_m:g} m), "
+                f"got {guidance.d_active_m:g}",
+            )
+        bad = False
         if self.frame is Frame.GLOBAL:
-            bad = False
             for i, wp in enumerate(self.waypoints):
                 if not -90.0 <= wp.x <= 90.0:
                     bad = True
@@ -196,8 +220,27 @@ class Mission(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=T
             # Fillets fit or not the same way wherever home is: use S as the origin.
             first = self.waypoints[0]
             points = _global_to_enu(self.waypoints, Home(lat=first.x, lon=first.y, alt_m=0.0))
+            for i, (x, y) in enumerate(points):
+                if math.hypot(x, y) > MAX_MISSION_RADIUS_M:
+                    bad = True
+                    yield (
+                        ("waypoints", i),
+                        f"{math.hypot(x, y) / 1000:.0f} km from the first waypoint; a mission "
+                        f"spans at most {MAX_MISSION_RADIUS_M / 1000:.0f} km",
+                    )
         else:
             points = self.waypoints_enu_m()
+            for i, wp in enumerate(self.waypoints):
+                for axis, value in (("x", wp.x), ("y", wp.y)):
+                    if abs(value) > MAX_MISSION_RADIUS_M:
+                        bad = True
+                        yield (
+                            ("waypoints", i, axis),
+                            f"{value:g} m is more than {MAX_MISSION_RADIUS_M / 1000:.0f} km "
+                            "from home; a mission is local",
+                        )
+        if bad:
+            return
         for index, message in fillet_problems(points, self.turn_radii_m()):
             if index < 0:
                 yield ("waypoints",), message
@@ -205,18 +248,6 @@ class Mission(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=T
                 yield ("waypoints", index, "turn_radius_m"), message
             else:
                 yield ("waypoints", index), message
-        guidance = self.guidance
-        if (
-            guidance is not None
-            and guidance.d_active_m is not None
-            and guidance.d_detect_m is not None
-            and guidance.d_active_m > guidance.d_detect_m
-        ):
-            yield (
-                ("guidance", "d_active_m"),
-                f"must not exceed d_detect_m ({guidance.d_detect_m:g} m), "
-                f"got {guidance.d_active_m:g}",
-            )
 
 
 def _global_to_enu(waypoints: Iterable[Waypoint], home: Home) -> list[tuple[float, float]]:

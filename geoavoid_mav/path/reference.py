@@ -28,6 +28,8 @@ from numpy.typing import ArrayLike, NDArray
 from geoavoid_mav.errors import PathError
 from geoavoid_mav.frames import TWO_PI, wrap_pi
 
+# Beyond this a "local" coordinate is a mistake (and squaring it would lose all precision).
+MAX_COORDINATE_M = 1e7
 # Two consecutive waypoints closer than this are "the same point" (no heading defined).
 _MIN_SEGMENT_M = 1e-6
 # A corner turning by more than pi - this is a reversal: no fillet of any radius fits it and a
@@ -141,7 +143,8 @@ def fillet_problems(
 ) -> list[tuple[int, str]]:
     """Every reason the waypoints cannot make a path, as (waypoint index, message).
 
-    Checks, in this order: fewer than two points, radius list length, non-finite coordinates,
+    Checks, in this order: fewer than two points, radius list length, non-finite or absurdly
+    large (> MAX_COORDINATE_M) coordinates,
     a waypoint that repeats its predecessor, a negative or non-finite radius at an interior
     waypoint, a 180-degree reversal, and fillets whose tangent lengths R tan(theta/2) do not
     fit in the segments between consecutive corners. An empty list means the path can be
@@ -158,6 +161,12 @@ def fillet_problems(
     finite = np.all(np.isfinite(pts), axis=1)
     for i in np.flatnonzero(~finite):
         problems.append((int(i), f"coordinates must be finite numbers, got {tuple(pts[i])}"))
+    far = finite & np.any(np.abs(pts) > MAX_COORDINATE_M, axis=1)
+    for i in np.flatnonzero(far):
+        problems.append(
+            (int(i), f"coordinates must be within {MAX_COORDINATE_M:.0e} m of the origin, "
+             f"got ({pts[i, 0]:g}, {pts[i, 1]:g})")
+        )
     if problems:
         return problems
     seg = np.diff(pts, axis=0)
