@@ -9,9 +9,11 @@ SITL.
 
 from __future__ import annotations
 
+import os
 import socket
 import threading
 import time
+import tty
 from collections.abc import Callable
 
 import pytest
@@ -510,3 +512,31 @@ def test_mode_heartbeat_round_trip_through_the_link(
     info = link.wait_heartbeat(2.0)
     heartbeat = next(m for m in link.recv(0.2) if m.get_type() == "HEARTBEAT")
     assert info.profile.is_offboard(heartbeat)
+
+
+def test_serial_link_over_a_pseudo_terminal() -> None:
+    """A serial URL (``/dev/...,baud``) through pyserial, on a pty pair instead of a UART."""
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    opened = MavlinkLink.open(f"{os.ttyname(slave)},921600")
+    try:
+        mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        hb = mav.heartbeat_encode(2, 3, 1, 4, 3).pack(mav)
+        os.write(master, b"\x55\xaa" + hb[:7])  # line noise, then a message split in two
+        time.sleep(0.05)
+        os.write(master, hb[7:])
+        info = opened.wait_heartbeat(2.0)
+        assert (info.autopilot, info.custom_mode) == (3, 4)
+        assert opened.stats.bad_data == 1
+        opened.send_heartbeat()
+        time.sleep(0.05)
+        parsed = mavlink.MAVLink(None).parse_buffer(os.read(master, 1024))
+        assert parsed is not None
+        # wait_heartbeat sent one too: ours, as component 191, every one of them.
+        heartbeats = [m for m in parsed if m.get_type() == "HEARTBEAT"]
+        assert len(heartbeats) == 2
+        assert {m.get_srcComponent() for m in heartbeats} == {191}
+    finally:
+        opened.close()
+        os.close(master)
+        os.close(slave)

@@ -7,6 +7,7 @@ ground, then the flight (arm, take off, offboard/guided, velocity setpoints, hol
 
 from __future__ import annotations
 
+import itertools
 import math
 import socket
 import time
@@ -289,3 +290,42 @@ def test_flight_arm_takeoff_offboard_setpoints_hold(vehicle: Vehicle) -> None:
     vehicle.pump(1.0)
     speed = math.hypot(vehicle.position.vx, vehicle.position.vy)
     assert speed < 0.5
+
+
+def test_lockstep_advances_on_each_echoed_setpoint() -> None:
+    """With ``--lockstep`` the SITL waits for the setpoint stamped with each
+    LOCAL_POSITION_NED's time_boot_ms: answering every one, simulated time runs as fast as the
+    loop answers, one control period per answer, and no step waits for the 0.2 s timeout."""
+    port = free_udp_port()
+    link = MavlinkLink.open(f"udpin:127.0.0.1:{port}")
+    proc = geoavoid("sitl", "--autopilot", "ardupilot", "--out", f"udpout:127.0.0.1:{port}",
+                    "--lockstep")
+    try:
+        v = Vehicle(link, proc)
+        v.pump(2.0, until=lambda: v.dispatcher.latest("HOME_POSITION") is not None)
+        profile = v.profile
+        assert v.run(profile.enter_offboard()) is CommandResult.ACCEPTED
+        assert v.run(profile.arm()) is CommandResult.ACCEPTED
+        assert v.run(profile.takeoff(2.0)) is CommandResult.ACCEPTED
+        assert v.pump(10.0, until=lambda: -v.position.z > 1.7)
+        answered: list[int] = []
+        v.dispatcher.subscribe("LOCAL_POSITION_NED", lambda m: answered.append(m.time_boot_ms))
+        v.command = lambda _x, _y, _z: (0.5, 0.0, 0.0)
+        v.pump(0.5)  # the stream becomes active; lockstep engages
+        answered.clear()
+        t_sim0, t_wall0 = v.dispatcher.autopilot_time_s, time.monotonic()
+        v.pump(2.0)
+        sim_s = v.dispatcher.autopilot_time_s - t_sim0
+        wall_s = time.monotonic() - t_wall0
+        steps = [b - a for a, b in itertools.pairwise(answered)]
+        assert len(steps) > 50
+        # One control period per LOCAL_POSITION_NED (50 Hz), none skipped.
+        assert set(steps) == {20}
+        assert v.setpoints.last is not None
+        assert v.setpoints.last.time_boot_ms == answered[-1]
+        # Faster than the 0.2 s lockstep timeout would allow (5 steps per wall second).
+        assert sim_s / wall_s > 0.02 * 5 * 3
+        print(f"lockstep: {sim_s / wall_s:.1f} simulated s per wall s")
+    finally:
+        proc.stop()
+        link.close()
