@@ -14,6 +14,7 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from tests.tools.ground import UdpGround
@@ -133,3 +134,63 @@ def test_mavproxy_params_arm_mode_takeoff_and_wp_load(tmp_path: Path) -> None:
         sitl.stop()
         client.close()
     assert time.monotonic() - t_start < 60.0
+
+
+def read_wpl(path: Path) -> list[tuple[float, ...]]:
+    lines = path.read_text().splitlines()
+    assert lines[0].startswith("QGC WPL 110"), lines[:1]
+    return [tuple(float(v) for v in line.split("\t")) for line in lines[1:] if line.strip()]
+
+
+def test_mavproxy_px4_bytewise_params_refused_set_and_wp_round_trip(tmp_path: Path) -> None:
+    """PX4 personality: MAVProxy decodes the INT32 MAV_SYS_ID bytewise (its own PX4 code path),
+    sees an out-of-range set refused with the old value, and reads its uploaded plan back."""
+    sent = tmp_path / "sent.waypoints"
+    write_wpl(sent)
+    mavproxy_port = free_udp_port()
+    client = UdpGround(250, 190)
+    gcs = mavproxy(mavproxy_port, tmp_path)
+    sitl = geoavoid(
+        "sitl", "--autopilot", "px4", "--speedup", "2",
+        "--out", f"udpout:127.0.0.1:{mavproxy_port}", "--out", client.out_url,
+    )  # fmt: skip
+    try:
+        gcs.wait_for(r"Detected vehicle 1:1", 30.0)
+        n_params = int(gcs.wait_for(r"Received (\d+) parameters", STEP_TIMEOUT_S).group(1))
+        client.wait("HEARTBEAT", STEP_TIMEOUT_S)
+        client.send(mavlink.MAVLink_param_request_list_message(1, 1))
+        assert client.wait("PARAM_VALUE", STEP_TIMEOUT_S).param_count == n_params
+
+        gcs.write("param show MAV_SYS_ID")
+        gcs.wait_for(r"^(\S+> )*MAV_SYS_ID\s+1$", STEP_TIMEOUT_S)  # an integer, not 1.4e-45
+
+        gcs.write("param set COM_OF_LOSS_T 2.5")
+        changed = client.wait(
+            lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "COM_OF_LOSS_T",
+            STEP_TIMEOUT_S,
+        )
+        assert changed.param_value == 2.5  # the change is broadcast to the other endpoint too
+
+        gcs.write("param set MAV_SYS_ID 300")
+        gcs.wait_for(r"MAV_SYS_ID refused: 300 > max 255", STEP_TIMEOUT_S)
+
+        gcs.write(f"wp load {sent}")
+        gcs.wait_for(r"MISSION_ACK: TYPE_MISSION: ACCEPTED", STEP_TIMEOUT_S)
+        gcs.write("wp list")
+        saved = gcs.wait_for(r"Saved 4 waypoints to (\S+)", STEP_TIMEOUT_S)
+        back = read_wpl(Path(saved.group(1)))
+        assert len(back) == len(WAYPOINTS)
+        for got, row in zip(back, WAYPOINTS, strict=True):
+            assert got[:8] == tuple(float(v) for v in row[:8])  # seq, current, frame, cmd, p1-4
+            # MAVProxy writes 6 decimals (0.1 m); the exact int32 x/y are checked over MAVLink
+            # in the ArduPilot test above.
+            assert got[8] == pytest.approx(row[8], abs=1e-6)
+            assert got[9] == pytest.approx(row[9], abs=1e-6)
+            assert got[10:] == (float(row[10]), float(row[11]))
+    finally:
+        if gcs.proc.poll() is None:
+            with contextlib.suppress(BrokenPipeError):
+                gcs.write("exit")
+        gcs.stop()
+        sitl.stop()
+        client.close()
