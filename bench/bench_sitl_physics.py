@@ -47,7 +47,7 @@ def main() -> int:
     still = (0.0, 0.0, 0.0)
 
     step = make_rk4_step(air, SCALAR_OPS, 1e-3)
-    n_scalar = max(100, int(50_000 * scale))
+    n_scalar = max(100, int(20_000 * scale))
 
     def scalar_run() -> float:
         s = s0

@@ -17,6 +17,7 @@ from sitl.control.setpoints import AttitudeHold, Land, PositionHold, VelocityYaw
 from sitl.dynamics.model import make_rotor_forces
 from sitl.dynamics.ops import SCALAR_OPS
 from sitl.dynamics.params import AirframeParams
+from sitl.dynamics.wind import BatchGustProcess
 from sitl.vehicle import SimVehicle, VehicleParams
 
 PARAMS = VehicleParams()
@@ -180,3 +181,26 @@ def test_bad_gains_name_the_field() -> None:
         "control.max_tilt_deg: must be in (0, 80) degrees, got 95.0",
     )
     assert AirframeParams() == AIR
+
+
+def test_batch_vehicles_hold_position_in_gusts_and_drift_without_the_loop() -> None:
+    n = 50
+    w = AIR.hover_motor_rad_s
+    states = np.zeros((n, 16))
+    states[:, 2] = 5.0
+    states[:, 12:] = w
+    half = n // 2
+    setpoints = [PositionHold(0.0, 0.0, 5.0, 0.0)] * half + [AttitudeHold(0.0, 0.0, 5.0)] * half
+    mean = np.tile([3.0, 0.0], (n, 1))
+    gusts = BatchGustProcess(mean, 1.0, 1.0, 1.0 / 500, seed=9)
+    batch = BatchVehicles(AIR, PARAMS.control, states, batch_target(setpoints, PARAMS.control),
+                          gusts=gusts)
+    batch.advance(4.0)
+    s = batch.state
+    held = np.hypot(s[:half, 0], s[:half, 1])
+    assert held.max() < 0.5
+    assert held.min() > 1e-3  # the gusts moved every one of them, each differently
+    tau = AIR.mass_kg / AIR.drag_xy_n_s_m
+    drift = 3.0 * (4.0 - tau * (1.0 - math.exp(-4.0 / tau)))  # 5.0 m for the mean wind alone
+    assert s[half:, 0].mean() == pytest.approx(drift, rel=0.1)
+    assert np.all(np.abs(s[:, 2] - 5.0) < 0.05)

@@ -20,7 +20,7 @@ from sitl.dynamics.model import (
 from sitl.dynamics.ops import NUMPY_OPS, SCALAR_OPS
 from sitl.dynamics.params import AirframeParams, validate_airframe
 from sitl.dynamics.state import STATE_SIZE, VehicleState, hover_state
-from sitl.dynamics.wind import GustProcess, WindModel
+from sitl.dynamics.wind import BatchGustProcess, GustProcess, WindModel
 
 AIR = AirframeParams()
 STILL = (0.0, 0.0, 0.0)
@@ -233,3 +233,21 @@ def test_bad_airframe_values_name_the_field() -> None:
         BatchDynamics(AIR, np.array([[0.0] * 16, [float("nan")] * 16]))
     with pytest.raises(ConfigError, match="shape"):
         BatchDynamics(AIR, np.zeros((3, 12)))
+
+
+def test_batch_gusts_have_the_same_statistics() -> None:
+    mean = np.tile([2.0, -1.0], (200, 1))
+    mean[0] = (-3.0, 4.0)
+    gusts = BatchGustProcess(mean, gust_std_mps=0.8, gust_time_constant_s=0.5, dt_s=0.01,
+                             seed=3)
+    samples = np.array([gusts.advance() for _ in range(3000)])  # (time, axis, vehicle)
+    assert samples.shape == (3000, 3, 200)
+    assert samples[:, 0, 1:].mean() == pytest.approx(2.0, abs=0.03)
+    assert samples[:, 1, 1:].mean() == pytest.approx(-1.0, abs=0.03)
+    assert samples[:, 0, 0].mean() == pytest.approx(-3.0, abs=0.5)
+    assert samples[:, 0, 1:].std() == pytest.approx(0.8, rel=0.03)
+    assert np.all(samples[:, 2, :] == 0.0)
+    again = BatchGustProcess(mean, 0.8, 0.5, 0.01, seed=3)
+    assert np.array_equal(again.advance()[0], samples[0, 0])
+    with pytest.raises(ConfigError, match="mean_enu_mps"):
+        BatchGustProcess(np.zeros((3, 3)), 0.8, 0.5, 0.01, seed=3)

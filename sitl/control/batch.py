@@ -19,6 +19,7 @@ from sitl.control.setpoints import Setpoint
 from sitl.dynamics.batch import BatchDynamics, FloatArray
 from sitl.dynamics.ops import NUMPY_OPS
 from sitl.dynamics.params import AirframeParams
+from sitl.dynamics.wind import BatchGustProcess
 
 
 def batch_target(setpoints: Sequence[Setpoint], control: ControlParams) -> Target:
@@ -41,7 +42,10 @@ class BatchVehicles:
         target: Target,
         physics_rate_hz: int = 1000,
         control_rate_hz: int = 500,
+        gusts: BatchGustProcess | None = None,
     ) -> None:
+        """``gusts`` (advanced every control step, like ``SimVehicle``'s) or, without it, a
+        steady wind set with ``dynamics.set_wind``."""
         validate_control(control)
         self.dynamics = BatchDynamics(airframe, states, physics_rate_hz)
         if isinstance(control_rate_hz, bool) or not isinstance(control_rate_hz, int) or (
@@ -59,6 +63,7 @@ class BatchVehicles:
         zero = np.zeros(n)
         self.w_cmd = (zero, zero, zero, zero)
         self.steps = 0
+        self.gusts = gusts
 
     @property
     def t_s(self) -> float:
@@ -78,6 +83,8 @@ class BatchVehicles:
         dyn = self.dynamics
         for _ in range(n):
             if self.steps % self._ratio == 0:
+                if self.gusts is not None:
+                    dyn.wind = self.gusts.advance()
                 self.w_cmd = self.cascade.update(dyn.s, self.target)
             dyn.step(self.w_cmd)
             self.steps += 1

@@ -78,8 +78,9 @@ class PositionHold:
 class Land:
     """Descend at ``descent_rate_mps`` over (x_m, y_m) holding ``psi_rad`` until the ground.
 
-    On the ground the climb-rate loop winds the thrust down to the motors' idle; the autopilot
-    sees ``SimVehicle.on_ground`` and disarms with :class:`Idle`.
+    On the ground the climb-rate loop winds the thrust down to (g - 5 m/s^2) m, 49 % of the
+    weight (the acceleration cap), and the vehicle sits; the autopilot sees
+    ``SimVehicle.on_ground`` and disarms with :class:`Idle`.
     """
 
     x_m: float

@@ -13,6 +13,8 @@ import math
 import random
 from dataclasses import dataclass
 
+import numpy as np
+
 from geoavoid_mav.errors import ConfigError
 
 
@@ -66,3 +68,37 @@ class GustProcess:
     @property
     def air_velocity_enu_mps(self) -> tuple[float, float, float]:
         return (self._wind.mean_east_mps + self._gx, self._wind.mean_north_mps + self._gy, 0.0)
+
+
+class BatchGustProcess:
+    """The batch path's wind: the same Gauss-Markov gusts for N vehicles (numpy generator).
+
+    ``mean_enu_mps``: (N, 2) mean air velocity (east, north) per vehicle; one ``gust_std_mps``
+    and ``gust_time_constant_s`` for all. Not bit-identical to :class:`GustProcess` (another
+    generator), the same statistics.
+    """
+
+    def __init__(self, mean_enu_mps: np.ndarray, gust_std_mps: float,
+                 gust_time_constant_s: float, dt_s: float, seed: int) -> None:
+        WindModel(0.0, 0.0, gust_std_mps, gust_time_constant_s)  # the same checks
+        mean = np.asarray(mean_enu_mps, dtype=np.float64)
+        if mean.ndim != 2 or mean.shape[1] != 2 or not np.all(np.isfinite(mean)):
+            raise ConfigError(f"mean_enu_mps: expected finite (N, 2), got shape {mean.shape}")
+        self._mean_x = np.ascontiguousarray(mean[:, 0])
+        self._mean_y = np.ascontiguousarray(mean[:, 1])
+        self._rng = np.random.default_rng(seed)
+        a = math.exp(-dt_s / gust_time_constant_s)
+        self._a = a
+        self._sigma_step = gust_std_mps * math.sqrt(1.0 - a * a)
+        n = mean.shape[0]
+        self._gx = self._rng.normal(0.0, 1.0, n) * gust_std_mps
+        self._gy = self._rng.normal(0.0, 1.0, n) * gust_std_mps
+        self._zero = np.zeros(n)
+
+    def advance(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Move the gusts on by one dt; the air velocity (east, north, up), each (N,)."""
+        if self._sigma_step > 0.0:
+            n = self._gx.shape[0]
+            self._gx = self._a * self._gx + self._sigma_step * self._rng.normal(0.0, 1.0, n)
+            self._gy = self._a * self._gy + self._sigma_step * self._rng.normal(0.0, 1.0, n)
+        return (self._mean_x + self._gx, self._mean_y + self._gy, self._zero)
