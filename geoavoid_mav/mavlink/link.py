@@ -273,6 +273,7 @@ class MavlinkLink:
         signing: SigningConfig | None,
         repin_after_s: float | None,
         clock: Callable[[], float],
+        destination: Address | None = None,
     ) -> None:
         self.url = url
         self.endpoint = endpoint
@@ -295,9 +296,7 @@ class MavlinkLink:
         self._parsers: dict[Address | None, mavlink.MAVLink] = {}
         self._counts: collections.Counter[str] = collections.Counter()
         self._backlog: collections.deque[Message] = collections.deque(maxlen=4096)
-        self._destination: Address | None = None
-        if endpoint.transport is Transport.UDP_OUT:
-            self._destination = (socket.gethostbyname(endpoint.host), endpoint.port)
+        self._destination: Address | None = destination
         self._pinned: Address | None = None
         self._pinned_heard_s = -float("inf")
         self._last_heartbeat_s = -float("inf")
@@ -330,6 +329,12 @@ class MavlinkLink:
         if not 0 <= int(target_component) <= 255:
             raise ConfigError(f"target_component: {target_component} out of range 0..255")
         endpoint = Endpoint.parse(url)
+        destination: Address | None = None
+        if endpoint.transport is Transport.UDP_OUT:
+            try:
+                destination = (socket.gethostbyname(endpoint.host), endpoint.port)
+            except OSError as error:
+                raise LinkError(f"{url}: cannot resolve {endpoint.host!r}: {error}") from error
         handle = _open_handle(endpoint, url)
         return cls(
             endpoint,
@@ -342,6 +347,7 @@ class MavlinkLink:
             signing=signing,
             repin_after_s=repin_after_s,
             clock=clock,
+            destination=destination,
         )
 
     def close(self) -> None:
