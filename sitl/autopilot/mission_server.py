@@ -44,7 +44,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, replace
 from enum import Enum
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -217,14 +217,16 @@ def _scaled_int(name: str, value: float, scale: float) -> int:
     return scaled
 
 
-@dataclass
+@dataclass(frozen=True)
 class _Upload:
-    """An upload in progress (mutable working state of the server, not shared)."""
+    """An upload in progress: who uploads (``peer``, answered through ``reply``), how many
+    items it announced, the items received so far (seq 0..n-1), when the pending
+    MISSION_REQUEST_INT was sent (simulated seconds) and how often it was re-sent."""
 
     peer: Peer
     reply: SendFn
     count: int
-    received: list[MissionItem] = field(default_factory=list)
+    received: tuple[MissionItem, ...] = ()
     last_request_s: float = 0.0
     retries: int = 0
 
@@ -379,8 +381,7 @@ class MissionServer:
         upload = self._upload
         if upload is not None and now_s - upload.last_request_s >= self.item_timeout_s:
             if upload.retries < self.max_retries:
-                upload.retries += 1
-                self._request(upload, now_s)
+                self._request(replace(upload, retries=upload.retries + 1), now_s)
             else:
                 self._end_upload(UploadEnd.TIMED_OUT)
                 upload.reply(self._ack(upload.peer, mavlink.MAV_MISSION_OPERATION_CANCELLED))
@@ -418,8 +419,7 @@ class MissionServer:
             self._last_accepted = None
             reply(self._ack(peer, mavlink.MAV_MISSION_ACCEPTED))
             return
-        self._upload = _Upload(peer=peer, reply=reply, count=count)
-        self._request(self._upload, now_s)
+        self._request(_Upload(peer=peer, reply=reply, count=count), now_s)
 
     def _on_item(self, msg: mavlink.MAVLink_message, reply: SendFn, now_s: float) -> None:
         peer = _peer(msg)
@@ -453,12 +453,11 @@ class MissionServer:
         if item.command not in _VALID_COMMANDS:
             self._refuse_item(upload, mavlink.MAV_MISSION_UNSUPPORTED)
             return
-        upload.received.append(item)
-        upload.retries = 0
+        upload = replace(upload, received=(*upload.received, item), retries=0)
         if upload.expected_seq < upload.count:
             self._request(upload, now_s)
             return
-        items = tuple(upload.received)
+        items = upload.received
         self._end_upload(UploadEnd.ACCEPTED)
         self._commit(items)
         self._last_accepted = (peer, len(items) - 1)
@@ -534,12 +533,13 @@ class MissionServer:
     # --- internals ---------------------------------------------------------------------------
 
     def _request(self, upload: _Upload, now_s: float) -> None:
+        """Ask ``upload``'s peer for its next item and make ``upload`` (stamped now) current."""
         upload.reply(
             mavlink.MAVLink_mission_request_int_message(
                 upload.peer[0], upload.peer[1], upload.expected_seq, MISSION
             )
         )
-        upload.last_request_s = now_s
+        self._upload = replace(upload, last_request_s=now_s)
 
     def _refuse_item(self, upload: _Upload, result: int) -> None:
         self._end_upload(UploadEnd.REFUSED_ITEM)

@@ -128,7 +128,7 @@ def _statustext(text: str, severity: int = mavlink.MAV_SEVERITY_WARNING) -> mavl
     return mavlink.MAVLink_statustext_message(severity, text[:50].encode("ascii", "replace"))
 
 
-@dataclass
+@dataclass(frozen=True)
 class _ListStream:
     """A PARAM_REQUEST_LIST being answered: the next index to send and where to send it."""
 
@@ -260,10 +260,11 @@ class ParamServer:
             for key in list(self._streams):
                 stream = self._streams[key]
                 stream.reply(self._value_message(self._params[self._order[stream.next_index]]))
-                stream.next_index += 1
                 self._tokens -= 1.0
-                if stream.next_index >= len(self._order):
+                if stream.next_index + 1 >= len(self._order):
                     del self._streams[key]
+                else:
+                    self._streams[key] = replace(stream, next_index=stream.next_index + 1)
                 if self._tokens < 1.0:
                     break
 
