@@ -1,0 +1,321 @@
+"""The movement strategy (Section 4.2.2, Eq. 31-33): one step of the guidance core.
+
+Per vehicle, in priority order (all vehicles at once, no Python loop over vehicles/obstacles):
+
+1. ARRIVED and BLOCKED are latched: zero velocity.
+2. A non-finite vehicle state or target: zero command, stop reason INVALID_STATE (the state is
+   kept, so the next finite sample resumes).
+3. ESCAPE: inside a risk circle (||D_t|| <= R, Eq. 14): fly straight away from the centre of the
+   deepest one at escape_speed, turning the heading to face away. No division by ||D_t||.
+4. BLOCKED: T lies inside a sensed obstacle's risk circle and the vehicle is within D_active of
+   that obstacle or the reference has ended: stop (StopReason.TARGET_BLOCKED).
+5. APPROACH (Eq. 31): ||T - M|| <= final_approach, the reference has less than final_approach
+   left to run, and the straight segment M -> T crosses no sensed risk circle (paper-notes 5).
+   ARRIVED once ||T - M|| <= arrive_tol.
+6. AVOID (Eq. 30): see below. 7. TRACK (Eq. 8) otherwise.
+
+Avoidance episodes (paper-notes 2, 4, 6). The governing obstacle is the active one (Eq. 22-23)
+of least clearance ||D_t|| - R; a different governing obstacle starts a new episode, whose side
+is sign(alpha) at its start (alpha >= 0 -> LEFT) and stays latched. With no obstacle active the
+episode continues until Definition 5 completes it (cos alpha < 0: the obstacle is abeam or
+behind) or ||D_t|| > D_active + hysteresis. While in AVOID, omega is the avoidance law, except
+where the tracking law turns further away from the obstacle (side * omega_track >= side *
+omega_avoid): the tracking law cannot then take the heading into the cone, and using it lets the
+vehicle rejoin the path without leaving the episode -- so each obstacle gives one episode and
+omega does not chatter between the two laws' limits.
+
+Reference time-scaling (paper-notes "reference running ahead"): the reference arc length moves
+at ds/dt = v_r * clip((L_max - lead) / L_ramp, r_min, 1), lead = the reference's along-path distance
+ahead of the vehicle ((ref - M) . t_ref). The scaled v_r and omega_r = curvature * v_r are the
+ones fed to Eq. (8), so Eq. (6) holds and Theorem 1 still applies. L_max = inf is the paper.
+
+Saturation: |v| <= v_max (v_m of Eq. 8/30 is clipped to [0, v_max]; negative v_m would fly
+backwards against the heading, which the cone test of Eq. 16 assumes is the velocity
+direction), |omega| <= omega_max, and a last guard replaces anything non-finite by zero.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from geoavoid_mav.frames import wrap_pi
+from geoavoid_mav.guidance import laws
+from geoavoid_mav.guidance.params import GuidanceParams
+from geoavoid_mav.guidance.types import (
+    Command,
+    Diagnostics,
+    FloatArray,
+    GuidanceState,
+    Mode,
+    Obstacles,
+    Reference,
+    StopReason,
+    VehicleState,
+)
+
+# Plain ints: enum attribute lookups cost a microsecond each in the hot path.
+_TRACK = int(Mode.TRACK)
+_AVOID = int(Mode.AVOID)
+_ESCAPE = int(Mode.ESCAPE)
+_APPROACH = int(Mode.APPROACH)
+_ARRIVED = int(Mode.ARRIVED)
+_BLOCKED = int(Mode.BLOCKED)
+
+
+def guidance_step(
+    state: GuidanceState,
+    vehicle: VehicleState,
+    obstacles: Obstacles,
+    reference: Reference,
+    target_xy_m: ArrayLike,
+    params: GuidanceParams,
+    dt_s: float,
+) -> tuple[GuidanceState, Command, Diagnostics]:
+    """One control step for N vehicles sharing one reference path.
+
+    Args:
+        state: carried state, (N,) arrays (GuidanceState.initial(N) to start).
+        vehicle: (N,) ENU state.
+        obstacles: (N, M) sensed obstacles, ENU.
+        reference: the path (length_m, sample(s_m)); the reference point is sampled at state.s_m.
+        target_xy_m: T, shape (2,) or (N, 2), ENU metres (normally the path's end).
+        params: gains and limits.
+        dt_s: controller period [s] (bounds the Eq. 30 denominator and advances s).
+
+    Returns:
+        (next state, saturated finite command, diagnostics of the governing obstacle).
+    """
+    p = params
+    n = state.s_m.shape[0]
+    target = np.broadcast_to(np.asarray(target_xy_m, dtype=np.float64), (n, 2))
+    finite = (
+        np.isfinite(vehicle.x_m)
+        & np.isfinite(vehicle.y_m)
+        & np.isfinite(vehicle.psi_rad)
+        & np.isfinite(target).all(axis=1)
+    )
+    # Work on zeros where the state is not finite, so no NaN propagates; those rows are zeroed.
+    x = np.where(finite, vehicle.x_m, 0.0)
+    y = np.where(finite, vehicle.y_m, 0.0)
+    psi = np.where(finite, vehicle.psi_rad, 0.0)
+    vx_in = np.where(np.isfinite(vehicle.vx_mps), vehicle.vx_mps, 0.0)
+    vy_in = np.where(np.isfinite(vehicle.vy_mps), vehicle.vy_mps, 0.0)
+    tx = np.where(finite, target[:, 0], 0.0)
+    ty = np.where(finite, target[:, 1], 0.0)
+
+    # Reference point and its time-scaling (Eq. 6).
+    s = state.s_m
+    ref = reference.sample(s)
+    x_r = np.asarray(ref.x_m, dtype=np.float64)
+    y_r = np.asarray(ref.y_m, dtype=np.float64)
+    psi_r = np.asarray(ref.psi_rad, dtype=np.float64)
+    lead = (x_r - x) * np.cos(psi_r) + (y_r - y) * np.sin(psi_r)
+    if math.isinf(p.lead_max_m):
+        scale = np.ones(n)
+    else:
+        scale = (p.lead_max_m - lead) / p.lead_ramp_m
+        scale = np.minimum(np.maximum(scale, p.lead_min_rate), 1.0)
+    remaining = reference.length_m - s
+    v_r = np.where(remaining > 0.0, p.v_ref_mps * scale, 0.0)
+    omega_r = np.asarray(ref.curvature_1_m, dtype=np.float64) * v_r
+
+    # Tracking law (Eq. 7-8).
+    e1, e2, e3 = laws.tracking_errors(x, y, psi, x_r, y_r, psi_r)
+    v_m, omega_track = laws.tracking_law(e1, e2, e3, v_r, omega_r, p.k1, p.k2, p.k3)
+    v_m = np.minimum(np.maximum(v_m, 0.0), p.v_max_mps)
+
+    # Obstacle geometry (Eq. 10-18), (N, M).
+    ok = (
+        obstacles.valid
+        & np.isfinite(obstacles.x_m)
+        & np.isfinite(obstacles.y_m)
+        & np.isfinite(obstacles.radius_m)
+        & (obstacles.radius_m >= 0.0)
+    )
+    ox = np.where(ok, obstacles.x_m, 0.0)
+    oy = np.where(ok, obstacles.y_m, 0.0)
+    dx = ox - x[:, None]
+    dy = oy - y[:, None]
+    d = np.hypot(dx, dy)
+    sensed = ok & (d <= p.d_detect_m)
+    r = laws.risk_radius(np.where(ok, obstacles.radius_m, 0.0), p.r_mc_m, p.r_safe_margin_m)
+    beta = laws.tangent_angle(r, d)
+    alpha = laws.detection_angle(psi[:, None], np.arctan2(dy, dx))
+    active = sensed & laws.avoidance_active(alpha, beta, d, p.d_active_m)
+    clearance = d - r
+    inside = sensed & (clearance <= 0.0)
+
+    m = d.shape[1]
+    rows = np.arange(n)
+
+    def take(values: np.ndarray, index: np.ndarray) -> np.ndarray:
+        return values[rows, index]
+
+    mode = np.full(n, _TRACK, dtype=np.int8)
+    side = state.side.copy()
+    governing = np.full(n, -1, dtype=np.int64)
+    episodes = state.episodes.copy()
+    if m > 0:
+        # Governing obstacle (paper-notes 4): the active one of least clearance.
+        act_clear = np.where(active, clearance, np.inf)
+        j_act = np.argmin(act_clear, axis=1)
+        any_active = np.isfinite(take(act_clear, j_act))
+        # ESCAPE from the governing obstacle belongs to its episode (a lagging vehicle may
+        # graze R; that must not start a new episode, paper-notes 1).
+        was_avoid = ((state.mode == _AVOID) | (state.mode == _ESCAPE)) & (state.governing >= 0)
+        g_prev = np.maximum(state.governing, 0)
+        prev_done = (
+            ~take(sensed, g_prev)
+            | (np.abs(take(alpha, g_prev)) > laws.HALF_PI + p.avoid_exit_angle_rad)
+            | (take(d, g_prev) > p.d_active_m + p.avoid_exit_hysteresis_m)
+        )
+        continuing = was_avoid & ~prev_done
+        new_episode = any_active & ~(was_avoid & (j_act == state.governing))
+        governing = np.where(any_active, j_act, np.where(continuing, state.governing, -1))
+        side = np.where(new_episode, laws.side_from_alpha(take(alpha, j_act)), side)
+        avoiding = governing >= 0
+        mode[avoiding] = _AVOID
+
+        inside_clear = np.where(inside, clearance, np.inf)
+        j_in = np.argmin(inside_clear, axis=1)
+        escaping = np.isfinite(take(inside_clear, j_in))
+
+        d_target = np.hypot(ox - tx[:, None], oy - ty[:, None])
+        blocks_target = sensed & (d_target <= r)
+        blocked = (blocks_target & ((d <= p.d_active_m) | (remaining[:, None] <= 0.0))).any(1)
+        path_clear = (
+            ~sensed | laws.segment_clear(x[:, None], y[:, None], tx[:, None], ty[:, None],
+                                         ox, oy, r)
+        ).all(axis=1)
+    else:
+        new_episode = np.zeros(n, dtype=bool)
+        escaping = np.zeros(n, dtype=bool)
+        blocked = np.zeros(n, dtype=bool)
+        path_clear = np.ones(n, dtype=bool)
+        j_in = np.zeros(n, dtype=np.int64)
+
+    dist_t = np.hypot(tx - x, ty - y)
+    approach = (dist_t <= p.final_approach_m) & (remaining <= p.final_approach_m) & path_clear
+    arrived = approach & (dist_t <= p.arrive_tol_m)
+    mode[approach] = _APPROACH
+    mode[arrived] = _ARRIVED
+    mode[blocked & ~arrived] = _BLOCKED
+    mode[escaping] = _ESCAPE
+    latched = (state.mode == _ARRIVED) | (state.mode == _BLOCKED)
+    mode = np.where(latched, state.mode, mode).astype(np.int8)
+    # ESCAPE keeps the episode's governing obstacle and side when it escapes that obstacle.
+    in_episode = (mode == _AVOID) | ((mode == _ESCAPE) & (governing == j_in) & (governing >= 0))
+    governing = np.where(in_episode, governing, -1)
+    side = np.where(in_episode, side, 0).astype(np.int8)
+    episodes = episodes + (new_episode & (mode == _AVOID))
+
+    # Governing-obstacle quantities (ESCAPE: the circle being escaped).
+    if m > 0:
+        g = np.where(mode == _ESCAPE, j_in, np.maximum(governing, 0))
+        g_valid = (mode == _AVOID) | (mode == _ESCAPE)
+        d_g = take(d, g)
+        r_g = take(r, g)
+        alpha_g = take(alpha, g)
+        beta_g = take(beta, g)
+        dx_g = take(dx, g)
+        dy_g = take(dy, g)
+    else:
+        g_valid = np.zeros(n, dtype=bool)
+        d_g = r_g = alpha_g = beta_g = dx_g = dy_g = np.zeros(n)
+    e = laws.avoidance_error(side, beta_g, alpha_g)
+    omega_avoid = laws.avoidance_law(v_m, e, d_g, r_g, p.k_avoid, dt_s)
+    is_avoid = mode == _AVOID
+    side_f = side.astype(np.float64)
+    use_avoid = is_avoid & (side_f * omega_avoid > side_f * omega_track)
+
+    # Commands per mode.
+    omega = np.where(use_avoid, omega_avoid, omega_track)
+    speed = v_m.copy()
+    unicycle = mode <= _AVOID
+    vx = np.where(unicycle, v_m * np.cos(psi), 0.0)
+    vy = np.where(unicycle, v_m * np.sin(psi), 0.0)
+
+    esc = mode == _ESCAPE
+    if esc.any():
+        # Away from the centre; at the centre itself, back out along the reverse heading.
+        away_x = np.where(d_g > 0.0, -dx_g, -np.cos(psi))
+        away_y = np.where(d_g > 0.0, -dy_g, -np.sin(psi))
+        norm = np.hypot(away_x, away_y)
+        norm = np.where(norm > 0.0, norm, 1.0)
+        v_esc = min(p.escape_speed_mps, p.v_max_mps)
+        vx = np.where(esc, v_esc * away_x / norm, vx)
+        vy = np.where(esc, v_esc * away_y / norm, vy)
+        turn = p.k_avoid * wrap_pi(np.arctan2(away_y, away_x) - psi)
+        omega = np.where(esc, turn, omega)
+        speed = np.where(esc, v_esc, speed)
+
+    appr = mode == _APPROACH
+    if appr.any():
+        ax = p.k_pos_per_s * (tx - x)
+        ay = p.k_pos_per_s * (ty - y)
+        a_norm = np.hypot(ax, ay)
+        shrink = np.where(a_norm > p.v_max_mps, p.v_max_mps / np.maximum(a_norm, 1e-300), 1.0)
+        vx = np.where(appr, ax * shrink, vx)
+        vy = np.where(appr, ay * shrink, vy)
+        omega = np.where(appr, 0.0, omega)
+        speed = np.where(appr, a_norm * shrink, speed)
+
+    stopped = (mode == _ARRIVED) | (mode == _BLOCKED) | ~finite
+    omega_sat = np.minimum(np.maximum(omega, -p.omega_max_rad_s), p.omega_max_rad_s)
+    saturated = omega_sat != omega
+    command_ok = ~stopped & np.isfinite(vx) & np.isfinite(vy) & np.isfinite(omega_sat)
+    vx = np.where(command_ok, vx, 0.0)
+    vy = np.where(command_ok, vy, 0.0)
+    omega_sat = np.where(command_ok, omega_sat, 0.0)
+    speed = np.where(command_ok, speed, 0.0)
+
+    stop = np.full(n, StopReason.NONE, dtype=np.int8)
+    stop[mode == _ARRIVED] = StopReason.ARRIVED
+    stop[mode == _BLOCKED] = StopReason.TARGET_BLOCKED
+    stop = np.where(latched, state.stop, stop)
+    stop[~finite] = StopReason.INVALID_STATE
+
+    # The reference advances only for vehicles that are flying.
+    advance = finite & ~latched & (mode != _ARRIVED) & (mode != _BLOCKED)
+    s_next = np.where(advance, np.minimum(s + v_r * dt_s, reference.length_m), s)
+
+    keep = ~finite  # a bad sample changes nothing
+    next_state = GuidanceState(
+        mode=np.where(keep, state.mode, mode).astype(np.int8),
+        side=np.where(keep, state.side, side).astype(np.int8),
+        governing=np.where(keep, state.governing, governing),
+        s_m=s_next,
+        episodes=np.where(keep, state.episodes, episodes),
+        stop=stop,
+    )
+    command = Command(vx, vy, speed, omega_sat, next_state.mode.copy())
+    zero = np.zeros(n)
+    g_ok = g_valid & finite
+
+    def _clean(values: FloatArray, mask: np.ndarray = g_ok) -> FloatArray:
+        return np.where(mask & np.isfinite(values), values, zero)
+
+    d_rate = laws.obstacle_distance_rate(vx_in, vy_in, dx_g, dy_g, d_g)
+    diagnostics = Diagnostics(
+        e1_m=_clean(e1, finite),
+        e2_m=_clean(e2, finite),
+        e3_rad=_clean(e3, finite),
+        lead_m=_clean(lead, finite),
+        v_r_mps=_clean(v_r, finite),
+        omega_r_rad_s=_clean(omega_r, finite),
+        d_m=_clean(d_g),
+        d_rate_mps=_clean(d_rate),
+        r_m=_clean(r_g),
+        alpha_rad=_clean(alpha_g),
+        beta_rad=_clean(np.where(side == 0, beta_g, side_f * beta_g)),
+        e_rad=_clean(np.where(is_avoid, e, 0.0)),
+        obstacle_valid=g_ok,
+        omega_tracking_rad_s=_clean(omega_track, finite),
+        omega_avoid_rad_s=_clean(np.where(is_avoid, omega_avoid, 0.0)),
+        avoid_law=use_avoid & finite,
+        saturated=saturated & command_ok,
+    )
+    return next_state, command, diagnostics
