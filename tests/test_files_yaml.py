@@ -99,7 +99,7 @@ def test_several_problems_at_once_each_with_line_and_path() -> None:
         "masss_kg: 3\n"  # 11
     )
     assert problems_of(text) == (
-        "v.yaml:1: name: expected a string, got 7",
+        "v.yaml:1: name: expected a string, got 7; quote it to make it a string",
         "v.yaml:2: mass_kg: must be > 0, got -1",
         "v.yaml:3: colour: expected one of red, blue, got 'green'",
         "v.yaml:4: armed: expected true or false, got 'yes please'",
@@ -298,3 +298,16 @@ def test_format_field_path() -> None:
     assert format_field_path(("waypoints", 2, "x")) == "waypoints[2].x"
     assert format_field_path((3, "a")) == "[3].a"
     assert format_field_path(()) == ""
+
+
+def test_yaml_booleans_for_strings_get_a_quoting_hint() -> None:
+    assert problems_of("name: no\nmass_kg: 1\n") == (
+        "v.yaml:1: name: expected a string, got false; quote it to make it a string",
+    )
+    assert load_yaml_struct_text("name: 'no'\nmass_kg: 1\n", Vehicle, "v.yaml").name == "no"
+
+
+def test_null_values_are_named() -> None:
+    assert problems_of("name: a\nmass_kg:\n") == (
+        "v.yaml:2: mass_kg: expected a number, got nothing (null)",
+    )

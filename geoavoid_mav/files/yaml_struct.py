@@ -459,7 +459,11 @@ class _Checker:
         # Other types (dates, bytes, ...) are left to msgspec.convert.
 
     def expected(self, info: mi.Type, value: Any, path: FieldPath) -> None:
-        self.add(path, f"expected {_type_name(info)}, got {describe_value(value)}")
+        message = f"expected {_type_name(info)}, got {describe_value(value)}"
+        if isinstance(info, mi.StrType) and isinstance(value, bool | int | float):
+            # YAML 1.1 reads yes/no/on/off as booleans and 1e3 as a string: say how to fix it.
+            message += "; quote it to make it a string"
+        self.add(path, message)
 
     def union(self, value: Any, info: mi.UnionType, path: FieldPath) -> None:
         options = info.types
