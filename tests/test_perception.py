@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from geoavoid_mav.guidance import Obstacles
 from geoavoid_mav.perception import (
     CentreMethod,
     DetectionConfig,
@@ -305,3 +306,17 @@ def test_guidance_arrays_nearest_first_padded_invalid() -> None:
     assert np.isfinite(x).all()
     assert np.isfinite(r).all()
     assert (r[0, 2:] == 0.0).all()
+
+
+def test_converts_to_the_guidance_core_obstacles() -> None:
+    perception = Perception()
+    pose = PoseEnu(0.0, 0.0, 0.0, 0.0)
+    perception.add_scan(_look(pose, [(4.0, 0.0, 1.0)]), pose)
+    obstacles = perception.obstacles(0.0, pose).to_guidance(3)
+    assert isinstance(obstacles, Obstacles)
+    assert obstacles.x_m.shape == (1, 3)
+    assert obstacles.valid.tolist() == [[True, False, False]]
+    assert obstacles.radius_m[0, 0] == pytest.approx(1.0, abs=0.03)
+    empty = Perception().obstacles(0.0).to_guidance(2)
+    assert not empty.valid.any()
+    assert np.isfinite(empty.x_m).all()

@@ -30,12 +30,12 @@ import math
 from collections import Counter, deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from geoavoid_mav.frames import wrap_pi
+from geoavoid_mav.guidance.types import Obstacles
 from geoavoid_mav.perception.detect import (
     Detection,
     DetectionConfig,
@@ -44,9 +44,6 @@ from geoavoid_mav.perception.detect import (
     world_directions_rad,
 )
 from geoavoid_mav.perception.scan import RangeScan, RejectReason, ScanRejectedError
-
-if TYPE_CHECKING:
-    from geoavoid_mav.guidance.types import Obstacles
 
 
 @dataclass(frozen=True)
@@ -105,8 +102,6 @@ class ObstacleSet:
 
     def to_guidance(self, max_obstacles: int) -> Obstacles:
         """The guidance core's input (:class:`geoavoid_mav.guidance.Obstacles`, shape (1, M))."""
-        from geoavoid_mav.guidance.types import Obstacles  # noqa: PLC0415 (guidance is optional here)
-
         x, y, r, valid = self.to_arrays(max_obstacles)
         return Obstacles(x_m=x, y_m=y, radius_m=r, valid=valid)
 
@@ -124,12 +119,15 @@ class _Track:
 
 @dataclass(frozen=True)
 class _Coverage:
+    """One scan as coverage of the ring's bins (computed once, when the scan arrives)."""
+
     t_s: float
-    directions_rad: NDArray[np.float64]  # ENU, per sector
-    half_width_rad: float
-    hit_x_m: NDArray[np.float64]  # world point per sector; nan when not a hit
+    hit_x_m: NDArray[np.float64]  # world point per sector, ENU; nan when not a hit
     hit_y_m: NDArray[np.float64]
-    free: NDArray[np.bool_]
+    bin_index: NDArray[np.int64]  # (E,) ring bins covered by ...
+    bin_sector: NDArray[np.int64]  # (E,) ... these sectors
+    known: NDArray[np.bool_]  # (K,) bins a hit or free reading covers
+    free: NDArray[np.bool_]  # (K,) bins a free reading covers
 
 
 class Perception:
@@ -255,13 +253,11 @@ class Perception:
         nearest = np.full(self._bins.shape, math.inf)
         free = np.zeros(self._bins.shape, dtype=bool)
         for cov in self._fresh(t_s):
-            covers = np.abs(wrap_pi(self._bins[:, None] - cov.directions_rad[None, :])) <= max(
-                cov.half_width_rad, self._bin_rad / 2.0
-            )  # (K, N)
-            ranges = np.hypot(cov.hit_x_m - pose.x_m, cov.hit_y_m - pose.y_m)  # nan if no hit
-            per_bin = np.where(covers & np.isfinite(ranges)[None, :], ranges[None, :], math.inf)
-            nearest = np.minimum(nearest, per_bin.min(axis=1, initial=math.inf))
-            free |= (covers & cov.free[None, :]).any(axis=1)
+            ranges = np.hypot(cov.hit_x_m - pose.x_m, cov.hit_y_m - pose.y_m)  # nan: no hit
+            per_element = ranges[cov.bin_sector]
+            hit = np.isfinite(per_element)
+            np.minimum.at(nearest, cov.bin_index[hit], per_element[hit])
+            free |= cov.free
         out = np.where(np.isfinite(nearest), nearest, np.where(free, math.inf, math.nan))
         return self._bins.copy(), out
 
@@ -275,11 +271,7 @@ class Perception:
         )
         known = np.zeros(self._bins.shape, dtype=bool)
         for cov in self._fresh(t_s):
-            seen = np.isfinite(cov.hit_x_m) | cov.free
-            covers = np.abs(wrap_pi(self._bins[:, None] - cov.directions_rad[None, :])) <= max(
-                cov.half_width_rad, self._bin_rad / 2.0
-            )
-            known |= (covers & seen[None, :]).any(axis=1)
+            known |= cov.known
         return float(np.count_nonzero(in_cone & ~known)) / float(np.count_nonzero(in_cone))
 
     def blind_in_direction(
@@ -298,13 +290,29 @@ class Perception:
         dirs = world_directions_rad(scan, pose)
         hit = np.isfinite(scan.distances_m)
         r = np.where(hit, scan.distances_m, math.nan)
+        # Bins whose centre lies within a sector's width (at least the nearest bin).
+        reach = max(scan.sector_width_rad / 2.0, self._bin_rad / 2.0)
+        span = math.ceil(reach / self._bin_rad) + 1
+        k = len(self._bins)
+        centre = np.round(dirs / self._bin_rad).astype(np.int64)
+        candidates = (centre[:, None] + np.arange(-span, span + 1)[None, :]) % k  # (N, 2s+1)
+        inside = np.abs(wrap_pi(self._bins[candidates] - dirs[:, None])) <= reach + 1e-12
+        sector = np.broadcast_to(np.arange(len(dirs))[:, None], candidates.shape)
+        bin_index = candidates[inside]
+        bin_sector = sector[inside]
+        seen = hit | np.isposinf(scan.distances_m)
+        known = np.zeros(k, dtype=bool)
+        known[bin_index[seen[bin_sector]]] = True
+        free = np.zeros(k, dtype=bool)
+        free[bin_index[np.isposinf(scan.distances_m)[bin_sector]]] = True
         cov = _Coverage(
             t_s=scan.t_s,
-            directions_rad=dirs,
-            half_width_rad=scan.sector_width_rad / 2.0,
             hit_x_m=pose.x_m + r * np.cos(dirs),
             hit_y_m=pose.y_m + r * np.sin(dirs),
-            free=np.isposinf(scan.distances_m),
+            bin_index=bin_index,
+            bin_sector=bin_sector,
+            known=known,
+            free=free,
         )
         history = self._coverage.setdefault(scan.source_id, deque())
         history.append(cov)

@@ -182,22 +182,30 @@ def cast_nearest_ranges(
         theta = bearing_ned
     else:
         theta = body_frd_from_bearing_ned(bearing_ned, yaw_ned_from_psi_enu(psi)[:, None])
-    delta_c = wrap_pi(bearings[None, :, None] - theta[:, None, :])  # (B, N, M)
+    # Only (vehicle, obstacle) pairs whose near surface is within range can hit: compute those
+    # pairs alone, (P, N), then take each vehicle's nearest over its pairs.
+    reachable = d - r <= max_range_m
+    if obstacles_valid is not None:
+        reachable &= np.broadcast_to(np.asarray(obstacles_valid, dtype=bool), dx.shape)
+    rows, cols = np.nonzero(reachable)  # row-major: grouped by vehicle
+    out = np.full((batch, bearings.shape[0]), math.inf)
+    if rows.size == 0:
+        return out
+    dp = d[rows, cols][:, None]  # (P, 1)
+    rp = r[rows, cols][:, None]
+    delta_c = wrap_pi(bearings[None, :] - theta[rows, cols][:, None])  # (P, N)
     delta = np.minimum(np.maximum(0.0, delta_c - half_width_rad), delta_c + half_width_rad)
-    d3 = d[:, None, :]
-    r3 = r[:, None, :]
-    along = d3 * np.cos(delta)
-    across = d3 * np.sin(delta)
-    disc = r3 * r3 - across * across
+    along = dp * np.cos(delta)
+    across = dp * np.sin(delta)
+    disc = rp * rp - across * across
     hit = (disc >= 0.0) & (along > 0.0)
     ranges = np.where(hit, along - np.sqrt(np.maximum(disc, 0.0)), math.inf)
-    ranges = np.where(d3 <= r3, 0.0, ranges)  # inside the obstacle: touching everywhere
-    if obstacles_valid is not None:
-        valid = np.broadcast_to(np.asarray(obstacles_valid, dtype=bool), dx.shape)
-        ranges = np.where(valid[:, None, :], ranges, math.inf)
-    nearest = ranges.min(axis=2)
+    ranges = np.where(dp <= rp, 0.0, ranges)  # inside the obstacle: touching everywhere
+    starts = np.flatnonzero(np.r_[True, rows[1:] != rows[:-1]])
+    nearest = np.minimum.reduceat(ranges, starts, axis=0)
     nearest[nearest > max_range_m] = math.inf
-    return nearest
+    out[rows[starts]] = nearest
+    return out
 
 
 def apply_sensor_effects(
