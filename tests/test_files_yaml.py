@@ -311,3 +311,36 @@ def test_null_values_are_named() -> None:
     assert problems_of("name: a\nmass_kg:\n") == (
         "v.yaml:2: mass_kg: expected a number, got nothing (null)",
     )
+
+
+@pytest.mark.parametrize("loader", ["SafeLoader", "CSafeLoader"])
+def test_pure_python_and_libyaml_parsers_agree(
+    loader: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import yaml  # noqa: PLC0415 - only this test swaps the parser
+
+    from geoavoid_mav.files import yaml_struct  # noqa: PLC0415
+
+    if not hasattr(yaml, loader):
+        pytest.fail(f"PyYAML has no {loader}")  # the venv's PyYAML is built with libyaml
+    monkeypatch.setattr(yaml_struct, "_SafeLoader", getattr(yaml, loader))
+    text = (
+        "name: !!python/object/apply:os.system [echo hi]\n"
+        "mass_kg: 1:30\n"
+        "motors:\n"
+        "  - {kv: 010}\n"
+        "  - {kv: 5, kv: 6}\n"
+    )
+    assert problems_of(text) == (
+        "v.yaml:1: name: YAML tag !!python/object/apply:os.system is not allowed "
+        "(plain data only)",
+        "v.yaml:2: mass_kg: ambiguous number '1:30' (YAML 1.1 reads it as base 60 or 8); "
+        "write a plain decimal number, or quote it for a string",
+        "v.yaml:4: motors[0].kv: ambiguous number '010' (YAML 1.1 reads it as base 60 or 8); "
+        "write a plain decimal number, or quote it for a string",
+        "v.yaml:5: motors[1].kv: duplicate key (first given on line 5)",
+    )
+    (problem,) = problems_of("name: a\nmotors: [{kv: 1}\nmass_kg: 1\n")
+    assert problem.startswith("v.yaml:3: YAML syntax error")
+    v = load_yaml_struct_text("name: q\nmass_kg: 1.5e+3\nmotors: [{kv: 1}]\n", Vehicle, "v.yaml")
+    assert v.mass_kg == 1500.0

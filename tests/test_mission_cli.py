@@ -35,7 +35,8 @@ EXPECTED: dict[str, list[str]] = {
         "did you mean 'turn_radius_m'?"
     ],
     "wrong_type_x.yaml": ["wrong_type_x.yaml:8: waypoints[2].x: expected a number, got 'abc'"],
-    "syntax_error.yaml": ["syntax_error.yaml:7: YAML syntax error (column 5): expected ','"],
+    # The wording after the position is PyYAML's (or libyaml's).
+    "syntax_error.yaml": ["syntax_error.yaml:7: YAML syntax error (column 5): "],
     "python_tag.yaml": [
         "python_tag.yaml:3: altitude_m: YAML tag !!python/object/apply:os.system is not allowed"
     ],

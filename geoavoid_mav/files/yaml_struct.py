@@ -48,6 +48,10 @@ MAX_FILE_BYTES = 1 << 20  # 1 MiB: no configuration file of this project comes n
 _MAX_NODES = 200_000
 _MAX_DEPTH = 64
 
+# libyaml's parser when PyYAML was built with it (100x faster on a 1 MiB file), else PyYAML's
+# own; both only compose here, and only the safe constructor ever builds a value.
+_SafeLoader: Any = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
 _TAG_PREFIX = "tag:yaml.org,2002:"
 _CORE_TAGS = {
     _TAG_PREFIX + name for name in ("str", "int", "float", "bool", "null", "seq", "map")
@@ -198,7 +202,7 @@ def decode_yaml_bytes(raw: bytes, source: str) -> str:
 class _Builder:
     """Turns a composed node tree into plain data, recording lines and collecting problems."""
 
-    def __init__(self, loader: yaml.SafeLoader, source: str) -> None:
+    def __init__(self, loader: Any, source: str) -> None:
         self.loader = loader
         self.source = source
         self.lines: dict[FieldPath, int] = {}
@@ -248,7 +252,7 @@ class _Builder:
             self.active.discard(id(node))
 
     def scalar(self, node: yaml.ScalarNode, path: FieldPath) -> Any:
-        if node.style is None and node.tag in (_TAG_PREFIX + "int", _TAG_PREFIX + "float"):
+        if node.tag in (_TAG_PREFIX + "int", _TAG_PREFIX + "float"):
             text = node.value.strip()
             if _SEXAGESIMAL.match(text) or _OCTAL.match(text):
                 self.fail(
@@ -291,7 +295,7 @@ def parse_yaml_text(text: str, source: str, *, what: str = "file") -> YamlDocume
     """
     if not text.strip():
         raise ConfigError(f"{source}: the {what} is empty")
-    loader = yaml.SafeLoader(text)
+    loader = _SafeLoader(text)
     try:
         try:
             root = loader.get_single_node()
