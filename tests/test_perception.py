@@ -122,7 +122,7 @@ def test_tracking_holds_the_centre_steady_while_flying_past() -> None:
     c = np.array(centres)
     assert len(c) > 30
     steps = np.hypot(np.diff(c[:, 0]), np.diff(c[:, 1]))
-    assert steps.max() < 0.1  # measured 0.02 m
+    assert steps.max() < 0.1  # measured 0.052 m (0.022 m after the first three sightings)
     err = np.hypot(c[:, 0] - truth[0], c[:, 1] - truth[1])
     assert err.max() < 0.3  # the first sight, cut by the 5 m range: measured 0.19 m
     assert err[3:].max() < 0.1  # measured 0.07 m
