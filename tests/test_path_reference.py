@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from geoavoid_mav.errors import PathError
-from geoavoid_mav.path import ReferencePath, SegmentKind, WaypointPathError
+from geoavoid_mav.path import ReferencePath, SegmentKind, WaypointPathError, fillet_problems
 
 # The paper's example 2 path (paper-notes.md): S, A, B, C, T with 1.5 m fillets.
 EX2_POINTS = [(-5.0, 1.0), (1.6, 1.0), (8.2, 16.0), (13.5, 16.0), (17.6, 14.6)]
@@ -289,3 +289,39 @@ def test_closest_s_is_the_nearest_point_by_brute_force(ex2: ReferencePath) -> No
 def test_absurd_coordinates_are_rejected() -> None:
     with pytest.raises(WaypointPathError, match=r"^waypoint 1: coordinates must be within 1e\+07"):
         ReferencePath.from_waypoints([(0.0, 0.0), (1e300, 0.0)], [0.0, 0.0])
+
+
+def test_random_paths_are_continuous_and_their_arcs_tangent() -> None:
+    rng = np.random.default_rng(5)
+    built = 0
+    for _ in range(300):
+        n = int(rng.integers(3, 8))
+        points = [tuple(p) for p in rng.uniform(-50.0, 50.0, (n, 2))]
+        radii = list(rng.uniform(0.1, 8.0, n))
+        problems = fillet_problems(points, radii)
+        if problems:
+            with pytest.raises(WaypointPathError) as info:
+                ReferencePath.from_waypoints(points, radii)
+            assert info.value.waypoint_index == problems[0][0]
+            assert 1 <= info.value.waypoint_index <= n - 2
+            continue
+        path = ReferencePath.from_waypoints(points, radii)
+        built += 1
+        s = np.linspace(0.0, path.length_m, 5_001)
+        p = path.sample(s)
+        ds = s[1] - s[0]
+        assert np.max(np.hypot(np.diff(p.x_m), np.diff(p.y_m))) <= ds * (1 + 1e-9)
+        kappa_max = 1.0 / min(radii[1:-1])
+        assert np.max(np.abs(np.diff(np.unwrap(p.psi_rad)))) <= kappa_max * ds * (1 + 1e-6)
+        # Each arc's middle lies R (1 / cos(theta / 2) - 1) inside its corner.
+        for seg in path.segments:
+            if seg.kind is not SegmentKind.ARC:
+                continue
+            radius = 1.0 / abs(seg.curvature_1_m)
+            theta = seg.length_m / radius
+            mid = path.sample(seg.s0_m + 0.5 * seg.length_m)
+            cx, cy = points[seg.corner_index]
+            expected = radius * (1.0 / math.cos(theta / 2.0) - 1.0)
+            assert math.hypot(mid.x_m - cx, mid.y_m - cy) == pytest.approx(expected, abs=1e-9)
+        assert (float(p.x_m[-1]), float(p.y_m[-1])) == pytest.approx(points[-1], abs=1e-9)
+    assert built > 50
