@@ -219,9 +219,8 @@ class SimVehicle:
             if steps % ratio == 0:
                 wind = gusts.advance()
                 w_cmd = cascade.update(s, target)
-            s = rk4(s, w_cmd, wind)
-            if s[2] <= 0.0:
-                s = ground(s)
+            new = rk4(s, w_cmd, wind)
+            s = ground(new, s) if new[2] <= 0.0 else new
             steps += 1
         if not all(map(math.isfinite, s)):
             raise FlightError(

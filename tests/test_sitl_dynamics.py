@@ -139,9 +139,8 @@ def test_scalar_and_batch_paths_agree_after_1000_steps() -> None:
         s = tuple(float(v) for v in states[i])
         wi = tuple(float(v) for v in wind[i])
         for k in range(1000):
-            s = step(s, tuple(float(v) for v in cmds[k, i]), wi)
-            if s[2] <= 0.0:
-                s = ground(s)
+            new = step(s, tuple(float(v) for v in cmds[k, i]), wi)
+            s = ground(new, s) if new[2] <= 0.0 else new
         scalar[i] = s
     assert np.max(np.abs(scalar - batch.state)) < 1e-9
     assert np.all(batch.state[:5, 2] == 0.0)  # on the ground, not below it
@@ -150,16 +149,24 @@ def test_scalar_and_batch_paths_agree_after_1000_steps() -> None:
 
 def test_ground_contact_stops_the_vehicle_and_lets_it_lift_off() -> None:
     ground = make_ground_contact(SCALAR_OPS)
-    below = (1.0, 2.0, -0.01, 0.5, -0.2, -3.0, 0.1, -0.1, 0.4, 1.0, 1.0, 1.0, 5.0, 5.0, 5.0, 5.0)
-    s = ground(below)
+    before = (1.0, 2.0, 0.001, 0.5, -0.2, -3.0, 0.1, -0.1, 0.4, 1.0, 1.0, 1.0, 5.0, 5.0, 5.0, 5.0)
+    below = (1.1, 2.1, -0.01, 0.5, -0.2, -3.0, 0.1, -0.1, 0.5, 1.0, 1.0, 1.0, 5.0, 5.0, 5.0, 5.0)
+    s = ground(below, before)
     assert s[:12] == (1.0, 2.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.4, 0.0, 0.0, 0.0)
     rising = (0.0, 0.0, 0.0, 0.0, 0.0, 0.2) + (0.0,) * 10
-    assert ground(rising)[5] == 0.2
+    assert ground(rising, rising)[5] == 0.2
+    assert ground(before, below) == before  # above the ground: untouched
     step = make_rk4_step(AIR, SCALAR_OPS, 1e-3)
     s = (0.0,) * STATE_SIZE
     for _ in range(400):  # 1.2x hover speed from rest on the ground: lifts off
-        s = ground(step(s, (1.2 * AIR.hover_motor_rad_s,) * 4, STILL))
+        s = ground(step(s, (1.2 * AIR.hover_motor_rad_s,) * 4, STILL), s)
     assert 0.2 < s[2] < 0.5 * 0.44 * AIR.g_mps2 * 0.4**2  # net 0.44 g once spun up
+    # A yaw torque on the ground does not turn the vehicle (the gear holds it).
+    w = AIR.hover_motor_rad_s
+    s = (0.0,) * STATE_SIZE
+    for _ in range(1000):
+        s = ground(step(s, (0.8 * w, 0.2 * w, 0.8 * w, 0.2 * w), STILL), s)
+    assert tuple(s[:12]) == (0.0,) * 12
 
 
 def test_vehicle_state_round_trip_and_attitude_mapping_to_ned() -> None:

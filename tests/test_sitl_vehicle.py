@@ -203,3 +203,21 @@ def test_bench_script_prints_one_json_object() -> None:
     assert set(result["batch_rk4_step_us"]) == {"1", "100", "10000"}
     assert result["batch_vehicle_steps_per_s"]["10000"] > 0.0
     assert result["simvehicle_realtime_factor"] > 1.0
+
+
+def test_armed_on_the_ground_nothing_moves_or_winds_up() -> None:
+    v = SimVehicle(PARAMS, (2.0, 1.0), 0.5)
+    v.command(VelocityYawRate(3.0, 2.0, vz_mps=0.0, yaw_rate_rad_s=1.0))
+    v.advance(3.0)
+    s = v.state
+    assert (s.x_m, s.y_m, s.z_m, s.psi_rad, s.phi_rad, s.theta_rad) == (2.0, 1.0, 0.0, 0.5, 0, 0)
+    assert min(s.motor_rad_s) > 0.0  # armed: spinning
+    v.command(VelocityYawRate(0.0, 0.0, vz_mps=1.5, yaw_rate_rad_s=1.0))
+    peak_rate, peak_tilt = 0.0, 0.0
+    for _ in range(300):
+        v.advance(0.01)
+        peak_rate = max(peak_rate, v.state.psi_dot_rad_s)
+        peak_tilt = max(peak_tilt, abs(v.state.phi_rad), abs(v.state.theta_rad))
+    assert peak_rate < 1.05  # no integrator wound on the ground kicks the lift-off
+    assert peak_tilt < 0.01
+    assert v.state.z_m > 3.0

@@ -17,6 +17,10 @@ One control step, frame E (ENU), from a :class:`Target` to motor-speed commands:
 8. inverse of Eq. (2) -> W_i^2; if a motor leaves [W_min^2, W_max^2] the collective is shifted
    (torques keep priority over thrust), then each is clipped; W_i = sqrt(W_i^2).
 
+On the ground (z <= 0) the attitude and yaw-rate references are zero and only the climb-rate
+loop integrates: the contact holds the vehicle level and still, so nothing there is the loops'
+to correct, and a torque or integral built up there would kick the lift-off.
+
 Mode flags are floats 0/1 blended by multiplication (see ``sitl.dynamics.ops``).
 """
 
@@ -219,8 +223,13 @@ class Cascade:
         cpsi = cos(psi)
         phi_r = o.asin(clip(ux * spsi - uy * cpsi, -1.0, 1.0))
         theta_r = o.asin(clip((ux * cpsi + uy * spsi) / cos(phi_r), -1.0, 1.0))
-        phi_r = clip(att * t.phi_c + (1.0 - att) * phi_r, -self._tilt, self._tilt)
-        theta_r = clip(att * t.theta_c + (1.0 - att) * theta_r, -self._tilt, self._tilt)
+        # On the ground the gear holds the vehicle level: ask for no attitude there, or the
+        # motors would lift off spinning unevenly (a torque kick at lift-off).
+        airborne = o.where(z > 0.0, 1.0, 0.0)
+        phi_r = clip(att * t.phi_c + (1.0 - att) * phi_r, -self._tilt, self._tilt) * airborne
+        theta_r = clip(att * t.theta_c + (1.0 - att) * theta_r, -self._tilt, self._tilt) * (
+            airborne
+        )
 
         # 5. thrust with tilt compensation
         u1 = a.mass_kg * fz / maximum(cos(phi) * cos(theta), self._cos_min)
@@ -232,7 +241,7 @@ class Cascade:
         qr = clip(c.att_p_per_s * (theta_r - theta), -max_rate, max_rate)
         e_psi = t.psi_r - psi
         e_psi = o.atan2(sin(e_psi), cos(e_psi))
-        rr = clip(t.r_ff + t.kpsi * e_psi, -c.max_yaw_rate_rad_s, c.max_yaw_rate_rad_s)
+        rr = clip(t.r_ff + t.kpsi * e_psi, -c.max_yaw_rate_rad_s, c.max_yaw_rate_rad_s) * airborne
 
         # 7. rate PIDs -> torques
         u2 = a.ixx_kg_m2 * self.p.update(pr - p, p)
@@ -245,7 +254,11 @@ class Cascade:
         w2 = w2 * active
         w3 = w3 * active
         w4 = w4 * active
-        # Disarmed: nothing integrates while the motors are stopped.
-        for pid in (self.vx, self.vy, self.vz, self.p, self.q, self.r):
-            pid.integral = pid.integral * active
+        # Disarmed, nothing integrates. On the ground the contact holds the vehicle level and
+        # still, so the horizontal and attitude errors there are not the loops' to integrate:
+        # a wound roll integrator would kick at lift-off. The climb-rate loop keeps its own.
+        self.vz.integral = self.vz.integral * active
+        keep = active * airborne
+        for pid in (self.vx, self.vy, self.p, self.q, self.r):
+            pid.integral = pid.integral * keep
         return (w1, w2, w3, w4)

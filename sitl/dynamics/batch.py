@@ -62,4 +62,4 @@ class BatchDynamics:
 
     def step(self, w_cmd: Motors) -> None:
         """One physics step with motor commands (4 arrays of shape (N,), rad/s) held over it."""
-        self.s = self._ground(self._rk4(self.s, w_cmd, self.wind))
+        self.s = self._ground(self._rk4(self.s, w_cmd, self.wind), self.s)

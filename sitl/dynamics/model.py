@@ -139,24 +139,26 @@ def make_rk4_step(params: AirframeParams, ops: Ops, h_s: float) -> Stepper:
     return rk4_step
 
 
-def make_ground_contact(ops: Ops) -> Callable[[State], State]:
+def make_ground_contact(ops: Ops) -> Callable[[State, State], State]:
     """The ground z = 0 stops the vehicle: at or below it, z = 0, no sinking, no sliding.
 
-    A vehicle in contact is put level and at rest (the landing gear holds it; heading kept), but
-    an upward velocity survives so that thrust above the weight lifts off on the next step.
-    The scalar path calls this only when z <= 0; for arrays it selects per vehicle.
+    ``ground_contact(s, prev)`` takes the state after a step and the state before it. A vehicle
+    in contact is put level and at rest where it was before the step (the landing gear holds
+    it: a yaw torque or a tilt within the step must not move it), but an upward velocity
+    survives, so that thrust above the weight lifts off on the next step. The scalar path calls
+    this only when z <= 0; for arrays it selects per vehicle.
     """
     where, maximum = ops.where, ops.maximum
 
-    def ground_contact(s: State) -> State:
-        (x, y, z, vx, vy, vz, phi, theta, psi, p, q, r, w1, w2, w3, w4) = s
+    def ground_contact(s: State, prev: State) -> State:
+        (_x, _y, z, _vx, _vy, vz, _phi, _theta, _psi, _p, _q, _r, w1, w2, w3, w4) = s
         on = z <= 0.0
         zero = 0.0 * z
         return (
-            x, y, where(on, zero, z),
-            where(on, zero, vx), where(on, zero, vy), where(on, maximum(vz, zero), vz),
-            where(on, zero, phi), where(on, zero, theta), psi,
-            where(on, zero, p), where(on, zero, q), where(on, zero, r),
+            where(on, prev[0], s[0]), where(on, prev[1], s[1]), where(on, zero, z),
+            where(on, zero, s[3]), where(on, zero, s[4]), where(on, maximum(vz, zero), vz),
+            where(on, zero, s[6]), where(on, zero, s[7]), where(on, prev[8], s[8]),
+            where(on, zero, s[9]), where(on, zero, s[10]), where(on, zero, s[11]),
             w1, w2, w3, w4,
         )
 
