@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import itertools
 import math
+import signal
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -19,6 +20,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from geoavoid_mav.mavlink.modes import ARDUPILOT_MODES, PX4_MODES, FlightMode
+from sitl.autopilot.truth import read_truth
 from tests.tools.net import free_udp_port
 from tests.tools.processes import Process, geoavoid
 
@@ -331,3 +333,23 @@ def test_every_command_is_acknowledged() -> None:
                              timeout_s=20.0)
         assert landed.custom_mode == 9
         assert client.wait("LOCAL_POSITION_NED").z == pytest.approx(0.0, abs=0.02)
+
+
+def test_timesync_vfr_hud_and_a_clean_sigint(tmp_path: Path) -> None:
+    truth_path = tmp_path / "t.csv"
+    with running_sitl("--truth", str(truth_path)) as (client, proc):
+        client.conn.mav.timesync_send(0, 123_456_789)
+        sync = client.wait("TIMESYNC", lambda m: m.ts1 == 123_456_789)
+        lpn = client.wait("LOCAL_POSITION_NED")
+        # tc1 is the simulated clock in ns: within a second of the latest LOCAL_POSITION_NED
+        assert abs(sync.tc1 / 1e6 - lpn.time_boot_ms) < 1000
+        hud = client.wait("VFR_HUD")
+        assert hud.alt == pytest.approx(488.0)
+        assert hud.heading == 90  # spawned facing east
+        assert hud.throttle == 0  # disarmed
+        proc.proc.send_signal(signal.SIGINT)
+        assert proc.proc.wait(timeout=10) == 0
+    truth = read_truth(truth_path)
+    assert len(truth) > 10
+    assert truth.columns["t_s"][-1] * 1000 >= lpn.time_boot_ms
+    assert truth_path.read_text().endswith("\n")  # flushed to the last row on exit

@@ -129,6 +129,7 @@ STREAM_IDS = {
     "GPS_GLOBAL_ORIGIN": mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN,
     "OBSTACLE_DISTANCE": mavlink.MAVLINK_MSG_ID_OBSTACLE_DISTANCE,
     "DISTANCE_SENSOR": mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR,
+    "VFR_HUD": mavlink.MAVLINK_MSG_ID_VFR_HUD,
 }
 DEFAULT_RATES_HZ: dict[str, float] = {
     "HEARTBEAT": 1.0,
@@ -140,6 +141,7 @@ DEFAULT_RATES_HZ: dict[str, float] = {
     "GPS_RAW_INT": 5.0,
     "HOME_POSITION": 1.0,
     "GPS_GLOBAL_ORIGIN": 1.0,
+    "VFR_HUD": 4.0,
 }
 
 _SENSORS_PRESENT = (
@@ -190,6 +192,7 @@ class Autopilot:
         limits: SetpointLimits = SetpointLimits(),
         profile: FlightProfile = FlightProfile(),
         capability_flags: int = 0,
+        max_motor_rad_s: float = 0.0,
     ) -> None:
         self.personality = personality
         self.vehicle = vehicle
@@ -203,6 +206,7 @@ class Autopilot:
         self.limits = limits
         self.profile = profile
         self.capability_flags = capability_flags
+        self.max_motor_rad_s = max_motor_rad_s  # for VFR_HUD.throttle (0: unknown)
 
         rates = {name: (hz, f"{name} rate") for name, hz in DEFAULT_RATES_HZ.items()}
         if range_sensor is not None:
@@ -323,12 +327,22 @@ class Autopilot:
                 mavlink.MAV_VTOL_STATE_UNDEFINED, self.phase.value)]
         if msg_id == ids.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             return [self.autopilot_version()]
+        if msg_id == ids.MAVLINK_MSG_ID_VFR_HUD:
+            return [nav.vfr_hud(self.world, s, self._throttle_pct())]
         if msg_id in (ids.MAVLINK_MSG_ID_OBSTACLE_DISTANCE, ids.MAVLINK_MSG_ID_DISTANCE_SENSOR):
             if self.range_sensor is None:
                 return []
             msgs = self.range_sensor.messages(t_us, s, self.world.obstacle_positions(self.t_s))
             return [m for m in msgs if m.get_msgId() == msg_id]
         return []
+
+    def _throttle_pct(self) -> int:
+        """Mean rotor thrust as a percentage of full thrust (thrust goes as W^2, Eq. 2)."""
+        w_max = self.max_motor_rad_s
+        if w_max <= 0.0:
+            return 0
+        motors = self.vehicle.state.motor_rad_s
+        return round(100.0 * sum(w * w for w in motors) / (4.0 * w_max * w_max))
 
     def can_send(self, msg_id: int) -> bool:
         if msg_id in (mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,):
@@ -378,6 +392,9 @@ class Autopilot:
         elif kind == "SET_MODE":
             result = self._request_mode_word(int(msg.custom_mode))
             self._ack(mavlink.MAVLINK_MSG_ID_SET_MODE, result, msg, reply)
+        elif kind == "TIMESYNC":
+            if int(msg.tc1) == 0:  # a request: answer with our (simulated) time in ns
+                reply(mavlink.MAVLink_timesync_message(self.t_us * 1000, int(msg.ts1)))
         elif kind == "HEARTBEAT":
             return
         else:

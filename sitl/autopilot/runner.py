@@ -143,6 +143,7 @@ class Sitl:
             range_sensor=ObstacleSensor(world, np.random.default_rng(world.seed)),
             truth=truth,
             capability_flags=params.capability_flag,
+            max_motor_rad_s=options.vehicle.airframe.motor_max_rad_s,
         )
         self.received = 0
         self._stop = False

@@ -107,3 +107,13 @@ def gps_global_origin(t_us: int, world: SimWorld) -> mavlink.MAVLink_gps_global_
         round(world.home_lat_deg * 1e7), round(world.home_lon_deg * 1e7),
         round(world.home_alt_m * 1000.0), int(t_us),
     )
+
+
+def vfr_hud(world: SimWorld, s: NavState, throttle_pct: int) -> mavlink.MAVLink_vfr_hud_message:
+    """VFR_HUD: speeds (airspeed = ground speed: no wind estimate), heading deg, AMSL alt."""
+    ground_speed = math.hypot(s.vx_mps, s.vy_mps)
+    heading = round(math.degrees(frames.yaw_ned_from_psi_enu(s.psi_rad))) % 360
+    return mavlink.MAVLink_vfr_hud_message(
+        ground_speed, ground_speed, heading, max(0, min(100, throttle_pct)),
+        world.home_alt_m + s.z_m, s.vz_mps,
+    )
