@@ -32,5 +32,8 @@ guidance:                        # defaults of the GA_* MAVLink parameters of co
   k_pos_per_s: 1.0               # GA_K_POS    1/s   Eq. (31)
   final_approach_m: 2.0          # GA_FIN_APP  m     Eq. (31)
   arrive_tol_m: 0.1              # GA_ARR_TOL  m     ARRIVED within this of T
+  yaw_kp_per_s: 2.0              # GA_YAW_KP   1/s   nose follows the commanded heading
+  lead_s: 0.3                    # GA_LEAD_T   s     the autopilot velocity loop's lag, led
+  lag_margin_m: 0.15             # GA_LAG_MARG m     obstacles grown by the tracking lag
   alt_kp_per_s: 1.0              # GA_ALT_KP   1/s   altitude hold P term
   vz_max_mps: 1.0                # GA_VZ_MAX   m/s

@@ -19,6 +19,7 @@ from geoavoid_mav.errors import ConfigError, ExitCode, GeoavoidError
 # Subcommand modules, in the order ``geoavoid --help`` lists them.
 SUBCOMMAND_MODULES: tuple[str, ...] = (
     "geoavoid_mav.cli.mission_cmd",
+    "geoavoid_mav.cli.serve_cmd",
     "geoavoid_mav.cli.sitl_cmd",
 )
 

@@ -20,7 +20,9 @@ from geoavoid_mav.files import Frame, Home, Mission, load_mission
 from geoavoid_mav.path import ReferencePath
 
 # (module, function) pairs that add more actions to the ``mission`` group, in help order.
-MISSION_EXTENSIONS: tuple[tuple[str, str], ...] = ()
+MISSION_EXTENSIONS: tuple[tuple[str, str], ...] = (
+    ("geoavoid_mav.cli.mission_control", "register_control"),
+)
 
 
 def mission_path_for_validation(mission: Mission) -> ReferencePath:

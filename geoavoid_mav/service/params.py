@@ -56,6 +56,9 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("GA_K_POS", "k_pos_per_s", "1/s", 0.01, 10.0, 1.0, "K_pos (Eq. 31)"),
     ParamSpec("GA_FIN_APP", "final_approach_m", "m", 0.0, 50.0, 2.0, "P control radius (Eq. 31)"),
     ParamSpec("GA_ARR_TOL", "arrive_tol_m", "m", 0.01, 1.0, 0.1, "arrived within this of T"),
+    ParamSpec("GA_YAW_KP", "yaw_kp_per_s", "1/s", 0.0, 20.0, 2.0, "nose-to-heading P gain"),
+    ParamSpec("GA_LEAD_T", "lead_s", "s", 0.0, 2.0, 0.3, "velocity-loop lag led (tau)"),
+    ParamSpec("GA_LAG_MARG", "lag_margin_m", "m", 0.0, 2.0, 0.15, "obstacle growth for loop lag"),
     ParamSpec("GA_ALT_KP", "alt_kp_per_s", "1/s", 0.0, 10.0, 1.0, "altitude hold P gain"),
     ParamSpec("GA_VZ_MAX", "vz_max_mps", "m/s", 0.1, 5.0, 1.0, "vertical speed limit"),
 )

@@ -1,0 +1,67 @@
+"""``geoavoid mission start|abort [--connect URL]``: tell the service to fly, or to stop and hold.
+
+Registered into the ``mission`` subcommand group by :mod:`geoavoid_mav.cli.mission_cmd`
+(``register_control(mission_subparsers)``). Each sends one COMMAND_LONG to the service
+(system 1, component 191) through the autopilot's routing and waits for its COMMAND_ACK:
+
+- start: MAV_CMD_MISSION_START (300);
+- abort: MAV_CMD_DO_PAUSE_CONTINUE (193) with param1 = 0 (pause: the service holds).
+
+Exit codes: 0 accepted; 1 refused (the service names why in a STATUSTEXT); 3 no autopilot
+heartbeat or no answer in time.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from geoavoid_mav.mavlink.commands import run_command
+from geoavoid_mav.mavlink.link import MavlinkLink
+from geoavoid_mav.mavlink.messages import SERVICE_COMPONENT_ID, SYSTEM_ID, mavlink
+
+DEFAULT_GROUND_URL = "udpin:0.0.0.0:14550"
+GROUND_SYSTEM_ID = 255  # the usual ground-station system id
+GROUND_COMPONENT_ID = mavlink.MAV_COMP_ID_MISSIONPLANNER  # 190
+HEARTBEAT_TIMEOUT_S = 5.0
+
+START = (mavlink.MAV_CMD_MISSION_START, (0.0, 0.0))
+ABORT = (mavlink.MAV_CMD_DO_PAUSE_CONTINUE, (0.0,))
+
+
+def send_service_command(url: str, command: tuple[int, tuple[float, ...]]) -> int:
+    """Send one command to component 191 and wait for the ACK; raises the project's errors."""
+    command_id, params = command
+    with MavlinkLink.open(
+        url, source_system=GROUND_SYSTEM_ID, source_component=GROUND_COMPONENT_ID
+    ) as link:
+        link.wait_heartbeat(HEARTBEAT_TIMEOUT_S)
+        run_command(link, command_id, params, target=(SYSTEM_ID, SERVICE_COMPONENT_ID))
+    return 0
+
+
+def _start(args: argparse.Namespace) -> int:
+    send_service_command(args.connect, START)
+    print("mission start accepted by the service")
+    return 0
+
+
+def _abort(args: argparse.Namespace) -> int:
+    send_service_command(args.connect, ABORT)
+    print("mission abort accepted: the service holds")
+    return 0
+
+
+def register_control(mission_subparsers: argparse._SubParsersAction) -> None:
+    """Add ``start`` and ``abort`` to the ``mission`` group's subparsers."""
+    for name, func, text in (
+        ("start", _start, "tell the service (component 191) to fly the vehicle's mission"),
+        ("abort", _abort, "tell the service to stop and hold"),
+    ):
+        parser = mission_subparsers.add_parser(name, help=text, description=text)
+        parser.add_argument(
+            "--connect",
+            default=DEFAULT_GROUND_URL,
+            metavar="URL",
+            help=f"MAVLink URL of the ground link (default {DEFAULT_GROUND_URL})",
+        )
+        parser.set_defaults(func=func)

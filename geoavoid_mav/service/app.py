@@ -1,0 +1,57 @@
+"""Assemble the service from its parts: config, link, parameters, perception, mission source."""
+
+from __future__ import annotations
+
+from geoavoid_mav.files import Home
+from geoavoid_mav.service.config import ServiceConfig
+from geoavoid_mav.service.feeds import MavlinkMissionSource, PerceptionFeed, home_from_origin
+from geoavoid_mav.service.params import ParamStore
+from geoavoid_mav.service.runner import Notifier, Service, open_link
+
+
+def build_service(
+    config: ServiceConfig,
+    *,
+    url: str | None = None,
+    rerun: str | None = None,
+    notifier: Notifier | None = None,
+) -> Service:
+    """A ready-to-run :class:`Service` listening on ``url`` (default: the config's)."""
+    params = ParamStore(config.guidance)
+    link = open_link(config, url)
+    target = (config.target_system, config.target_component)
+    holder: list[Service] = []
+
+    def home() -> Home | None:
+        origin = holder[0].dispatcher.latest("GPS_GLOBAL_ORIGIN") if holder else None
+        return home_from_origin(origin) if origin is not None else None
+
+    def with_home_item() -> bool:
+        profile = holder[0].profile if holder else None
+        return bool(profile and profile.home_item_at_seq0)
+
+    source = MavlinkMissionSource(
+        link,
+        target=target,
+        home=home,
+        with_home_item=with_home_item,
+        timeout_s=config.command_timeout_s,
+        retries=max(1, int(config.mission_timeout_s / config.command_timeout_s)),
+    )
+    target_rerun = rerun if rerun is not None else config.rerun
+    sink = None
+    if target_rerun:
+        from geoavoid_mav.service.visual import RerunSink  # noqa: PLC0415 - rerun is heavy
+
+        sink = RerunSink(target_rerun)
+    service = Service(
+        config,
+        link,
+        params=params,
+        obstacles=PerceptionFeed(),
+        mission_source=source,
+        notifier=notifier,
+        sink=sink,
+    )
+    holder.append(service)
+    return service

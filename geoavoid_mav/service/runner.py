@@ -1,0 +1,832 @@
+"""The service's I/O shell: one outer loop around the pure state machine and the guidance core.
+
+Per received LOCAL_POSITION_NED (the autopilot clock, ``time_boot_ms``),
+:meth:`Service.on_position`:
+
+1. builds the vehicle state in the paper's frame (ENU, psi CCW from east) through
+   :mod:`geoavoid_mav.frames`, and the sensed obstacles from the perception tracker;
+2. runs the guidance core (Eq. 8 / 30 / 31 with the selection rule of Eq. 32) when flying;
+3. steps the state machine (:func:`geoavoid_mav.service.machine.step`) with the freshness
+   flags (wall clock, dispatcher), the autopilot's mode and the guidance mode;
+4. sends exactly one SET_POSITION_TARGET_LOCAL_NED stamped with that time_boot_ms (the
+   lockstep contract), horizontal velocity and yaw rate from guidance, vz from a saturated P
+   term holding the flight altitude h, or a hover; nothing when the machine says NONE.
+
+The outer loop (:meth:`Service.run`) is the only place that paces on ``time.monotonic``: it
+drains the link, runs a timer tick at the guidance rate when no position arrived (so
+failsafes and the zero-velocity stream still act when the autopilot's stream stops), resends
+commands, sends the 1 Hz HEARTBEAT, pings the systemd watchdog and handles SIGTERM (hold, then
+exit within 2 s).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING, Protocol
+
+import numpy as np
+
+from geoavoid_mav.errors import LinkError
+from geoavoid_mav.frames import enu_from_ned, psi_enu_from_yaw_ned, wrap_pi
+from geoavoid_mav.guidance import (
+    GuidanceParams,
+    GuidanceState,
+    Mode,
+    Obstacles,
+    VehicleState,
+    guidance_step,
+)
+from geoavoid_mav.mavlink.commands import CommandResult, CommandSender, message_interval_command
+from geoavoid_mav.mavlink.dispatcher import Dispatcher
+from geoavoid_mav.mavlink.link import MavlinkLink
+from geoavoid_mav.mavlink.messages import SERVICE_COMPONENT_ID, SYSTEM_ID, mavlink
+from geoavoid_mav.mavlink.profiles import AutopilotProfile, profile_for_autopilot
+from geoavoid_mav.mavlink.setpoints import SetpointLimits, SetpointWriter
+from geoavoid_mav.service.config import ServiceConfig
+from geoavoid_mav.service.machine import (
+    RESTING_PHASES,
+    Action,
+    CommandStatus,
+    Inputs,
+    MachineConfig,
+    MachineState,
+    MissionStatus,
+    OnArrival,
+    Phase,
+    SetpointKind,
+    StopReason,
+    can_start,
+    step,
+)
+from geoavoid_mav.service.params import ParamStore
+from geoavoid_mav.service.telemetry import altitude_hold_vz_up, named_values, statustext
+
+if TYPE_CHECKING:
+    from geoavoid_mav.service.visual import RerunSink
+
+Message = mavlink.MAVLink_message
+
+TELEMETRY_PERIOD_S = 0.1  # NAMED_VALUE_FLOAT at 10 Hz of autopilot time
+SHUTDOWN_GRACE_S = 1.5  # SIGTERM: hold, then exit within 2 s
+DT_MIN_S = 1e-3  # guidance period bounds: a duplicate or late sample never gives dt 0 or huge
+DT_MAX_S = 0.1
+HEADING_SPEED_MPS = 0.5  # below this the ground track's direction is not a heading
+
+
+class Notifier(Protocol):
+    """The sd_notify client (geoavoid_mav/service/sdnotify.py) as the loop uses it."""
+
+    def ready(self, status: str = "") -> None: ...
+    def status(self, text: str) -> None: ...
+    def watchdog_if_due(self) -> bool: ...
+    def stopping(self) -> None: ...
+
+
+class ObstacleFeed(Protocol):
+    """Perception as the service uses it (ENU frame, seconds of autopilot time).
+
+    ``on_scan`` takes OBSTACLE_DISTANCE / DISTANCE_SENSOR with the pose at the scan's time and
+    returns False (counted by the feed) for a scan it rejected; ``obstacles`` gives the tracked
+    obstacles as the guidance core's arrays (N = 1); ``last_scan_wall_s`` the wall time of the
+    newest accepted scan (-inf before any); ``blind_in_direction`` whether unknown sectors
+    cover the cone of half-width ``half_width_rad`` around ENU direction ``direction_rad``.
+    """
+
+    def on_scan(
+        self, msg: Message, t_s: float, x_m: float, y_m: float, psi_rad: float, wall_s: float
+    ) -> bool: ...
+    def obstacles(self, t_s: float) -> Obstacles: ...
+    def last_scan_wall_s(self) -> float: ...
+    def blind_in_direction(self, direction_rad: float, half_width_rad: float) -> bool: ...
+    def reset(self) -> None: ...
+
+
+@dataclass(frozen=True)
+class LoadedMission:
+    """What the flight needs of a downloaded mission (ENU metres, m/s, metres up).
+
+    ``reference``: the path (``length_m``, ``sample(s_m)``), ``target_xy_m``: T,
+    ``altitude_m``: h, ``speed_mps``: v_r, ``final_approach_m`` (Eq. 31), ``on_arrival``.
+    """
+
+    reference: object
+    target_xy_m: tuple[float, float]
+    altitude_m: float
+    speed_mps: float
+    final_approach_m: float
+    on_arrival: OnArrival
+    path_xy_m: tuple[tuple[float, float], ...]
+
+
+class MissionSource(Protocol):
+    """Downloads the autopilot's mission without blocking (see :mod:`.mission_source`)."""
+
+    def start(self, now_wall_s: float) -> None: ...
+    def on_message(self, msg: Message) -> bool: ...
+    def tick(self, now_wall_s: float) -> None: ...
+    @property
+    def status(self) -> MissionStatus: ...
+    @property
+    def error(self) -> str: ...
+    def mission(self) -> LoadedMission: ...
+
+
+class _Sequence:
+    """Runs a profile's command sequence one command after another (each must be ACCEPTED)."""
+
+    def __init__(self, sender: CommandSender, specs: tuple, label: str, now_wall_s: float) -> None:
+        self._sender = sender
+        self._specs = list(specs)
+        self.label = label
+        self.status = CommandStatus.PENDING
+        self.error = ""
+        self._pending = sender.start(self._specs.pop(0), now_s=now_wall_s) if self._specs else None
+        if self._pending is None:
+            self.status = CommandStatus.ACCEPTED
+
+    def update(self, now_wall_s: float) -> None:
+        pending = self._pending
+        if pending is None or not pending.done:
+            return
+        if pending.result is not CommandResult.ACCEPTED:
+            self.status = CommandStatus.FAILED
+            result = pending.result.name if pending.result is not None else "?"
+            self.error = f"{pending.spec.name}: {result}"
+            self._pending = None
+            return
+        if self._specs:
+            self._pending = self._sender.start(self._specs.pop(0), now_s=now_wall_s)
+        else:
+            self._pending = None
+            self.status = CommandStatus.ACCEPTED
+
+
+@dataclass
+class Counters:
+    """What the service counted since start (read by tests and the final log line)."""
+
+    setpoints: int = 0
+    guidance_steps: int = 0
+    timer_setpoints: int = 0
+    scans_rejected: int = 0
+    commands_refused: int = 0
+    setpoints_link_down: int = 0  # must stay 0: no setpoint while the heartbeat is lost
+    latency_s: list[float] = field(default_factory=list)
+
+
+class Service:
+    """The offboard service around one link. Build with :func:`build_service`, then :meth:`run`."""
+
+    def __init__(
+        self,
+        config: ServiceConfig,
+        link: MavlinkLink,
+        *,
+        params: ParamStore,
+        obstacles: ObstacleFeed,
+        mission_source: MissionSource,
+        notifier: Notifier | None = None,
+        sink: RerunSink | None = None,
+        wall_clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.config = config
+        self.link = link
+        self.params = params
+        self.feed = obstacles
+        self.mission_source = mission_source
+        self.notifier = notifier
+        self.sink = sink
+        self._wall = wall_clock
+        self.dispatcher = Dispatcher(
+            vehicle_system=config.target_system, autopilot_component=config.target_component
+        )
+        self.commands = CommandSender(
+            link, resend_s=config.command_timeout_s, retries=config.command_retries
+        )
+        self.setpoints = SetpointWriter(link, (config.target_system, config.target_component))
+        self.profile: AutopilotProfile | None = None
+        self.state = MachineState()
+        self.counters = Counters()
+        self.exit_requested = False
+        self._sequence: _Sequence | None = None
+        self._start_requested = False
+        self._abort_requested = False
+        self._shutdown_requested = False
+        self._shutdown_wall_s = math.inf
+        self._link_was_up = False
+        self._ready_sent = False
+        self._rates_requested_wall_s = math.nan
+        self._rates_checked = False
+        self._mission: LoadedMission | None = None
+        self._guidance = GuidanceState.initial(1)
+        self._gparams: GuidanceParams | None = None
+        self._last_t_s = math.nan
+        self._last_sent_wall_s = -math.inf
+        self._stream_since_t_s = math.nan
+        self._telemetry_t_s = -math.inf
+        self._recv_wall_s = 0.0
+        self._last_mode = Mode.TRACK
+        self._psi_cmd = math.nan
+        self._yaw_rate_enu = 0.0
+        self._cmd_v = (0.0, 0.0)
+        self._blind = True
+        self._yaw_kp = 2.0
+        self._lead_s = 0.3
+        self._lag_margin_m = 0.0
+        self.tracking_start_t_s = math.nan
+        self.events: list[tuple[float, str]] = []  # (autopilot t_s, text) of each state change
+        self._rebuild_params()
+
+    # ------------------------------------------------------------------ configuration
+
+    def _rebuild_params(self) -> None:
+        fields = self.params.guidance_fields()
+        mission = self._mission
+        if mission is not None:
+            fields["v_ref_mps"] = mission.speed_mps
+            fields["final_approach_m"] = mission.final_approach_m
+        try:
+            self._gparams = GuidanceParams.defaults(**fields)
+        except Exception as error:  # a GA_* combination the core refuses (d_active > d_detect)
+            self._say(f"guidance params refused: {error}", mavlink.MAV_SEVERITY_WARNING)
+            if self._gparams is None:
+                raise
+        by_field = self.params.by_field()
+        self._yaw_kp = by_field["yaw_kp_per_s"]
+        self._lead_s = by_field["lead_s"]
+        self._lag_margin_m = by_field["lag_margin_m"]
+        self.setpoints.limits = SetpointLimits(
+            v_max_mps=by_field["v_max_mps"],
+            vz_max_mps=by_field["vz_max_mps"],
+            yaw_rate_max_rad_s=by_field["omega_max_rad_s"],
+        )
+        self.params.changed = False
+
+    def _machine_config(self) -> MachineConfig:
+        profile = self.profile
+        mission = self._mission
+        return MachineConfig(
+            mode_before_arm=bool(profile and profile.mode_before_arm),
+            stream_before_offboard_s=profile.stream_before_offboard_s if profile else 1.0,
+            takeoff_alt_m=mission.altitude_m if mission else 5.0,
+            takeoff_tolerance_m=self.config.takeoff_tolerance_m,
+            phase_timeout_s=self.config.phase_timeout_s,
+            on_arrival=mission.on_arrival if mission else OnArrival.HOLD,
+        )
+
+    # ------------------------------------------------------------------ messages
+
+    def handle(self, msg: Message, now_wall_s: float) -> None:
+        """One received message (the outer loop calls this for each)."""
+        kind = msg.get_type()
+        if kind == "BAD_DATA":
+            return
+        if self.commands.on_message(msg) is not None:
+            return
+        if kind == "COMMAND_LONG" and self._for_me(msg):
+            self._on_command(msg)
+            return
+        if kind.startswith("PARAM_") and kind != "PARAM_VALUE" and self._for_me(msg):
+            self._on_param(msg)
+            return
+        if kind.startswith("MISSION_") and self.mission_source.on_message(msg):
+            return
+        if not self.dispatcher.handle(msg, now_wall_s):
+            return
+        if kind == "HEARTBEAT" and self.profile is None:
+            self.profile = profile_for_autopilot(int(msg.autopilot))
+            self._say(f"autopilot {self.profile.name} found")
+        elif kind in ("OBSTACLE_DISTANCE", "DISTANCE_SENSOR"):
+            self._on_scan(msg, now_wall_s)
+        elif kind == "LOCAL_POSITION_NED":
+            self.on_position(msg, now_wall_s)
+
+    def _for_me(self, msg: Message) -> bool:
+        system = int(getattr(msg, "target_system", 0))
+        component = int(getattr(msg, "target_component", 0))
+        return system in (0, SYSTEM_ID) and component in (0, SERVICE_COMPONENT_ID)
+
+    def _on_command(self, msg: Message) -> None:
+        command = int(msg.command)
+        if int(msg.target_component) != SERVICE_COMPONENT_ID:
+            return  # broadcast commands are the autopilot's to answer
+        result = mavlink.MAV_RESULT_UNSUPPORTED
+        if command == mavlink.MAV_CMD_MISSION_START:
+            if can_start(self.state, self._inputs(self._t_now(), self._wall())):
+                self._start_requested = True
+                result = mavlink.MAV_RESULT_ACCEPTED
+            else:
+                result = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+                self._say(
+                    f"start refused in {self.state.phase.value}", mavlink.MAV_SEVERITY_WARNING
+                )
+        elif command == mavlink.MAV_CMD_DO_PAUSE_CONTINUE:
+            if float(msg.param1) == 0.0:
+                self._abort_requested = True
+                result = mavlink.MAV_RESULT_ACCEPTED
+            else:
+                # Continue is refused: the service never resumes a flight by itself.
+                result = mavlink.MAV_RESULT_DENIED
+        self.link.send(
+            mavlink.MAVLink_command_ack_message(
+                command=command,
+                result=result,
+                progress=0,
+                result_param2=0,
+                target_system=msg.get_srcSystem(),
+                target_component=msg.get_srcComponent(),
+            )
+        )
+
+    def _on_param(self, msg: Message) -> None:
+        replies, reason = self.params.handle(msg)
+        for reply in replies:
+            self.link.send(reply)
+        if reason:
+            self._say(reason[:50], mavlink.MAV_SEVERITY_WARNING)
+        if self.params.changed:
+            self._rebuild_params()
+
+    def _on_scan(self, msg: Message, now_wall_s: float) -> None:
+        lpn = self.dispatcher.latest("LOCAL_POSITION_NED")
+        att = self.dispatcher.latest("ATTITUDE")
+        if lpn is None or att is None:
+            return
+        x_m, y_m, _ = enu_from_ned(float(lpn.x), float(lpn.y), float(lpn.z))
+        psi = float(psi_enu_from_yaw_ned(float(att.yaw)))
+        t_s = self.dispatcher.autopilot_time_s
+        if not self.feed.on_scan(msg, t_s, x_m, y_m, psi, now_wall_s):
+            self.counters.scans_rejected += 1
+        elif self.state.phase is Phase.FLYING:
+            self._update_blind()
+
+    # ------------------------------------------------------------------ inputs
+
+    def _t_now(self) -> float:
+        t = self.dispatcher.autopilot_time_s
+        return 0.0 if math.isnan(t) else t
+
+    def _inputs(
+        self, t_s: float, now_wall_s: float, arrived: bool = False, blocked: bool = False
+    ) -> Inputs:
+        d = self.dispatcher
+        cfg = self.config
+        heartbeat = d.latest("HEARTBEAT")
+        profile = self.profile
+        link_up = (
+            heartbeat is not None and d.age_s("HEARTBEAT", now_wall_s) < cfg.heartbeat_timeout_s
+        )
+        armed = in_offboard = in_hold = False
+        if heartbeat is not None and profile is not None:
+            armed = profile.is_armed(heartbeat)
+            in_offboard = profile.is_offboard(heartbeat)
+            in_hold = profile.is_hold(heartbeat)
+        lpn = d.latest("LOCAL_POSITION_NED")
+        altitude = -float(lpn.z) if lpn is not None else math.nan
+        obstacles_fresh = True
+        if cfg.require_obstacle_data:
+            obstacles_fresh = now_wall_s - self.feed.last_scan_wall_s() < cfg.obstacle_timeout_s
+        streaming = 0.0
+        if not math.isnan(self._stream_since_t_s):
+            streaming = t_s - self._stream_since_t_s
+        return Inputs(
+            t_s=t_s,
+            link_up=link_up,
+            armed=armed,
+            in_offboard=in_offboard,
+            in_hold=in_hold,
+            altitude_m=altitude,
+            position_fresh=d.age_s("LOCAL_POSITION_NED", now_wall_s) < cfg.position_timeout_s,
+            attitude_fresh=d.age_s("ATTITUDE", now_wall_s) < cfg.attitude_timeout_s,
+            obstacles_fresh=obstacles_fresh,
+            blind_ahead=self._blind_ahead(),
+            start_requested=self._start_requested,
+            abort_requested=self._abort_requested,
+            shutdown_requested=self._shutdown_requested,
+            mission=self.mission_source.status,
+            command=self._sequence.status if self._sequence else CommandStatus.IDLE,
+            streaming_s=streaming,
+            arrived=arrived,
+            blocked=blocked,
+        )
+
+    def _blind_ahead(self) -> bool:
+        """Unknown sectors ahead, as of the newest scan (the coverage changes only with one)."""
+        return self.state.phase is Phase.FLYING and self._blind
+
+    def _update_blind(self) -> None:
+        lpn = self.dispatcher.latest("LOCAL_POSITION_NED")
+        att = self.dispatcher.latest("ATTITUDE")
+        if lpn is None or att is None:
+            self._blind = True
+            return
+        vx, vy, _ = enu_from_ned(float(lpn.vx), float(lpn.vy), 0.0)
+        # Direction of travel: the velocity once moving, else the heading the laws fly along.
+        if math.hypot(vx, vy) >= HEADING_SPEED_MPS:
+            direction = math.atan2(vy, vx)
+        elif math.isfinite(self._psi_cmd):
+            direction = self._psi_cmd
+        else:
+            direction = float(psi_enu_from_yaw_ned(float(att.yaw)))
+        half_width = math.radians(self.config.blind_half_width_deg)
+        self._blind = self.feed.blind_in_direction(direction, half_width)
+
+    # ------------------------------------------------------------------ the tick
+
+    def on_position(self, lpn: Message, now_wall_s: float) -> None:
+        """Guidance, machine and exactly one setpoint for one LOCAL_POSITION_NED."""
+        t_ms = int(lpn.time_boot_ms)
+        t_s = t_ms / 1000.0
+        command = None
+        arrived = blocked = False
+        diag = None
+        if self.state.phase is Phase.FLYING and self._mission is not None:
+            command, diag, mode = self._guide(lpn, t_s)
+            arrived = mode is Mode.ARRIVED
+            blocked = mode is Mode.BLOCKED
+        self._advance(t_s, now_wall_s, arrived, blocked)
+        kind = self._setpoint_kind
+        if kind is SetpointKind.GUIDANCE and command is None:
+            kind = SetpointKind.HOVER  # entered FLYING on this tick: guidance starts next tick
+        self._send_setpoint(kind, t_ms, lpn, command)
+        if diag is not None:
+            self._telemetry(t_ms, t_s, diag)
+        if kind is not SetpointKind.NONE:
+            self.counters.latency_s.append(self._wall() - self._recv_wall_s)
+        self._last_t_s = t_s
+
+    def _guide(self, lpn: Message, t_s: float) -> tuple:
+        assert self._mission is not None  # FLYING implies a mission
+        assert self._gparams is not None
+        att = self.dispatcher.latest("ATTITUDE")
+        x, y, _ = enu_from_ned(float(lpn.x), float(lpn.y), float(lpn.z))
+        vx, vy, _ = enu_from_ned(float(lpn.vx), float(lpn.vy), float(lpn.vz))
+        psi_meas = float(psi_enu_from_yaw_ned(float(att.yaw))) if att is not None else math.nan
+        if not math.isfinite(self._psi_cmd):
+            self._psi_cmd = psi_meas
+        # psi of Eq. (5), (7) and (17) is the direction of the velocity v_m (alpha is the angle
+        # between v_m and D_t): the measured ground track once moving; below HEADING_SPEED_MPS
+        # the track is noise, so the heading the laws last commanded stands in.
+        psi = math.atan2(vy, vx) if math.hypot(vx, vy) >= HEADING_SPEED_MPS else self._psi_cmd
+        vehicle = VehicleState.of(x, y, psi, vx, vy)
+        obstacles = self.feed.obstacles(t_s)
+        if self._lag_margin_m > 0.0:
+            # The laws ride the risk circle of Eq. (12) exactly (alpha -> beta); the autopilot's
+            # velocity loop lags the command, so the real track sags inside it. Serving the laws
+            # an obstacle grown by the lag margin keeps the real centre distance >= R.
+            obstacles = replace(obstacles, radius_m=obstacles.radius_m + self._lag_margin_m)
+        dt = DT_MIN_S if math.isnan(self._last_t_s) else t_s - self._last_t_s
+        dt = min(DT_MAX_S, max(DT_MIN_S, dt))
+        self._guidance, command, diag = guidance_step(
+            self._guidance,
+            vehicle,
+            obstacles,
+            self._mission.reference,
+            self._mission.target_xy_m,
+            self._gparams,
+            dt,
+        )
+        self.counters.guidance_steps += 1
+        omega = float(command.omega_rad_s[0])
+        mode = Mode(int(command.mode[0]))
+        if mode in (Mode.TRACK, Mode.AVOID):
+            # Lead the autopilot's velocity loop (about a first-order lag of tau): commanding
+            # the direction psi + omega tau makes the real velocity turn at omega, so the real
+            # track is the unicycle of Eq. (5) the laws assume.
+            direction = psi + omega * self._lead_s
+            speed = float(command.speed_mps[0])
+            self._cmd_v = (speed * math.cos(direction), speed * math.sin(direction))
+        else:
+            direction = psi + omega * self._lead_s
+            self._cmd_v = (float(command.vx_mps[0]), float(command.vy_mps[0]))
+        self._psi_cmd = float(wrap_pi(psi + omega * dt))
+        self._yaw_rate_enu = omega
+        if math.isfinite(psi_meas):
+            self._yaw_rate_enu += self._yaw_kp * float(wrap_pi(direction - psi_meas))
+        if mode is not self._last_mode:
+            self._say(f"guidance {mode.name}")
+            self.events.append((t_s, f"guidance {mode.name}"))
+            self._last_mode = mode
+        if self.sink is not None:
+            self._visualise(t_s, x, y, psi, obstacles, diag)
+        return command, diag, mode
+
+    def timer_tick(self, now_wall_s: float) -> None:
+        """The guidance-rate tick when no position arrived: failsafes and the stop stream."""
+        t_s = self._t_now()
+        self._advance(t_s, now_wall_s, False, False)
+        lpn = self.dispatcher.latest("LOCAL_POSITION_NED")
+        kind = self._setpoint_kind
+        if kind is SetpointKind.GUIDANCE:
+            kind = SetpointKind.HOVER  # no new position: hold still rather than fly blind
+        # Positions answered recently (the normal case, lockstep included): nothing more to send.
+        recently = now_wall_s - self._last_sent_wall_s < 2.0 / self.config.guidance_rate_hz
+        if kind is not SetpointKind.NONE and lpn is not None and not recently:
+            fresh = self.dispatcher.age_s("LOCAL_POSITION_NED", now_wall_s) < (
+                self.config.position_timeout_s
+            )
+            self._send_setpoint(kind, int(lpn.time_boot_ms), lpn if fresh else None, None)
+            self.counters.timer_setpoints += 1
+
+    _setpoint_kind = SetpointKind.NONE
+
+    def _advance(self, t_s: float, now_wall_s: float, arrived: bool, blocked: bool) -> None:
+        if self._sequence is not None:
+            self._sequence.update(now_wall_s)
+        self.mission_source.tick(now_wall_s)
+        if self.params.changed:
+            self._rebuild_params()
+        inputs = self._inputs(t_s, now_wall_s, arrived, blocked)
+        self._start_requested = self._abort_requested = False
+        self._link_events(inputs)
+        before = self.state
+        out = step(self.state, inputs, self._machine_config())
+        self.state = out.state
+        self._setpoint_kind = out.setpoint
+        for action in out.actions:
+            self._act(action, t_s, now_wall_s)
+        if out.state.phase is not before.phase or out.state.reason is not before.reason:
+            text = out.state.phase.value
+            if out.state.reason is not StopReason.NONE:
+                text += f" ({out.state.reason.value})"
+            severity = mavlink.MAV_SEVERITY_INFO
+            if out.state.phase in (Phase.STOPPED, Phase.STOOD_DOWN):
+                severity = mavlink.MAV_SEVERITY_WARNING
+            self._say(text, severity)
+            self.events.append((t_s, out.state.phase.value))
+
+    def _link_events(self, inputs: Inputs) -> None:
+        if inputs.link_up and not self._link_was_up:
+            self._say("autopilot link up")
+            self.events.append((inputs.t_s, "link up"))
+            if not self._ready_sent and self.notifier is not None:
+                self.notifier.ready("link up")
+            self._ready_sent = True
+            self._request_rates()
+        elif self._link_was_up and not inputs.link_up:
+            self._say("autopilot heartbeat lost", mavlink.MAV_SEVERITY_CRITICAL)
+            self.events.append((inputs.t_s, "link lost"))
+            self.commands.cancel_all()
+        self._link_was_up = inputs.link_up
+
+    def _request_rates(self) -> None:
+        rate = self.config.guidance_rate_hz
+        target = (self.config.target_system, self.config.target_component)
+        for msg_id in (
+            mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+            mavlink.MAVLINK_MSG_ID_ATTITUDE,
+        ):
+            self.commands.start(message_interval_command(msg_id, rate, target))
+        self._rates_requested_wall_s = self._wall()
+        self._rates_checked = False
+
+    def _check_rates(self) -> None:
+        """Once, rate_check_s after the request: warn if the asked rates do not arrive."""
+        if self._rates_checked or math.isnan(self._rates_requested_wall_s):
+            return
+        if self._wall() - self._rates_requested_wall_s < self.config.rate_check_s:
+            return
+        self._rates_checked = True
+        rate = self.config.guidance_rate_hz
+        problems = self.dispatcher.rate_problems(
+            {"LOCAL_POSITION_NED": rate, "ATTITUDE": rate},
+            tolerance=1.0 - self.config.rate_min_fraction,
+        )
+        for problem in problems:
+            self._say(problem, mavlink.MAV_SEVERITY_WARNING)
+        self.rate_problems = problems
+
+    rate_problems: tuple[str, ...] = ()
+
+    # ------------------------------------------------------------------ actions
+
+    def _act(self, action: Action, t_s: float, now_wall_s: float) -> None:
+        profile = self.profile
+        target = (self.config.target_system, self.config.target_component)
+        if action is Action.LOAD_MISSION:
+            self._mission = None
+            self.mission_source.start(now_wall_s)
+            return
+        if action is Action.START_GUIDANCE:
+            self._start_guidance(t_s)
+            return
+        if profile is None:
+            return
+        if action is Action.ARM:
+            specs = profile.arm(target)
+        elif action is Action.TAKEOFF:
+            mission = self._mission
+            altitude = mission.altitude_m if mission else 5.0
+            specs = profile.takeoff(altitude, self._home_alt_amsl_m(), target)
+        elif action is Action.ENTER_OFFBOARD:
+            specs = profile.enter_offboard(target)
+        elif action is Action.HOLD:
+            specs = profile.hold(target)
+        elif action is Action.LAND:
+            specs = profile.land(target)
+        else:  # pragma: no cover - Action is exhaustive above
+            raise AssertionError(action)
+        self._sequence = _Sequence(self.commands, specs, action.value, now_wall_s)
+
+    def _home_alt_amsl_m(self) -> float | None:
+        home = self.dispatcher.latest("HOME_POSITION")
+        if home is not None:
+            return int(home.altitude) / 1000.0
+        origin = self.dispatcher.latest("GPS_GLOBAL_ORIGIN")
+        return int(origin.altitude) / 1000.0 if origin is not None else None
+
+    def _start_guidance(self, t_s: float) -> None:
+        mission = self.mission_source.mission() if self._mission is None else self._mission
+        self._mission = mission
+        self._rebuild_params()
+        self._guidance = GuidanceState.initial(1)
+        self._psi_cmd = math.nan
+        self._last_mode = Mode.TRACK
+        self.tracking_start_t_s = t_s
+        self._last_t_s = math.nan
+        self.feed.reset()
+        self._update_blind()
+        if self.sink is not None and self._gparams is not None:
+            self.sink.log_mission(mission.path_xy_m, mission.target_xy_m, self._gparams.r_mc_m)
+
+    # ------------------------------------------------------------------ output
+
+    def _send_setpoint(
+        self, kind: SetpointKind, t_ms: int, lpn: Message | None, command: object
+    ) -> None:
+        if kind is SetpointKind.NONE:
+            self._stream_since_t_s = math.nan
+            return
+        t_s = t_ms / 1000.0
+        if math.isnan(self._stream_since_t_s):
+            self._stream_since_t_s = t_s
+        h = self._mission.altitude_m if self._mission is not None else math.nan
+        by_field = self.params.by_field()
+        vz_up = 0.0
+        if lpn is not None:
+            vz_up = altitude_hold_vz_up(
+                float(lpn.z), h, by_field["alt_kp_per_s"], by_field["vz_max_mps"]
+            )
+        if kind is SetpointKind.GUIDANCE and command is not None:
+            self.setpoints.send(
+                self._cmd_v[0],
+                self._cmd_v[1],
+                self._yaw_rate_enu,
+                time_boot_ms=t_ms,
+                vz_enu_mps=vz_up,
+            )
+        else:
+            self.setpoints.send(0.0, 0.0, 0.0, time_boot_ms=t_ms, vz_enu_mps=vz_up)
+        self.counters.setpoints += 1
+        now = self._wall()
+        if self.dispatcher.age_s("HEARTBEAT", now) >= self.config.heartbeat_timeout_s:
+            self.counters.setpoints_link_down += 1
+        self._last_sent_wall_s = now
+
+    def _telemetry(self, t_ms: int, t_s: float, diag: object) -> None:
+        if t_s - self._telemetry_t_s < TELEMETRY_PERIOD_S:
+            return
+        self._telemetry_t_s = t_s
+        for msg in named_values(t_ms, diag):
+            self.link.send(msg)
+
+    def _visualise(
+        self, t_s: float, x: float, y: float, psi: float, obstacles: Obstacles, diag: object
+    ) -> None:
+        from geoavoid_mav.service.visual import FrameLog  # noqa: PLC0415 - rerun is heavy
+
+        assert self.sink is not None
+        assert self._gparams is not None
+        assert self._mission is not None
+        ref = self._mission.reference.sample(self._guidance.s_m)
+        valid = obstacles.valid[0]
+        obs = tuple(
+            (float(ox), float(oy), float(r))
+            for ox, oy, r, ok in zip(
+                obstacles.x_m[0], obstacles.y_m[0], obstacles.radius_m[0], valid, strict=True
+            )
+            if ok
+        )
+        governed = bool(diag.obstacle_valid[0])
+        nan = math.nan
+        alpha = float(diag.alpha_rad[0]) if governed else nan
+        self.sink.log(
+            FrameLog(
+                t_s=t_s,
+                x_m=x,
+                y_m=y,
+                psi_rad=psi,
+                ref_x_m=float(np.asarray(ref.x_m).reshape(-1)[0]),
+                ref_y_m=float(np.asarray(ref.y_m).reshape(-1)[0]),
+                obstacles=obs,
+                r_safe_m=self._gparams.r_safe_m,
+                D_t_m=float(diag.d_m[0]) if governed else nan,
+                R_m=float(diag.r_m[0]) if governed else nan,
+                alpha_rad=alpha,
+                beta_rad=float(diag.beta_rad[0]) if governed else nan,
+                e_rad=float(diag.e_rad[0]) if governed else nan,
+                psi_mo_rad=psi - alpha if governed else nan,  # Eq. (17): alpha = psi - psi_mo
+                e1_m=float(diag.e1_m[0]),
+                e2_m=float(diag.e2_m[0]),
+                e3_rad=float(diag.e3_rad[0]),
+            )
+        )
+
+    def _say(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
+        full = f"geoavoid: {text}"
+        self.link.send(statustext(full, severity))
+        if self.notifier is not None:
+            self.notifier.status(full)
+
+    # ------------------------------------------------------------------ the outer loop
+
+    def summary(self) -> dict[str, object]:
+        """Counters and the LOCAL_POSITION_NED -> setpoint latency (for the exit log line)."""
+        lat = sorted(self.counters.latency_s)
+
+        def pct(q: float) -> float:
+            return lat[min(len(lat) - 1, int(q * len(lat)))] * 1e3 if lat else math.nan
+
+        return {
+            "phase": self.state.phase.value,
+            "reason": self.state.reason.value,
+            "setpoints": self.setpoints.stats.sent,
+            "guidance_steps": self.counters.guidance_steps,
+            "timer_setpoints": self.counters.timer_setpoints,
+            "latency_median_ms": round(pct(0.5), 3),
+            "latency_p99_ms": round(pct(0.99), 3),
+            "latency_samples": len(lat),
+            "setpoints_link_down": self.counters.setpoints_link_down,
+            "invalid_messages": self.dispatcher.invalid_total,
+            "invalid_counts": {
+                f"{k[0]}: {k[1]}": v for k, v in self.dispatcher.invalid_counts.items()
+            },
+            "scans_rejected": self.counters.scans_rejected,
+            "tracking_start_t_s": self.tracking_start_t_s,
+            "events": self.events,
+        }
+
+    def request_shutdown(self) -> None:
+        """SIGTERM: hold if flying, then leave :meth:`run` within SHUTDOWN_GRACE_S."""
+        if not self._shutdown_requested:
+            self._shutdown_requested = True
+            self._shutdown_wall_s = self._wall()
+
+    def run(self, until_wall_s: float = math.inf) -> int:
+        """The one outer loop, paced on the wall clock; returns the exit code (0)."""
+        period = 1.0 / self.config.guidance_rate_hz
+        next_tick = self._wall() + period
+        try:
+            while True:
+                now = self._wall()
+                if now >= until_wall_s:
+                    break
+                if self._shutdown_requested and self._shutdown_done(now):
+                    break
+                msgs = self.link.recv(max(0.0, min(next_tick, until_wall_s) - now))
+                self._recv_wall_s = self._wall()
+                for msg in msgs:
+                    self.handle(msg, self._recv_wall_s)
+                now = self._wall()
+                if now >= next_tick:
+                    self.timer_tick(now)
+                    next_tick = now + period
+                self.commands.tick(now)
+                if self.link.heartbeat_due(now):
+                    self.link.send_heartbeat(now)
+                self._check_rates()
+                if self.notifier is not None:
+                    # WATCHDOG=1 from the guidance loop itself: a stalled loop stops the pings.
+                    self.notifier.watchdog_if_due()
+        finally:
+            if self.notifier is not None:
+                self.notifier.stopping()
+            if self.sink is not None:
+                self.sink.close()
+        return 0
+
+    def _shutdown_done(self, now_wall_s: float) -> bool:
+        """SIGTERM handled: the machine is at rest, the hold sent, no setpoint owed."""
+        if now_wall_s - self._shutdown_wall_s >= SHUTDOWN_GRACE_S:
+            return True
+        if self.state.phase not in RESTING_PHASES:
+            return False  # the next tick turns the request into STOPPED + hold
+        sequence = self._sequence
+        if sequence is not None and sequence.status is CommandStatus.PENDING:
+            return False
+        return self._setpoint_kind is SetpointKind.NONE
+
+
+def open_link(config: ServiceConfig, url: str | None = None) -> MavlinkLink:
+    """The service's link: component 191, the configured autopilot as the pinned target."""
+    try:
+        return MavlinkLink.open(
+            url or config.connect,
+            target_system=config.target_system,
+            target_component=config.target_component,
+        )
+    except OSError as error:  # pragma: no cover - MavlinkLink maps these already
+        raise LinkError(f"{url or config.connect}: {error}") from error

@@ -1,0 +1,107 @@
+"""The paper's two examples flown end to end by ``geoavoid serve`` against ``geoavoid sitl``.
+
+Both autopilot personalities, lockstep, the service's default safety margin (R_safe = R_mc +
+0.2 m), the mission uploaded over MAVLink and the Table 2 / Table 3 gains set as GA_*
+parameters. Judged on the SITL's truth:
+
+- left of O1, right of O2 (the sides of Figure 7 / the paper's example 2);
+- no vehicle centre closer to an obstacle centre than R_ob + R_mc + 0.2 m = 1.55 m;
+- the first avoidance activation within 1 s of the paper's time (2.4 s, 5.6 s) from the start
+  of tracking;
+- stopped within 0.2 m of T, and the service ends DONE (arrived) with the vehicle in hold.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from tests.test_service_harness import CONFIGS, FlightTruth, rig_factory  # noqa: F401 - fixture
+
+EXAMPLES = {
+    1: {"target": (21.0, 15.0), "activation_s": 2.4},
+    2: {"target": (17.6, 14.6), "activation_s": 5.6},
+}
+R_OB_M = 1.0
+R_MC_M = 0.35
+MARGIN_M = 0.2
+FLIGHT_TIMEOUT_S = 120.0
+LATENCIES: list[tuple[str, float, float]] = []
+
+
+def side_of(flight: FlightTruth, ox: float, oy: float) -> tuple[str, float]:
+    """(side the vehicle passed the obstacle on, least centre distance), from the truth."""
+    after = flight.after(flight.t_track_s)
+    x = flight.column("x_m")[after]
+    y = flight.column("y_m")[after]
+    vx = flight.column("vx_mps")[after]
+    vy = flight.column("vy_mps")[after]
+    d = np.hypot(x - ox, y - oy)
+    k = int(np.argmin(d))
+    # The obstacle on the right of the velocity means the vehicle passed on its left.
+    cross = vx[k] * (oy - y[k]) - vy[k] * (ox - x[k])
+    return ("left" if cross < 0.0 else "right"), float(d[k])
+
+
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+@pytest.mark.parametrize("example", [1, 2])
+def test_paper_example_flown_by_the_service(rig_factory, autopilot: str, example: int) -> None:  # noqa: F811
+    world = CONFIGS / "worlds" / f"paper_example{example}.yaml"
+    mission = CONFIGS / "missions" / f"paper_example{example}.yaml"
+    rig = rig_factory(autopilot, world)
+    rig.start_up()
+    rig.upload(mission)
+    rig.start()
+    rig.wait_text(r"geoavoid: (DONE|STOPPED|STOOD_DOWN)", FLIGHT_TIMEOUT_S)
+    final = rig.mode_heartbeat()
+    stats = rig.stop_service()
+    flight = rig.close()
+
+    assert stats["phase"] == "DONE"
+    assert stats["reason"] == "arrived"
+    assert stats["setpoints_link_down"] == 0
+    # The hold is the autopilot's: PX4 AUTO.LOITER (4, 3) / ArduPilot LOITER (5).
+    if autopilot == "px4":
+        assert (final.custom_mode >> 16) & 0xFF == 4
+        assert final.custom_mode >> 24 == 3
+    else:
+        assert final.custom_mode == 5
+
+    paper = EXAMPLES[example]
+    activation = rig.event_time("guidance AVOID") - flight.t_track_s
+    assert abs(activation - paper["activation_s"]) <= 1.0, activation
+
+    side1, d1 = side_of(flight, *obstacle_xy(flight, "O1"))
+    side2, d2 = side_of(flight, *obstacle_xy(flight, "O2"))
+    assert (side1, side2) == ("left", "right")
+    clearance = R_OB_M + R_MC_M + MARGIN_M
+    assert min(d1, d2) >= clearance, (d1, d2)
+
+    x_end = float(flight.column("x_m")[-1])
+    y_end = float(flight.column("y_m")[-1])
+    tx, ty = paper["target"]
+    assert math.hypot(x_end - tx, y_end - ty) <= 0.2
+    speed_end = math.hypot(flight.column("vx_mps")[-1], flight.column("vy_mps")[-1])
+    assert speed_end < 0.1
+    # The paper's quantities reached the ground as NAMED_VALUE_FLOAT (names <= 10 chars).
+    names = {m.name for m in rig.named}
+    assert {"D_t", "alpha", "beta", "e", "e1", "e2", "e3"} <= names
+    d_t = [m.value for m in rig.named if m.name == "D_t" and m.value > 0.0]
+    assert min(d_t) >= clearance - 0.35  # the sensed D_t (perception) near the true one
+    LATENCIES.append(
+        (f"{autopilot} ex{example}", stats["latency_median_ms"], stats["latency_p99_ms"])
+    )
+    print(
+        f"\n{autopilot} example {example}: activation {activation:.2f} s, d(O1) {d1:.3f} m "
+        f"{side1}, d(O2) {d2:.3f} m {side2}, arrival "
+        f"{math.hypot(x_end - tx, y_end - ty):.3f} m, latency LOCAL_POSITION_NED -> setpoint "
+        f"median {stats['latency_median_ms']:.2f} ms p99 {stats['latency_p99_ms']:.2f} ms "
+        f"({stats['latency_samples']} samples)"
+    )
+
+
+def obstacle_xy(flight: FlightTruth, obstacle_id: str) -> tuple[float, float]:
+    xy = flight.truth.obstacle_xy(obstacle_id)
+    return float(xy[0, 0]), float(xy[0, 1])

@@ -1,0 +1,296 @@
+"""The rig the service's flight and failsafe tests fly with, and the service's own protocol tests.
+
+Everything is real: ``geoavoid sitl --lockstep`` and ``geoavoid serve`` as subprocesses, UDP on
+127.0.0.1 free ports, the mission uploaded with the MAVLink engineer's mission client, the
+service's parameters set with PARAM_SET and its start/abort sent as COMMAND_LONG by a ground
+tool (a :class:`~geoavoid_mav.mavlink.link.MavlinkLink` as system 255, component 190) whose
+messages the SITL routes to component 191.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from geoavoid_mav.files import load_mission, load_world
+from geoavoid_mav.mavlink.commands import PendingCommand, run_command
+from geoavoid_mav.mavlink.link import MavlinkLink
+from geoavoid_mav.mavlink.mission_client import upload_mission
+from geoavoid_mav.mavlink.mission_items import items_from_mission
+from sitl.autopilot.truth import Truth, read_truth
+from tests.tools.net import free_udp_ports
+from tests.tools.processes import REPO_ROOT, Process, geoavoid
+
+CONFIGS = REPO_ROOT / "configs"
+START_TIMEOUT_S = 40.0  # interpreter start and imports on a loaded 2-core machine
+SERVICE = (1, 191)
+
+GA_NAMES = {"k1": "GA_K1", "k2": "GA_K2", "k3": "GA_K3", "k_avoid": "GA_K_AVOID"}
+
+
+@dataclass
+class FlightTruth:
+    """The SITL's truth of the span after tracking started (ENU metres, seconds)."""
+
+    truth: Truth
+    t_track_s: float
+
+    def column(self, name: str) -> np.ndarray:
+        return self.truth.columns[name]
+
+    def after(self, t_s: float) -> np.ndarray:
+        return self.column("t_s") >= t_s
+
+
+class Rig:
+    """SITL + service + a ground tool; ``close()`` stops both processes (SIGTERM)."""
+
+    def __init__(
+        self,
+        tmp_path: Path,
+        autopilot: str,
+        world: Path,
+        *,
+        config: dict[str, Any] | None = None,
+        extra_ground: bool = False,
+    ) -> None:
+        self.tmp_path = tmp_path
+        self.autopilot = autopilot
+        self.world_path = world
+        ports = free_udp_ports(3)
+        self.service_port, self.ground_port, self.cli_port = ports
+        self.truth_path = tmp_path / "truth.csv"
+        base = yaml.safe_load((CONFIGS / "service.yaml").read_text())
+        base.update(config or {})
+        self.config_path = tmp_path / "service.yaml"
+        self.config_path.write_text(yaml.safe_dump(base))
+        self.ground = MavlinkLink.open(
+            f"udpin:127.0.0.1:{self.ground_port}", source_system=255, source_component=190
+        )
+        self.texts: list[tuple[float, str]] = []  # (wall, text) of the service's STATUSTEXTs
+        self.named: list[Any] = []
+        self.service: Process = geoavoid(
+            "serve",
+            "--config",
+            str(self.config_path),
+            "--connect",
+            f"udpin:127.0.0.1:{self.service_port}",
+        )
+        outs = ["--out", f"udpout:127.0.0.1:{self.ground_port}"]
+        outs += ["--out", f"udpout:127.0.0.1:{self.service_port}"]
+        if extra_ground:
+            outs += ["--out", f"udpout:127.0.0.1:{self.cli_port}"]
+        self.sitl: Process = geoavoid(
+            "sitl",
+            "--lockstep",
+            "--autopilot",
+            autopilot,
+            "--world",
+            str(world),
+            *outs,
+            "--truth",
+            str(self.truth_path),
+        )
+        self.stats: dict[str, Any] = {}
+        self.service_rc: int | None = None
+
+    # -- the ground tool
+
+    def _record(self, msg: Any) -> None:
+        if msg.get_srcComponent() != SERVICE[1]:
+            return
+        kind = msg.get_type()
+        if kind == "STATUSTEXT":
+            self.texts.append((time.monotonic(), msg.text))
+        elif kind == "NAMED_VALUE_FLOAT":
+            self.named.append(msg)
+
+    def pump(self, timeout_s: float) -> list[Any]:
+        msgs = self.ground.recv(timeout_s)
+        for msg in msgs:
+            self._record(msg)
+        now = time.monotonic()
+        if self.ground.heartbeat_due(now):
+            self.ground.send_heartbeat(now)
+        return msgs
+
+    def wait_text(self, pattern: str, timeout_s: float) -> str:
+        """The first service STATUSTEXT (new or already seen) matching ``pattern``."""
+        regex = re.compile(pattern)
+        deadline = time.monotonic() + timeout_s
+        seen = 0
+        while True:
+            for _, text in self.texts[seen:]:
+                if regex.search(text):
+                    return text
+            seen = len(self.texts)
+            if time.monotonic() > deadline:
+                raise AssertionError(
+                    f"no service STATUSTEXT matching {pattern!r} in {timeout_s} s; got "
+                    f"{[t for _, t in self.texts][-15:]}\nservice:\n"
+                    + "\n".join(self.service.drain()[-20:])
+                )
+            self.pump(0.1)
+
+    def start_up(self) -> None:
+        """Wait for the autopilot and the service (IDLE, link up) to be heard on the ground."""
+        self.ground.wait_heartbeat(START_TIMEOUT_S)
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while time.monotonic() < deadline:
+            if any(
+                m.get_type() == "HEARTBEAT" and m.get_srcComponent() == SERVICE[1]
+                for m in self.pump(0.2)
+            ):
+                break
+        else:
+            raise AssertionError(
+                "no HEARTBEAT from component 191:\n" + "\n".join(self.service.drain()[-20:])
+            )
+        self.wait_text(r"autopilot link up", START_TIMEOUT_S)
+
+    def upload(self, mission_path: Path) -> None:
+        mission = load_mission(mission_path)
+        world = load_world(self.world_path)
+        items = items_from_mission(
+            mission, world.home, with_home_item=self.autopilot == "ardupilot"
+        )
+        upload_mission(self.ground, items, on_message=self._record)
+        for field, value in (mission.guidance.as_dict() if mission.guidance else {}).items():
+            if field in GA_NAMES:
+                self.set_param(GA_NAMES[field], value)
+
+    def set_param(self, name: str, value: float) -> float:
+        """PARAM_SET to component 191; returns the value its PARAM_VALUE reports."""
+        msg = mavlink.MAVLink_param_set_message(
+            *SERVICE, name.encode(), value, mavlink.MAV_PARAM_TYPE_REAL32
+        )
+        for _attempt in range(3):
+            self.ground.send(msg)
+            deadline = time.monotonic() + 2.0
+            while time.monotonic() < deadline:
+                for reply in self.pump(0.1):
+                    if (
+                        reply.get_type() == "PARAM_VALUE"
+                        and reply.get_srcComponent() == SERVICE[1]
+                        and reply.param_id == name
+                    ):
+                        return float(reply.param_value)
+        raise AssertionError(f"no PARAM_VALUE for {name} from component 191")
+
+    def command(self, command_id: int, params: tuple[float, ...] = ()) -> PendingCommand:
+        return run_command(
+            self.ground, command_id, params, target=SERVICE, check=False, on_message=self._record
+        )
+
+    def start(self) -> None:
+        pending = self.command(mavlink.MAV_CMD_MISSION_START)
+        assert pending.accepted, pending
+
+    def autopilot_command(self, command_id: int, params: tuple[float, ...]) -> PendingCommand:
+        return run_command(
+            self.ground, command_id, params, target=(1, 1), check=False, on_message=self._record
+        )
+
+    def mode_heartbeat(self, timeout_s: float = 5.0) -> Any:
+        """The autopilot's next HEARTBEAT."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            for msg in self.pump(0.1):
+                if msg.get_type() == "HEARTBEAT" and msg.get_srcComponent() == 1:
+                    return msg
+        raise AssertionError("no autopilot HEARTBEAT")
+
+    # -- the end
+
+    def stop_service(self, timeout_s: float = 10.0) -> dict[str, Any]:
+        """SIGTERM the service and read its final stats line."""
+        self.service_rc = self.service.stop(timeout_s)
+        for line in self.service.lines:
+            if line.startswith("geoavoid serve: stats "):
+                self.stats = json.loads(line[len("geoavoid serve: stats ") :])
+        assert self.stats, "service printed no stats:\n" + "\n".join(self.service.lines[-30:])
+        return self.stats
+
+    def close(self) -> FlightTruth:
+        if self.service_rc is None:
+            self.stop_service()
+        self.sitl.stop()
+        self.ground.close()
+        truth = read_truth(self.truth_path)
+        t_track = float(self.stats.get("tracking_start_t_s") or math.nan)
+        return FlightTruth(truth, t_track)
+
+    def event_time(self, name: str) -> float:
+        """Autopilot time of the service's first event ``name`` (phase or guidance mode)."""
+        for t_s, event in self.stats["events"]:
+            if event == name:
+                return float(t_s)
+        raise AssertionError(f"no event {name!r} in {self.stats['events']}")
+
+
+@pytest.fixture
+def rig_factory(tmp_path: Path):
+    rigs: list[Rig] = []
+
+    def make(autopilot: str, world: Path, **kwargs: Any) -> Rig:
+        rig = Rig(tmp_path, autopilot, world, **kwargs)
+        rigs.append(rig)
+        return rig
+
+    yield make
+    for rig in rigs:
+        rig.service.stop()
+        rig.sitl.stop()
+        rig.ground.close()
+
+
+# --------------------------------------------------------------------------- protocol tests
+
+
+def test_service_comes_up_idle_and_serves_its_parameters(rig_factory) -> None:
+    """IDLE at start, never flies by itself; GA_* over the parameter protocol; commands ACKed."""
+    rig = rig_factory("px4", CONFIGS / "worlds" / "paper_example1.yaml")
+    rig.start_up()
+    # The whole list, each with the count and its index, through the autopilot's routing.
+    rig.ground.send(mavlink.MAVLink_param_request_list_message(*SERVICE))
+    values: dict[str, float] = {}
+    deadline = time.monotonic() + 5.0
+    count = None
+    while time.monotonic() < deadline and (count is None or len(values) < count):
+        for msg in rig.pump(0.1):
+            if msg.get_type() == "PARAM_VALUE" and msg.get_srcComponent() == SERVICE[1]:
+                values[msg.param_id] = msg.param_value
+                count = msg.param_count
+    assert count == len(values)
+    assert values["GA_R_SAFE"] == pytest.approx(0.2)
+    assert values["GA_K_AVOID"] == pytest.approx(10.0)
+    # A set is answered with the value in force; an out-of-range one leaves it unchanged.
+    assert rig.set_param("GA_K2", 0.8) == pytest.approx(0.8)
+    assert rig.set_param("GA_K2", -3.0) == pytest.approx(0.8)
+    # "Continue" is refused (the service never resumes a flight), pause (abort) is accepted.
+    cont = rig.command(mavlink.MAV_CMD_DO_PAUSE_CONTINUE, (1.0,))
+    assert cont.result is not None
+    assert cont.result.name == "DENIED"
+    abort = rig.command(mavlink.MAV_CMD_DO_PAUSE_CONTINUE, (0.0,))
+    assert abort.accepted
+    unknown = rig.command(mavlink.MAV_CMD_NAV_LOITER_UNLIM)
+    assert unknown.result is not None
+    assert unknown.result.name == "UNSUPPORTED"
+    # Still on the ground and disarmed two seconds later: nothing started by itself.
+    time.sleep(0.5)
+    heartbeat = rig.mode_heartbeat()
+    assert not heartbeat.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    rig.stop_service()
+    assert rig.service_rc == 0
+    assert rig.stats["phase"] == "IDLE"
+    assert rig.stats["setpoints"] == 0
