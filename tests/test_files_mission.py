@@ -315,3 +315,12 @@ def test_random_missions_round_trip_through_dump(tmp_path: Path) -> None:
         path = tmp_path / f"trial_{trial}.yaml"
         path.write_text(dump_mission_yaml(mission))
         assert load_mission(path) == mission, path.read_text()
+
+
+@pytest.mark.parametrize(
+    ("source", "name"),
+    [("my mission (v2).yaml", "my_mission__v2"), ("<mission>", "mission"), ("__.yaml", "mission")],
+)
+def test_missing_name_comes_from_the_file_stem_made_valid(source: str, name: str) -> None:
+    text = "frame: enu\naltitude_m: 5\nspeed_mps: 2\nwaypoints: [[0, 0], [1, 1]]\n"
+    assert load_mission_text(text, source).name == name

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from collections.abc import Iterable
 from enum import Enum
 from pathlib import Path
@@ -268,7 +269,9 @@ def _normalise(document: YamlDocument) -> YamlDocument:
     data = document.data
     problems: list[str] = []
     if "name" not in data:
-        data["name"] = Path(document.source).stem
+        # The stem, made into a valid name ("my mission.yaml" -> "my_mission").
+        stem = re.sub(r"[^A-Za-z0-9_.-]", "_", Path(document.source).stem).strip("_.-")
+        data["name"] = stem[:64] or "mission"
     waypoints = data.get("waypoints")
     if isinstance(waypoints, list):
         for i, item in enumerate(waypoints):
@@ -308,11 +311,6 @@ def load_mission(path: str | Path) -> Mission:
     return load_mission_text(read_yaml_file(path, what=WHAT), str(path))
 
 
-def _plain(value: Any) -> Any:
-    """Enum -> its value, so the YAML holds only core types."""
-    return value.value if isinstance(value, Enum) else value
-
-
 def dump_mission_yaml(mission: Mission) -> str:
     """The mission as a mission file that ``load_mission`` reads back equal to ``mission``.
 
@@ -335,7 +333,7 @@ def dump_mission_yaml(mission: Mission) -> str:
         ],
     }
     if mission.guidance is not None and mission.guidance.as_dict():
-        data["guidance"] = {k: _plain(v) for k, v in mission.guidance.as_dict().items()}
+        data["guidance"] = mission.guidance.as_dict()
     header = (
         f"# geoavoid mission file ({enum_values(Frame)} frames; see interface.md).\n"
         f"# waypoints are in frame {mission.frame.value}"
