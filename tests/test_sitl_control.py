@@ -204,3 +204,25 @@ def test_batch_vehicles_hold_position_in_gusts_and_drift_without_the_loop() -> N
     drift = 3.0 * (4.0 - tau * (1.0 - math.exp(-4.0 / tau)))  # 5.0 m for the mean wind alone
     assert s[half:, 0].mean() == pytest.approx(drift, rel=0.1)
     assert np.all(np.abs(s[:, 2] - 5.0) < 0.05)
+
+
+def test_motor_saturated_climb_recovers_without_overshoot() -> None:
+    """Motors capped at 1.2x hover (thrust-to-weight 1.44): a 3 m/s climb saturates them."""
+    weak_air = msgspec.structs.replace(AIR, motor_max_rad_s=1.2 * AIR.hover_motor_rad_s)
+    weak = msgspec.structs.replace(PARAMS, airframe=weak_air)
+    v = SimVehicle(weak, (0.0, 0.0), 0.0, start_z_m=5.0)
+    v.command(VelocityYawRate(0.0, 0.0, vz_mps=3.0, yaw_rate_rad_s=1.0))
+    saturated_s, peak, t90 = 0.0, 0.0, math.inf
+    while v.t_s < 4.0 - 1e-9:
+        v.advance(0.01)
+        s = v.state
+        if max(v.motor_command_rad_s) >= weak_air.motor_max_rad_s - 1e-9:
+            saturated_s += 0.01
+        peak = max(peak, s.vz_mps)
+        if s.vz_mps >= 2.7:
+            t90 = min(t90, v.t_s)
+    assert saturated_s > 0.3  # really saturated
+    assert peak <= 3.0 * 1.03
+    assert t90 < 1.5
+    assert v.state.vz_mps == pytest.approx(3.0, rel=0.01)
+    assert v.state.psi_dot_rad_s == pytest.approx(1.0, rel=0.02)  # yaw kept its authority
