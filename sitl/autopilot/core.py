@@ -663,6 +663,10 @@ class Autopilot:
                                yaw_rate_rad_s=sp.omega_rad_s)
 
     def _flight_setpoint(self) -> Setpoint:
+        if (self.mode is FlightMode.GUIDED and self.setpoint is not None
+                and not self.stream_active()
+                and self.personality.stream_loss_action is StreamLossAction.SWITCH_TO_HOLD):
+            self._offboard_lost()
         if not self.armed:
             return IDLE
         s = self.vehicle.state
@@ -714,13 +718,14 @@ class Autopilot:
             self.hold_target = self._hold_here()
         return self.hold_target
 
+    def _offboard_lost(self) -> None:
+        """PX4: the stream stopped for COM_OF_LOSS_T: leave OFFBOARD for AUTO.LOITER."""
+        self.transport.send(statustext("Offboard lost: holding", mavlink.MAV_SEVERITY_WARNING))
+        self.setpoint = None
+        self._set_mode(FlightMode.HOLD)
+
     def _stream_lost(self) -> Setpoint:
-        if self.personality.stream_loss_action is StreamLossAction.SWITCH_TO_HOLD:
-            self.transport.send(statustext("Offboard lost: holding", mavlink.MAV_SEVERITY_WARNING))
-            self.setpoint = None
-            self._set_mode(FlightMode.HOLD)
-            assert self.hold_target is not None
-            return self.hold_target
+        """ArduPilot: GUIDED setpoints older than GUID_TIMEOUT: velocity zeroed, still GUIDED."""
         self.warn_once(f"guided-timeout-{self.setpoint.received_step if self.setpoint else 0}",
                        "Guided: setpoints timed out, velocity zeroed")
         if self.hold_altitude_m is None:
@@ -740,7 +745,7 @@ class Autopilot:
     def step(self) -> None:
         """Advance one control period (see the module docstring)."""
         command = self._flight_setpoint()
-        if command is not self.last_command:
+        if command != self.last_command:  # frozen dataclasses: equal values, same set-point
             self.vehicle.command(command)
             self.last_command = command
         self.vehicle.advance(self.clock.step_us / 1e6)
