@@ -152,6 +152,8 @@ class SimVehicle:
                 f"control_rate_hz: {control_rate_hz} Hz does not divide physics_rate_hz "
                 f"{physics_rate_hz} Hz; rates must be integer ratios"
             )
+        if len(start_xy_m) != 2:
+            raise ConfigError(f"start_xy_m: expected (x, y) in metres, got {start_xy_m!r}")
         x0, y0 = (float(v) for v in start_xy_m)
         for name, value in (("start_xy_m[0]", x0), ("start_xy_m[1]", y0),
                             ("start_psi_rad", start_psi_rad), ("start_z_m", start_z_m)):
@@ -198,9 +200,9 @@ class SimVehicle:
 
     def advance(self, duration_s: float) -> None:
         """Run physics and control for ``duration_s``, which must be whole physics steps."""
-        exact = duration_s * self.physics_rate_hz
-        n = round(exact)
-        if not math.isfinite(exact) or n < 0 or abs(exact - n) > 1e-6:
+        exact = float(duration_s) * self.physics_rate_hz
+        n = round(exact) if math.isfinite(exact) else -1
+        if n < 0 or abs(exact - n) > 1e-6:
             raise ConfigError(
                 f"advance duration_s: {duration_s!r} s is not a whole number of "
                 f"{self._h_s * 1e3:g} ms physics steps"

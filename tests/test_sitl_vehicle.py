@@ -161,8 +161,11 @@ def test_wind_pushes_a_level_vehicle_downwind_as_drag_predicts() -> None:
 
 def test_inputs_are_checked() -> None:
     v = SimVehicle(PARAMS, (0.0, 0.0), 0.0)
-    with pytest.raises(ConfigError, match="whole number"):
-        v.advance(0.0015)
+    for bad in (0.0015, -0.001, float("nan"), float("inf")):
+        with pytest.raises(ConfigError, match="whole number"):
+            v.advance(bad)
+    with pytest.raises(ConfigError, match="start_xy_m"):
+        SimVehicle(PARAMS, (0.0, 0.0, 1.0), 0.0)  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match="vx_mps"):
         VelocityYawRate(float("nan"), 0.0, vz_mps=0.0)
     with pytest.raises(ConfigError, match="exactly one"):

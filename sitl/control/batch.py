@@ -76,9 +76,9 @@ class BatchVehicles:
 
     def advance(self, duration_s: float) -> None:
         """Run ``duration_s`` (whole physics steps) of physics and control for every vehicle."""
-        exact = duration_s * self.physics_rate_hz
-        n = round(exact)
-        if not np.isfinite(exact) or n < 0 or abs(exact - n) > 1e-6:
+        exact = float(duration_s) * self.physics_rate_hz
+        n = round(exact) if np.isfinite(exact) else -1
+        if n < 0 or abs(exact - n) > 1e-6:
             raise ConfigError(f"advance duration_s: {duration_s!r} s is not whole physics steps")
         dyn = self.dynamics
         for _ in range(n):
