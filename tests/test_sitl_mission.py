@@ -415,6 +415,22 @@ def test_ack_error_from_uploader_cancels_upload(px4) -> None:
     assert len(server.records) == 4
 
 
+def test_partial_lists_are_refused_as_unsupported(px4) -> None:
+    server, bus, _ = px4
+    gcs = bus.ground(255, 190)
+    upload(gcs, PLAN_B)
+    for msg in (
+        mavlink.MAVLink_mission_write_partial_list_message(1, 1, 1, 2, 0),
+        mavlink.MAVLink_mission_request_partial_list_message(1, 1, 0, 1, 0),
+    ):
+        assert gcs.send(msg, 1.0)
+        (ack,) = gcs.take("MISSION_ACK")
+        assert ack.type == mavlink.MAV_MISSION_UNSUPPORTED
+        assert gcs.take("MISSION_REQUEST_INT") == []
+    assert not server.upload_in_progress
+    assert len(server.records) == 3
+
+
 def test_messages_of_other_protocols_are_not_consumed(px4) -> None:
     _, bus, _ = px4
     gcs = bus.ground(255, 190)

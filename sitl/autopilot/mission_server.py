@@ -35,6 +35,9 @@ does: whatever was uploaded as seq 0 is stored but reads back as the current hom
 was called, and an empty mission downloads as the home item alone. PX4 (False) has no home item:
 seq 0 is the first mission item.
 
+MISSION_WRITE_PARTIAL_LIST and MISSION_REQUEST_PARTIAL_LIST (not part of the standard protocol)
+are answered with MISSION_ACK UNSUPPORTED and change nothing.
+
 MISSION_CURRENT is broadcast every ``current_interval_s`` and at once when the current item
 changes (MISSION_SET_CURRENT, :meth:`MissionServer.set_current`, a new mission);
 MISSION_ITEM_REACHED is broadcast when the core calls :meth:`MissionServer.item_reached`.
@@ -294,6 +297,8 @@ class MissionServer:
             mavlink.MAVLINK_MSG_ID_MISSION_ACK: self._on_ack,
             mavlink.MAVLINK_MSG_ID_MISSION_CLEAR_ALL: self._on_clear_all,
             mavlink.MAVLINK_MSG_ID_MISSION_SET_CURRENT: self._on_set_current,
+            mavlink.MAVLINK_MSG_ID_MISSION_WRITE_PARTIAL_LIST: self._on_partial,
+            mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_PARTIAL_LIST: self._on_partial,
         }
 
     # --- MissionStore ------------------------------------------------------------------------
@@ -529,6 +534,10 @@ class MissionServer:
             self._broadcast.append(
                 mavlink.MAVLink_statustext_message(mavlink.MAV_SEVERITY_WARNING, text.encode()[:50])
             )
+
+    def _on_partial(self, msg: mavlink.MAVLink_message, reply: SendFn, now_s: float) -> None:  # noqa: ARG002
+        # Partial transfers are outside the standard protocol; say so rather than stay silent.
+        reply(self._ack(_peer(msg), mavlink.MAV_MISSION_UNSUPPORTED, int(msg.mission_type)))
 
     # --- internals ---------------------------------------------------------------------------
 
