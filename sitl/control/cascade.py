@@ -5,7 +5,7 @@ One control step, frame E (ENU), from a :class:`Target` to motor-speed commands:
 1. horizontal velocity reference v_r = v_ff + K_xy (p_r - p), capped at ``vxy_max``; vertical
    v_z,r = v_z,ff + K_z (z_r - z), capped to [vz_min, vz_max];
 2. velocity PIDs -> desired accelerations (a_x, a_y, a_z); the horizontal vector is capped at
-   (g + a_z) tan(tilt_max) with back-calculation into the velocity integrators;
+   (g + a_z) tan(tilt_max), and the integrators freeze while that cap holds them back;
 3. Eq. (3): u_x = m a_x / U1, u_y = m a_y / U1 with U1 = m |(a_x, a_y, g + a_z)|;
 4. Eq. (4): phi_r = asin(u_x sin psi - u_y cos psi),
    theta_r = asin((u_x cos psi + u_y sin psi) / cos phi_r), psi the measured heading
@@ -198,7 +198,7 @@ class Cascade:
         vyr = att * vy + (1.0 - att) * vyr * scale
         vzr = clip(t.vz_ff + t.kz * (t.z_r - z), t.vz_min, t.vz_max)
 
-        # 2. velocity PIDs -> accelerations, tilt cap with back-calculation
+        # 2. velocity PIDs -> accelerations; the tilt cap feeds their conditional integration
         ez = vzr - vz
         az_u = self.vz.compute(ez, vz)
         az = clip(az_u, -c.max_accel_down_mps2, c.max_accel_up_mps2)
