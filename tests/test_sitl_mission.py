@@ -373,8 +373,10 @@ def test_mission_current_at_1_hz_set_current_and_item_reached(px4) -> None:
 
 
 def test_ardupilot_keeps_seq_0_as_home() -> None:
-    server = MissionServer(home_item=True)
+    changes: list[tuple] = []
+    server = MissionServer(home_item=True, on_mission_changed=changes.append)
     server.set_home(*HOME)
+    assert [[m.x for m in c] for c in changes] == [[HOME[0]]]
     bus = Bus(server)
     gcs = bus.ground(255, 190)
     (home,) = download(gcs)  # an empty ArduPilot mission is the home item alone

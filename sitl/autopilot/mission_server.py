@@ -356,7 +356,11 @@ class MissionServer:
         self._active = active
 
     def set_home(self, lat_e7: int, lon_e7: int, alt_amsl_m: float) -> None:
-        """The home position (ArduPilot personality reports it as item 0)."""
+        """The home position (ArduPilot personality reports it as item 0).
+
+        Call it once home is known (the world's home, degrees * 1e7 and metres AMSL); with
+        ``home_item`` the stored items change, so ``on_mission_changed`` is called.
+        """
         self._home = MissionItem(
             seq=0,
             frame=mavlink.MAV_FRAME_GLOBAL,
@@ -371,7 +375,10 @@ class MissionServer:
             y=int(lon_e7),
             z=float(alt_amsl_m),
         )
+        before = self._records
         self._rebuild()
+        if self._records != before and self.on_mission_changed is not None:
+            self.on_mission_changed(self._items)
 
     # --- MessageHandler ----------------------------------------------------------------------
 
