@@ -320,3 +320,40 @@ def test_converts_to_the_guidance_core_obstacles() -> None:
     empty = Perception().obstacles(0.0).to_guidance(2)
     assert not empty.valid.any()
     assert np.isfinite(empty.x_m).all()
+
+
+def test_wide_single_beams_confirm_the_lidar_track_without_phantoms() -> None:
+    # The SITL's optional DISTANCE_SENSOR ring: 8 beams of 45 degrees (orientation 0..7), each
+    # the nearest return within its width, sent with the lidar scan.
+    beams = RangeSensor(RangeSensorConfig(sectors=8, increment_deg=45.0), np.random.default_rng(0))
+    perception = Perception()
+    truths = [(4.7 * math.cos(-0.38), 4.7 * math.sin(-0.38), 0.3), (-1.0, 3.5, 1.0)]
+    ox, oy, r = (list(c) for c in zip(*truths, strict=True))
+    for k in range(20):
+        t = 0.1 * k
+        pose = PoseEnu(t, 0.05 * k, 0.0, 0.0)
+        perception.add_scan(_look(pose, truths), pose)
+        ring = beams.scan(t, pose.x_m, pose.y_m, pose.psi_rad, ox, oy, r).distances_m
+        for orientation, d in enumerate(ring):
+            cm = 1201 if math.isinf(d) else round(d * 100.0)
+            reason = perception.add_distance_sensor(
+                pose, cm, 20, 1200, orientation, t, math.radians(45.0), 0, 100 + orientation
+            )
+            assert reason is None
+    tracks = perception.obstacles(1.9).obstacles
+    assert len(tracks) == 2  # every beam was explained by a lidar track
+    for ox_i, oy_i, _ in truths:
+        assert min(math.hypot(tr.x_m - ox_i, tr.y_m - oy_i) for tr in tracks) < 0.15
+    assert all(tr.n_hits > 20 for tr in tracks)
+
+
+def test_a_lone_wide_beam_is_a_wide_obstacle_not_a_thin_one() -> None:
+    perception = Perception()
+    pose = PoseEnu(0.0, 0.0, 0.0, 0.0)
+    # Forward, 45 degree field of view, something at 3 m: it may be anywhere in the cone.
+    assert perception.add_distance_sensor(pose, 300, 20, 1200, 0, 0.0, math.radians(45.0)) is None
+    (blob,) = perception.obstacles(0.0).obstacles
+    expected_r = 3.0 * math.sin(math.radians(22.5)) / (1.0 - math.sin(math.radians(22.5)))
+    assert blob.radius_m == pytest.approx(expected_r, rel=1e-6)  # 1.86 m: fills the cone
+    assert blob.x_m == pytest.approx(3.0 + expected_r)
+    assert blob.y_m == pytest.approx(0.0, abs=1e-9)

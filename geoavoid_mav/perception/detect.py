@@ -108,8 +108,7 @@ class Detection:
     ``x_m``, ``y_m``: centre, metres ENU; ``radius_m``: metres (clamped); ``range_m``: nearest
     return, metres from the vehicle; ``n_sectors``: hit sectors in the cluster; ``shaped``:
     the radius came from the cluster's shape (at least three sectors) rather than the clamp;
-    ``truncated``: the cluster ends against an unknown sector, so it may be wider than seen;
-    ``near_x_m``, ``near_y_m``: the obstacle's point nearest the vehicle, metres ENU.
+    ``truncated``: the cluster ends against an unknown sector, so it may be wider than seen.
     """
 
     t_s: float
@@ -121,23 +120,10 @@ class Detection:
     shaped: bool
     sensor_x_m: float
     sensor_y_m: float
+    direction_rad: float
+    width_rad: float
     truncated: bool
     source_id: int
-
-    @property
-    def near_x_m(self) -> float:
-        return self.x_m - self.radius_m * self._towards_sensor()[0]
-
-    @property
-    def near_y_m(self) -> float:
-        return self.y_m - self.radius_m * self._towards_sensor()[1]
-
-    def _towards_sensor(self) -> tuple[float, float]:
-        reach = self.range_m + self.radius_m
-        return (
-            (self.x_m - self.sensor_x_m) / reach if reach > 0 else 0.0,
-            (self.y_m - self.sensor_y_m) / reach if reach > 0 else 0.0,
-        )
 
 
 def world_directions_rad(scan: RangeScan, pose: PoseEnu) -> NDArray[np.float64]:
@@ -267,6 +253,7 @@ def _estimate(
     w = scan.sector_width_rad
     r = dist[idx]
     a = np.unwrap(dirs[idx])  # ENU angles, decreasing along the clockwise walk
+    span = abs(float(a[0] - a[-1])) + w  # angular width of the cluster, bridged gaps included
     m = int(np.argmin(r))
     r_min = float(r[m])
     # Sectors within the range tolerance of the nearest one may each hold the true nearest
@@ -309,6 +296,8 @@ def _estimate(
                 n_sectors=len(idx),
                 sensor_x_m=pose.x_m,
                 sensor_y_m=pose.y_m,
+                direction_rad=float(wrap_pi(float(a[0] + a[-1]) / 2.0)),
+                width_rad=span,
                 shaped=len(idx) >= 3 and cfg.radius_min_m <= radius <= cfg.radius_max_m,
                 truncated=True,
                 source_id=scan.source_id,
@@ -323,12 +312,15 @@ def _estimate(
     # The cluster's width bounds the true angular half-width phi: every hit sector touches the
     # circle, so over a span of n sectors 2 phi lies in [(n - 2) w, n w]; an end against an
     # unknown sector or near the maximum range may hide more of it, lifting the upper bound.
-    span = abs(float(a[0] - a[-1])) + w  # angular width of the cluster, bridged gaps included
     open_end = truncated or float(max(r[0], r[-1])) >= 0.9 * scan.max_range_m
     phi = max((span - w) / 2.0, 0.0)
     phi_lo = max((span - 2.0 * w) / 2.0, 0.0)
     phi_hi = math.pi / 2.0 - 1e-3 if open_end else min(span / 2.0, math.pi / 2.0 - 1e-3)
     radius = _radius_from_half_width(r_min, phi)
+    if len(idx) == 1:
+        # One sector says only "something within this width at r_min": take the largest
+        # circle that fits it (a wide single beam becomes a wide obstacle, never a thin one).
+        radius = _radius_from_half_width(r_min, span / 2.0)
     radius_lo = _radius_from_half_width(r_min, phi_lo)
     radius_hi = min(_radius_from_half_width(r_min, phi_hi), cfg.radius_max_m)
     # ARC's middle bearing from the ends; the true one lies within the nearest sector.
@@ -361,6 +353,8 @@ def _estimate(
         n_sectors=len(idx),
         sensor_x_m=pose.x_m,
         sensor_y_m=pose.y_m,
+        direction_rad=float(wrap_pi(float(a[0] + a[-1]) / 2.0)),
+        width_rad=span,
         shaped=shaped,
         truncated=truncated,
         source_id=scan.source_id,

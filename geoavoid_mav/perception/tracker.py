@@ -5,12 +5,15 @@ sources (each with the vehicle pose at the scan's time, local ENU), turns each i
 detections (:mod:`.detect`), and keeps **tracks**:
 
 - *association*: greedy nearest neighbour between detection and track centres, within
-  ``gate_m`` (for a one-beam detection, between its return and the track's surface);
+  ``gate_m`` (for a one-beam detection: between its range and the range the track would give
+  in that beam, :func:`~geoavoid_mav.perception.geometry.nearest_return_m`);
 - *smoothing*: centre and radius move towards each associated detection by
   ``max(smoothing, 1 / n_hits)`` (a running mean over the first hits, then exponential), so a
   5-degree sector boundary crossing does not make the obstacle jump. A detection that says
   nothing about shape (fewer than three sectors, e.g. a single-beam DISTANCE_SENSOR) only
-  refreshes a track whose shape is known; it moves only tracks that never had a shape;
+  refreshes a track whose shape is known; a track that never had a shape takes the better of
+  its evidence (a shaped detection replaces it, a narrower beam replaces a wider one, a wider
+  beam only refreshes it);
 - *forgetting*: a track unseen for ``timeout_s`` is dropped.
 
 Several sensors are fused twice: their detections feed the same tracks, and the coverage ring
@@ -43,6 +46,7 @@ from geoavoid_mav.perception.detect import (
     detect,
     world_directions_rad,
 )
+from geoavoid_mav.perception.geometry import nearest_return_m
 from geoavoid_mav.perception.scan import RangeScan, RejectReason, ScanRejectedError
 
 
@@ -115,6 +119,7 @@ class _Track:
     last_seen_s: float
     n_hits: int
     shaped: bool
+    evidence_width_rad: float  # narrowest unshaped detection so far (inf once shaped)
 
 
 @dataclass(frozen=True)
@@ -356,6 +361,7 @@ class Perception:
                         last_seen_s=t_s,
                         n_hits=1,
                         shaped=det.shaped,
+                        evidence_width_rad=math.inf if det.shaped else det.width_rad,
                     )
                 )
                 self._next_id += 1
@@ -365,14 +371,16 @@ class Perception:
         track.n_hits += 1
         if track.shaped and not det.shaped:
             return  # a single beam confirms the obstacle but says nothing of its shape
-        if det.shaped and not track.shaped:
-            track.x_m, track.y_m, track.radius_m, track.shaped = (
-                det.x_m,
-                det.y_m,
-                det.radius_m,
-                True,
-            )
+        replace = (det.shaped and not track.shaped) or (
+            not det.shaped and det.width_rad < track.evidence_width_rad - 1e-9
+        )
+        if replace:  # better evidence: a shape, or a narrower beam
+            track.x_m, track.y_m, track.radius_m = det.x_m, det.y_m, det.radius_m
+            track.shaped = det.shaped
+            track.evidence_width_rad = math.inf if det.shaped else det.width_rad
             return
+        if not det.shaped and det.width_rad > track.evidence_width_rad + 1e-9:
+            return  # a wider beam than the track's best evidence adds nothing
         weight = max(self.config.smoothing, 1.0 / track.n_hits)
         track.x_m += weight * (det.x_m - track.x_m)
         track.y_m += weight * (det.y_m - track.y_m)
@@ -382,9 +390,21 @@ class Perception:
         self._tracks = [tr for tr in self._tracks if t_s - tr.last_seen_s <= self.config.timeout_s]
 
 
+_BEAM_MARGIN_RAD = math.radians(3.0)
+
+
 def _gap_m(det: Detection, track: _Track) -> float:
-    """Association distance: between centres, or for a detection without a shape (one beam,
-    radius unknown) between its nearest point and the track's surface."""
+    """Association distance: between centres (from a shaped detection to an unshaped track's
+    blob: to its surface); for a detection without a shape (one beam, radius unknown), between
+    its range and the range the track would return in the same sector (``inf`` when the track
+    is not in that sector)."""
     if det.shaped:
-        return math.hypot(det.x_m - track.x_m, det.y_m - track.y_m)
-    return abs(math.hypot(det.near_x_m - track.x_m, det.near_y_m - track.y_m) - track.radius_m)
+        centres = math.hypot(det.x_m - track.x_m, det.y_m - track.y_m)
+        # A shaped detection inside a beam's blob is that blob, seen properly at last.
+        return centres if track.shaped else max(0.0, centres - track.radius_m)
+    dx, dy = track.x_m - det.sensor_x_m, track.y_m - det.sensor_y_m
+    delta_c = wrap_pi(det.direction_rad - math.atan2(dy, dx))
+    # The margin keeps a grazing beam on a track whose estimate is a little small or off.
+    half_width = det.width_rad / 2.0 + _BEAM_MARGIN_RAD
+    expected = float(nearest_return_m(math.hypot(dx, dy), delta_c, track.radius_m, half_width))
+    return abs(expected - det.range_m)

@@ -9,11 +9,8 @@ from north (north-aligned scans), exactly as OBSTACLE_DISTANCE numbers its eleme
 **A sector's reading is the nearest return anywhere within the sector's width**, not the ray
 along the sector centre. That is what a spinning 2-D lidar feeding OBSTACLE_DISTANCE reports
 (its many beams are binned to the nearest per sector, as ArduPilot's proximity library does),
-and it is the safe choice: an obstacle thinner than a sector is never missed. For a circle at
-distance ``d`` and body bearing ``theta`` with radius ``R`` the ray at offset ``delta`` from
-``theta`` hits at ``d cos(delta) - sqrt(R^2 - d^2 sin^2(delta))`` (when ``|delta| <= asin(R/d)``),
-which grows with ``|delta|``; so the nearest return of a sector is the ray at the offset inside
-``[delta_c - w/2, delta_c + w/2]`` nearest to zero. Closed form, no beam sampling.
+and it is the safe choice: an obstacle thinner than a sector is never missed. The closed form
+(no beam sampling) is :func:`geoavoid_mav.perception.geometry.nearest_return_m`.
 
 A sensor inside an obstacle reads 0 in every sector. True ranges beyond ``max_range_m`` are
 ``inf`` (no obstacle). Noise (Gaussian, ``noise_std_m``) is added to hits; a noisy reading past
@@ -40,6 +37,7 @@ from geoavoid_mav.frames import (
     wrap_pi,
     yaw_ned_from_psi_enu,
 )
+from geoavoid_mav.perception.geometry import nearest_return_m
 from geoavoid_mav.perception.scan import OBSTACLE_DISTANCE_SECTORS, RangeScan, ScanFrame
 
 
@@ -194,13 +192,7 @@ def cast_nearest_ranges(
     dp = d[rows, cols][:, None]  # (P, 1)
     rp = r[rows, cols][:, None]
     delta_c = wrap_pi(bearings[None, :] - theta[rows, cols][:, None])  # (P, N)
-    delta = np.minimum(np.maximum(0.0, delta_c - half_width_rad), delta_c + half_width_rad)
-    along = dp * np.cos(delta)
-    across = dp * np.sin(delta)
-    disc = rp * rp - across * across
-    hit = (disc >= 0.0) & (along > 0.0)
-    ranges = np.where(hit, along - np.sqrt(np.maximum(disc, 0.0)), math.inf)
-    ranges = np.where(dp <= rp, 0.0, ranges)  # inside the obstacle: touching everywhere
+    ranges = nearest_return_m(dp, delta_c, rp, half_width_rad)
     starts = np.flatnonzero(np.r_[True, rows[1:] != rows[:-1]])
     nearest = np.minimum.reduceat(ranges, starts, axis=0)
     nearest[nearest > max_range_m] = math.inf
