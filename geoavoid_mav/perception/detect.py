@@ -19,15 +19,19 @@ Steps, all on one scan seen from the vehicle pose at the scan's time:
    - ``ARC``: the angular half-width ``phi`` of the cluster (its width minus one sector, over
      two: on average each end overshoots by half a sector) and ``r_min`` give
      ``R = r_min sin(phi) / (1 - sin(phi))``, centre at ``r_min + R`` along the cluster's middle
-     bearing (the circle seen from the sensor, ``sin(phi) = R / ||D_t||`` of Eq. (11)).
+     bearing (the circle seen from the sensor: the geometry of Eq. (15),
+     ``sin(phi) = R_ob / ||D_t||``, with the obstacle's own radius R_ob of Eq. (12) and
+     ``||D_t||`` of Eq. (10)).
    - ``FIT``: Gauss-Newton on (``theta``, ``R``) with the centre constrained to
      ``s + (r_min + R) u(theta)``, minimising the distances of the inner-edge points to the
      circle; seeded by ``ARC``; falls back to ``ARC`` with fewer than two edge points or when
      it does not converge.
 
-   ``FIT`` is the default: on the ray-cast of true cylinders (72 sectors of 5 degrees) its
-   centre error is millimetres where ``ARC`` errs by up to about 0.25 m (docs/perception.md,
-   bench/bench_perception.py). The radius is clamped to [``radius_min_m``, ``radius_max_m``];
+   ``FIT`` is the default: on the ray-cast of true cylinders (72 sectors of 5 degrees, 3 m,
+   centimetre fields) its worst centre error is 0.018 m for R = 1 m and 0.13 m for R = 0.3 m,
+   where ``ARC`` errs by up to 0.17 m and 0.15 m (docs/perception.md,
+   bench/bench_perception.py). A dropout hiding the nearest point: a free algebraic circle
+   through the visible edge points. The radius is clamped to [``radius_min_m``, ``radius_max_m``];
    when clamped the centre stays ``r_min + R`` out along the fitted bearing, so the near
    surface stays where the sensor saw it.
 """
