@@ -1,0 +1,253 @@
+"""The service's failsafes, each over real UDP against ``geoavoid sitl --lockstep``.
+
+How each fault is made with the real SITL:
+
+- stale position / attitude / obstacle data: a ground tool stops the SITL's stream with
+  MAV_CMD_SET_MESSAGE_INTERVAL (interval -1) while the service flies;
+- blind sectors: a world whose sensor drops every sector (dropout 1.0: all unknown);
+- NaN / out-of-range inputs: a stranger socket injects LOCAL_POSITION_NED with NaN and absurd
+  values, claiming the autopilot's ids, straight into the service's port;
+- heartbeat loss: SIGSTOP the SITL for longer than the heartbeat timeout, then SIGCONT;
+- pilot takeover: a ground tool changes the autopilot's mode;
+- SIGTERM to the service while flying; ``geoavoid mission abort`` from a second ground port.
+
+The SITL's truth file records the newest setpoint the autopilot received (``sp_time_ms``,
+``sp_vx_mps`` ...), which shows what the service sent after each fault.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import socket
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from tests.test_service_harness import CONFIGS, FlightTruth, Rig, rig_factory  # noqa: F401
+from tests.tools.processes import geoavoid
+
+WORLD1 = CONFIGS / "worlds" / "paper_example1.yaml"
+MISSION1 = CONFIGS / "missions" / "paper_example1.yaml"
+HOLD_TIMEOUT_S = 20.0
+
+
+def fly_until_tracking(rig: Rig, mission: Path = MISSION1) -> None:
+    rig.start_up()
+    rig.upload(mission)
+    rig.start()
+    rig.wait_text(r"geoavoid: FLYING", 60.0)
+    # Let it track for a moment (lockstep runs a few times faster than real time).
+    deadline = time.monotonic() + 0.3
+    while time.monotonic() < deadline:
+        rig.pump(0.05)
+
+
+def is_hold(autopilot: str, heartbeat: mavlink.MAVLink_heartbeat_message) -> bool:
+    mode = int(heartbeat.custom_mode)
+    if autopilot == "px4":
+        return (mode >> 16) & 0xFF == 4 and mode >> 24 == 3  # AUTO.LOITER
+    return mode in (5, 17)  # LOITER, BRAKE
+
+
+def wait_hold(rig: Rig) -> mavlink.MAVLink_heartbeat_message:
+    deadline = time.monotonic() + HOLD_TIMEOUT_S
+    while time.monotonic() < deadline:
+        heartbeat = rig.mode_heartbeat()
+        if is_hold(rig.autopilot, heartbeat):
+            return heartbeat
+    raise AssertionError("the autopilot never showed its hold mode")
+
+
+def stop_time(rig: Rig) -> float:
+    for t_s, event in rig.stats["events"]:
+        if event == "STOPPED":
+            return float(t_s)
+    raise AssertionError(f"never STOPPED: {rig.stats['events']}")
+
+
+def horizontal_setpoints_after(flight: FlightTruth, t_s: float) -> np.ndarray:
+    after = flight.after(t_s + 0.05)  # the setpoint sent at t_s arrives one step later
+    sp = np.hypot(flight.column("sp_vx_mps")[after], flight.column("sp_vy_mps")[after])
+    return sp[np.isfinite(sp)]
+
+
+@pytest.mark.parametrize(
+    ("message_id", "reason"),
+    [
+        (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, "position stale"),
+        (mavlink.MAVLINK_MSG_ID_ATTITUDE, "attitude stale"),
+        (mavlink.MAVLINK_MSG_ID_OBSTACLE_DISTANCE, "obstacle data stale"),
+    ],
+    ids=["position", "attitude", "obstacles"],
+)
+def test_stale_stream_gives_zero_velocity_then_hold(
+    rig_factory,  # noqa: F811
+    message_id: int,
+    reason: str,
+) -> None:
+    rig = rig_factory("px4", WORLD1)
+    fly_until_tracking(rig)
+    stopped_wall = time.monotonic()
+    ack = rig.autopilot_command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, (message_id, -1.0))
+    assert ack.accepted
+    text = rig.wait_text(r"geoavoid: STOPPED", 10.0)
+    assert reason in text
+    wait_hold(rig)
+    elapsed = time.monotonic() - stopped_wall
+    rig.stop_service()
+    flight = rig.close()
+    t_stop = stop_time(rig)
+    assert t_stop > flight.t_track_s
+    # Every setpoint after the stop had zero horizontal velocity.
+    sp = horizontal_setpoints_after(flight, t_stop)
+    assert sp.size > 0
+    assert float(sp.max()) == 0.0
+    # And the vehicle came to rest.
+    speed = math.hypot(flight.column("vx_mps")[-1], flight.column("vy_mps")[-1])
+    assert speed < 0.2
+    assert elapsed < HOLD_TIMEOUT_S
+    assert rig.stats["phase"] == "STOPPED"
+
+
+def test_blind_sectors_ahead_stop_the_vehicle(rig_factory, tmp_path: Path) -> None:  # noqa: F811
+    world = yaml.safe_load(WORLD1.read_text())
+    world["sensor"]["dropout"] = 1.0  # every sector unknown: unknown is not free
+    blind_world = tmp_path / "blind.yaml"
+    blind_world.write_text(yaml.safe_dump(world))
+    rig = rig_factory("ardupilot", blind_world)
+    rig.start_up()
+    rig.upload(MISSION1)
+    rig.start()
+    text = rig.wait_text(r"geoavoid: STOPPED", 60.0)
+    assert "blind sector ahead" in text
+    wait_hold(rig)
+    rig.stop_service()
+    flight = rig.close()
+    # Stopped at S: it never flew into the unknown.
+    after = flight.after(flight.t_track_s)
+    travelled = np.hypot(flight.column("x_m")[after], flight.column("y_m")[after])
+    assert float(travelled.max()) < 0.3
+
+
+def test_nan_and_out_of_range_inputs_are_ignored_and_counted(rig_factory) -> None:  # noqa: F811
+    rig = rig_factory("px4", WORLD1)
+    fly_until_tracking(rig)
+    # A stranger claiming the autopilot's ids sends poisoned LOCAL_POSITION_NED straight to the
+    # service's port; the link reads it (and does not re-pin), the dispatcher drops it.
+    stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    encoder = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    nan = math.nan
+    bad = [
+        mavlink.MAVLink_local_position_ned_message(4_000_000, nan, 0.0, -5.0, 0.0, 0.0, 0.0),
+        mavlink.MAVLink_local_position_ned_message(4_000_000, 1e9, 0.0, -5.0, 0.0, 0.0, 0.0),
+        mavlink.MAVLink_local_position_ned_message(4_000_000, 0.0, 0.0, -5.0, math.inf, 0, 0),
+        mavlink.MAVLink_attitude_message(4_000_000, 0.0, 0.0, 99.0, 0.0, 0.0, 0.0),
+    ]
+    try:
+        for _ in range(10):
+            for msg in bad:
+                stranger.sendto(msg.pack(encoder), ("127.0.0.1", rig.service_port))
+            rig.pump(0.02)
+    finally:
+        stranger.close()
+    rig.wait_text(r"geoavoid: (DONE|STOPPED)", 120.0)
+    stats = rig.stop_service()
+    flight = rig.close()
+    assert stats["phase"] == "DONE"
+    assert stats["invalid_messages"] >= 40
+    counts = stats["invalid_counts"]
+    assert counts["LOCAL_POSITION_NED: x not finite"] >= 10
+    assert counts["LOCAL_POSITION_NED: x out of range"] >= 10
+    assert counts["ATTITUDE: yaw out of range"] >= 10
+    # No NaN setpoint ever reached the autopilot.
+    after = flight.after(flight.t_track_s + 0.05)
+    for name in ("sp_vx_mps", "sp_vy_mps", "sp_vz_mps", "sp_omega_rad_s"):
+        assert np.isfinite(flight.column(name)[after]).all(), name
+
+
+def test_heartbeat_loss_stops_setpoints_and_reconnects(rig_factory) -> None:  # noqa: F811
+    rig = rig_factory("px4", WORLD1)
+    fly_until_tracking(rig)
+    sitl_pid = rig.sitl.proc.pid
+    os.kill(sitl_pid, signal.SIGSTOP)
+    try:
+        time.sleep(4.0)  # > heartbeat_timeout_s 2.5: the service must see the link as lost
+    finally:
+        os.kill(sitl_pid, signal.SIGCONT)
+    rig.wait_text(r"autopilot heartbeat lost", 15.0)
+    rig.wait_text(r"autopilot link up", 15.0)  # the second "link up": reconnected
+    # The autopilot's own offboard-loss failsafe puts it in hold; the service never resumes.
+    wait_hold(rig)
+    time.sleep(0.5)
+    stats = rig.stop_service()
+    flight = rig.close()
+    events = [e for _, e in stats["events"]]
+    assert "link lost" in events
+    assert events.count("link up") == 2
+    assert stats["setpoints_link_down"] == 0
+    assert stats["phase"] == "STOPPED"
+    # No setpoint after the freeze: the newest stamp the autopilot saw never moved past the
+    # last LOCAL_POSITION_NED before the freeze.
+    lost = next(t for t, e in stats["events"] if e == "link lost")
+    sp_ms = flight.column("sp_time_ms")
+    assert float(sp_ms.max()) <= lost * 1000.0
+
+
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+def test_pilot_takeover_stands_the_service_down(rig_factory, autopilot: str) -> None:  # noqa: F811
+    rig = rig_factory(autopilot, WORLD1)
+    fly_until_tracking(rig)
+    # The pilot flips the mode switch to position hold (PX4 AUTO.LOITER, ArduPilot LOITER).
+    params = (1.0, 4.0, 3.0) if autopilot == "px4" else (1.0, 5.0)
+    assert rig.autopilot_command(mavlink.MAV_CMD_DO_SET_MODE, params).accepted
+    text = rig.wait_text(r"geoavoid: STOOD_DOWN", 10.0)
+    assert "pilot took over" in text
+    time.sleep(1.0)  # the service must stay silent while the pilot flies
+    heartbeat = rig.mode_heartbeat()
+    stats = rig.stop_service()
+    flight = rig.close()
+    mode = int(heartbeat.custom_mode)
+    assert is_hold(autopilot, heartbeat), mode
+    stood = next(t for t, e in stats["events"] if e == "STOOD_DOWN")
+    # The last setpoint the autopilot received is stamped at or before the stand-down.
+    assert float(np.nanmax(flight.column("sp_time_ms"))) <= stood * 1000.0
+    assert stats["phase"] == "STOOD_DOWN"
+
+
+def test_sigterm_holds_then_exits_within_two_seconds(rig_factory) -> None:  # noqa: F811
+    rig = rig_factory("ardupilot", WORLD1)
+    fly_until_tracking(rig)
+    began = time.monotonic()
+    rig.service.proc.send_signal(signal.SIGTERM)
+    rc = rig.service.proc.wait(timeout=10.0)
+    took = time.monotonic() - began
+    assert rc == 0
+    assert took < 2.0 + 0.5  # the 2 s of the contract, plus interpreter exit on a busy box
+    wait_hold(rig)
+    rig.stop_service()
+    rig.close()
+    assert rig.stats["reason"] == "shutdown"
+    assert rig.stats["phase"] == "STOPPED"
+
+
+def test_mission_abort_from_the_cli_holds(rig_factory) -> None:  # noqa: F811
+    rig = rig_factory("px4", WORLD1, extra_ground=True)
+    fly_until_tracking(rig)
+    cli = geoavoid("mission", "abort", "--connect", f"udpin:127.0.0.1:{rig.cli_port}")
+    cli.wait_for(r"abort accepted", 30.0)
+    rc = cli.proc.wait(timeout=10.0)
+    cli.stop()
+    assert rc == 0, "\n".join(cli.lines)
+    text = rig.wait_text(r"geoavoid: STOPPED", 10.0)
+    assert "aborted" in text
+    wait_hold(rig)
+    rig.stop_service()
+    flight = rig.close()
+    sp = horizontal_setpoints_after(flight, stop_time(rig))
+    assert float(sp.max()) == 0.0
