@@ -54,7 +54,7 @@ class RangeSensorConfig:
     """
 
     sectors: int = 72
-    increment_deg: float = 5.0
+    increment_deg: float = math.nan  # nan: 360 / sectors
     angle_offset_deg: float = 0.0
     min_range_m: float = 0.2
     max_range_m: float = 5.0
@@ -64,6 +64,8 @@ class RangeSensorConfig:
     frame: ScanFrame = ScanFrame.BODY_FRD
 
     def __post_init__(self) -> None:
+        if math.isnan(self.increment_deg) and self.sectors > 0:
+            object.__setattr__(self, "increment_deg", 360.0 / self.sectors)
         problems: list[str] = []
         if not 1 <= self.sectors <= OBSTACLE_DISTANCE_SECTORS:
             problems.append(f"sensor.sectors: {self.sectors} not in 1..72")
@@ -124,8 +126,6 @@ class RangeSensorConfig:
                 problems.append(f"{path}.{key}: {raw!r} is not finite")
                 continue
             values[str(key)] = kind(raw)
-        if "sectors" in values and "increment_deg" not in values:
-            values["increment_deg"] = 360.0 / float(values["sectors"])  # type: ignore[arg-type]
         if problems:
             raise ConfigError(problems[0], tuple(problems))
         try:
