@@ -20,7 +20,9 @@ because of the wire): a download re-sends its last request after ``timeout_s``, 
 for the vehicle, which owns the re-requests, for ``timeout_s * (retries + 1)``. A failure is a
 ProtocolError naming the seq and the MAV_MISSION_RESULT; a failed upload sends
 MISSION_ACK(OPERATION_CANCELLED) so the vehicle drops its half-received list at once.
-Answers to a legacy MISSION_REQUEST are MISSION_ITEM_INT too: float latitudes lose metres.
+Answers to a legacy MISSION_REQUEST are MISSION_ITEM_INT too, as the MAVLink maintainers
+settled when they deprecated the float messages (mavlink/mavlink#1389): float latitudes lose
+decimetres.
 """
 
 from __future__ import annotations
