@@ -22,6 +22,7 @@ from tests.tools.net import free_udp_port
 from tests.tools.processes import geoavoid
 
 END_MS = 10_000
+TIMEOUT_S = 2.0
 WORLD = (
     "home: {lat: 47.397742, lon: 8.545594, alt_m: 488.0}\n"
     "start: {x: 1.0, y: 2.0, yaw_deg: 35.54}\n"
@@ -39,7 +40,10 @@ def fly_lockstep(tmp_path: Path, name: str, autopilot: str = "ardupilot") -> dic
     world.write_text(WORLD)
     port = free_udp_port()
     client = GroundClient(port)
-    proc = geoavoid("sitl", "--lockstep", "--autopilot", autopilot, "--world", str(world),
+    # a generous wall-clock timeout: on a loaded machine a client stall of 0.2 s would let the
+    # SITL advance without the answer (by design), and this test wants the answer every time
+    proc = geoavoid("sitl", "--lockstep", "--lockstep-timeout", str(TIMEOUT_S),
+                    "--autopilot", autopilot, "--world", str(world),
                     "--out", f"udpout:127.0.0.1:{port}", "--truth", str(tmp_path / name))
     script = {
         0: (mavlink.MAV_CMD_DO_SET_MODE, 1, 4),
@@ -78,13 +82,16 @@ def fly_lockstep(tmp_path: Path, name: str, autopilot: str = "ardupilot") -> dic
         assert not script, f"commands never sent: {script}"
         acks = [m for m in client.seen if m.get_type() == "COMMAND_ACK"]
         assert [a.result for a in acks] == [0, 0, 0]
-        # the client falls silent: the SITL waits 0.2 s once, then free-runs (no hang)
+        assert not [t for t in client.texts() if t.startswith("Lockstep")]
+        # the client falls silent: the SITL waits one timeout, then free-runs (no hang)
         t_silent = client.wait("LOCAL_POSITION_NED").time_boot_ms
         wall = time.monotonic()
         later = client.wait("LOCAL_POSITION_NED",
                             lambda m: m.time_boot_ms >= t_silent + 2000, timeout_s=10.0)
         figures["silent_wall_s_for_2_sim_s"] = time.monotonic() - wall
         assert later.time_boot_ms >= t_silent + 2000
+        assert [t for t in client.texts() if t.startswith("Lockstep")] == [
+            f"Lockstep: no setpoint for {END_MS} ms, free-running"]
     finally:
         rc = proc.stop()
         client.close()
@@ -121,8 +128,8 @@ def test_lockstep_is_deterministic_and_paced_by_the_client(tmp_path: Path) -> No
     assert math.isclose(a.meta["control_rate_hz"], 200)
     assert [o["id"] for o in a.meta["obstacles"]] == ["O1", "M1"]
     # pacing: the lockstep ran faster than real time even on a loaded machine, and a silent
-    # client cost one 0.2 s timeout, not one per period (2 s simulated free-run at 20x ~ 0.1 s)
+    # client cost one timeout, not one per period (then 2 s simulated free-run at 20x ~ 0.1 s)
     for figures in (first, second):
         assert figures["lockstep_sim_s_per_wall_s"] > 1.0
-        assert figures["silent_wall_s_for_2_sim_s"] < 2.0
+        assert figures["silent_wall_s_for_2_sim_s"] < TIMEOUT_S + 2.0
 

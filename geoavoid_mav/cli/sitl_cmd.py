@@ -36,6 +36,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
                       help="wait for the companion's setpoint after each LOCAL_POSITION_NED")
     pace.add_argument("--speedup", type=float, default=1.0,
                       help="simulated seconds per wall second (default 1)")
+    parser.add_argument("--lockstep-timeout", type=float, default=0.2, metavar="SECONDS",
+                        help="lockstep: wall time to wait for a setpoint (default 0.2)")
     parser.add_argument("--truth", type=Path, help="write the true state (CSV) to FILE")
     parser.add_argument("--duration", type=float, default=None, metavar="SECONDS",
                         help="stop after this much simulated time (default: run until killed)")
@@ -50,6 +52,10 @@ def run(args: argparse.Namespace) -> int:
 
     if args.duration is not None and not args.duration > 0:
         raise ConfigError(f"--duration {args.duration!r}: expected a positive number of seconds")
+    if not 0.0 < args.lockstep_timeout <= 60.0:
+        raise ConfigError(
+            f"--lockstep-timeout {args.lockstep_timeout!r}: expected seconds in (0, 60]"
+        )
     world = load_sim_world(args.world) if args.world is not None else DEFAULT_WORLD
     vehicle = load_vehicle_params(args.vehicle or DEFAULT_VEHICLE_FILE)
     options = SitlOptions(
@@ -60,6 +66,7 @@ def run(args: argparse.Namespace) -> int:
         lockstep=bool(args.lockstep),
         speedup=float(args.speedup),
         truth_path=args.truth,
+        lockstep_timeout_s=float(args.lockstep_timeout),
     )
     sitl = build_sitl(options)
 

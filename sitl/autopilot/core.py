@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Protocol
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -113,6 +113,27 @@ class CompanionSetpoint:
     vy_mps: float
     vz_mps: float
     omega_rad_s: float
+
+
+@dataclass(frozen=True)
+class FlightState:
+    """The autopilot's flight state at one instant; replaced on every change, never mutated.
+
+    ``hold_target``: the ENU point and heading held in HOLD / BRAKE / LAND, and by a take-off
+    (metres, radians CCW from east). ``hold_altitude_m``: metres above home, latched while the
+    companion's climb rate is zero. ``takeoff_alt_m``: metres above home, the current
+    take-off's target. ``landed_steps``: control steps on the ground while landing.
+    ``setpoint``: the last accepted companion setpoint (paper frame).
+    """
+
+    armed: bool = False
+    mode: FlightMode = FlightMode.MANUAL
+    phase: Phase = Phase.ON_GROUND
+    setpoint: CompanionSetpoint | None = None
+    hold_target: PositionHold | None = None
+    hold_altitude_m: float | None = None
+    takeoff_alt_m: float = 0.0
+    landed_steps: int = 0
 
 
 # Periodic messages and their default rates (Hz). Heartbeat and the navigation stream are the
@@ -220,22 +241,53 @@ class Autopilot:
             params.register(spec.name, spec.default, param_type=spec.param_type,
                             min_value=spec.min_value, max_value=spec.max_value)
 
-        self.armed = False
-        self.mode: FlightMode = personality.initial_mode
-        self.phase = Phase.ON_GROUND
-        self.setpoint: CompanionSetpoint | None = None
-        self.hold_altitude_m: float | None = None  # latched while the climb rate is zero
-        self.hold_target: PositionHold | None = None
-        self.takeoff_alt_m = 0.0
-        self.landed_steps = 0
+        self.flight = FlightState(mode=personality.initial_mode)
         self.last_command: Setpoint = IDLE
         self.refused_setpoints = 0
         self.saturated_setpoints = 0
         self.lockstep_stamp_ms = -1  # largest time_boot_ms seen on an accepted setpoint
         self._lockstep_given_up_ms = -1  # no waiting until a setpoint newer than this
+        self.lockstep_timeouts = 0
         self._warned: set[str] = set()
         self._last_cmd: dict[tuple[int, int, int], tuple[tuple[float, ...], int]] = {}
         self.command_acks = 0
+
+    # --- the flight state ------------------------------------------------------------------
+
+    def _set(self, **changes: Any) -> None:
+        self.flight = replace(self.flight, **changes)
+
+    @property
+    def armed(self) -> bool:
+        return self.flight.armed
+
+    @property
+    def mode(self) -> FlightMode:
+        return self.flight.mode
+
+    @property
+    def phase(self) -> Phase:
+        return self.flight.phase
+
+    @property
+    def setpoint(self) -> CompanionSetpoint | None:
+        return self.flight.setpoint
+
+    @property
+    def hold_target(self) -> PositionHold | None:
+        return self.flight.hold_target
+
+    @property
+    def hold_altitude_m(self) -> float | None:
+        return self.flight.hold_altitude_m
+
+    @property
+    def takeoff_alt_m(self) -> float:
+        return self.flight.takeoff_alt_m
+
+    @property
+    def landed_steps(self) -> int:
+        return self.flight.landed_steps
 
     # --- time and views ------------------------------------------------------------------
 
@@ -359,19 +411,19 @@ class Autopilot:
 
     def _set_mode(self, mode: FlightMode) -> None:
         changed = mode is not self.mode
-        self.mode = mode
+        self._set(mode=mode)
         if mode in (FlightMode.HOLD, FlightMode.BRAKE, FlightMode.LAND):
-            self.hold_target = self._hold_here()
+            self._set(hold_target=self._hold_here())
         if changed:
             self.transport.send(self.heartbeat())
 
     def _set_armed(self, armed: bool) -> None:
         if armed == self.armed:
             return
-        self.armed = armed
+        self._set(armed=armed)
         if not armed:
-            self.phase = Phase.ON_GROUND if self.vehicle.on_ground else self.phase
-            self.hold_altitude_m = None
+            phase = Phase.ON_GROUND if self.vehicle.on_ground else self.phase
+            self._set(phase=phase, hold_altitude_m=None)
         self.transport.send(self.heartbeat())
         self.transport.send(statustext("Armed" if armed else "Disarmed"))
 
@@ -431,7 +483,7 @@ class Autopilot:
             self.saturated_setpoints += 1
         stamp = int(msg.time_boot_ms)
         self.lockstep_stamp_ms = max(self.lockstep_stamp_ms, stamp)
-        self.setpoint = CompanionSetpoint(stamp, self.clock.step, vx, vy, vz, omega)
+        self._set(setpoint=CompanionSetpoint(stamp, self.clock.step, vx, vy, vz, omega))
 
     def _saturate(
         self, vx: float, vy: float, vz: float, omega: float
@@ -530,7 +582,7 @@ class Autopilot:
             if reason:
                 return self._refuse(ModeRequest(mavlink.MAV_RESULT_DENIED, reason)), []
             self._set_armed(True)
-            self.phase = Phase.ON_GROUND
+            self._set(phase=Phase.ON_GROUND)
             return mavlink.MAV_RESULT_ACCEPTED, []
         if not self.armed:
             return mavlink.MAV_RESULT_ACCEPTED, []
@@ -570,11 +622,11 @@ class Autopilot:
             if not self.armed or self.vehicle.on_ground:
                 self._set_mode(mode)
                 return mavlink.MAV_RESULT_ACCEPTED
-            self.phase = Phase.LANDING
+            self._set(phase=Phase.LANDING)
         elif self.phase is Phase.LANDING:
-            self.phase = Phase.IN_AIR
+            self._set(phase=Phase.IN_AIR)
         if self.phase is Phase.TAKEOFF:
-            self.phase = Phase.IN_AIR  # any mode change ends the take-off where it is
+            self._set(phase=Phase.IN_AIR)  # any mode change ends the take-off where it is
         self._set_mode(mode)
         return mavlink.MAV_RESULT_ACCEPTED
 
@@ -602,9 +654,7 @@ class Autopilot:
                                       max_climb_mps=self.profile.climb_rate_mps)
         if self.personality.takeoff_mode is not None:
             self._set_mode(self.personality.takeoff_mode)
-        self.takeoff_alt_m = alt_m
-        self.hold_target = takeoff_target
-        self.phase = Phase.TAKEOFF
+        self._set(takeoff_alt_m=alt_m, hold_target=takeoff_target, phase=Phase.TAKEOFF)
         self.transport.send(statustext(f"Takeoff to {alt_m:.1f} m"))
         return mavlink.MAV_RESULT_ACCEPTED, []
 
@@ -652,13 +702,13 @@ class Autopilot:
         if sp is None or not self.stream_active():
             return None
         if not isinstance(self.last_command, VelocityYawRate):
-            self.hold_altitude_m = None  # a new velocity stream: latch afresh
+            self._set(hold_altitude_m=None)  # a new velocity stream: latch afresh
         if abs(sp.vz_mps) < 1e-3:
             if self.hold_altitude_m is None:
-                self.hold_altitude_m = self._altitude_target()
+                self._set(hold_altitude_m=self._altitude_target())
             return VelocityYawRate(sp.vx_mps, sp.vy_mps, hold_altitude_m=self.hold_altitude_m,
                                    yaw_rate_rad_s=sp.omega_rad_s)
-        self.hold_altitude_m = None
+        self._set(hold_altitude_m=None)
         return VelocityYawRate(sp.vx_mps, sp.vy_mps, vz_mps=sp.vz_mps,
                                yaw_rate_rad_s=sp.omega_rad_s)
 
@@ -672,26 +722,25 @@ class Autopilot:
         s = self.vehicle.state
         if self.phase is Phase.TAKEOFF:
             if s.z_m >= self.takeoff_alt_m - self.profile.takeoff_done_margin_m:
-                self.phase = Phase.IN_AIR
+                self._set(phase=Phase.IN_AIR)
                 self.transport.send(statustext("Takeoff complete"))
                 after = self.personality.mode_after_takeoff
                 if after is not None:
                     self._set_mode(after)
-                self.hold_target = PositionHold(s.x_m, s.y_m, self.takeoff_alt_m, s.psi_rad)
+                self._set(hold_target=PositionHold(s.x_m, s.y_m, self.takeoff_alt_m, s.psi_rad))
             assert self.hold_target is not None  # set by _cmd_takeoff
             return self.hold_target
         if self.phase is Phase.LANDING or self.mode is FlightMode.LAND:
             if self.phase is not Phase.LANDING:
-                self.phase = Phase.LANDING
+                self._set(phase=Phase.LANDING)
             if self.vehicle.on_ground:
-                self.landed_steps += 1
+                self._set(landed_steps=self.landed_steps + 1)
                 if self.landed_steps * self.clock.step_us >= self.profile.landed_hold_s * 1e6:
-                    self.landed_steps = 0
-                    self.phase = Phase.ON_GROUND
+                    self._set(landed_steps=0, phase=Phase.ON_GROUND)
                     self._set_armed(False)
                     return IDLE
             else:
-                self.landed_steps = 0
+                self._set(landed_steps=0)
             hold = self.hold_target or self._hold_here()
             return Land(hold.x_m, hold.y_m, hold.psi_rad, self.profile.descent_rate_mps)
         if self.phase is Phase.ON_GROUND:
@@ -701,7 +750,7 @@ class Autopilot:
             guided = self._guided_setpoint() if lift else None
             if guided is None:
                 return IDLE
-            self.phase = Phase.IN_AIR
+            self._set(phase=Phase.IN_AIR)
             return guided
         # in the air
         if self.mode is FlightMode.GUIDED:
@@ -712,16 +761,16 @@ class Autopilot:
                 if self.setpoint is not None:
                     return self._stream_lost()
             if self.hold_target is None:
-                self.hold_target = self._hold_here()
+                self._set(hold_target=self._hold_here())
             return self.hold_target
         if self.hold_target is None:
-            self.hold_target = self._hold_here()
+            self._set(hold_target=self._hold_here())
         return self.hold_target
 
     def _offboard_lost(self) -> None:
         """PX4: the stream stopped for COM_OF_LOSS_T: leave OFFBOARD for AUTO.LOITER."""
         self.transport.send(statustext("Offboard lost: holding", mavlink.MAV_SEVERITY_WARNING))
-        self.setpoint = None
+        self._set(setpoint=None)
         self._set_mode(FlightMode.HOLD)
 
     def _stream_lost(self) -> Setpoint:
@@ -729,7 +778,7 @@ class Autopilot:
         self.warn_once(f"guided-timeout-{self.setpoint.received_step if self.setpoint else 0}",
                        "Guided: setpoints timed out, velocity zeroed")
         if self.hold_altitude_m is None:
-            self.hold_altitude_m = self._altitude_target()
+            self._set(hold_altitude_m=self._altitude_target())
         return VelocityYawRate(0.0, 0.0, hold_altitude_m=self.hold_altitude_m)
 
     def _altitude_target(self) -> float:
@@ -799,6 +848,10 @@ class Autopilot:
     def lockstep_timed_out(self) -> None:
         """The wall-clock wait for a setpoint expired: free-run until a newer one arrives."""
         self._lockstep_given_up_ms = self.lockstep_stamp_ms
+        self.lockstep_timeouts += 1
+        self.transport.send(statustext(
+            f"Lockstep: no setpoint for {time_boot_ms(self.t_us)} ms, free-running",
+            mavlink.MAV_SEVERITY_NOTICE))
 
 
 def _same(a: Sequence[float], b: Sequence[float]) -> bool:
