@@ -183,8 +183,8 @@ def test_take_off_fly_north_then_east_then_stop(autopilot: str, tmp_path: Path) 
                 mavlink.MAV_RESULT_TEMPORARILY_REJECTED)
             client.fly(lambda m: m.time_boot_ms >= t0 + 1000, north)
             assert client.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 6) == 0
-            hb = client.wait("HEARTBEAT", timeout_s=2.0)  # sent at once on the change
-            assert hb.custom_mode == custom_mode("px4", FlightMode.GUIDED)
+            # the extra HEARTBEAT went out at once, before the ACK
+            assert client.last["HEARTBEAT"].custom_mode == custom_mode("px4", FlightMode.GUIDED)
         first = client.fly(lambda _m: True)
         # 1 s to reach the speed (the velocity step settles in ~0.7 s), then 3 s at it
         start = client.fly(lambda m: m.time_boot_ms >= first.time_boot_ms + 1000, north)
