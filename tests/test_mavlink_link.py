@@ -540,3 +540,30 @@ def test_serial_link_over_a_pseudo_terminal() -> None:
         opened.close()
         os.close(master)
         os.close(slave)
+
+
+def test_many_senders_do_not_disturb_the_pinned_peer(
+    link: MavlinkLink, autopilot: StandInAutopilot
+) -> None:
+    _connect(autopilot, link)
+    autopilot.send(autopilot.heartbeat())
+    link.wait_heartbeat(2.0)
+    link.recv(0.05)
+    crowd = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(80)]
+    try:
+        mav = mavlink.MAVLink(None, srcSystem=200, srcComponent=1)
+        for sock in crowd:
+            sock.sendto(mav.heartbeat_encode(6, 8, 0, 0, 0).pack(mav), link.local_address)
+        autopilot.send(autopilot.mav.attitude_encode(77, 0, 0, 0, 0, 0, 0))
+        got: list[Message] = []
+        deadline = time.monotonic() + 2.0
+        while len(got) < 81 and time.monotonic() < deadline:
+            got += link.recv(0.1)
+        assert sum(m.get_type() == "HEARTBEAT" for m in got) == 80
+        assert [m.time_boot_ms for m in got if m.get_type() == "ATTITUDE"] == [77]
+        assert link.stats.foreign_packets == 80
+        assert link.pinned_address == autopilot.address
+        assert len(link._parsers) <= 64  # per-sender parser state stays bounded
+    finally:
+        for sock in crowd:
+            sock.close()

@@ -53,6 +53,7 @@ Message = mavlink.MAVLink_message
 
 _UDP_MAX_DATAGRAM = 65535
 _MAX_READS_PER_CALL = 2048  # bounds one drain so a flood cannot starve the caller's loop
+_MAX_PARSERS = 64  # per-sender parser states kept (UDP), bounded against floods
 _HEARTBEAT_PERIOD_S = 1.0
 _DEFAULT_BAUD = 115200
 # MAVLink signing timestamps count 10 us units from 2015-01-01 00:00:00 UTC.
@@ -516,6 +517,10 @@ class MavlinkLink:
     def _parse(self, data: bytes, address: Address | None, out: list[Message]) -> None:
         parser = self._parsers.get(address)
         if parser is None:
+            if len(self._parsers) >= _MAX_PARSERS:
+                # Many senders (a port scan, a flood): forget all but the pinned peer's state.
+                keep = self._parsers.get(self._pinned)
+                self._parsers = {} if keep is None else {self._pinned: keep}
             parser = _new_parser(self._signing)
             self._parsers[address] = parser
         messages = parser.parse_buffer(data) or []
