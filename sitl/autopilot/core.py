@@ -463,7 +463,7 @@ class Autopilot:
         elif frame not in VELOCITY_SETPOINT_FRAMES:
             reason = f"coordinate_frame {frame}"
         elif not all(math.isfinite(v) for v in values):
-            reason = "a non-finite velocity or yaw rate"
+            reason = "non-finite value"
         else:
             reason = ""
         if reason:
@@ -599,7 +599,7 @@ class Autopilot:
         word = self.personality.modes.custom_mode_from_set_mode(p[1], p[2])
         if word is None:
             return self._refuse(ModeRequest(
-                mavlink.MAV_RESULT_DENIED, f"Set mode: unknown mode {p[1]!r}/{p[2]!r}")), []
+                mavlink.MAV_RESULT_DENIED, f"Set mode: unknown mode {p[1]:g}/{p[2]:g}")), []
         return self._request_mode_word(word), []
 
     def _request_mode_word(self, word: int) -> int:
@@ -638,7 +638,7 @@ class Autopilot:
             self.transport.send(statustext(warning, mavlink.MAV_SEVERITY_WARNING))
         if not math.isfinite(alt_m) or alt_m < 0.5 or alt_m > 100.0:
             return self._refuse(ModeRequest(
-                mavlink.MAV_RESULT_DENIED, f"Takeoff: altitude {alt_m!r} m outside 0.5..100")), []
+                mavlink.MAV_RESULT_DENIED, f"Takeoff: altitude {alt_m:.1f} m outside 0.5..100")), []
         if self.phase is Phase.TAKEOFF and abs(alt_m - self.takeoff_alt_m) < 1e-6:
             return mavlink.MAV_RESULT_ACCEPTED, []  # already climbing there
         if self.phase is Phase.IN_AIR:

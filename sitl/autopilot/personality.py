@@ -165,7 +165,7 @@ class ArduPilotPersonality:
     ) -> tuple[float, str]:
         # ArduPilot: param7 is the altitude above home.
         if not math.isfinite(param7):
-            return default_alt_m, "Takeoff: param7 is not a number; using the default altitude"
+            return default_alt_m, "Takeoff: param7 NaN; using default altitude"
         return param7, ""
 
     def accepts_setpoints(self, view: FlightView) -> bool:
@@ -222,10 +222,8 @@ class Px4Personality:
             return default_alt_m, ""
         relative = param7 - home_alt_m
         if relative < 1.0:
-            return default_alt_m, (
-                f"Takeoff: param7 {param7:g} m is AMSL on PX4 (home {home_alt_m:g} m);"
-                " using MIS_TAKEOFF_ALT"
-            )
+            # STATUSTEXT holds 50 characters
+            return default_alt_m, "Takeoff: param7 is AMSL; using MIS_TAKEOFF_ALT"
         return relative, ""
 
     def accepts_setpoints(self, view: FlightView) -> bool:

@@ -1,0 +1,192 @@
+"""The autopilot core in-process: the real vehicle, parameter server and sensors, every message
+through real MAVLink 2 bytes both ways, only the sockets left out (the UDP tests add them).
+Fast enough to fly many seconds of simulated time per test."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from geoavoid_mav.errors import ConfigError
+from geoavoid_mav.mavlink.messages import new_encoder
+from geoavoid_mav.mavlink.modes import FlightMode
+from sitl.autopilot.clock import MessageSchedule, SimClock, steps_for_rate
+from sitl.autopilot.core import Autopilot
+from sitl.autopilot.param_server import ParamServer
+from sitl.autopilot.personality import PERSONALITIES, Phase
+from sitl.sensors.obstacle import ObstacleSensor
+from sitl.vehicle import DEFAULT_VEHICLE_FILE, SimVehicle, load_vehicle_params
+from sitl.world import Cylinder, SimWorld
+
+Msg = mavlink.MAVLink_message
+VEHICLE = load_vehicle_params(DEFAULT_VEHICLE_FILE)
+
+
+class Wire:
+    """Both directions through bytes: the ground's encoder -> vehicle parser -> core, and the
+    core's encoder (system 1, component 1) -> ground parser -> ``received``."""
+
+    def __init__(self) -> None:
+        self.vehicle_encoder = new_encoder(1, 1)
+        self.ground_parser = new_encoder(255, 190)
+        self.ground_encoder = new_encoder(255, 190)
+        self.vehicle_parser = new_encoder(1, 1)
+        self.received: list[Msg] = []
+
+    def send(self, msg: Msg) -> None:
+        self.received.extend(self.ground_parser.parse_buffer(msg.pack(self.vehicle_encoder)))
+
+    def reply_to(self, link: int):  # noqa: ARG002 - the Transport protocol
+        return self.send
+
+    def uplink(self, msg: Msg) -> Msg:
+        [parsed] = self.vehicle_parser.parse_buffer(msg.pack(self.ground_encoder))
+        return parsed
+
+    def take(self, kind: str) -> list[Msg]:
+        out = [m for m in self.received if m.get_type() == kind]
+        self.received = [m for m in self.received if m.get_type() != kind]
+        return out
+
+
+class Rig:
+    def __init__(self, autopilot: str = "ardupilot", world: SimWorld | None = None) -> None:
+        self.world = world or SimWorld()
+        personality = PERSONALITIES[autopilot]()
+        self.params = ParamServer(bytewise_encoding=personality.bytewise_param_encoding)
+        self.vehicle = SimVehicle(VEHICLE, (self.world.start_x_m, self.world.start_y_m),
+                                  self.world.start_psi_rad)
+        self.wire = Wire()
+        self.ap = Autopilot(
+            personality, self.vehicle, self.world, SimClock.at_rate(200), self.wire,
+            params=self.params, handlers=(self.params,),
+            range_sensor=ObstacleSensor(self.world, np.random.default_rng(0)),
+        )
+        self.ap.start()
+
+    def command(self, command: int, *params: float) -> int:
+        p = [*params, *([0.0] * (7 - len(params)))]
+        self.ap.handle(self.wire.uplink(mavlink.MAVLink_command_long_message(
+            1, 1, command, 0, *p)), 0)
+        [ack] = self.wire.take("COMMAND_ACK")
+        assert ack.command == command
+        return int(ack.result)
+
+    def setpoint(self, vn: float, ve: float, vd: float = 0.0, yaw_rate: float = 0.0,
+                 mask: int = 0x05C7, frame: int = mavlink.MAV_FRAME_LOCAL_NED) -> None:
+        self.ap.handle(self.wire.uplink(mavlink.MAVLink_set_position_target_local_ned_message(
+            self.ap.t_us // 1000, 1, 1, frame, mask, 0, 0, 0, vn, ve, vd, 0, 0, 0, 0,
+            yaw_rate)), 0)
+
+    def run(self, seconds: float, setpoint: tuple[float, ...] | None = None) -> None:
+        """Advance; with ``setpoint`` answer every 20 ms as the service does."""
+        for _ in range(round(seconds * 200)):
+            if setpoint is not None and self.ap.clock.step % 4 == 0:
+                self.setpoint(*setpoint)
+            self.ap.step()
+
+    def take_off(self, alt_m: float = 4.0) -> None:
+        assert self.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 4) == 0
+        assert self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
+        assert self.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, alt_m) == 0
+        self.run(6.0)
+        assert self.ap.phase is Phase.IN_AIR
+
+
+def test_rates_must_divide_the_control_rate() -> None:
+    assert steps_for_rate(50.0, 200.0, what="x") == 4
+    with pytest.raises(ConfigError, match=r"sensor\.rate_hz: 7 Hz is not an integer divisor"):
+        steps_for_rate(7.0, 200.0, what="sensor.rate_hz")
+    with pytest.raises(ConfigError, match="control_rate_hz"):
+        SimClock.at_rate(300.0)  # 3333.3 us per step
+    schedule = MessageSchedule(SimClock.at_rate(200), {32: (50.0, "LOCAL_POSITION_NED rate")})
+    assert schedule.set_interval_us(32, 33_333) == 7  # nearest whole step
+    assert schedule.interval_us(32) == 35_000
+    assert schedule.set_interval_us(32, -1) == 0
+    assert schedule.due(0) == []
+    assert schedule.set_interval_us(32, 0) == 4
+    with pytest.raises(ConfigError, match=r"sensor\.rate_hz"):
+        Rig(world=SimWorld(sensor=SimWorld().sensor.__class__(rate_hz=7.0)))
+
+
+def test_setpoints_are_saturated_and_non_finite_ones_refused() -> None:
+    rig = Rig()
+    rig.take_off()
+    rig.run(2.0, (20.0, 0.0, -9.0, 8.0))  # far beyond every limit
+    sp = rig.ap.setpoint
+    assert sp is not None
+    assert (sp.vx_mps, sp.vy_mps) == pytest.approx((0.0, 10.0))  # north, 10 m/s cap
+    assert sp.vz_mps == pytest.approx(3.0)  # climb cap
+    assert sp.omega_rad_s == pytest.approx(-3.0)  # clockwise yaw rate, 3 rad/s cap
+    assert rig.ap.saturated_setpoints > 0
+    before = rig.ap.setpoint
+    rig.setpoint(math.nan, 0.0)
+    rig.setpoint(1.0, math.inf)
+    assert rig.ap.setpoint is before
+    assert rig.ap.refused_setpoints == 2
+    texts = [m.text for m in rig.wire.take("STATUSTEXT")]
+    assert texts.count("Setpoint refused: non-finite value") == 1
+
+
+def test_brake_and_loiter_hold_where_they_were_entered() -> None:
+    rig = Rig()
+    rig.take_off()
+    rig.run(3.0, (2.0, 0.0, 0.0, 0.0))
+    s = rig.vehicle.state
+    assert s.vy_mps == pytest.approx(2.0, abs=0.1)
+    assert rig.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 17) == 0  # BRAKE
+    entry = (s.x_m, s.y_m)
+    rig.run(4.0, (2.0, 0.0, 0.0, 0.0))  # setpoints are ignored outside GUIDED
+    s = rig.vehicle.state
+    assert math.hypot(s.vx_mps, s.vy_mps) < 0.1
+    assert math.hypot(s.x_m - entry[0], s.y_m - entry[1]) < 0.5
+    assert rig.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 5) == 0  # LOITER
+    entry = (s.x_m, s.y_m, s.z_m)
+    rig.run(2.0)
+    s = rig.vehicle.state
+    assert (s.x_m, s.y_m, s.z_m) == pytest.approx(entry, abs=0.1)
+    assert rig.ap.mode is FlightMode.HOLD
+
+
+def test_px4_hold_as_the_service_asks_for_it_and_refusals() -> None:
+    rig = Rig("px4")
+    assert rig.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 17) == mavlink.MAV_RESULT_DENIED
+    assert rig.command(mavlink.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 7)) == (
+        mavlink.MAV_RESULT_TEMPORARILY_REJECTED)  # not armed
+    assert rig.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
+    assert rig.command(mavlink.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 7)) == 0
+    rig.run(5.0)
+    assert rig.vehicle.state.z_m == pytest.approx(2.5, abs=0.2)  # MIS_TAKEOFF_ALT
+    assert rig.ap.mode is FlightMode.HOLD  # AUTO.LOITER after the take-off
+    rig.run(1.2, (0.0, 0.0, 0.0, 0.0))
+    assert rig.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 6) == 0
+    rig.wire.take("HEARTBEAT")
+    assert rig.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 4, 3) == 0  # AUTO.LOITER
+    [hb] = rig.wire.take("HEARTBEAT")
+    assert hb.custom_mode == (4 << 16) | (3 << 24)
+    assert rig.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 1) == mavlink.MAV_RESULT_DENIED  # MANUAL
+    assert rig.command(mavlink.MAV_CMD_DO_SET_MODE, 0, 4, 3) == mavlink.MAV_RESULT_DENIED
+    assert rig.command(mavlink.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 6), 5000.0) == (
+        mavlink.MAV_RESULT_DENIED)  # 4512 m above home
+    # LAND lands and disarms; the heartbeat shows it
+    assert rig.command(mavlink.MAV_CMD_NAV_LAND) == 0
+    rig.run(6.0)
+    assert not rig.ap.armed
+    assert rig.vehicle.on_ground
+    assert rig.ap.phase is Phase.ON_GROUND
+
+
+def test_a_moving_obstacle_is_sensed_where_it_is_now() -> None:
+    world = SimWorld(obstacles=(Cylinder("M", 6.0, 0.0, 0.5, vx_mps=-1.0),))
+    rig = Rig(world=world)
+    rig.wire.take("OBSTACLE_DISTANCE")
+    rig.run(1.0)  # the cylinder comes from 6 m east to 5 m east: 4.5 m from the surface
+    scans = rig.wire.take("OBSTACLE_DISTANCE")
+    assert len(scans) == 10  # 10 Hz
+    last = scans[-1]
+    assert last.time_usec == 1_000_000
+    assert last.distances[0] == 450
+    assert scans[0].distances[0] == 501  # at 0.1 s it was 5.4 m away: beyond the 5 m range
