@@ -21,6 +21,8 @@ SUBCOMMAND_MODULES: tuple[str, ...] = (
     "geoavoid_mav.cli.mission_cmd",
     "geoavoid_mav.cli.serve_cmd",
     "geoavoid_mav.cli.sitl_cmd",
+    "geoavoid_mav.cli.sim_cmd",
+    "geoavoid_mav.cli.demo_cmd",
 )
 
 

@@ -47,7 +47,6 @@ from geoavoid_mav.guidance.params import GuidanceParams
 from geoavoid_mav.guidance.types import (
     Command,
     Diagnostics,
-    FloatArray,
     GuidanceState,
     Mode,
     Obstacles,
@@ -292,29 +291,32 @@ def guidance_step(
         stop=stop,
     )
     command = Command(vx, vy, speed, omega_sat, next_state.mode.copy())
-    zero = np.zeros(n)
     g_ok = g_valid & finite
-
-    def _clean(values: FloatArray, mask: np.ndarray = g_ok) -> FloatArray:
-        return np.where(mask & np.isfinite(values), values, zero)
-
     d_rate = laws.obstacle_distance_rate(vx_in, vy_in, dx_g, dy_g, d_g)
+    # One stacked clean-up instead of one per field: the per-call cost dominates at N = 1.
+    raw = np.stack((
+        e1, e2, e3, lead, v_r, omega_r, omega_track,  # need a finite vehicle state
+        d_g, d_rate, r_g, alpha_g, side_f * beta_g + (side == 0) * beta_g,
+        is_avoid * e, is_avoid * omega_avoid,  # need a governing obstacle too
+    ))
+    mask = np.stack((finite,) * 7 + (g_ok,) * 7)
+    clean = np.where(mask & np.isfinite(raw), raw, 0.0)
     diagnostics = Diagnostics(
-        e1_m=_clean(e1, finite),
-        e2_m=_clean(e2, finite),
-        e3_rad=_clean(e3, finite),
-        lead_m=_clean(lead, finite),
-        v_r_mps=_clean(v_r, finite),
-        omega_r_rad_s=_clean(omega_r, finite),
-        d_m=_clean(d_g),
-        d_rate_mps=_clean(d_rate),
-        r_m=_clean(r_g),
-        alpha_rad=_clean(alpha_g),
-        beta_rad=_clean(np.where(side == 0, beta_g, side_f * beta_g)),
-        e_rad=_clean(np.where(is_avoid, e, 0.0)),
+        e1_m=clean[0],
+        e2_m=clean[1],
+        e3_rad=clean[2],
+        lead_m=clean[3],
+        v_r_mps=clean[4],
+        omega_r_rad_s=clean[5],
+        d_m=clean[7],
+        d_rate_mps=clean[8],
+        r_m=clean[9],
+        alpha_rad=clean[10],
+        beta_rad=clean[11],
+        e_rad=clean[12],
         obstacle_valid=g_ok,
-        omega_tracking_rad_s=_clean(omega_track, finite),
-        omega_avoid_rad_s=_clean(np.where(is_avoid, omega_avoid, 0.0)),
+        omega_tracking_rad_s=clean[6],
+        omega_avoid_rad_s=clean[13],
         avoid_law=use_avoid & finite,
         saturated=saturated & command_ok,
     )

@@ -1,0 +1,116 @@
+"""``geoavoid sim MISSION --world WORLD ...``: one whole simulated flight, scored in summary.json.
+
+Only ``--model kinematic`` exists so far (the guidance core on the unicycle of Eq. 5, in one
+process, no MAVLink); it is the default until the full-stack model (SITL and service as
+separate processes over UDP) is built, and ``--model full`` says so with a ConfigError.
+Prints summary.json and exits 0 when the flight succeeded, 1 when it did not.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from geoavoid_mav.errors import ConfigError, ExitCode
+from geoavoid_mav.sim.run import run_kinematic
+
+MODELS = ("full", "kinematic")
+DEFAULT_MODEL = "kinematic"
+
+
+DEFAULT_OUT_ROOT = Path("geoavoid-sim")
+
+
+def _run(args: argparse.Namespace) -> int:
+    started = time.monotonic()
+    if args.model == "full":
+        return run_full_model(args, started)
+    if args.realtime:
+        raise ConfigError("--realtime: only the full-stack model paces to wall-clock time")
+    out_dir = Path(args.out) if args.out is not None else None
+    result = run_kinematic(
+        Path(args.mission),
+        Path(args.world),
+        out_dir,
+        default_out_root=DEFAULT_OUT_ROOT,
+        t_command_start=started,
+    )
+    print(result.summary.to_json(), end="")
+    return int(ExitCode.OK if result.summary.success else ExitCode.FAILED)
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``sim``."""
+    parser = subparsers.add_parser(
+        "sim",
+        help="one whole simulated flight; writes DIR/summary.json",
+        description=(
+            "Fly MISSION in WORLD and write DIR/summary.json (printed too). Exit 0 when the "
+            "vehicle stopped within 0.2 m of T without collision inside the time limit "
+            "(2 x path length / v_r + 30 s of simulated time), else 1; 2 for bad input."
+        ),
+    )
+    parser.add_argument("mission", metavar="MISSION", help="mission YAML file")
+    parser.add_argument("--world", required=True, metavar="WORLD", help="world YAML file")
+    parser.add_argument(
+        "--out", metavar="DIR", help="output directory (default ./geoavoid-sim/<mission name>)"
+    )
+    parser.add_argument(
+        "--autopilot",
+        choices=("px4", "ardupilot"),
+        default="px4",
+        help="autopilot flavour of the full-stack model (the kinematic model has none)",
+    )
+    parser.add_argument(
+        "--model",
+        choices=MODELS,
+        default=DEFAULT_MODEL,
+        help=(
+            "kinematic: the guidance core on the unicycle of Eq. (5), in one process (the "
+            "default for now); full: SITL and service over MAVLink (not built yet)"
+        ),
+    )
+    parser.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        metavar="N",
+        help="random seed (the kinematic model senses perfectly and has no random element)",
+    )
+    parser.add_argument(
+        "--no-rrd", action="store_true", help="do not write flight.rrd (not written yet anyway)"
+    )
+    parser.add_argument(
+        "--realtime", action="store_true", help="pace the full-stack model to wall-clock time"
+    )
+    parser.set_defaults(func=_run)
+
+
+# --------------------------------------------------------------------------- full model (H9)
+# ``--model full``: SITL and service as subprocesses over UDP (geoavoid_mav/sim/fullstack.py).
+
+
+def run_full_model(args: argparse.Namespace, started: float) -> int:
+    """Fly the full stack; print summary.json; exit 0 on success, 1 otherwise."""
+    from geoavoid_mav.sim.fullstack import FullStackOptions, run_fullstack  # noqa: PLC0415
+
+    mission = Path(args.mission)
+    if args.out is not None:
+        out_dir = Path(args.out)
+    else:
+        from geoavoid_mav.files import load_mission  # noqa: PLC0415
+
+        out_dir = DEFAULT_OUT_ROOT / load_mission(mission).name
+    options = FullStackOptions(
+        mission_path=mission,
+        world_path=Path(args.world),
+        out_dir=out_dir,
+        autopilot=args.autopilot,
+        seed=args.seed,
+        rrd=not args.no_rrd,
+        realtime=bool(args.realtime),
+    )
+    result = run_fullstack(options, t_command_start=started)
+    print(result.summary.to_json(), end="")
+    return int(ExitCode.OK if result.summary.success else ExitCode.FAILED)

@@ -1,0 +1,581 @@
+"""``geoavoid sim --model full``: one whole flight of the real stack, scored from the SITL's truth.
+
+What runs (all on 127.0.0.1, free UDP ports picked by the OS):
+
+- ``geoavoid sitl --lockstep`` (``--speedup 1`` with ``realtime``) with the world (its ``seed``
+  replaced by ``seed`` when given), ``--out`` to the service's port and to the ground port,
+  ``--truth DIR/truth.csv``; its output goes to DIR/sitl.log;
+- ``geoavoid serve --connect udpin:127.0.0.1:PORT`` with the default service config and
+  ``--rerun save:DIR/flight.rrd`` (the service's own rerun logger; off with ``rrd=False``);
+  its output goes to DIR/serve.log;
+- this process as the operator on the ground port: the mission is uploaded, read back and its
+  ``guidance:`` block set as GA_* parameters by the same code as ``geoavoid mission upload``
+  (:func:`geoavoid_mav.cli.mission_transfer.upload_to_vehicle`), then MAV_CMD_MISSION_START is
+  sent to component 191 as ``geoavoid mission start`` does.
+
+The flight ends when the service reports DONE, STOPPED or STOOD_DOWN (its STATUSTEXT
+``geoavoid: <PHASE>``, routed to the ground by the SITL) or at the time limit: the flight's
+``2 x path length / v_r + 30 s`` of simulated time from the start of tracking (the kinematic
+model's limit), with up to ``STARTUP_LIMIT_S`` of simulated time before it for arming and
+take-off; a wall-clock guard of ``2 x (both) + 60 s`` catches a stalled stack. At the limit the
+service is told to abort (hold) and the flight is scored as it is (not a success). Then the
+service and the SITL get SIGTERM (SIGKILL after ``STOP_TIMEOUT_S``).
+
+Where the summary's inputs come from:
+
+- positions, velocities, attitude: the SITL's truth file;
+- t_track_start_s and the guidance's mode changes (``guidance AVOID`` ...): the service's
+  ``events`` in the stats line it prints on exit (``geoavoid serve: stats {...}``), stamped
+  with the autopilot clock, so they are exact and the same in every lockstep run;
+- avoidance episodes: an episode runs from a ``guidance AVOID`` or ``ESCAPE`` event to the
+  last guidance step (one guidance period) before the next other mode. Its side and the
+  sensed obstacle's centre come from the service's NAMED_VALUE_FLOAT telemetry on the ground
+  port (``D_t``, ``alpha``, ``beta`` of the governing obstacle, 10 Hz, stamped
+  ``time_boot_ms``): side = sign(beta) (beta+ is LEFT, Definition 4), centre = vehicle
+  position + D_t (cos psi_mo, sin psi_mo) with psi_mo = psi - alpha (Eq. 17-18), psi the
+  direction of the true velocity. An episode with no telemetry sample is attributed to the
+  world obstacle nearest the vehicle and takes the side the truth shows. A change of the
+  governing obstacle inside one AVOID stretch is not seen (one episode).
+- wall_time_s: wall time between the ground hearing ``geoavoid: FLYING`` and ``guidance
+  ARRIVED``/``BLOCKED`` (or the end); total_wall_time_s: the whole command.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+import yaml
+
+from geoavoid_mav.cli.mission_control import ABORT, START
+from geoavoid_mav.cli.mission_transfer import (
+    SERVICE,
+    load_for_upload,
+    open_ground_link,
+    upload_to_vehicle,
+)
+from geoavoid_mav.errors import ConfigError, FlightError, LinkError
+from geoavoid_mav.files import load_world
+from geoavoid_mav.guidance import GuidanceParams, Mode, Side
+from geoavoid_mav.mavlink.commands import run_command
+from geoavoid_mav.mavlink.link import MavlinkLink
+from geoavoid_mav.mavlink.messages import SERVICE_COMPONENT_ID, mavlink
+from geoavoid_mav.service.config import default_config_path, load_service_config
+from geoavoid_mav.sim.kinematic import KinematicScenario
+from geoavoid_mav.sim.record import SERIES_NAMES, EpisodeRecord, FlightRecord, StopCause
+from geoavoid_mav.sim.run import scenario_from_files
+from geoavoid_mav.sim.summary import Summary, score_flight, write_summary
+
+LOOPBACK = "127.0.0.1"
+AUTOPILOTS = ("px4", "ardupilot")
+START_TIMEOUT_S = 60.0  # wall: two interpreters starting on a loaded 2-core machine
+STARTUP_LIMIT_S = 120.0  # simulated: mission start to tracking (arming, take-off, mode)
+STOP_TIMEOUT_S = 5.0
+SERVICE_READY_TEXT = "geoavoid: autopilot link up"
+TERMINAL_RE = re.compile(r"^geoavoid: (DONE|STOPPED|STOOD_DOWN)\b")
+FLYING_TEXT = "geoavoid: FLYING"
+STOP_TEXT_RE = re.compile(r"^geoavoid: guidance (ARRIVED|BLOCKED)\b")
+STATS_PREFIX = "geoavoid serve: stats "
+START_ATTEMPTS = 20  # MISSION_START refused while the service waits for fresh positions
+GUIDANCE_PERIOD_S = 0.02  # the service's default 50 Hz: one guidance step
+
+_GUIDANCE_EVENT = re.compile(r"^guidance ([A-Z]+)$")
+_AVOIDING = {"AVOID", "ESCAPE"}
+
+
+@dataclass(frozen=True)
+class FullStackOptions:
+    """One full-stack flight.
+
+    mission_path / world_path: the files. out_dir: DIR (created). autopilot: px4 | ardupilot.
+    seed: replaces the world's ``seed`` (None keeps it). rrd: write DIR/flight.rrd. realtime:
+    the SITL paced 1:1 by the wall clock instead of lockstep. report: write DIR/report.png.
+    """
+
+    mission_path: Path
+    world_path: Path
+    out_dir: Path
+    autopilot: str = "px4"
+    seed: int | None = None
+    rrd: bool = True
+    realtime: bool = False
+    report: bool = True
+
+
+@dataclass
+class GroundLog:
+    """What the operator's ground link heard from the service (component 191).
+
+    texts: (wall s, text) of each STATUSTEXT. named: (time_boot_ms, name, value) of each
+    NAMED_VALUE_FLOAT. last_t_ms: the newest autopilot LOCAL_POSITION_NED time_boot_ms.
+    """
+
+    texts: list[tuple[float, str]] = field(default_factory=list)
+    named: list[tuple[int, str, float]] = field(default_factory=list)
+    last_t_ms: int = -1
+
+    def take(self, msg: mavlink.MAVLink_message) -> None:
+        kind = msg.get_type()
+        if kind == "LOCAL_POSITION_NED" and msg.get_srcComponent() == 1:
+            self.last_t_ms = int(msg.time_boot_ms)
+            return
+        if msg.get_srcComponent() != SERVICE_COMPONENT_ID:
+            return
+        if kind == "STATUSTEXT":
+            self.texts.append((time.monotonic(), str(msg.text)))
+        elif kind == "NAMED_VALUE_FLOAT":
+            self.named.append((int(msg.time_boot_ms), str(msg.name), float(msg.value)))
+
+    def first_text(self, pattern: re.Pattern[str] | str) -> tuple[float, str] | None:
+        regex = re.compile(pattern) if isinstance(pattern, str) else pattern
+        for wall, text in self.texts:
+            if regex.search(text):
+                return wall, text
+        return None
+
+
+@dataclass(frozen=True)
+class FullStackResult:
+    """What one full-stack flight produced (``scenario`` as the kinematic model's, so the demo
+    prints one table for both)."""
+
+    summary: Summary
+    record: FlightRecord
+    scenario: KinematicScenario
+    summary_path: Path
+    report_path: Path | None
+    rrd_path: Path | None
+    stats: dict[str, Any]
+
+
+class _Child:
+    """A subprocess with its output in a log file; :meth:`stop` is SIGTERM, then SIGKILL."""
+
+    def __init__(self, argv: Sequence[str], log_path: Path) -> None:
+        self.argv = list(argv)
+        self.log_path = log_path
+        self._log: IO[str] = log_path.open("w", encoding="utf-8")
+        env = dict(os.environ)
+        env["PYTHONUNBUFFERED"] = "1"
+        self.proc = subprocess.Popen(
+            self.argv,
+            stdin=subprocess.DEVNULL,
+            stdout=self._log,
+            stderr=subprocess.STDOUT,
+            env=env,
+            start_new_session=True,  # a Ctrl-C of the sim does not hit the children first
+        )
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def tail(self, lines: int = 15) -> str:
+        self._log.flush()
+        text = self.log_path.read_text(encoding="utf-8", errors="replace").splitlines()
+        return "\n".join(text[-lines:])
+
+    def stop(self, timeout_s: float = STOP_TIMEOUT_S) -> int:
+        if self.proc.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                with contextlib.suppress(ProcessLookupError):
+                    self.proc.kill()
+                self.proc.wait(timeout=timeout_s)
+        self._log.close()
+        return int(self.proc.returncode)
+
+
+def _free_udp_ports(count: int) -> list[int]:
+    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(count)]
+    try:
+        for sock in socks:
+            sock.bind((LOOPBACK, 0))
+        return [int(sock.getsockname()[1]) for sock in socks]
+    finally:
+        for sock in socks:
+            sock.close()
+
+
+def _geoavoid_argv(*args: str) -> list[str]:
+    return [sys.executable, "-m", "geoavoid_mav", *args]
+
+
+def flight_time_limit_s(scenario: KinematicScenario) -> float:
+    """The flight's limit from the start of tracking (the kinematic model's rule)."""
+    return 2.0 * scenario.reference.length_m / scenario.params.v_ref_mps + 30.0
+
+
+def service_params() -> GuidanceParams:
+    """The service's default GuidanceParams (configs/service.yaml's guidance block)."""
+    path = default_config_path()
+    overrides = load_service_config(path).guidance if path.is_file() else {}
+    return GuidanceParams.defaults(**{k: v for k, v in overrides.items() if _is_field(k)})
+
+
+def _is_field(name: str) -> bool:
+    return name in GuidanceParams.__dataclass_fields__
+
+
+def _seeded_world(world_path: Path, seed: int | None, directory: Path) -> Path:
+    """The world file to give the SITL: the original, or a copy with ``seed`` replaced."""
+    if seed is None:
+        return world_path
+    data = yaml.safe_load(world_path.read_text(encoding="utf-8"))
+    data["seed"] = int(seed)
+    copy = directory / "world.yaml"
+    copy.write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
+    load_world(copy)  # the copy must still be a valid world (it is the same plus a seed)
+    return copy
+
+
+class _Flight:
+    """The running stack and the operator's link (see the module docstring)."""
+
+    def __init__(self, options: FullStackOptions, world_for_sitl: Path) -> None:
+        self.options = options
+        out = options.out_dir
+        service_port, ground_port = _free_udp_ports(2)
+        self.truth_path = out / "truth.csv"
+        self.rrd_path = out / "flight.rrd" if options.rrd else None
+        if self.rrd_path is not None and self.rrd_path.exists():
+            self.rrd_path.unlink()
+        self.log = GroundLog()
+        # Bound before the SITL starts, so nothing it sends to the ground port is lost.
+        self.link: MavlinkLink = open_ground_link(f"udpin:{LOOPBACK}:{ground_port}")
+        serve = ["serve", "--connect", f"udpin:{LOOPBACK}:{service_port}"]
+        if self.rrd_path is not None:
+            serve += ["--rerun", f"save:{self.rrd_path}"]
+        self.service = _Child(_geoavoid_argv(*serve), out / "serve.log")
+        pace = ["--speedup", "1"] if options.realtime else ["--lockstep"]
+        self.sitl = _Child(
+            _geoavoid_argv(
+                "sitl", *pace, "--autopilot", options.autopilot, "--world", str(world_for_sitl),
+                "--out", f"udpout:{LOOPBACK}:{ground_port}",
+                "--out", f"udpout:{LOOPBACK}:{service_port}",
+                "--truth", str(self.truth_path),
+            ),
+            out / "sitl.log",
+        )
+
+    def _check_children(self) -> None:
+        for name, child in (("geoavoid sitl", self.sitl), ("geoavoid serve", self.service)):
+            if not child.alive():
+                raise FlightError(
+                    f"{name} exited early (rc={child.proc.returncode}); "
+                    f"{child.log_path}:\n{child.tail()}"
+                )
+
+    def pump(self, timeout_s: float) -> None:
+        for msg in self.link.recv(timeout_s):
+            self.log.take(msg)
+        now = time.monotonic()
+        if self.link.heartbeat_due(now):
+            self.link.send_heartbeat(now)
+
+    def wait_ready(self) -> None:
+        """Autopilot heartbeat, then the service's 'autopilot link up' (exit 3 if not)."""
+        try:
+            self.link.wait_heartbeat(START_TIMEOUT_S)
+        except LinkError:
+            self._check_children()
+            raise
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while self.log.first_text(re.escape(SERVICE_READY_TEXT)) is None:
+            self._check_children()
+            if time.monotonic() > deadline:
+                raise LinkError(
+                    f"the service (component {SERVICE_COMPONENT_ID}) did not report "
+                    f"{SERVICE_READY_TEXT!r} within {START_TIMEOUT_S:g} s"
+                )
+            self.pump(0.1)
+
+    def start_mission(self) -> None:
+        """MAV_CMD_MISSION_START to component 191, retried while it is temporarily refused."""
+        command_id, params = START
+        for _attempt in range(START_ATTEMPTS):
+            pending = run_command(
+                self.link, command_id, params, target=SERVICE, check=False,
+                on_message=self.log.take,
+            )
+            if pending.accepted:
+                return
+            if pending.result is not None and pending.result.name != "TEMPORARILY_REJECTED":
+                raise FlightError(
+                    f"MAV_CMD_MISSION_START refused: MAV_RESULT_{pending.result.name}"
+                )
+            self.pump(0.25)
+        raise FlightError(f"MAV_CMD_MISSION_START refused {START_ATTEMPTS} times")
+
+    def fly(self, flight_limit_s: float) -> bool:
+        """Wait for a terminal phase; False when the time limit ran out (then abort)."""
+        t_start_ms = self.log.last_t_ms
+        wall_limit = 2.0 * (STARTUP_LIMIT_S + flight_limit_s) + 60.0
+        wall_deadline = time.monotonic() + wall_limit
+        track_t_ms: int | None = None
+        while True:
+            self.pump(0.1)
+            if any(TERMINAL_RE.search(text) for _, text in self.log.texts):
+                return True
+            self._check_children()
+            t_ms = self.log.last_t_ms
+            if track_t_ms is None and self.log.first_text(re.escape(FLYING_TEXT)) is not None:
+                track_t_ms = t_ms
+            over_sim = (
+                (t_ms - t_start_ms) / 1e3 > STARTUP_LIMIT_S
+                if track_t_ms is None
+                else (t_ms - track_t_ms) / 1e3 > flight_limit_s
+            )
+            if over_sim or time.monotonic() > wall_deadline:
+                self._abort()
+                return False
+
+    def _abort(self) -> None:
+        command_id, params = ABORT
+        with contextlib.suppress(LinkError):
+            run_command(
+                self.link, command_id, params, target=SERVICE, check=False,
+                on_message=self.log.take,
+            )
+        deadline = time.monotonic() + STOP_TIMEOUT_S
+        while time.monotonic() < deadline:
+            if any(TERMINAL_RE.search(text) for _, text in self.log.texts):
+                return
+            self.pump(0.1)
+
+    def close(self) -> dict[str, Any]:
+        """Stop the service (its stats line is read), then the SITL; close the link."""
+        try:
+            self.service.stop()
+        finally:
+            self.sitl.stop()
+            self.link.close()
+        stats: dict[str, Any] = {}
+        for line in self.service.log_path.read_text(encoding="utf-8").splitlines():
+            if line.startswith(STATS_PREFIX):
+                stats = json.loads(line[len(STATS_PREFIX) :])
+        return stats
+
+
+def _mode_events(stats: dict[str, Any]) -> list[tuple[float, str]]:
+    out: list[tuple[float, str]] = []
+    for t_s, text in stats.get("events", []):
+        match = _GUIDANCE_EVENT.match(str(text))
+        if match and match.group(1) in Mode.__members__:
+            out.append((float(t_s), match.group(1)))
+    return out
+
+
+def _mode_series(t_s: np.ndarray, t0: float, events: list[tuple[float, str]]) -> np.ndarray:
+    """Guidance Mode per truth sample (-1 before tracking), from the service's mode events."""
+    mode = np.full(t_s.shape, -1, dtype=np.int8)
+    if math.isfinite(t0):
+        mode[t_s >= t0] = int(Mode.TRACK)
+    for t_event, name in events:
+        mode[t_s >= t_event] = int(Mode[name])
+    return mode
+
+
+def _named_arrays(named: list[tuple[int, str, float]]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    by_name: dict[str, tuple[list[float], list[float]]] = {}
+    for t_ms, name, value in named:
+        times, values = by_name.setdefault(name, ([], []))
+        times.append(t_ms / 1e3)
+        values.append(value)
+    out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for name, (times, values) in by_name.items():
+        order = np.argsort(np.asarray(times), kind="stable")
+        out[name] = (np.asarray(times)[order], np.asarray(values)[order])
+    return out
+
+
+def _hold(t_s: np.ndarray, samples: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:
+    """Telemetry held from each sample to the next, onto the truth's times (0 before)."""
+    if samples is None or samples[0].size == 0:
+        return np.zeros(t_s.shape)
+    times, values = samples
+    k = np.searchsorted(times, t_s, side="right") - 1
+    return np.where(k >= 0, values[np.clip(k, 0, None)], 0.0)
+
+
+def _episodes(
+    events: list[tuple[float, str]],
+    named: dict[str, tuple[np.ndarray, np.ndarray]],
+    t: np.ndarray,
+    x: np.ndarray,
+    y: np.ndarray,
+    vx: np.ndarray,
+    vy: np.ndarray,
+    obstacles: Sequence[Any],
+) -> tuple[EpisodeRecord, ...]:
+    """Avoidance episodes from the mode events and the telemetry (module docstring)."""
+    spans: list[tuple[float, float]] = []
+    open_at: float | None = None
+    for t_event, name in events:
+        if name in _AVOIDING and open_at is None:
+            open_at = t_event
+        elif name not in _AVOIDING and open_at is not None:
+            spans.append((open_at, max(open_at, t_event - GUIDANCE_PERIOD_S)))
+            open_at = None
+    if open_at is not None:
+        spans.append((open_at, float(t[-1])))
+    d_t = named.get("D_t")
+    alpha = named.get("alpha")
+    beta = named.get("beta")
+    out: list[EpisodeRecord] = []
+    for t0, t1 in spans:
+        sample = None
+        if d_t is not None:
+            inside = np.flatnonzero((d_t[0] >= t0) & (d_t[0] <= t1 + 1e-9) & (d_t[1] > 0.0))
+            if inside.size:
+                sample = int(inside[0])
+        k = min(int(np.searchsorted(t, t0)), t.size - 1)
+        if sample is not None and d_t is not None and alpha is not None and beta is not None:
+            ts = d_t[0][sample]
+            j = min(int(np.searchsorted(t, ts)), t.size - 1)
+            a = float(np.interp(ts, alpha[0], alpha[1]))
+            b = float(np.interp(ts, beta[0], beta[1]))
+            psi = math.atan2(float(vy[j]), float(vx[j]))
+            psi_mo = psi - a  # Eq. (17)
+            dist = float(d_t[1][sample])
+            sensed = (float(x[j]) + dist * math.cos(psi_mo), float(y[j]) + dist * math.sin(psi_mo))
+            side = Side.LEFT if b > 0.0 else Side.RIGHT
+        else:
+            sensed = (float(x[k]), float(y[k]))
+            side = _truth_side(x, y, vx, vy, k, obstacles, t0)
+        out.append(EpisodeRecord(sensed, side, t0, t1))
+    return tuple(out)
+
+
+def _truth_side(
+    x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray, k: int,
+    obstacles: Sequence[Any], t_s: float,
+) -> Side:
+    if not obstacles:
+        return Side.NONE
+    centres = [(o.x + o.vx * t_s, o.y + o.vy * t_s) for o in obstacles]
+    ox, oy = min(centres, key=lambda c: math.hypot(c[0] - x[k], c[1] - y[k]))
+    cross = vx[k] * (oy - y[k]) - vy[k] * (ox - x[k])
+    return Side.LEFT if cross < 0.0 else Side.RIGHT
+
+
+def build_record(
+    truth: Any,
+    stats: dict[str, Any],
+    named: list[tuple[int, str, float]],
+    target_xy_m: tuple[float, float],
+    obstacles: Sequence[Any],
+) -> FlightRecord:
+    """The FlightRecord of a full-stack flight: truth, service events and telemetry."""
+    cols = truth.columns
+    t = cols["t_s"]
+    x, y = cols["x_m"], cols["y_m"]
+    vx, vy = cols["vx_mps"], cols["vy_mps"]
+    t0 = float(stats.get("tracking_start_t_s") or math.nan)
+    events = _mode_events(stats)
+    t_stop: float | None = None
+    cause = StopCause.TIMEOUT
+    for t_event, name in events:
+        if name in ("ARRIVED", "BLOCKED"):
+            t_stop = t_event
+            cause = StopCause.ARRIVED if name == "ARRIVED" else StopCause.BLOCKED
+            break
+    if not math.isfinite(t0):
+        # Tracking never started: score the whole record (it is no success anyway).
+        t0 = float(t[0])
+    arrays = _named_arrays(named)
+    series = {name: np.zeros(t.shape) for name in SERIES_NAMES}
+    for series_name, telemetry_name in (
+        ("e1_m", "e1"), ("e2_m", "e2"), ("e3_rad", "e3"), ("d_m", "D_t"),
+        ("alpha_rad", "alpha"), ("beta_rad", "beta"), ("e_rad", "e"),
+    ):
+        series[series_name] = _hold(t, arrays.get(telemetry_name))
+    series["speed_mps"] = np.hypot(vx, vy)
+    series["omega_rad_s"] = cols["omega_rad_s"]
+    mode = _mode_series(t, t0, events)
+    series["avoid_law"] = (mode == int(Mode.AVOID)).astype(np.float64)
+    return FlightRecord(
+        t_s=t, x_m=x, y_m=y, vx_mps=vx, vy_mps=vy, psi_rad=cols["psi_rad"], mode=mode,
+        t_track_start_s=t0, t_stop_s=t_stop, target_xy_m=target_xy_m,
+        episodes=_episodes(events, arrays, t, x, y, vx, vy, obstacles),
+        stop_cause=cause, series=series,
+    )
+
+
+def run_fullstack(
+    options: FullStackOptions, *, t_command_start: float | None = None
+) -> FullStackResult:
+    """Fly, score, write DIR/summary.json (and report.png, flight.rrd). Raises ConfigError for
+    bad files (before anything starts), LinkError when the stack is not heard in time."""
+    started = time.monotonic() if t_command_start is None else t_command_start
+    if options.autopilot not in AUTOPILOTS:
+        raise ConfigError(f"--autopilot: expected one of {', '.join(AUTOPILOTS)}")
+    mission, params = load_for_upload(options.mission_path)
+    world = load_world(options.world_path)
+    mission.reference_path(world.home)  # the path must be buildable in this world's frame
+    scenario = scenario_from_files(mission, world, service_params())
+    limit_s = flight_time_limit_s(scenario)
+    out = options.out_dir
+    out.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="geoavoid-sim-") as scratch:
+        world_for_sitl = _seeded_world(options.world_path, options.seed, Path(scratch))
+        flight = _Flight(options, world_for_sitl)
+        wall_track = wall_stop = math.nan
+        try:
+            flight.wait_ready()
+            upload_to_vehicle(flight.link, mission, params, on_message=flight.log.take)
+            flight.start_mission()
+            flight.fly(limit_s)
+            flying = flight.log.first_text(re.escape(FLYING_TEXT))
+            stopping = flight.log.first_text(STOP_TEXT_RE)
+            wall_track = flying[0] if flying else math.nan
+            wall_stop = stopping[0] if stopping else time.monotonic()
+        finally:
+            stats = flight.close()
+    from sitl.autopilot.truth import read_truth  # noqa: PLC0415 - the SITL package is heavy
+
+    truth = read_truth(flight.truth_path)
+    if len(truth) == 0:
+        raise FlightError(f"{flight.truth_path}: the SITL wrote no truth rows")
+    record = build_record(
+        truth, stats, flight.log.named, scenario.target_xy_m, scenario.obstacles
+    )
+    wall = wall_stop - wall_track if math.isfinite(wall_track) else 0.0
+    summary = score_flight(
+        record,
+        scenario.obstacles,
+        mission.name,
+        vehicle_radius_m=scenario.params.r_mc_m,
+        autopilot=options.autopilot,
+        wall_time_s=wall,
+        total_wall_time_s=0.0,
+        time_limit_s=limit_s,
+    )
+    report_path = None
+    if options.report:
+        from geoavoid_mav.sim.report import write_report  # noqa: PLC0415 - matplotlib is heavy
+
+        report_path = write_report(
+            out / "report.png", record, scenario, truth=truth, title=f"{mission.name} "
+            f"({options.autopilot}, full stack)",
+        )
+    summary = summary.with_total_wall_time(time.monotonic() - started)
+    path = write_summary(summary, out)
+    rrd = flight.rrd_path if flight.rrd_path is not None and flight.rrd_path.exists() else None
+    return FullStackResult(summary, record, scenario, path, report_path, rrd, stats)

@@ -1,0 +1,237 @@
+"""summary.json: the score of one simulated flight (shared/spec/interface.md, "summary.json").
+
+:func:`score_flight` turns a FlightRecord (truth time series + the guidance's episodes) into a
+:class:`Summary`; the kinematic flight and the full SITL flight use the same function.
+
+Decisions the contract leaves open, fixed here:
+
+- Distances are rounded to 0.1 mm and times to 1 ms in the file, and ``collided`` is decided on
+  the rounded ``min_distance_m`` so the file is self-consistent (``collided`` iff some
+  ``min_distance_m < radius_m + vehicle_radius_m``). A flight riding the risk circle with zero
+  margin (the paper's setting) dips below R by well under a micrometre in discrete time.
+- ``side`` of an obstacle comes from the truth track: at the sample of least distance, the
+  obstacle lies to the right of the direction of travel -> the vehicle passed on the ``left``.
+  It is ``none`` when no avoidance episode is attributed to that obstacle.
+- An episode is attributed to the world obstacle whose centre (at the episode's start time)
+  is nearest the sensed centre.
+- ``reached_target``: the last sample is within target_tol_m (0.2 m) of T and slower than
+  stop_speed_mps (0.1 m/s). ``success`` also needs no collision and flight_time_s within the
+  time limit.
+- ``flight_time_s`` runs from t_track_start_s to the guidance's stop (or the record's end);
+  ``path_length_m`` is the truth track's length over the same span.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from geoavoid_mav.guidance.types import Side
+from geoavoid_mav.sim.record import FlightRecord
+
+TARGET_TOL_M = 0.2
+STOP_SPEED_MPS = 0.1
+_DIST_DIGITS = 4
+_TIME_DIGITS = 3
+
+
+class ObstacleLike(Protocol):
+    """A world obstacle: id, ENU centre at t = 0 (x, y metres), radius_m, velocity (vx, vy)."""
+
+    id: str
+    x: float
+    y: float
+    radius_m: float
+    vx: float
+    vy: float
+
+
+@dataclass(frozen=True)
+class ObstacleResult:
+    """One world obstacle's score: least centre distance D_t [m] and the side passed."""
+
+    id: str
+    radius_m: float
+    min_distance_m: float
+    side: str
+
+
+@dataclass(frozen=True)
+class EpisodeResult:
+    """One avoidance episode, attributed to a world obstacle; times from tracking start [s]."""
+
+    obstacle: str
+    side: str
+    t_start_s: float
+    t_end_s: float
+
+
+@dataclass(frozen=True)
+class Summary:
+    """The fields of summary.json, in the contract's order (see the module docstring)."""
+
+    mission: str
+    autopilot: str
+    success: bool
+    collided: bool
+    reached_target: bool
+    arrival_error_m: float
+    flight_time_s: float
+    path_length_m: float
+    vehicle_radius_m: float
+    obstacles: tuple[ObstacleResult, ...]
+    avoidance_episodes: tuple[EpisodeResult, ...]
+    wall_time_s: float
+    total_wall_time_s: float
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON object, keys in the contract's order."""
+        return {
+            "mission": self.mission,
+            "autopilot": self.autopilot,
+            "success": self.success,
+            "collided": self.collided,
+            "reached_target": self.reached_target,
+            "arrival_error_m": self.arrival_error_m,
+            "flight_time_s": self.flight_time_s,
+            "path_length_m": self.path_length_m,
+            "vehicle_radius_m": self.vehicle_radius_m,
+            "obstacles": [
+                {"id": o.id, "radius_m": o.radius_m, "min_distance_m": o.min_distance_m,
+                 "side": o.side}
+                for o in self.obstacles
+            ],
+            "avoidance_episodes": [
+                {"obstacle": e.obstacle, "side": e.side, "t_start_s": e.t_start_s,
+                 "t_end_s": e.t_end_s}
+                for e in self.avoidance_episodes
+            ],
+            "wall_time_s": self.wall_time_s,
+            "total_wall_time_s": self.total_wall_time_s,
+        }
+
+    def to_json(self) -> str:
+        """summary.json's text (indented, newline-terminated)."""
+        return json.dumps(self.to_dict(), indent=2) + "\n"
+
+    def with_total_wall_time(self, total_wall_time_s: float) -> Summary:
+        """A copy with total_wall_time_s set (known only once the command is done)."""
+        return dataclasses.replace(
+            self, total_wall_time_s=round(float(total_wall_time_s), _TIME_DIGITS)
+        )
+
+
+def _side_name(side: Side | int) -> str:
+    return {Side.LEFT: "left", Side.RIGHT: "right"}.get(Side(int(side)), "none")
+
+
+def score_flight(
+    record: FlightRecord,
+    obstacles: Sequence[ObstacleLike],
+    mission_name: str,
+    *,
+    vehicle_radius_m: float,
+    autopilot: str,
+    wall_time_s: float,
+    total_wall_time_s: float,
+    time_limit_s: float = math.inf,
+    target_tol_m: float = TARGET_TOL_M,
+    stop_speed_mps: float = STOP_SPEED_MPS,
+) -> Summary:
+    """Score one flight (see the module docstring for every rule).
+
+    Args:
+        record: truth time series and the guidance's episodes.
+        obstacles: the world's obstacles in world-file order (positions at t = 0 and velocity).
+        mission_name: the mission's name.
+        vehicle_radius_m: R_mc [m].
+        autopilot: "px4", "ardupilot", or "none" for the kinematic model.
+        wall_time_s: wall-clock time of the span flight_time_s covers [s].
+        total_wall_time_s: wall-clock time of the whole command [s].
+        time_limit_s: a flight longer than this is not a success [s].
+    """
+    t = record.t_s
+    x = record.x_m
+    y = record.y_m
+    t0 = record.t_track_start_s
+    t_end = record.t_stop_s if record.t_stop_s is not None else float(t[-1])
+    span = (t >= t0) & (t <= t_end)
+    xs = x[span]
+    ys = y[span]
+    path_length = float(np.hypot(np.diff(xs), np.diff(ys)).sum()) if xs.size > 1 else 0.0
+    tx, ty = record.target_xy_m
+    arrival_error = math.hypot(float(x[-1]) - tx, float(y[-1]) - ty)
+    final_speed = math.hypot(float(record.vx_mps[-1]), float(record.vy_mps[-1]))
+    flight_time = t_end - t0
+
+    episodes: list[EpisodeResult] = []
+    attributed: set[int] = set()
+    for episode in record.episodes:
+        if not obstacles:
+            break
+        centres = [
+            (o.x + o.vx * episode.t_start_s, o.y + o.vy * episode.t_start_s) for o in obstacles
+        ]
+        sx, sy = episode.sensed_xy_m
+        nearest = min(
+            range(len(obstacles)), key=lambda i: math.hypot(centres[i][0] - sx, centres[i][1] - sy)
+        )
+        attributed.add(nearest)
+        episodes.append(
+            EpisodeResult(
+                obstacles[nearest].id,
+                _side_name(episode.side),
+                round(episode.t_start_s - t0, _TIME_DIGITS),
+                round(episode.t_end_s - t0, _TIME_DIGITS),
+            )
+        )
+
+    results: list[ObstacleResult] = []
+    collided = False
+    for i, o in enumerate(obstacles):
+        ox = o.x + o.vx * t
+        oy = o.y + o.vy * t
+        dist = np.hypot(ox - x, oy - y)
+        k = int(np.argmin(dist))
+        min_distance = round(float(dist[k]), _DIST_DIGITS)
+        collided |= min_distance < o.radius_m + vehicle_radius_m
+        side = "none"
+        if i in attributed:
+            dir_x, dir_y = float(record.vx_mps[k]), float(record.vy_mps[k])
+            if math.hypot(dir_x, dir_y) < 1e-6:
+                dir_x, dir_y = math.cos(record.psi_rad[k]), math.sin(record.psi_rad[k])
+            cross = dir_x * (float(oy[k]) - y[k]) - dir_y * (float(ox[k]) - x[k])
+            side = "left" if cross < 0.0 else "right"
+        results.append(ObstacleResult(o.id, float(o.radius_m), min_distance, side))
+
+    reached = arrival_error <= target_tol_m and final_speed <= stop_speed_mps
+    return Summary(
+        mission=mission_name,
+        autopilot=autopilot,
+        success=bool(reached and not collided and flight_time <= time_limit_s),
+        collided=bool(collided),
+        reached_target=bool(reached),
+        arrival_error_m=round(arrival_error, _DIST_DIGITS),
+        flight_time_s=round(flight_time, _TIME_DIGITS),
+        path_length_m=round(path_length, _DIST_DIGITS),
+        vehicle_radius_m=float(vehicle_radius_m),
+        obstacles=tuple(results),
+        avoidance_episodes=tuple(episodes),
+        wall_time_s=round(float(wall_time_s), _TIME_DIGITS),
+        total_wall_time_s=round(float(total_wall_time_s), _TIME_DIGITS),
+    )
+
+
+def write_summary(summary: Summary, out_dir: Path) -> Path:
+    """Write DIR/summary.json (creating DIR) and return its path."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / "summary.json"
+    path.write_text(summary.to_json(), encoding="utf-8")
+    return path

@@ -1,0 +1,135 @@
+"""score_flight over hand-made truth records: distances, sides, attribution, flags, JSON keys."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from geoavoid_mav.guidance import Mode, Side
+from geoavoid_mav.sim.kinematic import WorldObstacle
+from geoavoid_mav.sim.record import EpisodeRecord, EpisodeTracker, FlightRecord, StopCause
+from geoavoid_mav.sim.summary import score_flight
+
+SPEC_KEYS = [
+    "mission", "autopilot", "success", "collided", "reached_target", "arrival_error_m",
+    "flight_time_s", "path_length_m", "vehicle_radius_m", "obstacles", "avoidance_episodes",
+    "wall_time_s", "total_wall_time_s",
+]
+
+
+def straight_record(
+    episodes: tuple[EpisodeRecord, ...], target: tuple[float, float] = (10.0, 0.1)
+) -> FlightRecord:
+    # East along y = 0 at 1 m/s for 10 s, stopped on the last sample; tracking from t = 1 s.
+    t = np.round(np.arange(0.0, 10.0 + 1e-9, 0.01), 6)
+    vx = np.ones_like(t)
+    vx[-1] = 0.0
+    return FlightRecord(
+        t_s=t, x_m=t.copy(), y_m=np.zeros_like(t), vx_mps=vx, vy_mps=np.zeros_like(t),
+        psi_rad=np.zeros_like(t), mode=np.zeros(t.size, dtype=np.int8), t_track_start_s=1.0,
+        t_stop_s=10.0, target_xy_m=target, episodes=episodes, stop_cause=StopCause.ARRIVED,
+    )
+
+
+OBSTACLES = (
+    WorldObstacle("A", 5.0, -1.5, 1.0),  # right of the track: passed on the left
+    WorldObstacle("B", 5.0, 2.0, 0.5),  # left of the track: passed on the right
+    WorldObstacle("C", 8.0, 1.3, 1.0),  # 1.3 < 1.0 + 0.35: a collision, no episode
+    WorldObstacle("D", 5.0, -3.0, 0.2, 0.0, 0.5),  # moving north at 0.5 m/s
+)
+
+
+def score(record: FlightRecord, obstacles=OBSTACLES):
+    return score_flight(
+        record, obstacles, "hand", vehicle_radius_m=0.35, autopilot="none",
+        wall_time_s=0.25, total_wall_time_s=1.5, time_limit_s=60.0,
+    )
+
+
+def test_distances_sides_attribution_and_flags() -> None:
+    episodes = (
+        EpisodeRecord((5.1, -1.45), Side.LEFT, 3.0, 4.5),  # nearest A
+        EpisodeRecord((4.9, 2.1), Side.RIGHT, 4.0, 5.5),  # nearest B
+        EpisodeRecord((5.0, -1.05), Side.LEFT, 4.0, 4.2),  # D is at (5, -1.0) at t = 4
+    )
+    summary = score(straight_record(episodes))
+    by_id = {o.id: o for o in summary.obstacles}
+    assert [o.id for o in summary.obstacles] == ["A", "B", "C", "D"]  # world order
+    assert by_id["A"].min_distance_m == pytest.approx(1.5)
+    assert by_id["B"].min_distance_m == pytest.approx(2.0)
+    assert by_id["C"].min_distance_m == pytest.approx(1.3)
+    # D crosses y = 0 at t = 6 s at x = 5, while the vehicle is at x = 6: least distance is
+    # min over t of hypot(t - 5, 0.5 t - 3) = sqrt(0.2) at t = 5.6.
+    assert by_id["D"].min_distance_m == pytest.approx(math.sqrt(0.2), abs=1e-4)
+    assert (by_id["A"].side, by_id["B"].side, by_id["C"].side) == ("left", "right", "none")
+    assert [(e.obstacle, e.side) for e in summary.avoidance_episodes] == [
+        ("A", "left"), ("B", "right"), ("D", "left"),
+    ]
+    assert summary.avoidance_episodes[0].t_start_s == pytest.approx(2.0)  # from t_track_start
+    assert summary.avoidance_episodes[0].t_end_s == pytest.approx(3.5)
+    assert summary.collided  # C (and D) inside radius + vehicle radius
+    assert summary.reached_target
+    assert summary.arrival_error_m == pytest.approx(0.1)
+    assert summary.flight_time_s == pytest.approx(9.0)
+    assert summary.path_length_m == pytest.approx(9.0)
+    assert not summary.success
+
+
+def test_success_needs_no_collision_stop_near_t_and_the_time_limit() -> None:
+    clear = (WorldObstacle("A", 5.0, -1.5, 1.0),)
+    summary = score(straight_record(()), clear)
+    assert summary.success
+    assert not summary.collided
+    assert summary.obstacles[0].side == "none"
+    far = score(straight_record((), target=(10.0, 0.25)), clear)
+    assert not far.reached_target  # 0.25 m > 0.2 m
+    assert not far.success
+    late = score_flight(
+        straight_record(()), clear, "hand", vehicle_radius_m=0.35, autopilot="none",
+        wall_time_s=0.0, total_wall_time_s=0.0, time_limit_s=8.0,
+    )
+    assert late.reached_target
+    assert not late.success
+
+
+def test_collision_is_decided_on_the_rounded_distance() -> None:
+    # 1.3499996 m rounds to 1.35 = R_ob + R_mc: touching, not colliding; 1.3499 is a collision.
+    for offset, collided in ((1.3499996, False), (1.3499, True)):
+        summary = score(straight_record(()), (WorldObstacle("A", 5.0, -offset, 1.0),))
+        assert summary.collided is collided
+        assert summary.obstacles[0].min_distance_m == round(offset, 4)
+
+
+def test_json_has_the_contract_keys_in_order() -> None:
+    summary = score(straight_record((EpisodeRecord((5.0, -1.5), Side.LEFT, 3.0, 4.0),)))
+    data = json.loads(summary.to_json())
+    assert list(data) == SPEC_KEYS
+    assert list(data["obstacles"][0]) == ["id", "radius_m", "min_distance_m", "side"]
+    assert list(data["avoidance_episodes"][0]) == ["obstacle", "side", "t_start_s", "t_end_s"]
+    assert data["wall_time_s"] == 0.25
+    assert data["total_wall_time_s"] == 1.5
+    assert summary.with_total_wall_time(2.0).total_wall_time_s == 2.0
+
+
+def test_episode_tracker_splits_on_governing_change_and_keeps_escape() -> None:
+    tracker = EpisodeTracker()
+    steps = [  # (t, mode, governing, side)
+        (0.0, Mode.TRACK, -1, 0),
+        (0.1, Mode.AVOID, 0, 1),
+        (0.2, Mode.ESCAPE, 0, 1),  # grazing R inside the same episode
+        (0.3, Mode.AVOID, 0, 1),
+        (0.4, Mode.AVOID, 1, -1),  # a more threatening obstacle takes over
+        (0.5, Mode.TRACK, -1, 0),
+        (0.6, Mode.AVOID, 1, -1),
+    ]
+    for t, mode, governing, side in steps:
+        tracker.update(t, int(mode), governing, side, (float(governing), 0.0))
+    episodes = tracker.finish()
+    assert [(e.sensed_xy_m[0], e.side, e.t_start_s, e.t_end_s) for e in episodes] == [
+        (0.0, Side.LEFT, 0.1, 0.3),
+        (1.0, Side.RIGHT, 0.4, 0.4),
+        (1.0, Side.RIGHT, 0.6, 0.6),
+    ]
