@@ -73,6 +73,9 @@ class MissionVehicle:
         # takes the link down, nothing passes either way until ``restore``.
         self.lose: Callable[[Message], bool] = lambda _msg: False
         self.cut_when: Callable[[Message], bool] = lambda _msg: False
+        self.lose_out: Callable[[Message], bool] = lambda _msg: False  # vehicle -> client
+        self.dropped_out = 0
+        self.received: list[Message] = []
         self.link_down = False  # set by the first cut message: then nothing passes either way
         self.dropped = 0
         self._t0 = time.monotonic()
@@ -88,6 +91,9 @@ class MissionVehicle:
         self.link_down = False
 
     def _send(self, msg: Message) -> None:
+        if self.lose_out(msg):
+            self.dropped_out += 1
+            return
         if self.client is not None and not self.link_down:
             with self._lock:
                 self.sock.sendto(msg.pack(self.mav), self.client)
@@ -108,6 +114,7 @@ class MissionVehicle:
                     self.dropped += 1
                     continue
                 self.client = address
+                self.received.append(msg)
                 self.server.handle(msg, self._send, now_s)
             self.server.tick(now_s, self._send)
 
@@ -377,3 +384,33 @@ def test_items_with_wrong_seq_are_refused_before_sending(link: MavlinkLink) -> N
     items = items_from_mission(_mission(), HOME)
     with pytest.raises(ConfigError, match=r"items\[1\]\.seq: 5, expected 1"):
         MissionUpload(link, [items[0], items[1].with_seq(5)])
+
+
+def test_lost_final_ack_is_recovered_by_repeating_the_last_item(
+    vehicle: MissionVehicle, link: MavlinkLink
+) -> None:
+    items = items_from_mission(_mission(), HOME, with_home_item=vehicle.server.home_item)
+    lost: list[int] = []
+
+    def lose_first_ack(msg: Message) -> bool:
+        if msg.get_type() == "MISSION_ACK" and not lost:
+            lost.append(int(msg.type))
+            return True
+        return False
+
+    vehicle.lose_out = lose_first_ack
+    upload_mission(link, items, timeout_s=0.2, retries=2)
+    assert lost == [mavlink.MAV_MISSION_ACCEPTED]
+    last_seq = len(items) - 1
+    sent_last = [m for m in vehicle.received
+                 if m.get_type() == "MISSION_ITEM_INT" and m.seq == last_seq]
+    assert len(sent_last) == 2
+    _same_fields(_stored(vehicle), items, skip_seq0=False)
+
+
+def test_no_final_ack_at_all_fails_naming_it(vehicle: MissionVehicle, link: MavlinkLink) -> None:
+    items = items_from_mission(_mission(), HOME, with_home_item=vehicle.server.home_item)
+    vehicle.lose_out = lambda msg: msg.get_type() == "MISSION_ACK"
+    with pytest.raises(ProtocolError, match=r"no MISSION_ACK from \(1, 1\) after the last item "
+                       r"\(sent 3 times\)"):
+        upload_mission(link, items, timeout_s=0.1, retries=2)

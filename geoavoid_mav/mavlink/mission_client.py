@@ -17,7 +17,9 @@ can keep its setpoint stream going, with blocking wrappers :func:`download_missi
 :func:`upload_mission` for the CLI and tests. Timeouts are on the wall clock (the retry exists
 because of the wire): a download re-sends its last request after ``timeout_s``, up to
 ``retries`` times; an upload re-sends MISSION_COUNT until the first request arrives, then waits
-for the vehicle, which owns the re-requests, for ``timeout_s * (retries + 1)``. A failure is a
+for the vehicle, which owns the re-requests, for ``timeout_s * (retries + 1)``; once every item
+is out and no MISSION_ACK comes, it re-sends the last item (the vehicle repeats its ACK for a
+repeated last item), ``retries`` times. A failure is a
 ProtocolError naming the seq and the MAV_MISSION_RESULT; a failed upload sends
 MISSION_ACK(OPERATION_CANCELLED) so the vehicle drops its half-received list at once.
 Answers to a legacy MISSION_REQUEST are MISSION_ITEM_INT too, as the MAVLink maintainers
@@ -285,6 +287,7 @@ class MissionUpload(_Transfer):
         self._sent: set[int] = set()
         self._last_seq: int | None = None
         self._requested = False
+        self._last_item_resends = 0
 
     @property
     def items_sent(self) -> int:
@@ -296,6 +299,7 @@ class MissionUpload(_Transfer):
         self._sent = set()
         self._last_seq = None
         self._requested = False
+        self._last_item_resends = 0
         self._attempts = 1
         self._last_activity_s = self._now(now_s)
         self._send_count()
@@ -325,7 +329,13 @@ class MissionUpload(_Transfer):
         self._last_activity_s = now
         if kind == "MISSION_ACK":
             result = int(msg.type)
-            if result != MISSION_ACCEPTED:
+            if result != MISSION_ACCEPTED and self._last_item_resends:
+                self._fail(
+                    f"no MISSION_ACK for the last item; the repeated item got "
+                    f"{mission_result_name(result)}: the vehicle may hold the new mission or "
+                    "the old one, download it to check"
+                )
+            elif result != MISSION_ACCEPTED:
                 self._fail(f"refused {self._where()}: {mission_result_name(result)}")
             elif len(self._sent) < len(self._items):
                 self._fail(
@@ -350,7 +360,8 @@ class MissionUpload(_Transfer):
         return True
 
     def tick(self, now_s: float | None = None) -> None:
-        """Re-send MISSION_COUNT until the first request; fail when the vehicle stalls."""
+        """Re-send MISSION_COUNT until the first request, the last item while its ACK is
+        missing; fail when the vehicle stalls or retries run out."""
         if self.state is not TransferState.RUNNING:
             return
         now = self._now(now_s)
@@ -365,6 +376,21 @@ class MissionUpload(_Transfer):
             self._attempts += 1
             self._last_activity_s = now
             self._send_count()
+            return
+        if len(self._sent) == len(self._items):
+            # Every item went out and no ACK came: it, or our last item, was lost. Send the
+            # last item again; the vehicle answers a repeated last item with its ACK again.
+            if idle_s < self._timeout_s:
+                return
+            if self._last_item_resends >= self._retries:
+                self._fail(
+                    f"no MISSION_ACK from {self.target} after the last item (sent "
+                    f"{self._last_item_resends + 1} times)"
+                )
+                return
+            self._last_item_resends += 1
+            self._last_activity_s = now
+            self._link.send(self._items[-1].to_message(self._link.mav, self.target))
             return
         if idle_s >= self._timeout_s * (self._retries + 1):
             self._fail(f"stalled {self._where()}: nothing from {self.target} for {idle_s:.1f} s")
