@@ -21,6 +21,7 @@ from geoavoid_mav.path import ReferencePath
 
 # (module, function) pairs that add more actions to the ``mission`` group, in help order.
 MISSION_EXTENSIONS: tuple[tuple[str, str], ...] = (
+    ("geoavoid_mav.cli.mission_transfer", "register_transfer"),
     ("geoavoid_mav.cli.mission_control", "register_control"),
 )
 

@@ -1,0 +1,355 @@
+"""``geoavoid mission upload FILE`` and ``geoavoid mission download [-o FILE]``.
+
+Registered into the ``mission`` group by :mod:`geoavoid_mav.cli.mission_cmd` through
+``MISSION_EXTENSIONS`` (``register_transfer(mission_subparsers)``). Both speak to the vehicle as
+a ground station (system 255, component 190) on the ground link, default
+``udpin:0.0.0.0:14550`` (the port the autopilot sends its ground stream to).
+
+Upload, in this order, so nothing is sent for a bad file and a failure names its step:
+
+1. load and validate FILE (schema, ranges, every fillet fits; a ``guidance:`` key with no GA_*
+   parameter of the service is refused too): ConfigError, exit 2, nothing sent;
+2. wait for the autopilot's HEARTBEAT (its profile says whether item 0 is home): exit 3;
+3. read HOME_POSITION (asked with MAV_CMD_REQUEST_MESSAGE if it does not come by itself):
+   ``enu``/``ned`` waypoints are placed from it, ``global`` ones are sent as given;
+4. upload with the mission protocol (:func:`~geoavoid_mav.mavlink.mission_client.upload_mission`);
+   the vehicle replaces its mission only on the final MISSION_ACK, so a refusal or a cut-off
+   upload (exit 1) leaves the previous mission in place;
+5. download the mission back and compare it item by item (float fields as float32): exit 1 on
+   any difference;
+6. set each ``guidance:`` value as the service's GA_* parameter (PARAM_SET to component 191)
+   and check the PARAM_VALUE it answers: exit 1 when it is not confirmed.
+
+Progress (``items sent/total``) goes to stderr only when stderr is a terminal.
+
+Download writes the mission as a mission file (:func:`~geoavoid_mav.files.dump_mission_yaml`,
+frame ``enu`` relative to the vehicle's home) to ``-o FILE`` or stdout; ``upload`` takes that
+file back and sends the same items.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import re
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from geoavoid_mav.cli.mission_cmd import mission_path_for_validation
+from geoavoid_mav.cli.mission_control import (
+    DEFAULT_GROUND_URL,
+    GROUND_COMPONENT_ID,
+    GROUND_SYSTEM_ID,
+    HEARTBEAT_TIMEOUT_S,
+)
+from geoavoid_mav.errors import ConfigError, LinkError, ProtocolError
+from geoavoid_mav.files import Home, Mission, dump_mission_yaml, load_mission
+from geoavoid_mav.mavlink.link import MavlinkLink
+from geoavoid_mav.mavlink.messages import (
+    AUTOPILOT_COMPONENT_ID,
+    SERVICE_COMPONENT_ID,
+    SYSTEM_ID,
+    mavlink,
+)
+from geoavoid_mav.mavlink.mission_client import download_mission, upload_mission
+from geoavoid_mav.mavlink.mission_items import (
+    MissionItem,
+    f32,
+    home_from_message,
+    items_from_mission,
+    mission_from_items,
+)
+from geoavoid_mav.service.params import PARAM_SPECS
+
+Message = mavlink.MAVLink_message
+Progress = Callable[[int, int], None]
+
+HOME_TIMEOUT_S = 5.0  # HOME_POSITION comes at 1 Hz from PX4, ArduPilot and the SITL
+HOME_REQUEST_PERIOD_S = 1.0
+MISSION_TIMEOUT_S = 0.5  # per-request wait of the mission protocol (retried)
+MISSION_RETRIES = 5
+PARAM_TIMEOUT_S = 1.0  # wait for the PARAM_VALUE after each PARAM_SET
+PARAM_ATTEMPTS = 3
+SERVICE = (SYSTEM_ID, SERVICE_COMPONENT_ID)
+AUTOPILOT = (SYSTEM_ID, AUTOPILOT_COMPONENT_ID)
+
+#: GA_* parameter of component 191 for each ``guidance:`` key of a mission file.
+PARAM_OF_FIELD: dict[str, str] = {spec.field: spec.name for spec in PARAM_SPECS}
+
+
+@dataclass(frozen=True)
+class UploadReport:
+    """What an upload did: items sent (home item included), and each GA_* value confirmed."""
+
+    items: tuple[MissionItem, ...]
+    home: Home
+    params: tuple[tuple[str, float], ...]
+
+
+def check_guidance_keys(mission: Mission, source: str) -> tuple[tuple[str, float], ...]:
+    """(GA_* name, value) of the mission's ``guidance:`` block; ConfigError for a key the
+    service has no parameter for (checked before anything is sent)."""
+    if mission.guidance is None:
+        return ()
+    out: list[tuple[str, float]] = []
+    problems: list[str] = []
+    for field, value in mission.guidance.as_dict().items():
+        name = PARAM_OF_FIELD.get(field)
+        if name is None:
+            problems.append(
+                f"{source}: guidance.{field}: the service has no MAVLink parameter for it "
+                f"(settable: {', '.join(sorted(PARAM_OF_FIELD))})"
+            )
+        else:
+            out.append((name, float(value)))
+    if problems:
+        raise ConfigError(problems[0], tuple(problems))
+    return tuple(out)
+
+
+def load_for_upload(path: Path) -> tuple[Mission, tuple[tuple[str, float], ...]]:
+    """Step 1: the mission file, validated as ``mission validate`` does, and its GA_* values."""
+    mission = load_mission(path)
+    mission_path_for_validation(mission)
+    return mission, check_guidance_keys(mission, str(path))
+
+
+def open_ground_link(url: str) -> MavlinkLink:
+    """The ground station's link (system 255, component 190) talking to the autopilot."""
+    return MavlinkLink.open(
+        url, source_system=GROUND_SYSTEM_ID, source_component=GROUND_COMPONENT_ID
+    )
+
+
+def _pump(link: MavlinkLink, timeout_s: float) -> list[Message]:
+    msgs = link.recv(timeout_s)
+    now_s = time.monotonic()
+    if link.heartbeat_due(now_s):
+        link.send_heartbeat(now_s)
+    return msgs
+
+
+def read_home(
+    link: MavlinkLink,
+    timeout_s: float = HOME_TIMEOUT_S,
+    on_message: Callable[[Message], None] | None = None,
+) -> Home:
+    """The autopilot's HOME_POSITION (asked for with MAV_CMD_REQUEST_MESSAGE each second).
+
+    LinkError when none arrives in time; ConfigError naming the field when it is not a
+    position.
+    """
+    deadline = time.monotonic() + timeout_s
+    next_request = time.monotonic() + HOME_REQUEST_PERIOD_S
+    while (remaining := deadline - time.monotonic()) > 0.0:
+        for msg in _pump(link, min(remaining, 0.1)):
+            if msg.get_type() == "HOME_POSITION" and msg.get_srcSystem() == SYSTEM_ID:
+                return home_from_message(msg)
+            if on_message is not None:
+                on_message(msg)
+        if time.monotonic() >= next_request:
+            next_request = time.monotonic() + HOME_REQUEST_PERIOD_S
+            link.send(
+                mavlink.MAVLink_command_long_message(
+                    *AUTOPILOT, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                    float(mavlink.MAVLINK_MSG_ID_HOME_POSITION), 0, 0, 0, 0, 0, 0,
+                )
+            )
+    raise LinkError(
+        f"no HOME_POSITION from system {SYSTEM_ID} on {link.url} within {timeout_s:g} s"
+    )
+
+
+def set_service_param(
+    link: MavlinkLink,
+    name: str,
+    value: float,
+    on_message: Callable[[Message], None] | None = None,
+) -> float:
+    """PARAM_SET ``name`` on component 191 and return the value its PARAM_VALUE confirms.
+
+    ProtocolError when the service answers with another value (it refused the set), or does
+    not answer after PARAM_ATTEMPTS tries.
+    """
+    msg = mavlink.MAVLink_param_set_message(
+        *SERVICE, name.encode("ascii"), float(value), mavlink.MAV_PARAM_TYPE_REAL32
+    )
+    wanted = f32(value)
+    for _attempt in range(PARAM_ATTEMPTS):
+        link.send(msg)
+        deadline = time.monotonic() + PARAM_TIMEOUT_S
+        while (remaining := deadline - time.monotonic()) > 0.0:
+            for reply in _pump(link, min(remaining, 0.1)):
+                if (
+                    reply.get_type() == "PARAM_VALUE"
+                    and reply.get_srcComponent() == SERVICE_COMPONENT_ID
+                    and reply.param_id == name
+                ):
+                    got = float(reply.param_value)
+                    if f32(got) != wanted:
+                        raise ProtocolError(
+                            f"PARAM_SET {name} = {value:g}: the service (component "
+                            f"{SERVICE_COMPONENT_ID}) kept {got:g} (out of range or refused)"
+                        )
+                    return got
+                if on_message is not None:
+                    on_message(reply)
+    raise ProtocolError(
+        f"PARAM_SET {name} = {value:g}: no PARAM_VALUE from the service (component "
+        f"{SERVICE_COMPONENT_ID}) after {PARAM_ATTEMPTS} tries; is geoavoid serve running?"
+    )
+
+
+def compare_items(sent: Sequence[MissionItem], read: Sequence[MissionItem]) -> None:
+    """ProtocolError naming the first item that differs between upload and read-back
+    (float fields compared as float32, ``current`` ignored)."""
+    if len(sent) != len(read):
+        raise ProtocolError(
+            f"mission read back with {len(read)} items, {len(sent)} were uploaded"
+        )
+    for a, b in zip(sent, read, strict=True):
+        # ``current`` is the vehicle's cursor (it marks the item it would fly next), not content.
+        if a != dataclasses.replace(b, current=a.current):
+            raise ProtocolError(
+                f"mission read back differs at items[{a.seq}]: sent {a.command_name} {a}, "
+                f"read {b.command_name} {b}"
+            )
+
+
+def upload_to_vehicle(
+    link: MavlinkLink,
+    mission: Mission,
+    params: Sequence[tuple[str, float]],
+    *,
+    heartbeat_timeout_s: float = HEARTBEAT_TIMEOUT_S,
+    progress: Progress | None = None,
+    on_message: Callable[[Message], None] | None = None,
+) -> UploadReport:
+    """Steps 2-6 of the module docstring on an open ground link (the CLI and ``geoavoid sim``).
+
+    ``on_message`` sees every message received that the steps do not consume (the sim records
+    the service's STATUSTEXTs with it).
+    """
+    info = link.wait_heartbeat(heartbeat_timeout_s)
+    with_home_item = info.profile.home_item_at_seq0
+    home = read_home(link, on_message=on_message)
+    items = items_from_mission(mission, home, with_home_item=with_home_item)
+    upload_mission(
+        link, items, timeout_s=MISSION_TIMEOUT_S, retries=MISSION_RETRIES, progress=progress,
+        on_message=on_message,
+    )
+    read = download_mission(
+        link, timeout_s=MISSION_TIMEOUT_S, retries=MISSION_RETRIES, on_message=on_message
+    )
+    compare_items(items, read)
+    confirmed = tuple(
+        (name, set_service_param(link, name, value, on_message)) for name, value in params
+    )
+    return UploadReport(tuple(items), home, confirmed)
+
+
+def mission_name_for(path: Path | None) -> str:
+    """A valid mission name for a downloaded mission: the output file's stem, cleaned."""
+    if path is None:
+        return "vehicle_mission"
+    stem = re.sub(r"[^A-Za-z0-9_.-]", "_", path.stem).strip("_.-")
+    return stem[:64] or "vehicle_mission"
+
+
+def download_from_vehicle(
+    link: MavlinkLink, name: str, *, heartbeat_timeout_s: float = HEARTBEAT_TIMEOUT_S
+) -> Mission:
+    """The vehicle's mission as a Mission (frame ``enu`` from its home)."""
+    info = link.wait_heartbeat(heartbeat_timeout_s)
+    with_home_item = info.profile.home_item_at_seq0
+    home = read_home(link)
+    items = download_mission(link, timeout_s=MISSION_TIMEOUT_S, retries=MISSION_RETRIES)
+    if not items:
+        raise ProtocolError("the vehicle has no mission (MISSION_COUNT 0)")
+    return mission_from_items(items, home, name, with_home_item=with_home_item)
+
+
+def _tty_progress() -> Progress | None:
+    if not sys.stderr.isatty():
+        return None
+
+    def show(sent: int, total: int) -> None:
+        end = "\n" if sent >= total else ""
+        print(f"\ruploading: {sent}/{total} items", end=end, file=sys.stderr, flush=True)
+
+    return show
+
+
+def _upload(args: argparse.Namespace) -> int:
+    mission, params = load_for_upload(Path(args.file))
+    with open_ground_link(args.connect) as link:
+        report = upload_to_vehicle(link, mission, params, progress=_tty_progress())
+    applied = ", ".join(f"{name}={value:g}" for name, value in report.params) or "none"
+    print(
+        f"{args.file}: {len(report.items)} items uploaded and read back identical "
+        f"(home {report.home.lat:.7f}, {report.home.lon:.7f}); service parameters: {applied}"
+    )
+    return 0
+
+
+def _download(args: argparse.Namespace) -> int:
+    out = Path(args.output) if args.output is not None else None
+    with open_ground_link(args.connect) as link:
+        mission = download_from_vehicle(link, mission_name_for(out))
+    text = dump_mission_yaml(mission)
+    if out is None:
+        sys.stdout.write(text)
+    else:
+        out.write_text(text, encoding="utf-8")
+        print(f"{out}: {len(mission.waypoints)} waypoints from the vehicle", file=sys.stderr)
+    return 0
+
+
+def register_transfer(mission_subparsers: argparse._SubParsersAction) -> None:
+    """Add ``upload`` and ``download`` to the ``mission`` group's subparsers."""
+    upload = mission_subparsers.add_parser(
+        "upload",
+        help="validate a mission file, upload it, read it back, set its guidance parameters",
+        description=(
+            "Validate FILE (exit 2, nothing sent, when it is bad), upload it with the MAVLink "
+            "mission protocol, read it back and compare, and set its guidance: block as the "
+            "service's GA_* parameters. Exit 1 when the vehicle or the service refuses or the "
+            "transfer is cut off (the vehicle keeps its previous mission), 3 when no vehicle "
+            "is heard."
+        ),
+    )
+    upload.add_argument("file", metavar="FILE", type=Path, help="the mission YAML file")
+    download = mission_subparsers.add_parser(
+        "download",
+        help="read the vehicle's mission back as a mission file",
+        description=(
+            "Download the vehicle's mission and write it as a mission file (frame enu from "
+            "the vehicle's home) to FILE or stdout; upload takes it back unchanged."
+        ),
+    )
+    download.add_argument("-o", "--output", metavar="FILE", help="write here (default stdout)")
+    for parser, func in ((upload, _upload), (download, _download)):
+        parser.add_argument(
+            "--connect",
+            default=DEFAULT_GROUND_URL,
+            metavar="URL",
+            help=f"MAVLink URL of the ground link (default {DEFAULT_GROUND_URL})",
+        )
+        parser.set_defaults(func=func)
+
+
+__all__ = [
+    "PARAM_OF_FIELD",
+    "UploadReport",
+    "check_guidance_keys",
+    "compare_items",
+    "download_from_vehicle",
+    "load_for_upload",
+    "open_ground_link",
+    "read_home",
+    "set_service_param",
+    "upload_to_vehicle",
+]
