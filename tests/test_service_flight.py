@@ -14,11 +14,13 @@ parameters. Judged on the SITL's truth:
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from tests.test_service_harness import CONFIGS, FlightTruth, rig_factory  # noqa: F401 - fixture
+from tests.test_service_visual import entity_rows
 
 EXAMPLES = {
     1: {"target": (21.0, 15.0), "activation_s": 2.4},
@@ -47,10 +49,18 @@ def side_of(flight: FlightTruth, ox: float, oy: float) -> tuple[str, float]:
 
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 @pytest.mark.parametrize("example", [1, 2])
-def test_paper_example_flown_by_the_service(rig_factory, autopilot: str, example: int) -> None:  # noqa: F811
+def test_paper_example_flown_by_the_service(
+    rig_factory,  # noqa: F811
+    tmp_path: Path,
+    autopilot: str,
+    example: int,
+) -> None:
     world = CONFIGS / "worlds" / f"paper_example{example}.yaml"
     mission = CONFIGS / "missions" / f"paper_example{example}.yaml"
-    rig = rig_factory(autopilot, world)
+    # One of the four flights also records itself with rerun (--rerun save:FILE in the config).
+    recording = tmp_path / "flight.rrd" if (autopilot, example) == ("px4", 1) else None
+    config = {"rerun": f"save:{recording}"} if recording else {}
+    rig = rig_factory(autopilot, world, config=config)
     rig.start_up()
     rig.upload(mission)
     rig.start()
@@ -90,6 +100,14 @@ def test_paper_example_flown_by_the_service(rig_factory, autopilot: str, example
     assert {"D_t", "alpha", "beta", "e", "e1", "e2", "e3"} <= names
     d_t = [m.value for m in rig.named if m.name == "D_t" and m.value > 0.0]
     assert min(d_t) >= clearance - 0.35  # the sensed D_t (perception) near the true one
+    if recording is not None:
+        rows = entity_rows(recording)
+        steps = stats["guidance_steps"]
+        assert rows["/world/vehicle"] == steps
+        assert rows["/series/e1"] == steps
+        assert 0 < rows["/series/alpha"] < steps  # only while an obstacle governs
+        for entity in ("/world/path", "/world/reference", "/world/risk", "/world/cone"):
+            assert entity in rows, entity
     LATENCIES.append(
         (f"{autopilot} ex{example}", stats["latency_median_ms"], stats["latency_p99_ms"])
     )

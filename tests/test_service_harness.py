@@ -294,3 +294,38 @@ def test_service_comes_up_idle_and_serves_its_parameters(rig_factory) -> None:
     assert rig.service_rc == 0
     assert rig.stats["phase"] == "IDLE"
     assert rig.stats["setpoints"] == 0
+
+
+def test_service_asks_for_its_rate_and_refuses_to_start_when_it_does_not_arrive(
+    rig_factory,
+) -> None:
+    """MAV_CMD_SET_MESSAGE_INTERVAL at the guidance rate; a stream that falls short is reported
+    and a start refused until it recovers."""
+    rig = rig_factory(
+        "ardupilot",
+        CONFIGS / "worlds" / "paper_example1.yaml",
+        config={"guidance_rate_hz": 25.0, "rate_check_s": 1.0},
+    )
+    rig.start_up()
+    rig.wait_text(r"telemetry at 25 Hz", 20.0)
+    # The SITL now streams LOCAL_POSITION_NED every 40 ms of its clock.
+    stamps: list[int] = []
+    deadline = time.monotonic() + 5.0
+    while len(stamps) < 20 and time.monotonic() < deadline:
+        stamps += [
+            int(m.time_boot_ms) for m in rig.pump(0.1) if m.get_type() == "LOCAL_POSITION_NED"
+        ]
+    steps = np.diff(stamps)
+    assert np.median(steps) == 40
+    # Someone slows the position stream to 5 Hz: reported, and a start is refused.
+    slow = rig.autopilot_command(
+        mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 2e5)
+    )
+    assert slow.accepted
+    text = rig.wait_text(r"LOCAL_POS: [0-9.]+ Hz < 25 Hz", 20.0)
+    assert float(text.split(": ")[2].split(" Hz")[0]) < 25.0 * 0.7
+    refused = rig.command(mavlink.MAV_CMD_MISSION_START)
+    assert refused.result is not None
+    assert refused.result.name == "TEMPORARILY_REJECTED"
+    rig.stop_service()
+    assert rig.stats["phase"] == "IDLE"

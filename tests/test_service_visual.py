@@ -40,7 +40,10 @@ def entity_rows(path: Path) -> dict[str, int]:
     reader = rerun_bindings.RrdReaderInternal(str(path))
     (entry,) = reader.store_entries()
     summary = reader.store(entry).summary()
-    return {m[0]: int(m[1]) for m in re.findall(r"^(/\S+) rows=(\d+)", summary, re.M)}
+    rows: dict[str, int] = {}
+    for entity, count in re.findall(r"^(/\S+) rows=(\d+)", summary, re.M):
+        rows[entity] = rows.get(entity, 0) + int(count)  # one summary line per chunk
+    return rows
 
 
 def test_save_file_is_read_back_with_every_series(tmp_path: Path) -> None:

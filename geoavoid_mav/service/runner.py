@@ -219,7 +219,8 @@ class Service:
         self._link_was_up = False
         self._ready_sent = False
         self._rates_requested_wall_s = math.nan
-        self._rates_checked = False
+        self._rates_checked_wall_s = -math.inf
+        self._rates_reported = False
         self._mission: LoadedMission | None = None
         self._guidance = GuidanceState.initial(1)
         self._gparams: GuidanceParams | None = None
@@ -233,6 +234,7 @@ class Service:
         self._yaw_rate_enu = 0.0
         self._cmd_v = (0.0, 0.0)
         self._blind = True
+        self._pending_frame: tuple | None = None
         self._yaw_kp = 2.0
         self._lead_s = 0.3
         self._lag_margin_m = 0.0
@@ -315,7 +317,10 @@ class Service:
             return  # broadcast commands are the autopilot's to answer
         result = mavlink.MAV_RESULT_UNSUPPORTED
         if command == mavlink.MAV_CMD_MISSION_START:
-            if can_start(self.state, self._inputs(self._t_now(), self._wall())):
+            if self.rate_problems:
+                result = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+                self._say("start refused: telemetry rate low", mavlink.MAV_SEVERITY_WARNING)
+            elif can_start(self.state, self._inputs(self._t_now(), self._wall())):
                 self._start_requested = True
                 result = mavlink.MAV_RESULT_ACCEPTED
             else:
@@ -456,6 +461,10 @@ class Service:
             self._telemetry(t_ms, t_s, diag)
         if kind is not SetpointKind.NONE:
             self.counters.latency_s.append(self._wall() - self._recv_wall_s)
+        if self._pending_frame is not None:
+            # Drawn after the setpoint went out: visualisation never delays the autopilot.
+            self._visualise(*self._pending_frame)
+            self._pending_frame = None
         self._last_t_s = t_s
 
     def _guide(self, lpn: Message, t_s: float) -> tuple:
@@ -511,7 +520,7 @@ class Service:
             self.events.append((t_s, f"guidance {mode.name}"))
             self._last_mode = mode
         if self.sink is not None:
-            self._visualise(t_s, x, y, psi, obstacles, diag)
+            self._pending_frame = (t_s, x, y, psi, obstacles, diag)
         return command, diag, mode
 
     def timer_tick(self, now_wall_s: float) -> None:
@@ -581,22 +590,34 @@ class Service:
         ):
             self.commands.start(message_interval_command(msg_id, rate, target))
         self._rates_requested_wall_s = self._wall()
-        self._rates_checked = False
+        self._rates_checked_wall_s = -math.inf
+        self._rates_reported = False
 
     def _check_rates(self) -> None:
-        """Once, rate_check_s after the request: warn if the asked rates do not arrive."""
-        if self._rates_checked or math.isnan(self._rates_requested_wall_s):
+        """Every rate_check_s after the request: do LOCAL_POSITION_NED and ATTITUDE arrive at
+        the guidance rate (autopilot clock)? A change is reported; a start is refused while
+        a rate falls short."""
+        if math.isnan(self._rates_requested_wall_s):
             return
-        if self._wall() - self._rates_requested_wall_s < self.config.rate_check_s:
+        now = self._wall()
+        if now - self._rates_checked_wall_s < self.config.rate_check_s:
             return
-        self._rates_checked = True
+        if now - self._rates_requested_wall_s < self.config.rate_check_s:
+            return
+        self._rates_checked_wall_s = now
         rate = self.config.guidance_rate_hz
         problems = self.dispatcher.rate_problems(
             {"LOCAL_POSITION_NED": rate, "ATTITUDE": rate},
             tolerance=1.0 - self.config.rate_min_fraction,
         )
-        for problem in problems:
-            self._say(problem, mavlink.MAV_SEVERITY_WARNING)
+        if problems != self.rate_problems or not self._rates_reported:
+            self._rates_reported = True
+            for problem in problems:
+                # "LOCAL_POS: 5.0 Hz < 25 Hz": fits the 50 characters of a STATUSTEXT.
+                short = problem.replace("LOCAL_POSITION_NED", "LOCAL_POS")
+                self._say(short.replace(", expected", " <"), mavlink.MAV_SEVERITY_WARNING)
+            if not problems:
+                self._say(f"telemetry at {rate:g} Hz")
         self.rate_problems = problems
 
     rate_problems: tuple[str, ...] = ()
