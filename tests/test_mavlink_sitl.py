@@ -1,8 +1,11 @@
 """The client layer against the real ``geoavoid sitl`` subprocess, both personalities.
 
-One SITL per personality (module scope, ``--speedup 5``) on a free loopback port; the client
-listens with ``udpin`` as the service does. Tests run in file order: the mission tests on the
-ground, then the flight (arm, take off, offboard/guided, velocity setpoints, hold).
+One SITL per personality (module scope, ``--lockstep``) on a free loopback port; the client
+listens with ``udpin`` as the service does. Lockstep keeps the flight independent of the load
+on the machine: while setpoints stream the SITL waits for each one, otherwise it free-runs at
+its fixed speed-up (20x), which the timing checks below only bound loosely. Tests run in file
+order: the mission tests on the ground, then the flight (arm, take off, offboard/guided,
+velocity setpoints echoing each LOCAL_POSITION_NED's time_boot_ms, hold).
 """
 
 from __future__ import annotations
@@ -36,7 +39,7 @@ from tests.tools.processes import Process, geoavoid
 
 Message = mavlink.MAVLink_message
 CONFIGS = Path(__file__).resolve().parents[1] / "configs" / "missions"
-SPEEDUP = 5.0
+LOCKSTEP_FREE_RUN_SPEEDUP = 20.0  # the SITL's default pace when no setpoint stream is active
 STARTUP_TIMEOUT_S = 30.0  # interpreter start and imports on a loaded 2-core machine
 
 
@@ -113,7 +116,7 @@ def vehicle(request: pytest.FixtureRequest) -> Iterator[Vehicle]:
     link = MavlinkLink.open(f"udpin:127.0.0.1:{port}")
     proc = geoavoid(
         "sitl", "--autopilot", request.param, "--out", f"udpout:127.0.0.1:{port}",
-        "--speedup", str(SPEEDUP),
+        "--lockstep",
     )
     try:
         v = Vehicle(link, proc)
@@ -141,7 +144,8 @@ def test_message_interval_and_measured_rates(vehicle: Vehicle) -> None:
     vehicle.pump(0.5)
     # The default 50 Hz, measured on the autopilot clock whatever the speed-up.
     assert d.rate_hz("LOCAL_POSITION_NED", Clock.AUTOPILOT) == pytest.approx(50.0, rel=0.05)
-    assert d.rate_hz("LOCAL_POSITION_NED", Clock.WALL) > 50.0 * SPEEDUP * 0.5
+    # On the wall clock it arrives faster (simulated time runs ahead), whatever the load.
+    assert d.rate_hz("LOCAL_POSITION_NED", Clock.WALL) > 50.0 * 1.5
     assert vehicle.run((message_interval_command(mavlink.MAVLINK_MSG_ID_ATTITUDE, 25.0),)) is (
         CommandResult.ACCEPTED)
     vehicle.pump(0.6)
@@ -151,11 +155,12 @@ def test_message_interval_and_measured_rates(vehicle: Vehicle) -> None:
         CommandResult.ACCEPTED)
     vehicle.pump(0.6)
     assert d.rate_problems({"ATTITUDE": 50.0, "LOCAL_POSITION_NED": 50.0}) == ()
-    # The autopilot clock is the SITL's simulated time: it runs SPEEDUP times faster than wall.
+    # The autopilot clock is the SITL's simulated time, not ours: it runs ahead of the wall
+    # clock (up to the free-run speed-up).
     t0_sim, t0_wall = d.autopilot_time_s, time.monotonic()
     vehicle.pump(0.5)
     ratio = (d.autopilot_time_s - t0_sim) / (time.monotonic() - t0_wall)
-    assert ratio == pytest.approx(SPEEDUP, rel=0.3)
+    assert 1.5 < ratio < LOCKSTEP_FREE_RUN_SPEEDUP * 1.3
 
 
 def test_stranger_heartbeat_does_not_take_the_link(vehicle: Vehicle) -> None:
@@ -272,7 +277,19 @@ def test_flight_arm_takeoff_offboard_setpoints_hold(vehicle: Vehicle) -> None:
     assert vehicle.heartbeat_shows(profile.is_offboard)
     east_start = vehicle.position.y
     t_start = vehicle.dispatcher.autopilot_time_s
+    answered: list[int] = []
+    vehicle.dispatcher.subscribe("LOCAL_POSITION_NED", lambda m: answered.append(m.time_boot_ms))
+    wall_start = time.monotonic()
     vehicle.pump(10.0, until=lambda: vehicle.dispatcher.autopilot_time_s > t_start + 3.0)
+    sim_per_wall = (vehicle.dispatcher.autopilot_time_s - t_start) / (time.monotonic() - wall_start)
+    # Lockstep: one 20 ms control period per LOCAL_POSITION_NED, each answered by a setpoint
+    # stamped with its time_boot_ms, and faster than the SITL's 0.2 s wall-clock wait would
+    # allow (0.1 simulated s per wall s): every step was released by our echo, not the timeout.
+    assert {b - a for a, b in itertools.pairwise(answered)} == {20}
+    assert vehicle.setpoints.last is not None
+    assert vehicle.setpoints.last.time_boot_ms == answered[-1]
+    assert sim_per_wall > 0.3
+    print(f"lockstep with setpoints echoed: {sim_per_wall:.1f} simulated s per wall s")
     assert vehicle.position.vy == pytest.approx(1.0, abs=0.15)  # east on the wire is y
     assert abs(vehicle.position.vx) < 0.15
     assert vehicle.position.y - east_start == pytest.approx(3.0, abs=0.8)
@@ -291,41 +308,3 @@ def test_flight_arm_takeoff_offboard_setpoints_hold(vehicle: Vehicle) -> None:
     speed = math.hypot(vehicle.position.vx, vehicle.position.vy)
     assert speed < 0.5
 
-
-def test_lockstep_advances_on_each_echoed_setpoint() -> None:
-    """With ``--lockstep`` the SITL waits for the setpoint stamped with each
-    LOCAL_POSITION_NED's time_boot_ms: answering every one, simulated time runs as fast as the
-    loop answers, one control period per answer, and no step waits for the 0.2 s timeout."""
-    port = free_udp_port()
-    link = MavlinkLink.open(f"udpin:127.0.0.1:{port}")
-    proc = geoavoid("sitl", "--autopilot", "ardupilot", "--out", f"udpout:127.0.0.1:{port}",
-                    "--lockstep")
-    try:
-        v = Vehicle(link, proc)
-        v.pump(2.0, until=lambda: v.dispatcher.latest("HOME_POSITION") is not None)
-        profile = v.profile
-        assert v.run(profile.enter_offboard()) is CommandResult.ACCEPTED
-        assert v.run(profile.arm()) is CommandResult.ACCEPTED
-        assert v.run(profile.takeoff(2.0)) is CommandResult.ACCEPTED
-        assert v.pump(10.0, until=lambda: -v.position.z > 1.7)
-        answered: list[int] = []
-        v.dispatcher.subscribe("LOCAL_POSITION_NED", lambda m: answered.append(m.time_boot_ms))
-        v.command = lambda _x, _y, _z: (0.5, 0.0, 0.0)
-        v.pump(0.5)  # the stream becomes active; lockstep engages
-        answered.clear()
-        t_sim0, t_wall0 = v.dispatcher.autopilot_time_s, time.monotonic()
-        v.pump(2.0)
-        sim_s = v.dispatcher.autopilot_time_s - t_sim0
-        wall_s = time.monotonic() - t_wall0
-        steps = [b - a for a, b in itertools.pairwise(answered)]
-        assert len(steps) > 50
-        # One control period per LOCAL_POSITION_NED (50 Hz), none skipped.
-        assert set(steps) == {20}
-        assert v.setpoints.last is not None
-        assert v.setpoints.last.time_boot_ms == answered[-1]
-        # Faster than the 0.2 s lockstep timeout would allow (5 steps per wall second).
-        assert sim_s / wall_s > 0.02 * 5 * 3
-        print(f"lockstep: {sim_s / wall_s:.1f} simulated s per wall s")
-    finally:
-        proc.stop()
-        link.close()
