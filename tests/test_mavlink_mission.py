@@ -34,6 +34,7 @@ from geoavoid_mav.mavlink.mission_items import (
     FRAME_GLOBAL_RELATIVE_ALT_INT,
     MissionItem,
     f32_decimal,
+    home_from_message,
     items_from_mission,
     mission_from_items,
 )
@@ -414,3 +415,29 @@ def test_no_final_ack_at_all_fails_naming_it(vehicle: MissionVehicle, link: Mavl
     with pytest.raises(ProtocolError, match=r"no MISSION_ACK from \(1, 1\) after the last item "
                        r"\(sent 3 times\)"):
         upload_mission(link, items, timeout_s=0.1, retries=2)
+
+
+def test_home_from_home_position_and_its_checks() -> None:
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    q = [1.0, 0.0, 0.0, 0.0]
+    msg = mav.home_position_encode(473977420, 85455940, 488000, 0, 0, 0, q, 0, 0, 0)
+    assert home_from_message(msg) == HOME
+    origin = mav.gps_global_origin_encode(473977420, 85455940, 488000)
+    assert home_from_message(origin) == HOME
+    bad = mav.home_position_encode(953977420, 85455940, 488000, 0, 0, 0, q, 0, 0, 0)
+    with pytest.raises(ConfigError, match=r"HOME_POSITION\.latitude: 95\.3977 degrees"):
+        home_from_message(bad)
+
+
+def test_legacy_mission_item_is_scaled_per_frame() -> None:
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    wp = mav.mission_item_encode(1, 191, 3, 6, 16, 0, 1, 0, 2.0, 1.5, 0, 47.3977420, 8.5455940, 5.0)
+    item = MissionItem.from_message(wp)
+    # float32 latitude: within a few 1e-7 degree steps of the intended point.
+    assert abs(item.x - 473977420) <= 20
+    assert abs(item.y - 85455940) <= 5
+    assert (item.seq, item.frame, item.command, item.param2, item.param3) == (3, 6, 16, 2.0, 1.5)
+    speed = mav.mission_item_encode(1, 191, 1, 2, 178, 0, 1, 1, 2.0, -1, 0, 0.0, 0.0, 0.0)
+    assert (MissionItem.from_message(speed).x, MissionItem.from_message(speed).y) == (0, 0)
+    local = mav.mission_item_encode(1, 191, 1, 1, 16, 0, 1, 0, 0, 0, 0, 1.25, -2.5, -5.0)
+    assert (MissionItem.from_message(local).x, MissionItem.from_message(local).y) == (12500, -25000)
