@@ -293,6 +293,8 @@ class MavlinkLink:
             self._encoder.signing.secret_key = signing.secret_key
             self._encoder.signing.link_id = signing.link_id
             self._encoder.signing.sign_outgoing = True
+            # The signing spec wants real (UTC) time here, so a restarted node's timestamps
+            # keep increasing; no other use of wall time depends on it.
             self._encoder.signing.timestamp = int((time.time() - _SIGNING_EPOCH_UNIX_S) * 1e5)
         self._parsers: dict[Address | None, mavlink.MAVLink] = {}
         self._counts: collections.Counter[str] = collections.Counter()
@@ -571,8 +573,9 @@ class MavlinkLink:
     def wait_heartbeat(self, timeout_s: float) -> AutopilotInfo:
         """Wait for the target autopilot's HEARTBEAT, sending our own once a second.
 
-        Other messages received meanwhile are kept for the next :meth:`recv`. LinkError names
-        the URL, ids and timeout when none arrives in time.
+        Every message received meanwhile, that HEARTBEAT included, is kept for the next
+        :meth:`recv` (so a dispatcher fed from ``recv`` sees them all). LinkError names the URL,
+        ids and timeout when none arrives in time.
         """
         deadline = self._clock() + timeout_s
         kept: list[Message] = []
