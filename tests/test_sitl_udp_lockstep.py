@@ -45,8 +45,10 @@ def fly_lockstep(tmp_path: Path, name: str, autopilot: str = "ardupilot") -> dic
     proc = geoavoid("sitl", "--lockstep", "--lockstep-timeout", str(TIMEOUT_S),
                     "--autopilot", autopilot, "--world", str(world),
                     "--out", f"udpout:127.0.0.1:{port}", "--truth", str(tmp_path / name))
+    # the setpoint stamped 0 that starts the flight already answers LOCAL_POSITION_NED 0, so
+    # the first period whose answer the SITL waits for is 20 ms
     script = {
-        0: (mavlink.MAV_CMD_DO_SET_MODE, 1, 4),
+        20: (mavlink.MAV_CMD_DO_SET_MODE, 1, 4),
         200: (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1),
         400: (mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 3.0),
     }
