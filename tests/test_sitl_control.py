@@ -10,7 +10,7 @@ import pytest
 
 from geoavoid_mav.errors import ConfigError
 from sitl.control.batch import BatchVehicles, batch_target
-from sitl.control.cascade import make_mixer
+from sitl.control.cascade import attitude_from_u, make_mixer, u_from_attitude
 from sitl.control.params import ControlParams, validate_control
 from sitl.control.pid import Pid, PidGains
 from sitl.control.setpoints import AttitudeHold, Land, PositionHold, VelocityYawRate
@@ -226,3 +226,17 @@ def test_motor_saturated_climb_recovers_without_overshoot() -> None:
     assert t90 < 1.5
     assert v.state.vz_mps == pytest.approx(3.0, rel=0.01)
     assert v.state.psi_dot_rad_s == pytest.approx(1.0, rel=0.02)  # yaw kept its authority
+
+
+def test_eq4_inverts_eq3() -> None:
+    rng = np.random.default_rng(2)
+    for phi, theta, psi in rng.uniform((-0.6, -0.6, -math.pi), (0.6, 0.6, math.pi), (200, 3)):
+        ux, uy = u_from_attitude(phi, theta, psi, SCALAR_OPS)
+        phi_r, theta_r = attitude_from_u(ux, uy, math.sin(psi), math.cos(psi), SCALAR_OPS)
+        assert (phi_r, theta_r) == pytest.approx((phi, theta), abs=1e-12)
+    # Facing north (psi = pi/2), thrust toward +x (east) is a roll to the right.
+    phi_r, theta_r = attitude_from_u(0.2, 0.0, 1.0, 0.0, SCALAR_OPS)
+    assert phi_r == pytest.approx(math.asin(0.2))
+    assert theta_r == pytest.approx(0.0)
+    phi_r, _ = attitude_from_u(3.0, 0.0, 1.0, 0.0, SCALAR_OPS)  # infeasible: clipped, not NaN
+    assert phi_r == pytest.approx(math.pi / 2)

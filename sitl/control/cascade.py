@@ -99,6 +99,26 @@ def target_from_setpoint(setpoint: Setpoint, control: ControlParams) -> Target:
     raise TypeError(f"not a set-point: {setpoint!r}")
 
 
+def u_from_attitude(phi: Num, theta: Num, psi: Num, ops: Ops) -> tuple[Num, Num]:
+    """Eq. (3): the horizontal thrust directions u_x, u_y of an attitude (x'' = U1/m u_x)."""
+    sphi, cphi = ops.sin(phi), ops.cos(phi)
+    sth = ops.sin(theta)
+    spsi, cpsi = ops.sin(psi), ops.cos(psi)
+    return (cphi * sth * cpsi + sphi * spsi, cphi * sth * spsi - sphi * cpsi)
+
+
+def attitude_from_u(ux: Num, uy: Num, sin_psi: Num, cos_psi: Num, ops: Ops) -> tuple[Num, Num]:
+    """Eq. (4): the roll and pitch set-points phi_r, theta_r that give (u_x, u_y) at heading psi.
+
+    The asin arguments are clipped to [-1, 1], so an infeasible (u_x, u_y) gives the nearest
+    attitude instead of NaN.
+    """
+    clip = ops.clip
+    phi_r = ops.asin(clip(ux * sin_psi - uy * cos_psi, -1.0, 1.0))
+    theta_r = ops.asin(clip((ux * cos_psi + uy * sin_psi) / ops.cos(phi_r), -1.0, 1.0))
+    return phi_r, theta_r
+
+
 def make_mixer(
     airframe: AirframeParams, ops: Ops
 ) -> Callable[[Num, Num, Num, Num], Motors]:
@@ -221,8 +241,7 @@ class Cascade:
         uy = ay / fn
         spsi = sin(psi)
         cpsi = cos(psi)
-        phi_r = o.asin(clip(ux * spsi - uy * cpsi, -1.0, 1.0))
-        theta_r = o.asin(clip((ux * cpsi + uy * spsi) / cos(phi_r), -1.0, 1.0))
+        phi_r, theta_r = attitude_from_u(ux, uy, spsi, cpsi, o)
         # On the ground the gear holds the vehicle level: ask for no attitude there, or the
         # motors would lift off spinning unevenly (a torque kick at lift-off).
         airborne = o.where(z > 0.0, 1.0, 0.0)
