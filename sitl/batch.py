@@ -1,0 +1,592 @@
+"""The batch simulator: N whole flights in one process, vectorised over vehicles, no MAVLink.
+
+What ``geoavoid sim --model full`` runs as three processes over UDP, here as numpy over N
+vehicles at once, on one simulated clock:
+
+- the SITL's vehicle: Eq. (1)-(2) physics at 1 kHz and the inner cascade at 500 Hz
+  (:class:`sitl.control.batch.BatchVehicles`, the same equations as ``SimVehicle``), steady
+  wind and gusts (:class:`sitl.dynamics.wind.BatchGustProcess`);
+- the SITL's range sensor: the batch ray-cast :func:`sitl.sensors.range.cast_nearest_ranges`
+  at the world's sensor rate, with the world's sectors and range;
+- the service's guidance tick at 50 Hz of simulated time (one per LOCAL_POSITION_NED, as the
+  SITL streams them): the heading psi of Eq. (5) is the ground track once faster than
+  ``HEADING_SPEED_MPS`` (else the last commanded heading), obstacles grown by the lag margin,
+  :func:`geoavoid_mav.guidance.guidance_step` (Eq. 7-33) over all N at once, the velocity
+  command led by ``lead_s`` along omega, yaw rate = omega + yaw_kp wrap(direction - psi),
+  vz from the altitude hold, each saturated as the service's SetpointWriter does, then as
+  the SITL does (its ``SetpointLimits``);
+- after ARRIVED the vehicle holds position (the service's HOLD) for ``settle_s``, then its
+  record ends; BLOCKED ends it at once; the time limit is the kinematic model's.
+
+Each vehicle's truth (sampled at the guidance rate) and the guidance's avoidance episodes go
+into a :class:`geoavoid_mav.sim.record.FlightRecord`, scored by the shared
+:func:`geoavoid_mav.sim.summary.score_flight`, so a batch flight gives the same summary.json
+fields as ``geoavoid sim`` of the same scenario (tests/test_batch_sim.py holds them together).
+
+Simplifications against the full stack, and why they stay within the tolerances tested:
+
+- Flights start hovering at the flight altitude h over S, heading as the world's start: the
+  take-off is not flown (summary times count from the start of tracking in both).
+- Perception: an obstacle is sensed, at its true centre and radius, as of the newest scan in
+  which at least one beam returns from it (the ray-cast decides occlusion and range); the
+  service's tracker estimates the same centres within millimetres from noise-free scans
+  (bench/bench_perception.py). Range noise and dropout are not modelled here.
+- The SITL's zero-climb altitude latch is the flight altitude h.
+
+Scenarios in one batch may differ in path, obstacles (padded to the largest count), start,
+altitude and wind; they share the guidance parameters, the vehicle and the sensor.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from geoavoid_mav.errors import ConfigError
+from geoavoid_mav.files import Mission, World
+from geoavoid_mav.frames import wrap_pi
+from geoavoid_mav.guidance import (
+    GuidanceParams,
+    GuidanceState,
+    Mode,
+    Obstacles,
+    VehicleState,
+    guidance_step,
+)
+from geoavoid_mav.path.reference import PathPoint, ReferencePath, _evaluate
+from geoavoid_mav.sim.kinematic import KinematicScenario, default_time_limit_s
+from geoavoid_mav.sim.record import EpisodeTracker, FlightRecord, StopCause
+from geoavoid_mav.sim.run import scenario_from_files
+from geoavoid_mav.sim.summary import ObstacleLike, Summary, score_flight
+from sitl.autopilot.core import SetpointLimits
+from sitl.autopilot.runner import (
+    CONTROL_RATE_HZ,
+    INNER_CONTROL_RATE_HZ,
+    PHYSICS_RATE_HZ,
+    wind_model,
+)
+from sitl.control.batch import BatchVehicles
+from sitl.control.cascade import Target
+from sitl.dynamics.state import STATE_SIZE, hover_state
+from sitl.dynamics.wind import BatchGustProcess
+from sitl.sensors.range import RangeSensorConfig, cast_nearest_ranges
+from sitl.vehicle import VehicleParams
+
+FloatArray = NDArray[np.float64]
+
+HEADING_SPEED_MPS = 0.5  # the service's: below this the ground track is not a heading
+FIRST_DT_S = 1e-3  # the service's first guidance step (no previous sample): DT_MIN_S
+BATCH_AUTOPILOT = "batch"  # summary.json's "autopilot" of a batch flight
+_AVOID = int(Mode.AVOID)
+_ESCAPE = int(Mode.ESCAPE)
+_ARRIVED = int(Mode.ARRIVED)
+_BLOCKED = int(Mode.BLOCKED)
+
+
+@dataclass(frozen=True)
+class ServiceLoop:
+    """The service's parameters around the guidance core (configs/service.yaml, GA_*).
+
+    guidance_rate_hz: guidance ticks per simulated second (one per LOCAL_POSITION_NED).
+    yaw_kp_per_s: nose-to-heading P gain [1/s]. lead_s: velocity-loop lag led along omega [s].
+    lag_margin_m: obstacles grown by this for the laws [m]. alt_kp_per_s: altitude hold P gain
+    [1/s]. vz_max_mps: vertical speed limit [m/s]. v_max_mps: horizontal speed limit [m/s].
+    omega_max_rad_s: yaw-rate limit of the setpoint [rad/s].
+    """
+
+    guidance_rate_hz: float = 50.0
+    yaw_kp_per_s: float = 2.0
+    lead_s: float = 0.3
+    lag_margin_m: float = 0.15
+    alt_kp_per_s: float = 1.0
+    vz_max_mps: float = 1.0
+    v_max_mps: float = 4.0
+    omega_max_rad_s: float = 3.0
+
+    @classmethod
+    def from_service_config(cls) -> ServiceLoop:
+        """The defaults of configs/service.yaml's guidance block (what ``geoavoid sim`` runs)."""
+        from geoavoid_mav.service.config import (  # noqa: PLC0415 - only for this constructor
+            default_config_path,
+            load_service_config,
+        )
+
+        path = default_config_path()
+        if not path.is_file():
+            return cls()
+        config = load_service_config(path)
+        g = config.guidance
+        names = ("yaw_kp_per_s", "lead_s", "lag_margin_m", "alt_kp_per_s", "vz_max_mps",
+                 "v_max_mps", "omega_max_rad_s")
+        values: dict[str, float] = {n: float(g[n]) for n in names if n in g}
+        return cls(guidance_rate_hz=float(config.guidance_rate_hz), **values)
+
+
+class BatchReference:
+    """N line-and-arc reference paths of Eq. (6), padded to the longest segment list.
+
+    Implements the guidance core's ``Reference`` for N vehicles: ``length_m`` is (N,) and
+    ``sample(s_m)`` with s_m of shape (N,) samples path i at s_m[i], with the same clamp,
+    segment choice and closed form as :meth:`ReferencePath.sample`.
+    """
+
+    def __init__(self, paths: Sequence[ReferencePath]) -> None:
+        if not paths:
+            raise ConfigError("BatchReference: no paths")
+        n = len(paths)
+        width = max(len(p.segments) for p in paths)
+        self.length_m: FloatArray = np.array([p.length_m for p in paths], dtype=np.float64)
+        self._s0 = np.full((n, width), np.inf)
+        self._len = np.zeros((n, width))
+        self._x0 = np.zeros((n, width))
+        self._y0 = np.zeros((n, width))
+        self._psi0 = np.zeros((n, width))
+        self._kappa = np.zeros((n, width))
+        for i, path in enumerate(paths):
+            for j, seg in enumerate(path.segments):
+                self._s0[i, j] = seg.s0_m
+                self._len[i, j] = seg.length_m
+                self._x0[i, j], self._y0[i, j] = seg.start_xy_m
+                self._psi0[i, j] = seg.start_psi_rad
+                self._kappa[i, j] = seg.curvature_1_m
+        self._count = np.array([len(p.segments) for p in paths], dtype=np.int64)
+        self._rows = np.arange(n)
+
+    def sample(self, s_m: FloatArray) -> PathPoint:
+        """R(s) per vehicle: s_m shape (N,), clamped to [0, length_m[i]]."""
+        s = np.asarray(s_m, dtype=np.float64)
+        if not np.all(np.isfinite(s)):
+            raise ValueError("BatchReference.sample: arc length s_m must be finite")
+        s = np.minimum(np.maximum(s, 0.0), self.length_m)
+        # The last segment starting at or before s (bisect_right - 1 of the scalar path).
+        index = np.minimum(np.maximum((self._s0 <= s[:, None]).sum(axis=1) - 1, 0),
+                           self._count - 1)
+        r = self._rows
+        ds = np.minimum(np.maximum(s - self._s0[r, index], 0.0), self._len[r, index])
+        kappa = self._kappa[r, index]
+        x, y, psi = _evaluate(self._x0[r, index], self._y0[r, index], self._psi0[r, index],
+                              kappa, ds)
+        return PathPoint(x, y, psi, kappa)
+
+
+@dataclass(frozen=True)
+class BatchScenarios:
+    """N scenarios as padded arrays (ENU metres, radians, m/s; shapes in brackets).
+
+    scenarios: the N kinematic scenarios (paths, start, T, world obstacles, shared params).
+    altitude_m [N]: flight altitude h. wind_mean_enu_mps [N, 2]: mean air velocity.
+    gust_std_mps: gust standard deviation (one for the batch). sensor: the range sensor.
+    obstacle_x_m, obstacle_y_m, obstacle_vx_mps, obstacle_vy_mps, obstacle_radius_m [N, M]:
+    world obstacles at t = 0 (padding: radius 0, valid False). obstacle_valid [N, M].
+    time_limit_s [N]: the flight's limit (2 x length / v_r + 30 s).
+    """
+
+    scenarios: tuple[KinematicScenario, ...]
+    altitude_m: FloatArray
+    wind_mean_enu_mps: FloatArray
+    gust_std_mps: float
+    sensor: RangeSensorConfig
+    obstacle_x_m: FloatArray
+    obstacle_y_m: FloatArray
+    obstacle_vx_mps: FloatArray
+    obstacle_vy_mps: FloatArray
+    obstacle_radius_m: FloatArray
+    obstacle_valid: NDArray[np.bool_]
+    time_limit_s: FloatArray
+    reference: BatchReference = field(repr=False)
+
+    @property
+    def n(self) -> int:
+        return len(self.scenarios)
+
+    @classmethod
+    def build(
+        cls,
+        scenarios: Sequence[KinematicScenario],
+        altitude_m: Sequence[float],
+        wind_mean_enu_mps: Sequence[tuple[float, float]] | None = None,
+        gust_std_mps: float = 0.0,
+        sensor: RangeSensorConfig | None = None,
+    ) -> BatchScenarios:
+        """Pad N scenarios into arrays; ConfigError names the scenario that does not fit."""
+        n = len(scenarios)
+        if n == 0:
+            raise ConfigError("batch: no scenarios")
+        params = scenarios[0].params
+        for i, sc in enumerate(scenarios):
+            if sc.params != params:
+                raise ConfigError(
+                    f"scenarios[{i}] ({sc.name}): guidance parameters differ from "
+                    f"scenarios[0]'s; one batch shares one GuidanceParams"
+                )
+            if not isinstance(sc.reference, ReferencePath):
+                raise ConfigError(f"scenarios[{i}] ({sc.name}): reference is not a ReferencePath")
+        alt = np.asarray(altitude_m, dtype=np.float64).reshape(-1)
+        if alt.shape != (n,) or not np.all(np.isfinite(alt)) or np.any(alt <= 0.0):
+            raise ConfigError(f"altitude_m: expected {n} finite altitudes > 0 m, got {alt}")
+        wind = np.zeros((n, 2)) if wind_mean_enu_mps is None else np.asarray(
+            wind_mean_enu_mps, dtype=np.float64)
+        if wind.shape != (n, 2) or not np.all(np.isfinite(wind)):
+            raise ConfigError(f"wind_mean_enu_mps: expected finite ({n}, 2), got {wind.shape}")
+        m = max(1, *(len(sc.obstacles) for sc in scenarios))
+        ox, oy, ovx, ovy, orad = (np.zeros((n, m)) for _ in range(5))
+        valid = np.zeros((n, m), dtype=bool)
+        for i, sc in enumerate(scenarios):
+            for j, o in enumerate(sc.obstacles):
+                ox[i, j], oy[i, j], orad[i, j] = o.x, o.y, o.radius_m
+                ovx[i, j], ovy[i, j] = o.vx, o.vy
+                valid[i, j] = True
+        limits = np.array([default_time_limit_s(sc) for sc in scenarios])
+        return cls(
+            scenarios=tuple(scenarios), altitude_m=alt, wind_mean_enu_mps=wind,
+            gust_std_mps=float(gust_std_mps), sensor=sensor or RangeSensorConfig(),
+            obstacle_x_m=ox, obstacle_y_m=oy, obstacle_vx_mps=ovx, obstacle_vy_mps=ovy,
+            obstacle_radius_m=orad, obstacle_valid=valid, time_limit_s=limits,
+            reference=BatchReference([sc.reference for sc in scenarios]),  # type: ignore[misc]
+        )
+
+    @classmethod
+    def from_files(
+        cls, pairs: Sequence[tuple[Mission, World]], base: GuidanceParams | None = None
+    ) -> BatchScenarios:
+        """Mission and world files, as ``geoavoid sim`` reads them (service guidance defaults
+        unless ``base``). The sensor and gusts are the first world's (shared by the batch)."""
+        if not pairs:
+            raise ConfigError("batch: no scenarios")
+        if base is None:
+            from geoavoid_mav.sim.fullstack import service_params  # noqa: PLC0415
+
+            base = service_params()
+        scenarios = [scenario_from_files(mission, world, base) for mission, world in pairs]
+        winds = [wind_model(world) for _, world in pairs]
+        first = pairs[0][1].sensor
+        sensor = RangeSensorConfig(
+            sectors=first.sectors, min_range_m=first.min_range_m,
+            max_range_m=first.max_range_m, rate_hz=first.rate_hz,
+        )
+        return cls.build(
+            scenarios,
+            [mission.altitude_m for mission, _ in pairs],
+            [(w.mean_east_mps, w.mean_north_mps) for w in winds],
+            gust_std_mps=winds[0].gust_std_mps,
+            sensor=sensor,
+        )
+
+
+@dataclass(frozen=True)
+class BatchResult:
+    """What a batch run produced: per scenario its FlightRecord and Summary (input order).
+
+    vehicle_steps: N x physics steps run. wall_time_s: wall time of the flight loop [s].
+    sim_time_s: simulated time run [s].
+    """
+
+    records: tuple[FlightRecord, ...]
+    summaries: tuple[Summary, ...]
+    vehicle_steps: int
+    wall_time_s: float
+    sim_time_s: float
+
+    @property
+    def vehicle_steps_per_s(self) -> float:
+        return self.vehicle_steps / self.wall_time_s if self.wall_time_s > 0 else math.inf
+
+
+def _target(
+    n: int, control: Any, vx: FloatArray, vy: FloatArray, vz: FloatArray, omega: FloatArray,
+    hold_z: FloatArray, hold: NDArray[np.bool_], hold_xy_psi: tuple[FloatArray, ...],
+) -> Target:
+    """The cascade Target of a VelocityYawRate per vehicle (``target_from_setpoint``'s fields,
+    vectorised), or of a PositionHold where ``hold`` (the service's HOLD after ARRIVED)."""
+    c = control
+    level = np.abs(vz) < 1e-3  # the SITL's zero-climb rule: hold the latched altitude
+    hx, hy, hpsi = hold_xy_psi
+    zero = np.zeros(n)
+    kz = np.where(level | hold, c.pos_z_p_per_s, 0.0)
+    return Target(
+        active=np.ones(n),
+        vx_ff=np.where(hold, 0.0, vx),
+        vy_ff=np.where(hold, 0.0, vy),
+        vxy_max=np.full(n, c.max_speed_xy_mps),
+        kxy=np.where(hold, c.pos_xy_p_per_s, 0.0),
+        x_r=np.where(hold, hx, 0.0),
+        y_r=np.where(hold, hy, 0.0),
+        kz=kz,
+        z_r=np.where(level | hold, hold_z, 0.0),
+        vz_ff=np.where(level | hold, 0.0, vz),
+        vz_min=np.full(n, -c.max_descent_mps),
+        vz_max=np.full(n, c.max_climb_mps),
+        r_ff=np.where(hold, 0.0, omega),
+        kpsi=np.where(hold, c.heading_p_per_s, 0.0),
+        psi_r=np.where(hold, hpsi, 0.0),
+        att=zero,
+        phi_c=zero,
+        theta_c=zero,
+    )
+
+
+def _saturate_xy(vx: FloatArray, vy: FloatArray, limit: float) -> tuple[FloatArray, FloatArray]:
+    speed = np.hypot(vx, vy)
+    scale = np.where(speed > limit, limit / np.maximum(speed, 1e-300), 1.0)
+    return vx * scale, vy * scale
+
+
+def run_batch(
+    batch: BatchScenarios,
+    *,
+    vehicle: VehicleParams | None = None,
+    loop: ServiceLoop | None = None,
+    settle_s: float = 3.0,
+    seed: int = 0,
+    t_max_s: float | None = None,
+) -> BatchResult:
+    """Fly all N scenarios together and score each (see the module docstring).
+
+    ``t_max_s`` caps the simulated time of the whole batch (None: the longest time limit).
+    """
+    if not (math.isfinite(settle_s) and settle_s >= 0.0):
+        raise ConfigError(f"settle_s: must be a finite number >= 0 s, got {settle_s!r}")
+    vp = vehicle or VehicleParams()
+    lp = loop or ServiceLoop.from_service_config()
+    params = batch.scenarios[0].params
+    n = batch.n
+    steps_per_tick = CONTROL_RATE_HZ / lp.guidance_rate_hz
+    if abs(steps_per_tick - round(steps_per_tick)) > 1e-9:
+        raise ConfigError(
+            f"guidance_rate_hz: {lp.guidance_rate_hz:g} Hz does not divide the SITL's "
+            f"{CONTROL_RATE_HZ} Hz step"
+        )
+    tick_s = 1.0 / lp.guidance_rate_hz
+    scan_every = lp.guidance_rate_hz / batch.sensor.rate_hz
+    if abs(scan_every - round(scan_every)) > 1e-9 or scan_every < 1:
+        raise ConfigError(
+            f"sensor rate_hz: {batch.sensor.rate_hz:g} Hz must divide the guidance rate "
+            f"{lp.guidance_rate_hz:g} Hz in the batch simulator"
+        )
+    scan_every = round(scan_every)
+    limit_s = float(np.max(batch.time_limit_s)) if t_max_s is None else float(t_max_s)
+    if not (math.isfinite(limit_s) and limit_s > 0.0):
+        raise ConfigError(f"t_max_s: must be a positive number of seconds, got {t_max_s!r}")
+    ticks = math.ceil(limit_s / tick_s - 1e-9)
+
+    air = vp.airframe
+    ctl = vp.control
+    sp_limits = SetpointLimits()
+    start = np.array([sc.start_xy_m for sc in batch.scenarios], dtype=np.float64)
+    psi0 = np.array([sc.start_psi_rad for sc in batch.scenarios], dtype=np.float64)
+    targets = np.array([sc.target_xy_m for sc in batch.scenarios], dtype=np.float64)
+    h = batch.altitude_m
+    states = np.empty((n, STATE_SIZE))
+    for i in range(n):
+        states[i] = hover_state(start[i, 0], start[i, 1], h[i], psi0[i], air.hover_motor_rad_s)
+    gusts = BatchGustProcess(batch.wind_mean_enu_mps, batch.gust_std_mps, 2.0,
+                             1.0 / INNER_CONTROL_RATE_HZ, seed)
+    zero = np.zeros(n)
+    no_hold = np.zeros(n, dtype=bool)
+    hover_target = _target(n, ctl, zero, zero, zero, zero, h, no_hold, (zero, zero, zero))
+    sim = BatchVehicles(air, ctl, states, hover_target, PHYSICS_RATE_HZ, INNER_CONTROL_RATE_HZ,
+                        gusts=gusts)
+    # Vehicles start hovering: the motors at the hover speed, as SimVehicle(start_z_m=h).
+    w = np.full(n, air.hover_motor_rad_s)
+    sim.w_cmd = (w, w.copy(), w.copy(), w.copy())
+    if batch.gust_std_mps == 0.0:
+        gusts.advance()  # no gusts: the mean only, but the process is stepped as in the SITL
+
+    bearings = batch.sensor.bearings_rad()
+    half_width = math.radians(batch.sensor.increment_deg) / 2.0
+    max_range = batch.sensor.max_range_m
+    ox0, oy0 = batch.obstacle_x_m, batch.obstacle_y_m
+    ovx, ovy = batch.obstacle_vx_mps, batch.obstacle_vy_mps
+    orad, ovalid = batch.obstacle_radius_m, batch.obstacle_valid
+    m = ox0.shape[1]
+    sensed_x = np.zeros((n, m))
+    sensed_y = np.zeros((n, m))
+    sensed = np.zeros((n, m), dtype=bool)
+    grown = orad + lp.lag_margin_m
+
+    gstate = GuidanceState.initial(n)
+    psi_cmd = np.full(n, np.nan)
+    flying = np.zeros(n, dtype=bool)  # the first tick is the service's hover (FLYING entry)
+    hold = np.zeros(n, dtype=bool)
+    hold_x = np.zeros(n)
+    hold_y = np.zeros(n)
+    hold_psi = np.zeros(n)
+    stop_t = np.full(n, np.nan)
+    end_t = batch.time_limit_s.copy()
+    done = np.zeros(n, dtype=bool)
+    end_k = np.full(n, -1, dtype=np.int64)
+    cause = [StopCause.TIMEOUT] * n
+    trackers = [EpisodeTracker() for _ in range(n)]
+    prev_avoid = np.zeros(n, dtype=bool)
+    prev_gov = np.full(n, -1, dtype=np.int64)
+    prev_side = np.zeros(n, dtype=np.int8)
+    prev_t = 0.0
+    prev_sensed_gov = np.zeros((n, 2))
+
+    hist: dict[str, list[NDArray[Any]]] = {k: [] for k in ("t", "x", "y", "vx", "vy", "psi",
+                                                           "mode")}
+    rows = np.arange(n)
+    wall0 = time.perf_counter()
+    k = 0
+    for k in range(ticks + 1):
+        t = k * tick_s
+        s = sim.dynamics.s
+        x, y, z = s[0], s[1], s[2]
+        vx, vy = s[3], s[4]
+        psi_meas = s[8]
+        hist["t"].append(np.float64(t))
+        for name, value in (("x", x), ("y", y), ("vx", vx), ("vy", vy), ("psi", psi_meas)):
+            hist[name].append(np.array(value, dtype=np.float32))
+        hist["mode"].append(np.where(flying, gstate.mode, -1).astype(np.int8))
+        # Vehicles whose flight ends at this sample (arrival settled, or the limit).
+        ending = ~done & (t >= end_t - 1e-9)
+        if ending.any():
+            end_k[ending] = k
+            done |= ending
+        if done.all() or k == ticks:
+            break
+
+        if k % scan_every == 0:
+            ox = ox0 + ovx * t
+            oy = oy0 + ovy * t
+            full = cast_nearest_ranges(x, y, psi_meas, ox, oy, orad, bearings, half_width,
+                                       max_range, obstacles_valid=ovalid)
+            seen = np.zeros((n, m), dtype=bool)
+            for j in range(m):
+                one = np.zeros((n, m), dtype=bool)
+                one[:, j] = ovalid[:, j]
+                own = cast_nearest_ranges(x, y, psi_meas, ox, oy, orad, bearings, half_width,
+                                          max_range, obstacles_valid=one)
+                # Seen: some beam's nearest return is this obstacle's (occlusion by others).
+                seen[:, j] = (np.isfinite(own) & (own <= full + 1e-9)).any(axis=1)
+            sensed = seen
+            sensed_x = np.where(seen, ox, sensed_x)
+            sensed_y = np.where(seen, oy, sensed_y)
+
+        speed = np.hypot(vx, vy)
+        psi_cmd = np.where(np.isfinite(psi_cmd), psi_cmd, psi_meas)
+        psi = np.where(speed >= HEADING_SPEED_MPS, np.arctan2(vy, vx), psi_cmd)
+        guide = flying & ~hold & ~done
+        # All vehicles enter FLYING together, so the first guided tick is shared.
+        dt = FIRST_DT_S if k == 1 else tick_s
+        new_state, cmd, _ = guidance_step(
+            gstate,
+            VehicleState(x, y, psi, vx, vy),
+            Obstacles(sensed_x, sensed_y, grown, sensed),
+            batch.reference,
+            targets,
+            params,
+            dt,
+        )
+        # Only vehicles being guided take the step (the others keep their state).
+        gstate = GuidanceState(*(
+            np.where(guide, getattr(new_state, f), getattr(gstate, f))
+            for f in ("mode", "side", "governing", "s_m", "episodes", "stop")
+        ))
+        mode = cmd.mode.astype(np.int64)
+        omega = cmd.omega_rad_s
+        unicycle = mode <= _AVOID
+        direction = psi + omega * lp.lead_s
+        cvx = np.where(unicycle, cmd.speed_mps * np.cos(direction), cmd.vx_mps)
+        cvy = np.where(unicycle, cmd.speed_mps * np.sin(direction), cmd.vy_mps)
+        yaw_rate = omega + lp.yaw_kp_per_s * wrap_pi(direction - psi_meas)
+        psi_cmd = np.where(guide, wrap_pi(psi + omega * dt), psi_cmd)
+        # The service's hover tick on entering FLYING: zero horizontal velocity and yaw rate.
+        cvx = np.where(guide, cvx, 0.0)
+        cvy = np.where(guide, cvy, 0.0)
+        yaw_rate = np.where(guide, yaw_rate, 0.0)
+        vz = np.clip(lp.alt_kp_per_s * (h - z), -lp.vz_max_mps, lp.vz_max_mps)
+        # Saturation: the service's SetpointWriter, then the SITL's SetpointLimits.
+        cvx, cvy = _saturate_xy(cvx, cvy, lp.v_max_mps)
+        yaw_rate = np.clip(yaw_rate, -lp.omega_max_rad_s, lp.omega_max_rad_s)
+        cvx, cvy = _saturate_xy(cvx, cvy, sp_limits.max_speed_xy_mps)
+        vz = np.clip(vz, -sp_limits.max_descent_mps, sp_limits.max_climb_mps)
+        yaw_rate = np.clip(yaw_rate, -sp_limits.max_yaw_rate_rad_s,
+                           sp_limits.max_yaw_rate_rad_s)
+        finite = np.isfinite(cvx) & np.isfinite(cvy) & np.isfinite(yaw_rate) & np.isfinite(vz)
+        cvx, cvy, yaw_rate, vz = (np.where(finite, a, 0.0) for a in (cvx, cvy, yaw_rate, vz))
+
+        # Avoidance episodes, fed to each vehicle's tracker only when its state changes.
+        g = gstate.governing
+        avoiding = guide & ((mode == _AVOID) | (mode == _ESCAPE)) & (g >= 0)
+        g_safe = np.maximum(g, 0)
+        sensed_gov = np.stack((sensed_x[rows, g_safe], sensed_y[rows, g_safe]), axis=1)
+        changed = guide & ((avoiding != prev_avoid) | (avoiding & (g != prev_gov)))
+        for i in np.flatnonzero(changed):
+            tr = trackers[i]
+            if prev_avoid[i]:
+                tr.update(prev_t, _AVOID, int(prev_gov[i]), int(prev_side[i]),
+                          (float(prev_sensed_gov[i, 0]), float(prev_sensed_gov[i, 1])))
+            tr.update(t, int(mode[i]), int(g[i]), int(gstate.side[i]),
+                      (float(sensed_gov[i, 0]), float(sensed_gov[i, 1])))
+        prev_avoid = np.where(guide, avoiding, prev_avoid)
+        prev_gov = np.where(guide, g, prev_gov)
+        prev_side = np.where(guide, gstate.side, prev_side)
+        prev_sensed_gov = np.where(guide[:, None], sensed_gov, prev_sensed_gov)
+        prev_t = t
+
+        # Stops: ARRIVED -> HOLD here for settle_s; BLOCKED -> the record ends now.
+        arrived = guide & (mode == _ARRIVED)
+        blocked = guide & (mode == _BLOCKED)
+        for i in np.flatnonzero(arrived | blocked):
+            cause[i] = StopCause.ARRIVED if arrived[i] else StopCause.BLOCKED
+        stop_t = np.where(arrived | blocked, t, stop_t)
+        hold_x = np.where(arrived, x, hold_x)
+        hold_y = np.where(arrived, y, hold_y)
+        hold_psi = np.where(arrived, psi_meas, hold_psi)
+        end_t = np.where(arrived, np.minimum(end_t, t + settle_s), end_t)
+        end_t = np.where(blocked, t, end_t)
+        hold |= arrived | blocked
+        flying = np.ones(n, dtype=bool)
+
+        sim.target = _target(n, ctl, cvx, cvy, vz, yaw_rate, h, hold, (hold_x, hold_y,
+                                                                        hold_psi))
+        sim.advance(tick_s)
+        if not np.all(np.isfinite(sim.dynamics.s[0])):
+            bad = int(np.flatnonzero(~np.isfinite(sim.dynamics.s[0]))[0])
+            raise ConfigError(
+                f"scenarios[{bad}] ({batch.scenarios[bad].name}): the vehicle state became "
+                f"non-finite at t = {t + tick_s:.3f} s"
+            )
+    wall = time.perf_counter() - wall0
+    last_k = k
+    end_k = np.where(end_k < 0, last_k, end_k)
+    t_all = np.array(hist["t"])
+    cols = {name: np.stack(hist[name]) for name in ("x", "y", "vx", "vy", "psi", "mode")}
+    records: list[FlightRecord] = []
+    summaries: list[Summary] = []
+    per_vehicle_wall = wall / n
+    for i, sc in enumerate(batch.scenarios):
+        e = int(end_k[i]) + 1
+        episodes = trackers[i].finish()
+        t_stop = float(stop_t[i]) if math.isfinite(stop_t[i]) else None
+        record = FlightRecord(
+            t_s=t_all[:e].copy(),
+            x_m=cols["x"][:e, i].astype(np.float64),
+            y_m=cols["y"][:e, i].astype(np.float64),
+            vx_mps=cols["vx"][:e, i].astype(np.float64),
+            vy_mps=cols["vy"][:e, i].astype(np.float64),
+            psi_rad=cols["psi"][:e, i].astype(np.float64),
+            mode=cols["mode"][:e, i].copy(),
+            t_track_start_s=0.0,
+            t_stop_s=t_stop,
+            target_xy_m=(float(targets[i, 0]), float(targets[i, 1])),
+            episodes=episodes,
+            stop_cause=cause[i],
+        )
+        records.append(record)
+        obstacles: tuple[ObstacleLike, ...] = sc.obstacles
+        summaries.append(score_flight(
+            record, obstacles, sc.name, vehicle_radius_m=sc.params.r_mc_m,
+            autopilot=BATCH_AUTOPILOT, wall_time_s=per_vehicle_wall,
+            total_wall_time_s=per_vehicle_wall, time_limit_s=float(batch.time_limit_s[i]),
+        ))
+    physics_steps = last_k * round(tick_s * PHYSICS_RATE_HZ)
+    return BatchResult(tuple(records), tuple(summaries), n * physics_steps, wall,
+                       last_k * tick_s)
