@@ -346,12 +346,9 @@ class Autopilot:
             | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
             | self.capability_flags
         )
-        if self.personality.name == "px4":
-            version = (1 << 24) | (14 << 16) | (0 << 8) | 255
-        else:
-            version = (4 << 24) | (5 << 16) | (0 << 8) | 255
         return mavlink.MAVLink_autopilot_version_message(
-            caps, version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0x47454F41564F4944,
+            caps, self.personality.flight_sw_version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
+            0, 0, 0x47454F41564F4944,
         )
 
     def _message(self, msg_id: int) -> list[mavlink.MAVLink_message]:
@@ -573,9 +570,8 @@ class Autopilot:
             elif self.mode in (FlightMode.LAND, FlightMode.BRAKE, FlightMode.RTL,
                                FlightMode.MISSION, FlightMode.TAKEOFF):
                 reason = f"Arming refused in mode {self.mode_name()}"
-            elif self.mode is FlightMode.GUIDED and not self.stream_active() and (
-                self.personality.name == "px4"
-            ):
+            elif (self.mode is FlightMode.GUIDED and not self.stream_active()
+                  and self.personality.guided_needs_stream):
                 reason = "Arming refused: OFFBOARD without setpoints"
             else:
                 reason = ""

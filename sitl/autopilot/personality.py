@@ -84,6 +84,8 @@ class Personality(Protocol):
     takeoff_mode: FlightMode | None  # the mode shown while taking off (None: unchanged)
     mode_after_takeoff: FlightMode | None  # None: stay in the mode the take-off ran in
     setpoints_lift_off: bool  # velocity setpoints with a climb lift an armed vehicle off
+    guided_needs_stream: bool  # GUIDED (OFFBOARD) is only entered / armed in with setpoints
+    flight_sw_version: int  # AUTOPILOT_VERSION.flight_sw_version: major.minor.patch.type bytes
 
     def params(self) -> tuple[ParamSpec, ...]:
         """Parameters the core registers with the parameter server."""
@@ -138,6 +140,8 @@ class ArduPilotPersonality:
     takeoff_mode = None  # ArduPilot takes off inside GUIDED
     mode_after_takeoff = None
     setpoints_lift_off = False  # ArduPilot needs MAV_CMD_NAV_TAKEOFF
+    guided_needs_stream = False
+    flight_sw_version = (4 << 24) | (5 << 16) | (0 << 8) | 255  # 4.5.0 official
 
     def params(self) -> tuple[ParamSpec, ...]:
         return (
@@ -186,6 +190,8 @@ class Px4Personality:
     takeoff_mode = FlightMode.TAKEOFF
     mode_after_takeoff = FlightMode.HOLD
     setpoints_lift_off = True  # OFFBOARD with a climb setpoint takes off
+    guided_needs_stream = True
+    flight_sw_version = (1 << 24) | (14 << 16) | (0 << 8) | 255  # 1.14.0 release
 
     def params(self) -> tuple[ParamSpec, ...]:
         return (
@@ -200,7 +206,7 @@ class Px4Personality:
             return refused
         if mode is FlightMode.BRAKE:
             return ModeRequest(mavlink.MAV_RESULT_DENIED, "no BRAKE mode on PX4")
-        if mode is FlightMode.GUIDED and not view.stream_active:
+        if mode is FlightMode.GUIDED and self.guided_needs_stream and not view.stream_active:
             # PX4 enters OFFBOARD only while the setpoint stream is alive
             return ModeRequest(
                 mavlink.MAV_RESULT_TEMPORARILY_REJECTED, "OFFBOARD: no setpoint stream"
