@@ -1,0 +1,320 @@
+"""Service latency and setpoint jitter over real UDP; prints one JSON object.
+
+    python bench/bench_service_latency.py                  # 60 s alone, then 60 s flooded
+    python bench/bench_service_latency.py --duration-s 2   # what the test runs
+
+What runs, all on 127.0.0.1: the real SITL (``geoavoid sitl --speedup 1``, paced by the wall
+clock, PX4 personality) and the real service (``geoavoid serve``) as subprocesses, and between
+them this process as a UDP relay that timestamps every datagram where it leaves or arrives
+(``time.perf_counter_ns``, right at the socket call). An operator link on a third port uploads
+a long straight mission (no obstacles) and starts it; the figures are taken once the service
+streams setpoints, first for ``--duration-s`` with nothing else arriving, then for as long
+again with ``--flood-hz`` other messages per second (VIBRATION and SCALED_PRESSURE from the
+autopilot's ids, so the service must parse and dispatch them) sent to the service's port.
+
+latency: LOCAL_POSITION_NED handed to the service's socket -> the SET_POSITION_TARGET_LOCAL_NED
+stamped with the same time_boot_ms back on the relay's socket (two loopback hops included).
+period error: |interval between setpoints - 1 / guidance rate|. The same figure for the
+SITL's LOCAL_POSITION_NED stream is given (``input_period_err_p99_ms``): the setpoints answer
+those, so the service's own jitter is the part beyond the input's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import select
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+REPO = Path(__file__).resolve().parents[1]
+LOOPBACK = "127.0.0.1"
+MSG_LPN = 32
+MSG_SETPOINT = 84
+PERIOD_S = 0.02  # the service's default 50 Hz guidance rate
+START_TIMEOUT_S = 90.0
+
+
+def _free_ports(count: int) -> list[int]:
+    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(count)]
+    try:
+        for s in socks:
+            s.bind((LOOPBACK, 0))
+        return [int(s.getsockname()[1]) for s in socks]
+    finally:
+        for s in socks:
+            s.close()
+
+
+def frames(data: bytes) -> list[tuple[int, int]]:
+    """(msgid, time_boot_ms or -1) of each MAVLink 2 frame in a datagram (v1 frames skipped)."""
+    out: list[tuple[int, int]] = []
+    i = 0
+    while i + 12 <= len(data):
+        if data[i] != 0xFD:
+            if data[i] == 0xFE and i + 8 <= len(data):
+                i += 8 + data[i + 1]
+                continue
+            break
+        length = data[i + 1]
+        signed = data[i + 2] & 0x01
+        msgid = data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16)
+        payload = data[i + 10 : i + 10 + length] + b"\x00" * 4  # v2 trims trailing zeros
+        stamp = struct.unpack_from("<I", payload)[0] if msgid in (MSG_LPN, MSG_SETPOINT) else -1
+        out.append((msgid, stamp))
+        i += 10 + length + 2 + (13 if signed else 0)
+    return out
+
+
+class Relay(threading.Thread):
+    """SITL <-> service relay that timestamps LOCAL_POSITION_NED out and setpoints back."""
+
+    def __init__(self, sitl_side_port: int, service_port: int, flood_hz: float) -> None:
+        super().__init__(daemon=True)
+        self.a = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.a.bind((LOOPBACK, sitl_side_port))
+        self.b = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.b.bind((LOOPBACK, 0))
+        self.service = (LOOPBACK, service_port)
+        self.sitl_addr: tuple[str, int] | None = None
+        self.flood_hz = flood_hz
+        self.flooding = False
+        self.recording = False
+        self.stop_flag = False
+        self.sent_at: dict[int, int] = {}
+        self.lpn_times: list[int] = []
+        self.setpoint_times: list[int] = []
+        self.latencies_ns: list[int] = []
+        self.flood_sent = 0
+        self.first_setpoint = threading.Event()
+        self._flood_packets = self._make_flood()
+
+    @staticmethod
+    def _make_flood() -> list[bytes]:
+        from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: PLC0415
+
+        enc = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        msgs = [
+            mavlink.MAVLink_vibration_message(1000, 0.1, 0.2, 0.3, 0, 0, 0),
+            mavlink.MAVLink_scaled_pressure_message(1000, 1013.2, 0.1, 2100),
+        ]
+        return [m.pack(enc) for m in msgs]
+
+    def reset(self) -> None:
+        self.sent_at.clear()
+        self.lpn_times = []
+        self.setpoint_times = []
+        self.latencies_ns = []
+
+    def run(self) -> None:
+        flood_due = time.perf_counter()
+        k = 0
+        while not self.stop_flag:
+            timeout = 0.0005 if self.flooding else 0.05
+            ready, _, _ = select.select([self.a, self.b], [], [], timeout)
+            for sock in ready:
+                try:
+                    data, addr = sock.recvfrom(65535)
+                except OSError:
+                    continue
+                now = time.perf_counter_ns()
+                if sock is self.a:
+                    self.sitl_addr = addr
+                    self.b.sendto(data, self.service)
+                    sent = time.perf_counter_ns()
+                    for msgid, stamp in frames(data):
+                        if msgid == MSG_LPN:
+                            self.sent_at[stamp] = sent
+                            if self.recording:
+                                self.lpn_times.append(sent)
+                elif self.sitl_addr is not None:
+                    self.a.sendto(data, self.sitl_addr)
+                    for msgid, stamp in frames(data):
+                        if msgid == MSG_SETPOINT:
+                            self.first_setpoint.set()
+                            t_out = self.sent_at.pop(stamp, None)
+                            if self.recording:
+                                self.setpoint_times.append(now)
+                                if t_out is not None:
+                                    self.latencies_ns.append(now - t_out)
+            if len(self.sent_at) > 1000:
+                for stamp in sorted(self.sent_at)[:-100]:
+                    del self.sent_at[stamp]
+            if self.flooding:
+                t = time.perf_counter()
+                owed = min(int((t - flood_due) * self.flood_hz), 50)
+                for _ in range(max(0, owed)):
+                    self.b.sendto(self._flood_packets[k % 2], self.service)
+                    k += 1
+                    self.flood_sent += 1
+                if owed > 0:
+                    flood_due += owed / self.flood_hz
+                if t - flood_due > 0.1:
+                    flood_due = t  # fell behind (a loaded machine): do not burst to catch up
+            else:
+                flood_due = time.perf_counter()
+
+    def close(self) -> None:
+        self.stop_flag = True
+        self.join(timeout=2.0)
+        self.a.close()
+        self.b.close()
+
+
+def _stats(relay: Relay, window_s: float) -> dict[str, float | int]:
+    lat = np.array(relay.latencies_ns, dtype=np.float64) / 1e6
+    sp = np.diff(np.array(relay.setpoint_times, dtype=np.float64)) / 1e6
+    lp = np.diff(np.array(relay.lpn_times, dtype=np.float64)) / 1e6
+    period_ms = PERIOD_S * 1e3
+
+    def p(a: np.ndarray, q: float) -> float:
+        return round(float(np.percentile(a, q)), 3) if a.size else float("nan")
+
+    return {
+        "window_s": window_s,
+        "samples": int(lat.size),
+        "latency_median_ms": p(lat, 50),
+        "latency_p99_ms": p(lat, 99),
+        "latency_max_ms": round(float(lat.max()), 3) if lat.size else float("nan"),
+        "setpoint_period_median_ms": p(sp, 50),
+        "period_err_p99_ms": p(np.abs(sp - period_ms), 99),
+        "input_period_err_p99_ms": p(np.abs(lp - period_ms), 99),
+        "flood_msgs_per_s": round(relay.flood_sent / window_s, 1) if relay.flooding else 0.0,
+    }
+
+
+def _write_files(directory: Path, flight_s: float) -> tuple[Path, Path]:
+    speed = 3.0
+    length = speed * flight_s
+    mission = {
+        "name": "bench_latency", "frame": "enu", "altitude_m": 2.5, "speed_mps": speed,
+        "turn_radius_m": 0.0, "final_approach_m": 2.0, "on_arrival": "hold",
+        "waypoints": [[0.0, 0.0], [length, 0.0]],
+    }
+    world = {
+        "home": {"lat": 47.397742, "lon": 8.545594, "alt_m": 488.0},
+        "start": {"x": 0.0, "y": 0.0, "yaw_deg": 0.0},
+        "obstacles": [],
+    }
+    mp, wp = directory / "mission.yaml", directory / "world.yaml"
+    mp.write_text(yaml.safe_dump(mission), encoding="utf-8")
+    wp.write_text(yaml.safe_dump(world), encoding="utf-8")
+    return mp, wp
+
+
+def _spawn(argv: list[str], log: Path) -> subprocess.Popen[bytes]:
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    with log.open("wb") as out:
+        return subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=out,
+                                stderr=subprocess.STDOUT, env=env, start_new_session=True)
+
+
+def _stop(proc: subprocess.Popen[bytes]) -> None:
+    if proc.poll() is None:
+        with contextlib.suppress(ProcessLookupError):
+            proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout=5.0)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=5.0)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--duration-s", type=float, default=60.0,
+                        help="length of each measuring window (alone, then flooded)")
+    parser.add_argument("--flood-hz", type=float, default=2000.0,
+                        help="other messages per second in the second window")
+    args = parser.parse_args()
+    if not (args.duration_s > 0 and args.flood_hz >= 0):
+        parser.error("--duration-s must be > 0 and --flood-hz >= 0")
+
+    from geoavoid_mav.cli.mission_control import START  # noqa: PLC0415
+    from geoavoid_mav.cli.mission_transfer import (  # noqa: PLC0415
+        SERVICE,
+        load_for_upload,
+        open_ground_link,
+        upload_to_vehicle,
+    )
+    from geoavoid_mav.mavlink.commands import run_command  # noqa: PLC0415
+
+    relay_port, service_port, ground_port = _free_ports(3)
+    py = [sys.executable, "-m", "geoavoid_mav"]
+    result: dict[str, object] = {"bench": "service_latency", "duration_s": args.duration_s}
+    with tempfile.TemporaryDirectory(prefix="geoavoid-bench-") as scratch:
+        d = Path(scratch)
+        mission_path, world_path = _write_files(d, 2 * args.duration_s + 40.0)
+        relay = Relay(relay_port, service_port, args.flood_hz)
+        relay.start()
+        ground = open_ground_link(f"udpin:{LOOPBACK}:{ground_port}")
+        service = _spawn([*py, "serve", "--connect", f"udpin:{LOOPBACK}:{service_port}"],
+                         d / "serve.log")
+        sitl = _spawn([*py, "sitl", "--speedup", "1", "--autopilot", "px4", "--world",
+                       str(world_path), "--out", f"udpout:{LOOPBACK}:{ground_port}",
+                       "--out", f"udpout:{LOOPBACK}:{relay_port}"], d / "sitl.log")
+        t_start = time.monotonic()
+        try:
+            ground.wait_heartbeat(START_TIMEOUT_S)
+            mission, params = load_for_upload(mission_path)
+            # The service must hear the autopilot first (its mission download needs it).
+            deadline = time.monotonic() + START_TIMEOUT_S
+            while not any("link up" in str(getattr(m, "text", "")) for m in
+                          ground.recv(0.2) if m.get_type() == "STATUSTEXT"):
+                if time.monotonic() > deadline or service.poll() is not None:
+                    raise RuntimeError("the service never reported 'autopilot link up'")
+            upload_to_vehicle(ground, mission, params)
+            command_id, cparams = START
+            for _ in range(40):
+                pending = run_command(ground, command_id, cparams, target=SERVICE, check=False)
+                if pending.accepted:
+                    break
+                ground.recv(0.25)
+            else:
+                raise RuntimeError("MAV_CMD_MISSION_START was never accepted")
+            if not relay.first_setpoint.wait(START_TIMEOUT_S):
+                raise RuntimeError("no setpoint from the service")
+            result["startup_wall_s"] = round(time.monotonic() - t_start, 2)
+            time.sleep(1.5)  # PX4: into OFFBOARD and FLYING (the guidance path) first
+            for name, flood in (("alone", False), ("flooded", True)):
+                relay.reset()
+                relay.flood_sent = 0
+                relay.flooding = flood and args.flood_hz > 0
+                relay.recording = True
+                end = time.monotonic() + args.duration_s
+                while time.monotonic() < end:
+                    time.sleep(0.5)
+                    if ground.heartbeat_due(time.monotonic()):
+                        ground.send_heartbeat(time.monotonic())
+                relay.recording = False
+                result[name] = _stats(relay, args.duration_s)
+                relay.flooding = False
+        finally:
+            relay.close()
+            _stop(service)
+            _stop(sitl)
+            ground.close()
+        stats_line = [ln for ln in (d / "serve.log").read_text(errors="replace").splitlines()
+                      if ln.startswith("geoavoid serve: stats ")]
+        if stats_line:
+            stats = json.loads(stats_line[-1][len("geoavoid serve: stats "):])
+            result["service_own_latency_p99_ms"] = stats.get("latency_p99_ms")
+            result["service_phase_at_end"] = stats.get("phase")
+    print(json.dumps(result))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
