@@ -1,0 +1,80 @@
+"""The unit's notify contract end to end: ``geoavoid serve`` (a real subprocess) tells a real
+notify socket READY=1 only once the autopilot link is up, pings WATCHDOG=1 from its loop, and
+says STOPPING=1 on SIGTERM."""
+
+from __future__ import annotations
+
+import os
+import socket
+import sys
+import time
+import uuid
+
+from tests.tools.net import free_udp_port
+from tests.tools.processes import REPO_ROOT, Process, geoavoid
+
+
+def _datagrams(sock: socket.socket, duration_s: float) -> list[tuple[float, str]]:
+    out = []
+    deadline = time.monotonic() + duration_s
+    while (left := deadline - time.monotonic()) > 0:
+        sock.settimeout(left)
+        try:
+            out.append((time.monotonic(), sock.recv(4096).decode()))
+        except TimeoutError:
+            break
+    return out
+
+
+def _wait_for(sock: socket.socket, text: str, timeout_s: float, seen: list[str]) -> float:
+    deadline = time.monotonic() + timeout_s
+    while (left := deadline - time.monotonic()) > 0:
+        sock.settimeout(left)
+        try:
+            message = sock.recv(4096).decode()
+        except TimeoutError:
+            break
+        seen.append(message)
+        if text in message.split("\n"):
+            return time.monotonic()
+    raise AssertionError(f"no {text!r} within {timeout_s} s; got {seen[-10:]}")
+
+
+def test_serve_is_ready_only_with_a_link_and_keeps_the_watchdog_fed() -> None:
+    name = f"geoavoid-notify-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    sock.bind(b"\0" + name.encode())
+    port = free_udp_port()
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(REPO_ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    env["PYTHONUNBUFFERED"] = "1"
+    env["NOTIFY_SOCKET"] = "@" + name
+    env["WATCHDOG_USEC"] = "2000000"  # a 2 s deadline: ping at least every second
+    serve = Process(
+        [sys.executable, "-m", "geoavoid_mav", "serve", "--connect", f"udpin:127.0.0.1:{port}"],
+        env=env,
+    )
+    sitl = None
+    try:
+        # No autopilot yet: however long it runs, the service must not claim to be ready.
+        before = _datagrams(sock, 4.0)
+        assert serve.proc.poll() is None, serve.drain()[-20:]
+        assert not any("READY=1" in m.split("\n") for _, m in before), before
+        sitl = geoavoid("sitl", "--autopilot", "px4", "--out", f"udpout:127.0.0.1:{port}")
+        seen: list[str] = []
+        ready_at = _wait_for(sock, "READY=1", 60.0, seen)
+        after = _datagrams(sock, 5.0)
+        pings = [t for t, m in after if "WATCHDOG=1" in m.split("\n")]
+        assert len(pings) >= 3, after  # about one a second
+        # A loaded machine may stretch the gaps, but a gap past the deadline is a restart.
+        gaps = [b - a for a, b in zip([ready_at, *pings], pings, strict=False)]
+        assert max(gaps) < 2.0, gaps
+        serve.proc.send_signal(15)
+        seen_stop: list[str] = []
+        _wait_for(sock, "STOPPING=1", 10.0, seen_stop)
+        assert serve.proc.wait(timeout=10.0) == 0
+    finally:
+        serve.stop()
+        if sitl is not None:
+            sitl.stop()
+        sock.close()
