@@ -1,6 +1,10 @@
 """The unit's notify contract end to end: ``geoavoid serve`` (a real subprocess) tells a real
 notify socket READY=1 only once the autopilot link is up, pings WATCHDOG=1 from its loop, and
-says STOPPING=1 on SIGTERM."""
+says STOPPING=1 on SIGTERM.
+
+It runs under the kernel's memory-deny-write-execute (prctl PR_SET_MDWE, Linux >= 6.3, what
+the unit's ``MemoryDenyWriteExecute=yes`` enforces), so a dependency that needs W+X memory
+would fail here rather than on the vehicle."""
 
 from __future__ import annotations
 
@@ -12,6 +16,15 @@ import uuid
 
 from tests.tools.net import free_udp_port
 from tests.tools.processes import REPO_ROOT, Process, geoavoid
+
+# prctl(PR_SET_MDWE, PR_MDWE_REFUSE_EXEC_GAIN) survives execve; then run the CLI.
+_UNDER_MDWE = (
+    "import ctypes, os, sys\n"
+    "if ctypes.CDLL(None, use_errno=True).prctl(65, 1, 0, 0, 0) != 0:\n"
+    "    sys.exit('PR_SET_MDWE failed: errno %d' % ctypes.get_errno())\n"
+    "print('mdwe on', flush=True)\n"
+    "os.execv(sys.executable, [sys.executable, '-m', 'geoavoid_mav', *sys.argv[1:]])\n"
+)
 
 
 def _datagrams(sock: socket.socket, duration_s: float) -> list[tuple[float, str]]:
@@ -51,7 +64,7 @@ def test_serve_is_ready_only_with_a_link_and_keeps_the_watchdog_fed() -> None:
     env["NOTIFY_SOCKET"] = "@" + name
     env["WATCHDOG_USEC"] = "2000000"  # a 2 s deadline: ping at least every second
     serve = Process(
-        [sys.executable, "-m", "geoavoid_mav", "serve", "--connect", f"udpin:127.0.0.1:{port}"],
+        [sys.executable, "-c", _UNDER_MDWE, "serve", "--connect", f"udpin:127.0.0.1:{port}"],
         env=env,
     )
     sitl = None
@@ -69,6 +82,7 @@ def test_serve_is_ready_only_with_a_link_and_keeps_the_watchdog_fed() -> None:
         # A loaded machine may stretch the gaps, but a gap past the deadline is a restart.
         gaps = [b - a for a, b in zip([ready_at, *pings], pings, strict=False)]
         assert max(gaps) < 2.0, gaps
+        assert "mdwe on" in serve.drain()
         serve.proc.send_signal(15)
         seen_stop: list[str] = []
         _wait_for(sock, "STOPPING=1", 10.0, seen_stop)
