@@ -10,8 +10,8 @@
 #   /etc/geoavoid/service.yaml           from configs/service.yaml, never overwritten once present
 #   /var/lib/geoavoid                    the only place the service writes (StateDirectory=)
 #   /etc/systemd/system/geoavoid-mav.service
-# and, only without DESTDIR: the system user and group `geoavoid`, `systemctl daemon-reload`
-# and `systemctl enable`. With DESTDIR set (option or environment) no user is created and
+# and, only without DESTDIR: the system user and group `geoavoid`, `systemctl enable` and,
+# when systemd is running (not in an image build), `systemctl daemon-reload`. With DESTDIR set (option or environment) no user is created and
 # systemctl is never called; the venv's scripts then point into DESTDIR, so a staged tree is
 # for inspection or testing, not for copying onto a target (run the script there instead).
 #
@@ -132,12 +132,18 @@ install -m 0644 "$unit_tmp" "$unit_dir/geoavoid-mav.service"
 say "installed $unit_dir/geoavoid-mav.service"
 
 if [ -z "$destdir" ]; then
-    systemctl daemon-reload
-    if [ "$enable_now" -eq 1 ]; then
-        systemctl enable --now geoavoid-mav.service
+    # `enable` only makes symlinks, so it works in an image build (chroot) too; reloading and
+    # starting need a running systemd (sd_booted: /run/systemd/system exists).
+    systemctl enable geoavoid-mav.service
+    if [ -d /run/systemd/system ]; then
+        systemctl daemon-reload
+        if [ "$enable_now" -eq 1 ]; then
+            systemctl start geoavoid-mav.service
+        else
+            say "start it with: systemctl start geoavoid-mav.service"
+        fi
     else
-        systemctl enable geoavoid-mav.service
-        say "start it with: systemctl start geoavoid-mav.service"
+        say "systemd is not running here (image build?): enabled, not started"
     fi
 fi
 say "done"
