@@ -5,8 +5,9 @@ Format (text, UTF-8, one row per control period, flushed as it goes):
 - line 1: ``# geoavoid-truth 1 `` followed by one JSON object of metadata: ``autopilot``,
   ``control_rate_hz``, ``frame`` ("enu"), ``home`` {lat, lon, alt_m}, ``obstacles``
   [{id, radius_m, x_m, y_m, vx_mps, vy_mps}] (their state at t = 0, world-file order);
-- line 2: the CSV header; then CSV rows. Floats are written with ``repr`` (shortest exact
-  round trip), so two runs that fly the same flight write identical files.
+- line 2: the CSV header; then CSV rows. Floats are written with six decimals (micrometres,
+  microradians; ``nan`` where there is no value), integers and names as they are, so two
+  runs that fly the same flight write identical files.
 
 Columns (paper frame ENU: x east, y north, z up; psi CCW from east; omega CCW positive):
 
@@ -52,6 +53,7 @@ SETPOINT_COLUMNS: tuple[str, ...] = (
     "sp_time_ms", "sp_vx_mps", "sp_vy_mps", "sp_vz_mps", "sp_omega_rad_s", "command",
 )
 TEXT_COLUMNS = frozenset({"mode", "phase", "command"})
+INT_COLUMNS = frozenset({"armed", "sp_time_ms"})
 
 
 def obstacle_columns(obstacle_ids: Sequence[str]) -> tuple[str, ...]:
@@ -73,11 +75,19 @@ class TruthWriter:
         )
         self._file.write(MAGIC + json.dumps(meta, sort_keys=True) + "\n")
         self._file.write(",".join(self.columns) + "\n")
+        # one format for the whole row: ~3x cheaper than repr per float, and the writer runs
+        # every control step
+        self._format = ",".join(
+            "%s" if c in TEXT_COLUMNS else "%d" if c in INT_COLUMNS else "%.6f"
+            for c in self.columns
+        ) + "\n"
         self._flush_every = flush_every
         self._pending = 0
 
     def row(self, values: Sequence[object]) -> None:
-        self._file.write(",".join(v if isinstance(v, str) else repr(v) for v in values) + "\n")
+        """One row, values in column order (names for the text columns, ints for ``armed``
+        and ``sp_time_ms``, floats for the rest)."""
+        self._file.write(self._format % tuple(values))
         self._pending += 1
         if self._pending >= self._flush_every:
             self._file.flush()
