@@ -71,7 +71,11 @@ class BatchVehicles:
 
     @property
     def state(self) -> FloatArray:
-        """The (N, 16) state (a copy); layout of ``sitl.dynamics.state``."""
+        """The (N, 16) state (a copy); layout of ``sitl.dynamics.state``.
+
+        psi (column 8) is the integrated heading, not wrapped to (-pi, pi] (wrap it with
+        ``geoavoid_mav.frames.wrap_pi`` where a wrapped heading is needed).
+        """
         return self.dynamics.state
 
     def advance(self, duration_s: float) -> None:
