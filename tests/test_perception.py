@@ -357,3 +357,31 @@ def test_a_lone_wide_beam_is_a_wide_obstacle_not_a_thin_one() -> None:
     assert blob.radius_m == pytest.approx(expected_r, rel=1e-6)  # 1.86 m: fills the cone
     assert blob.x_m == pytest.approx(3.0 + expected_r)
     assert blob.y_m == pytest.approx(0.0, abs=1e-9)
+
+
+def test_a_moving_obstacle_is_tracked_without_lag_and_a_still_one_stays_still() -> None:
+    perception = Perception()
+    errors = []
+    for k in range(50):  # 5 s at 10 Hz; the bus crosses ahead at 1 m/s northwards
+        t = 0.1 * k
+        truth = (4.0, -2.0 + 1.0 * t, 0.8)
+        pose = PoseEnu(t, 0.0, 0.0, 0.0)
+        perception.add_scan(_look(pose, [truth]), pose)
+        (seen,) = perception.obstacles(t, pose).obstacles
+        errors.append(math.hypot(seen.x_m - truth[0], seen.y_m - truth[1]))
+    # Plain smoothing lags v dt (1 - a) / a = 0.23 m behind; the alpha-beta filter does not.
+    assert max(errors[10:]) < 0.06  # measured 0.028 m
+    assert seen.vy_mps == pytest.approx(1.0, abs=0.05)
+    assert abs(seen.vx_mps) < 0.05
+    # Between scans the set is moved on to the asked time.
+    later = perception.obstacles(4.9 + 0.5, pose).obstacles[0]
+    assert later.y_m - seen.y_m == pytest.approx(0.5 * seen.vy_mps, abs=1e-9)
+
+    still = Perception()
+    heading = 0.62
+    for k in range(60):
+        t = 0.1 * k
+        pose = PoseEnu(t, 2.0 * t * math.cos(heading), 2.0 * t * math.sin(heading), heading)
+        still.add_scan(_look(pose, [(5.0, 6.0, 1.0)]), pose)
+    (ob,) = still.obstacles(5.9).obstacles
+    assert math.hypot(ob.vx_mps, ob.vy_mps) < 0.05

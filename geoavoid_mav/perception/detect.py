@@ -112,7 +112,8 @@ class Detection:
     ``x_m``, ``y_m``: centre, metres ENU; ``radius_m``: metres (clamped); ``range_m``: nearest
     return, metres from the vehicle; ``n_sectors``: hit sectors in the cluster; ``shaped``:
     the radius came from the cluster's shape (at least three sectors) rather than the clamp;
-    ``truncated``: the cluster ends against an unknown sector, so it may be wider than seen.
+    ``truncated``: the cluster ends against an unknown sector or near the maximum range, or
+    bridges a dropout, so more of the obstacle may be hidden than seen.
     """
 
     t_s: float
@@ -360,7 +361,7 @@ def _estimate(
         direction_rad=float(wrap_pi(float(a[0] + a[-1]) / 2.0)),
         width_rad=span,
         shaped=shaped,
-        truncated=truncated,
+        truncated=open_end,
         source_id=scan.source_id,
     )
 

@@ -57,7 +57,9 @@ class PerceptionConfig:
     ``gate_m``: association gate between centres; ``smoothing``: exponential weight of a new
     detection, 0..1; ``timeout_s``: a track unseen this long is forgotten; ``coverage_hold_s``:
     how long a reading counts as coverage; ``ring_bin_rad``: resolution of the coverage ring;
-    ``max_obstacles``: slots in the guidance arrays (nearest first).
+    ``max_obstacles``: slots in the guidance arrays (nearest first); ``velocity_gain``: the
+    beta of the alpha-beta filter on the centre (0 keeps every obstacle still);
+    ``max_speed_mps``: bound on an obstacle's estimated speed.
     """
 
     detection: DetectionConfig = field(default_factory=DetectionConfig)
@@ -67,14 +69,17 @@ class PerceptionConfig:
     coverage_hold_s: float = 0.25
     ring_bin_rad: float = math.radians(1.0)
     max_obstacles: int = 16
+    velocity_gain: float = 0.2
+    max_speed_mps: float = 5.0
 
 
 @dataclass(frozen=True)
 class TrackedObstacle:
     """One tracked obstacle: a vertical cylinder in local ENU.
 
-    ``id``: stable while tracked; ``x_m``, ``y_m``: centre, metres ENU; ``radius_m``: R_ob of
-    Eq. (10), metres; ``last_seen_s``: time of the last detection; ``n_hits``: detections so far.
+    ``id``: stable while tracked; ``x_m``, ``y_m``: centre at the set's ``t_s``, metres ENU;
+    ``radius_m``: R_ob of Eq. (12), metres; ``last_seen_s``: time of the last detection;
+    ``n_hits``: detections so far; ``vx_mps``, ``vy_mps``: estimated velocity, m/s ENU.
     """
 
     id: int
@@ -83,6 +88,8 @@ class TrackedObstacle:
     radius_m: float
     last_seen_s: float
     n_hits: int
+    vx_mps: float = 0.0
+    vy_mps: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -120,6 +127,8 @@ class _Track:
     n_hits: int
     shaped: bool
     evidence_width_rad: float  # narrowest unshaped detection so far (inf once shaped)
+    vx_mps: float = 0.0  # estimated velocity, ENU
+    vy_mps: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -225,27 +234,27 @@ class Perception:
     # -- output ------------------------------------------------------------------------------
 
     def obstacles(self, t_s: float, pose: PoseEnu | None = None) -> ObstacleSet:
-        """Tracks alive at ``t_s``, nearest to ``pose`` first (by id without a pose)."""
+        """Tracks alive at ``t_s``, moved on to ``t_s`` with their estimated velocity, nearest
+        surface to ``pose`` first (by id without a pose)."""
         self._forget(t_s)
-        tracks = list(self._tracks)
-        if pose is not None:
-            tracks.sort(
-                key=lambda tr: math.hypot(tr.x_m - pose.x_m, tr.y_m - pose.y_m) - tr.radius_m
-            )
-        return ObstacleSet(
-            t_s=float(t_s),
-            obstacles=tuple(
+        now = []
+        for tr in self._tracks:
+            ahead_s = max(0.0, float(t_s) - tr.last_seen_s)
+            now.append(
                 TrackedObstacle(
                     id=tr.id,
-                    x_m=tr.x_m,
-                    y_m=tr.y_m,
+                    x_m=tr.x_m + tr.vx_mps * ahead_s,
+                    y_m=tr.y_m + tr.vy_mps * ahead_s,
                     radius_m=tr.radius_m,
                     last_seen_s=tr.last_seen_s,
                     n_hits=tr.n_hits,
+                    vx_mps=tr.vx_mps,
+                    vy_mps=tr.vy_mps,
                 )
-                for tr in tracks
-            ),
-        )
+            )
+        if pose is not None:
+            now.sort(key=lambda ob: math.hypot(ob.x_m - pose.x_m, ob.y_m - pose.y_m) - ob.radius_m)
+        return ObstacleSet(t_s=float(t_s), obstacles=tuple(now))
 
     def fused_ring(
         self, t_s: float, pose: PoseEnu
@@ -367,6 +376,7 @@ class Perception:
                 self._next_id += 1
 
     def _update(self, track: _Track, det: Detection, t_s: float) -> None:
+        previous_s = track.last_seen_s
         track.last_seen_s = max(track.last_seen_s, t_s)
         track.n_hits += 1
         if track.shaped and not det.shaped:
@@ -378,13 +388,28 @@ class Perception:
             track.x_m, track.y_m, track.radius_m = det.x_m, det.y_m, det.radius_m
             track.shaped = det.shaped
             track.evidence_width_rad = math.inf if det.shaped else det.width_rad
+            track.vx_mps = track.vy_mps = 0.0
             return
         if not det.shaped and det.width_rad > track.evidence_width_rad + 1e-9:
             return  # a wider beam than the track's best evidence adds nothing
+        # Alpha-beta filter: predict with the estimated velocity, correct by the residual.
+        dt = t_s - previous_s
+        px = track.x_m + track.vx_mps * dt
+        py = track.y_m + track.vy_mps * dt
+        res_x, res_y = det.x_m - px, det.y_m - py
         weight = max(self.config.smoothing, 1.0 / track.n_hits)
-        track.x_m += weight * (det.x_m - track.x_m)
-        track.y_m += weight * (det.y_m - track.y_m)
+        track.x_m = px + weight * res_x
+        track.y_m = py + weight * res_y
         track.radius_m += weight * (det.radius_m - track.radius_m)
+        # Only a fully seen obstacle teaches velocity: a cluster cut by the range limit grows
+        # as the vehicle nears it, which is not motion.
+        if det.shaped and not det.truncated and dt > 1e-6 and self.config.velocity_gain > 0:
+            gain = self.config.velocity_gain / dt
+            vx = track.vx_mps + gain * res_x
+            vy = track.vy_mps + gain * res_y
+            speed = math.hypot(vx, vy)
+            scale = min(1.0, self.config.max_speed_mps / speed) if speed > 0 else 1.0
+            track.vx_mps, track.vy_mps = vx * scale, vy * scale
 
     def _forget(self, t_s: float) -> None:
         self._tracks = [tr for tr in self._tracks if t_s - tr.last_seen_s <= self.config.timeout_s]
