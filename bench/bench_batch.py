@@ -1,0 +1,123 @@
+"""Speed of the batch simulator (sitl/batch.py); prints one JSON object.
+
+    python bench/bench_batch.py                     # N = 1, 100, 10 000 for 2 s of flight
+    python bench/bench_batch.py --campaign 10000    # + 10 000 whole paper-example flights
+    python bench/bench_batch.py --tiny              # N = 1, 10, 100 for 0.2 s (the test)
+
+Scenarios: paper example 1 (configs/), each vehicle's obstacles moved by up to +/- 0.5 m and
+its target rotated by up to +/- 0.2 rad about S (so the paths differ), a mean wind of up to
+1 m/s from a random direction; one seed. ``vehicle_steps_per_s`` = N x physics steps (1 kHz)
+per wall second of the flight loop (scoring excluded, reported apart as ``score_s``).
+``--campaign N`` flies N whole flights (to arrival plus 3 s of hold, or the time limit), in
+chunks of ``--chunk`` vehicles, and reports the wall time and the successes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from geoavoid_mav.files import load_mission, load_world
+from geoavoid_mav.path import ReferencePath
+from geoavoid_mav.sim.fullstack import service_params
+from geoavoid_mav.sim.kinematic import KinematicScenario, WorldObstacle
+from geoavoid_mav.sim.run import scenario_from_files
+from sitl.batch import BatchScenarios, run_batch
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def scenarios(n: int, seed: int) -> tuple[list[KinematicScenario], list[tuple[float, float]]]:
+    configs = REPO / "configs"
+    mission = load_mission(configs / "missions" / "paper_example1.yaml")
+    world = load_world(configs / "worlds" / "paper_example1.yaml")
+    base = scenario_from_files(mission, world, service_params())
+    rng = np.random.default_rng(seed)
+    out: list[KinematicScenario] = []
+    winds: list[tuple[float, float]] = []
+    sx, sy = base.start_xy_m
+    tx, ty = base.target_xy_m
+    for _ in range(n):
+        turn = rng.uniform(-0.2, 0.2)
+        c, s = math.cos(turn), math.sin(turn)
+        target = (sx + c * (tx - sx) - s * (ty - sy), sy + s * (tx - sx) + c * (ty - sy))
+        path = ReferencePath.from_waypoints([base.start_xy_m, target], [0.0, 0.0])
+        obstacles = tuple(
+            WorldObstacle(o.id, o.x + rng.uniform(-0.5, 0.5), o.y + rng.uniform(-0.5, 0.5),
+                          o.radius_m)
+            for o in base.obstacles
+        )
+        out.append(dataclasses.replace(base, reference=path, target_xy_m=target,
+                                       obstacles=obstacles,
+                                       start_psi_rad=path.start_heading_rad))
+        speed, towards = rng.uniform(0.0, 1.0), rng.uniform(-math.pi, math.pi)
+        winds.append((speed * math.cos(towards), speed * math.sin(towards)))
+    return out, winds
+
+
+def speed(n: int, sim_s: float) -> dict[str, float]:
+    sc, winds = scenarios(n, seed=n)
+    batch = BatchScenarios.build(sc, [5.0] * n, winds)
+    t0 = time.perf_counter()
+    result = run_batch(batch, t_max_s=sim_s)
+    total = time.perf_counter() - t0
+    return {
+        "sim_s": result.sim_time_s,
+        "flight_loop_s": round(result.wall_time_s, 3),
+        "score_s": round(total - result.wall_time_s, 3),
+        "vehicle_steps_per_s": round(result.vehicle_steps_per_s),
+    }
+
+
+def campaign(n: int, chunk: int) -> dict[str, float | int]:
+    sc, winds = scenarios(n, seed=1)
+    t0 = time.perf_counter()
+    steps = 0
+    loop_s = 0.0
+    successes = 0
+    for start in range(0, n, chunk):
+        part = slice(start, min(n, start + chunk))
+        batch = BatchScenarios.build(sc[part], [5.0] * len(sc[part]), winds[part])
+        result = run_batch(batch)
+        steps += result.vehicle_steps
+        loop_s += result.wall_time_s
+        successes += sum(s.success for s in result.summaries)
+    wall = time.perf_counter() - t0
+    return {
+        "scenarios": n,
+        "chunk": chunk,
+        "wall_s": round(wall, 1),
+        "flight_loop_s": round(loop_s, 1),
+        "vehicle_steps_per_s": round(steps / loop_s),
+        "successes": successes,
+    }
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--tiny", action="store_true", help="small batches, 0.2 s of flight")
+    parser.add_argument("--sim-s", type=float, default=None, help="simulated seconds per size")
+    parser.add_argument("--sizes", type=int, nargs="+", default=None, help="batch sizes N")
+    parser.add_argument("--campaign", type=int, default=0, metavar="N",
+                        help="also fly N whole paper-example flights")
+    parser.add_argument("--chunk", type=int, default=10_000, help="vehicles per batch")
+    args = parser.parse_args()
+    sizes = args.sizes or ([1, 10, 100] if args.tiny else [1, 100, 10_000])
+    sim_s = args.sim_s if args.sim_s is not None else (0.2 if args.tiny else 2.0)
+    out: dict[str, object] = {"bench": "batch", "tiny": args.tiny}
+    out["by_vehicles"] = {str(n): speed(n, sim_s) for n in sizes}
+    if args.campaign > 0:
+        out["campaign"] = campaign(args.campaign, args.chunk)
+    print(json.dumps(out))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
