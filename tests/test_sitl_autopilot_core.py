@@ -190,3 +190,31 @@ def test_a_moving_obstacle_is_sensed_where_it_is_now() -> None:
     assert last.time_usec == 1_000_000
     assert last.distances[0] == 450
     assert scans[0].distances[0] == 501  # at 0.1 s it was 5.4 m away: beyond the 5 m range
+
+
+def test_ardupilot_needs_a_takeoff_px4_offboard_lifts_off_on_a_climb_setpoint() -> None:
+    ardupilot = Rig()
+    assert ardupilot.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 4) == 0
+    assert ardupilot.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
+    ardupilot.run(2.0, (0.0, 0.0, -1.0, 0.0))  # climb 1 m/s: ignored on the ground
+    assert ardupilot.vehicle.on_ground
+    assert ardupilot.ap.phase is Phase.ON_GROUND
+
+    px4 = Rig("px4")
+    px4.run(1.2, (0.0, 0.0, -1.0, 0.0))  # the stream first
+    assert px4.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 6) == 0
+    assert px4.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
+    px4.run(3.0, (0.0, 0.0, -1.0, 0.0))
+    assert px4.ap.phase is Phase.IN_AIR
+    assert px4.vehicle.state.vz_mps == pytest.approx(1.0, abs=0.1)
+    assert px4.vehicle.state.z_m > 1.5
+
+
+def test_disarmed_offboard_without_a_stream_falls_back_to_hold() -> None:
+    rig = Rig("px4")
+    rig.run(1.2, (0.0, 0.0, 0.0, 0.0))
+    assert rig.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 6) == 0
+    rig.wire.take("HEARTBEAT")
+    rig.run(1.5)  # the stream stops: COM_OF_LOSS_T later, AUTO.LOITER even on the ground
+    assert rig.ap.mode is FlightMode.HOLD
+    assert rig.wire.take("HEARTBEAT")[-1].custom_mode == (4 << 16) | (3 << 24)
