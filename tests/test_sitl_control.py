@@ -8,6 +8,7 @@ import msgspec
 import numpy as np
 import pytest
 
+from geoavoid_mav import frames
 from geoavoid_mav.errors import ConfigError
 from sitl.control.batch import BatchVehicles, batch_target
 from sitl.control.cascade import attitude_from_u, make_mixer, u_from_attitude
@@ -154,7 +155,9 @@ def test_batch_cascade_matches_the_scalar_vehicle() -> None:
         v.advance(2.0)
     batch.advance(2.0)
     scalar = np.array([v.state.to_tuple() for v in vehicles])
-    assert np.max(np.abs(scalar - batch.state)) < 1e-9
+    diff = scalar - batch.state
+    diff[:, 8] = frames.wrap_pi(diff[:, 8])  # the vehicle's state wraps psi, the batch's not
+    assert np.max(np.abs(diff)) < 1e-9
     assert np.max(np.abs(scalar[:, :3] - start[:, :3])) > 1.0  # they flew
     assert batch.t_s == vehicles[0].t_s == 2.0
 
