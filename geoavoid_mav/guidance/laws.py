@@ -92,8 +92,9 @@ def tangent_angle(r_m: ArrayLike, d_m: ArrayLike) -> Array:
     cone test of Eq. (22) (which needs beta+ < pi/2) is false there.
     """
     d = np.asarray(d_m, dtype=np.float64)
-    ratio = np.divide(r_m, np.where(d > 0.0, d, 1.0))
-    return np.where(d > r_m, np.arcsin(np.clip(ratio, 0.0, 1.0)), HALF_PI)
+    outside = d > r_m
+    ratio = np.divide(r_m, np.where(outside, d, 1.0))
+    return np.where(outside, np.arcsin(np.minimum(np.maximum(ratio, 0.0), 1.0)), HALF_PI)
 
 
 def los_angle(x_m: ArrayLike, y_m: ArrayLike, x_o_m: ArrayLike, y_o_m: ArrayLike) -> Array:

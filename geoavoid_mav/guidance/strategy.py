@@ -118,7 +118,7 @@ def guidance_step(
         scale = (p.lead_max_m - lead) / p.lead_ramp_m
         scale = np.minimum(np.maximum(scale, p.lead_min_rate), 1.0)
     remaining = reference.length_m - s
-    v_r = np.where(remaining > 0.0, p.v_ref_mps * scale, 0.0)
+    v_r = (p.v_ref_mps * scale) * (remaining > 0.0)
     omega_r = np.asarray(ref.curvature_1_m, dtype=np.float64) * v_r
 
     # Tracking law (Eq. 7-8).
@@ -182,22 +182,26 @@ def guidance_step(
         j_in = np.argmin(inside_clear, axis=1)
         escaping = np.isfinite(take(inside_clear, j_in))
 
-        d_target = np.hypot(ox - tx[:, None], oy - ty[:, None])
-        blocks_target = sensed & (d_target <= r)
-        blocked = (blocks_target & ((d <= p.d_active_m) | (remaining[:, None] <= 0.0))).any(1)
-        path_clear = (
-            ~sensed | laws.segment_clear(x[:, None], y[:, None], tx[:, None], ty[:, None],
-                                         ox, oy, r)
-        ).all(axis=1)
+        if sensed.any():
+            d_target = np.hypot(ox - tx[:, None], oy - ty[:, None])
+            near = (d <= p.d_active_m) | (remaining[:, None] <= 0.0)
+            blocked = (sensed & (d_target <= r) & near).any(axis=1)
+        else:
+            blocked = np.zeros(n, dtype=bool)
     else:
         new_episode = np.zeros(n, dtype=bool)
         escaping = np.zeros(n, dtype=bool)
         blocked = np.zeros(n, dtype=bool)
-        path_clear = np.ones(n, dtype=bool)
         j_in = np.zeros(n, dtype=np.int64)
 
     dist_t = np.hypot(tx - x, ty - y)
-    approach = (dist_t <= p.final_approach_m) & (remaining <= p.final_approach_m) & path_clear
+    approach = (dist_t <= p.final_approach_m) & (remaining <= p.final_approach_m)
+    if m > 0 and approach.any():
+        # Only the final approach needs the segment test (paper-notes 5).
+        crosses = sensed & ~laws.segment_clear(
+            x[:, None], y[:, None], tx[:, None], ty[:, None], ox, oy, r
+        )
+        approach &= ~crosses.any(axis=1)
     arrived = approach & (dist_t <= p.arrive_tol_m)
     mode[approach] = _APPROACH
     mode[arrived] = _ARRIVED
@@ -234,8 +238,8 @@ def guidance_step(
     omega = np.where(use_avoid, omega_avoid, omega_track)
     speed = v_m.copy()
     unicycle = mode <= _AVOID
-    vx = np.where(unicycle, v_m * np.cos(psi), 0.0)
-    vy = np.where(unicycle, v_m * np.sin(psi), 0.0)
+    vx = (v_m * np.cos(psi)) * unicycle
+    vy = (v_m * np.sin(psi)) * unicycle
 
     esc = mode == _ESCAPE
     if esc.any():
@@ -269,7 +273,7 @@ def guidance_step(
     vx = np.where(command_ok, vx, 0.0)
     vy = np.where(command_ok, vy, 0.0)
     omega_sat = np.where(command_ok, omega_sat, 0.0)
-    speed = np.where(command_ok, speed, 0.0)
+    speed = np.where(command_ok, speed, 0.0)  # keeps NaN out, unlike a product
 
     stop = np.full(n, StopReason.NONE, dtype=np.int8)
     stop[mode == _ARRIVED] = StopReason.ARRIVED
@@ -294,12 +298,17 @@ def guidance_step(
     g_ok = g_valid & finite
     d_rate = laws.obstacle_distance_rate(vx_in, vy_in, dx_g, dy_g, d_g)
     # One stacked clean-up instead of one per field: the per-call cost dominates at N = 1.
-    raw = np.stack((
-        e1, e2, e3, lead, v_r, omega_r, omega_track,  # need a finite vehicle state
-        d_g, d_rate, r_g, alpha_g, side_f * beta_g + (side == 0) * beta_g,
-        is_avoid * e, is_avoid * omega_avoid,  # need a governing obstacle too
-    ))
-    mask = np.stack((finite,) * 7 + (g_ok,) * 7)
+    raw = np.empty((14, n))
+    raw[0], raw[1], raw[2], raw[3], raw[4], raw[5], raw[6] = (
+        e1, e2, e3, lead, v_r, omega_r, omega_track  # need a finite vehicle state
+    )
+    raw[7], raw[8], raw[9], raw[10] = d_g, d_rate, r_g, alpha_g  # need an obstacle too
+    raw[11] = side_f * beta_g + (side == 0) * beta_g
+    raw[12] = is_avoid * e
+    raw[13] = is_avoid * omega_avoid
+    mask = np.empty((14, n), dtype=bool)
+    mask[:7] = finite
+    mask[7:] = g_ok
     clean = np.where(mask & np.isfinite(raw), raw, 0.0)
     diagnostics = Diagnostics(
         e1_m=clean[0],
