@@ -224,3 +224,18 @@ def test_armed_on_the_ground_nothing_moves_or_winds_up() -> None:
     assert peak_rate < 1.05  # no integrator wound on the ground kicks the lift-off
     assert peak_tilt < 0.01
     assert v.state.z_m > 3.0
+
+
+def test_accelerometer_in_steady_flight_reads_gravity_in_body_axes() -> None:
+    v = SimVehicle(PARAMS, (0.0, 0.0), 0.0, start_z_m=5.0)
+    v.command(VelocityYawRate(2.0, 0.0, hold_altitude_m=5.0))  # forward, east
+    v.advance(12.0)
+    s = v.state
+    assert max(abs(a) for a in v.accel_enu_mps2) < 0.01
+    # Drag 0.5 N at 2 m/s is held by a nose-down pitch of atan(0.5 / (m g)) = 2.6 deg.
+    assert s.theta_rad == pytest.approx(math.atan(0.25 * 2.0 / (1.12 * G)), abs=0.002)
+    fx, fy, fz = v.specific_force_body_mps2
+    sth, cth = math.sin(s.theta_rad), math.cos(s.theta_rad)
+    sphi, cphi = math.sin(s.phi_rad), math.cos(s.phi_rad)
+    assert (fx, fy, fz) == pytest.approx((-G * sth, G * cth * sphi, G * cth * cphi), abs=0.01)
+    assert fx < -0.4  # the accelerometer sees the tilt
