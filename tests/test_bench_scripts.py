@@ -1,0 +1,91 @@
+"""Every bench script runs at a tiny size and prints one JSON object with sane figures.
+
+Timings on a shared machine vary by a large factor, so the checks here are on structure,
+counts and ratios that only a broken script (or a lost vectorisation) would miss: the full
+figures and their targets are in bench/README.md.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+TIMEOUT_S = 300.0
+
+
+def run_bench(name: str, *args: str) -> dict:
+    proc = subprocess.run(
+        [sys.executable, str(REPO / "bench" / name), *args],
+        cwd=REPO, capture_output=True, text=True, timeout=TIMEOUT_S, check=False,
+        env={**os.environ, "PYTHONPATH": str(REPO)},
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    lines = proc.stdout.strip().splitlines()
+    assert len(lines) == 1, proc.stdout[-3000:]  # ONE JSON object, nothing else on stdout
+    return json.loads(lines[0])
+
+
+def _positive(value: float) -> bool:
+    return math.isfinite(value) and value > 0.0
+
+
+def test_bench_guidance_tiny() -> None:
+    out = run_bench("bench_guidance.py", "--tiny")
+    assert out["bench"] == "guidance"
+    single = out["single_by_obstacles"]
+    assert set(single) == {"1", "10", "100"}
+    for figures in single.values():
+        assert _positive(figures["perception_us"])
+        assert _positive(figures["guidance_us"])
+        assert figures["total_us"] == round(figures["perception_us"] + figures["guidance_us"], 1)
+    batch = out["batch_m10_by_vehicles"]
+    # Vectorised over vehicles: 100 vehicles in one call cost far less than 100 calls.
+    assert batch["100"]["per_vehicle_step_us"] < batch["1"]["per_vehicle_step_us"] / 5.0
+    assert batch["1000"]["vehicle_steps_per_s"] > 5.0 * batch["1"]["vehicle_steps_per_s"]
+
+
+def test_bench_batch_tiny() -> None:
+    out = run_bench("bench_batch.py", "--tiny")
+    assert out["bench"] == "batch"
+    by_n = out["by_vehicles"]
+    assert set(by_n) == {"1", "10", "100"}
+    for figures in by_n.values():
+        assert figures["sim_s"] == 0.2
+        assert _positive(figures["vehicle_steps_per_s"])
+    assert by_n["100"]["vehicle_steps_per_s"] > 10.0 * by_n["1"]["vehicle_steps_per_s"]
+
+
+def test_bench_sitl_physics_tiny() -> None:
+    out = run_bench("bench_sitl_physics.py", "--tiny")
+    assert out["bench"] == "sitl_physics"
+    assert _positive(out["scalar_rk4_step_us"])
+    rates = out["batch_vehicle_steps_per_s"]
+    assert rates["10000"] > 10.0 * rates["1"]
+
+
+def test_bench_fullstack_tiny_sitl_alone() -> None:
+    # The tiny `geoavoid sim` part costs ~25 s; test_batch_sim.py already flies the full stack.
+    out = run_bench("bench_fullstack.py", "--tiny", "--skip-full", "--sitl-s", "2")
+    assert out["bench"] == "fullstack"
+    assert "sim_short" not in out
+    alone = out["sitl_alone"]
+    assert alone["sim_s"] == 2.0
+    assert _positive(alone["realtime_factor"])
+
+
+def test_bench_service_latency_two_seconds() -> None:
+    out = run_bench("bench_service_latency.py", "--duration-s", "1.5", "--flood-hz", "2000")
+    assert out["bench"] == "service_latency"
+    for name in ("alone", "flooded"):
+        window = out[name]
+        # 50 Hz of setpoints for 1.5 s, each matched to its LOCAL_POSITION_NED.
+        assert 60 <= window["samples"] <= 80, window
+        assert 0.0 < window["latency_median_ms"] <= window["latency_p99_ms"]
+        assert 15.0 < window["setpoint_period_median_ms"] < 25.0
+    assert out["alone"]["flood_msgs_per_s"] == 0.0
+    assert out["flooded"]["flood_msgs_per_s"] > 1000.0
