@@ -8,7 +8,10 @@ the perception tracker takes one 72-sector OBSTACLE_DISTANCE scan (decoded from 
 fields) of a world of M cylinders and gives its obstacle set, then the guidance core's
 :func:`geoavoid_mav.guidance.guidance_step` (movement strategy, Eq. 31-33, and the laws,
 Eq. 7-30) runs with M obstacles. ``perception_us``, ``guidance_us`` and their sum
-``total_us`` per call (median of repeats; time.perf_counter).
+``total_us`` per call (median of repeats; time.perf_counter), and the same as process CPU
+time (``*_cpu_us``, time.process_time: on a shared machine the wall figures include waiting
+for a core, the CPU figures do not). Perception runs once per scan (10 Hz), guidance once per
+LOCAL_POSITION_NED (50 Hz).
 
 Batch mode: ``guidance_step`` for N vehicles with 10 obstacles each, cost per call and per
 vehicle-step. Perception has no batch form (the batch simulator senses by ray-cast).
@@ -68,21 +71,26 @@ def single(m: int, repeats: int) -> dict[str, float]:
     obstacles = Obstacles.of(ox[None, :], oy[None, :], r[None, :] + 0.15)
     state = GuidanceState.initial(1, s_m=5.0)
     target = np.array([30.0, 0.0])
-    p_times, g_times = [], []
+    p_times, g_times, p_cpu, g_cpu = [], [], [], []
     for scan, pose in scans:
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         perception.add_scan(scan, pose)
         perception.obstacles(scan.t_s, pose).to_guidance(16)
-        t1 = time.perf_counter()
+        c1, t1 = time.process_time(), time.perf_counter()
         vehicle = VehicleState.of(pose.x_m, pose.y_m, pose.psi_rad, 2.0, 0.0)
         guidance_step(state, vehicle, obstacles, path, target, params, DT_S)
-        t2 = time.perf_counter()
+        c2, t2 = time.process_time(), time.perf_counter()
         p_times.append(t1 - t0)
         g_times.append(t2 - t1)
+        p_cpu.append(c1 - c0)
+        g_cpu.append(c2 - c1)
     p_us = float(np.median(p_times)) * 1e6
     g_us = float(np.median(g_times)) * 1e6
+    pc_us = float(np.median(p_cpu)) * 1e6
+    gc_us = float(np.median(g_cpu)) * 1e6
     return {"perception_us": round(p_us, 1), "guidance_us": round(g_us, 1),
-            "total_us": round(p_us + g_us, 1)}
+            "total_us": round(p_us + g_us, 1), "perception_cpu_us": round(pc_us, 1),
+            "guidance_cpu_us": round(gc_us, 1)}
 
 
 def batch(n: int, m: int, repeats: int) -> dict[str, float]:
@@ -100,14 +108,16 @@ def batch(n: int, m: int, repeats: int) -> dict[str, float]:
     state = GuidanceState(state.mode, state.side, state.governing, x.copy(), state.episodes,
                           state.stop)
     target = np.array([30.0, 0.0])
-    times = []
+    times, cpu = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         guidance_step(state, vehicle, obstacles, path, target, params, DT_S)
         times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
     call = float(np.median(times))
+    call_cpu = float(np.median(cpu))
     return {"call_us": round(call * 1e6, 1), "per_vehicle_step_us": round(call / n * 1e6, 3),
-            "vehicle_steps_per_s": round(n / call)}
+            "vehicle_steps_per_s": round(n / call), "call_cpu_us": round(call_cpu * 1e6, 1)}
 
 
 def main() -> int:
