@@ -144,3 +144,15 @@ def test_moving_obstacle_is_avoided() -> None:
     assert summary.reached_target
     assert summary.obstacles[0].min_distance_m >= 0.5 + params.r_safe_m - 0.02
     assert len(summary.avoidance_episodes) >= 1
+
+
+def test_batch_study_gives_one_episode_per_obstacle() -> None:
+    # The batch flight behind the defaults (docs/guidance.md), small: 8 vehicles for 4.5 s,
+    # which covers the first obstacle of every run.
+    from geoavoid_mav.sim.study import run_study  # noqa: PLC0415
+
+    result = run_study(GuidanceParams.defaults(), n=8, seed=3, t_max_s=4.5)
+    assert result["episodes_max"] == 1
+    assert result["episodes_mean"] > 0.3  # most first obstacles needed an avoidance
+    assert result["min_clearance_m"] >= -1e-6
+    assert result["v_peak_mps"] <= GuidanceParams.defaults().v_max_mps

@@ -56,7 +56,6 @@ from geoavoid_mav.guidance.types import (
 )
 
 # Plain ints: enum attribute lookups cost a microsecond each in the hot path.
-_TRACK = int(Mode.TRACK)
 _AVOID = int(Mode.AVOID)
 _ESCAPE = int(Mode.ESCAPE)
 _APPROACH = int(Mode.APPROACH)
@@ -89,12 +88,15 @@ def guidance_step(
     """
     p = params
     n = state.s_m.shape[0]
-    target = np.broadcast_to(np.asarray(target_xy_m, dtype=np.float64), (n, 2))
+    target = np.asarray(target_xy_m, dtype=np.float64)
+    tx_in = target[..., 0] + np.zeros(n)  # (2,) or (N, 2) -> (N,)
+    ty_in = target[..., 1] + np.zeros(n)
     finite = (
         np.isfinite(vehicle.x_m)
         & np.isfinite(vehicle.y_m)
         & np.isfinite(vehicle.psi_rad)
-        & np.isfinite(target).all(axis=1)
+        & np.isfinite(tx_in)
+        & np.isfinite(ty_in)
     )
     # Work on zeros where the state is not finite, so no NaN propagates; those rows are zeroed.
     x = np.where(finite, vehicle.x_m, 0.0)
@@ -102,8 +104,8 @@ def guidance_step(
     psi = np.where(finite, vehicle.psi_rad, 0.0)
     vx_in = np.where(np.isfinite(vehicle.vx_mps), vehicle.vx_mps, 0.0)
     vy_in = np.where(np.isfinite(vehicle.vy_mps), vehicle.vy_mps, 0.0)
-    tx = np.where(finite, target[:, 0], 0.0)
-    ty = np.where(finite, target[:, 1], 0.0)
+    tx = np.where(finite, tx_in, 0.0)
+    ty = np.where(finite, ty_in, 0.0)
 
     # Reference point and its time-scaling (Eq. 6).
     s = state.s_m
@@ -153,9 +155,9 @@ def guidance_step(
     def take(values: np.ndarray, index: np.ndarray) -> np.ndarray:
         return values[rows, index]
 
-    mode = np.full(n, _TRACK, dtype=np.int8)
+    mode = np.zeros(n, dtype=np.int8)  # Mode.TRACK == 0
     side = state.side.copy()
-    governing = np.full(n, -1, dtype=np.int64)
+    governing = np.zeros(n, dtype=np.int64) - 1
     episodes = state.episodes.copy()
     if m > 0:
         # Governing obstacle (paper-notes 4): the active one of least clearance.
@@ -275,7 +277,7 @@ def guidance_step(
     omega_sat = np.where(command_ok, omega_sat, 0.0)
     speed = np.where(command_ok, speed, 0.0)  # keeps NaN out, unlike a product
 
-    stop = np.full(n, StopReason.NONE, dtype=np.int8)
+    stop = np.zeros(n, dtype=np.int8)  # StopReason.NONE
     stop[mode == _ARRIVED] = StopReason.ARRIVED
     stop[mode == _BLOCKED] = StopReason.TARGET_BLOCKED
     stop = np.where(latched, state.stop, stop)
