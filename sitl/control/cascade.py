@@ -244,7 +244,7 @@ class Cascade:
         phi_r, theta_r = attitude_from_u(ux, uy, spsi, cpsi, o)
         # On the ground the gear holds the vehicle level: ask for no attitude there, or the
         # motors would lift off spinning unevenly (a torque kick at lift-off).
-        airborne = o.where(z > 0.0, 1.0, 0.0)
+        airborne = (z > 0.0) * 1.0
         phi_r = clip(att * t.phi_c + (1.0 - att) * phi_r, -self._tilt, self._tilt) * airborne
         theta_r = clip(att * t.theta_c + (1.0 - att) * theta_r, -self._tilt, self._tilt) * (
             airborne

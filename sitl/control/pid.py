@@ -54,7 +54,7 @@ class Pid:
 
     __slots__ = (
         "_clip", "_d_alpha", "_d_filtered", "_dt_s", "_i_limit", "_kd", "_ki", "_kp",
-        "_out_limit", "_prev", "_primed", "_where", "integral",
+        "_out_limit", "_prev", "_primed", "integral",
     )
 
     def __init__(
@@ -67,7 +67,6 @@ class Pid:
         self._out_limit = out_limit
         self._dt_s = dt_s
         self._clip = ops.clip
-        self._where = ops.where
         if gains.d_cutoff_hz > 0.0:
             tau_s = 1.0 / (2.0 * math.pi * gains.d_cutoff_hz)
             self._d_alpha = dt_s / (dt_s + tau_s)
@@ -94,9 +93,11 @@ class Pid:
 
     def integrate(self, error: Num, unsaturated: Num, applied: Num) -> None:
         """Advance the integral by one step unless the output saturates the way e pushes."""
-        frozen = (unsaturated - applied) * error > 0.0
-        increment = self._where(frozen, 0.0 * error, self._ki * error * self._dt_s)
-        self.integral = self._clip(self.integral + increment, -self._i_limit, self._i_limit)
+        # (bool) * float is 0.0 or 1.0 for floats and for arrays alike: no branch, no call.
+        free = 1.0 - ((unsaturated - applied) * error > 0.0)
+        self.integral = self._clip(
+            self.integral + self._ki * self._dt_s * error * free, -self._i_limit, self._i_limit
+        )
 
     def update(self, error: Num, measurement: Num) -> Num:
         """compute, saturate at +/- out_limit, integrate; returns the saturated output."""
