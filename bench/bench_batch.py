@@ -7,7 +7,8 @@
 Scenarios: paper example 1 (configs/), each vehicle's obstacles moved by up to +/- 0.5 m and
 its target rotated by up to +/- 0.2 rad about S (so the paths differ), a mean wind of up to
 1 m/s from a random direction; one seed. ``vehicle_steps_per_s`` = N x physics steps (1 kHz)
-per wall second of the flight loop (scoring excluded, reported apart as ``score_s``).
+per wall second of the flight loop (scoring excluded, reported apart as ``score_s``), and per
+CPU second of this process (``vehicle_steps_per_cpu_s``: the machine is shared).
 ``--campaign N`` flies N whole flights (to arrival plus 3 s of hold, or the time limit), in
 chunks of ``--chunk`` vehicles, and reports the wall time and the successes.
 """
@@ -73,6 +74,8 @@ def speed(n: int, sim_s: float) -> dict[str, float]:
         "flight_loop_s": round(result.wall_time_s, 3),
         "score_s": round(total - result.wall_time_s, 3),
         "vehicle_steps_per_s": round(result.vehicle_steps_per_s),
+        "flight_loop_cpu_s": round(result.cpu_time_s, 3),
+        "vehicle_steps_per_cpu_s": round(result.vehicle_steps / result.cpu_time_s),
     }
 
 
@@ -81,6 +84,7 @@ def campaign(n: int, chunk: int) -> dict[str, float | int]:
     t0 = time.perf_counter()
     steps = 0
     loop_s = 0.0
+    cpu_s = 0.0
     successes = 0
     for start in range(0, n, chunk):
         part = slice(start, min(n, start + chunk))
@@ -88,6 +92,7 @@ def campaign(n: int, chunk: int) -> dict[str, float | int]:
         result = run_batch(batch)
         steps += result.vehicle_steps
         loop_s += result.wall_time_s
+        cpu_s += result.cpu_time_s
         successes += sum(s.success for s in result.summaries)
     wall = time.perf_counter() - t0
     return {
@@ -96,6 +101,8 @@ def campaign(n: int, chunk: int) -> dict[str, float | int]:
         "wall_s": round(wall, 1),
         "flight_loop_s": round(loop_s, 1),
         "vehicle_steps_per_s": round(steps / loop_s),
+        "flight_loop_cpu_s": round(cpu_s, 1),
+        "vehicle_steps_per_cpu_s": round(steps / cpu_s),
         "successes": successes,
     }
 

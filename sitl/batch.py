@@ -284,7 +284,8 @@ class BatchResult:
     """What a batch run produced: per scenario its FlightRecord and Summary (input order).
 
     vehicle_steps: N x physics steps run. wall_time_s: wall time of the flight loop [s].
-    sim_time_s: simulated time run [s].
+    sim_time_s: simulated time run [s]. cpu_time_s: this process's CPU time in the flight loop
+    [s] (on a shared machine the wall time also counts waiting for a core).
     """
 
     records: tuple[FlightRecord, ...]
@@ -292,6 +293,7 @@ class BatchResult:
     vehicle_steps: int
     wall_time_s: float
     sim_time_s: float
+    cpu_time_s: float = math.nan
 
     @property
     def vehicle_steps_per_s(self) -> float:
@@ -433,6 +435,7 @@ def run_batch(
                                                            "mode")}
     rows = np.arange(n)
     wall0 = time.perf_counter()
+    cpu0 = time.process_time()
     k = 0
     for k in range(ticks + 1):
         t = k * tick_s
@@ -555,6 +558,7 @@ def run_batch(
                 f"non-finite at t = {t + tick_s:.3f} s"
             )
     wall = time.perf_counter() - wall0
+    cpu = time.process_time() - cpu0
     last_k = k
     end_k = np.where(end_k < 0, last_k, end_k)
     t_all = np.array(hist["t"])
@@ -589,4 +593,4 @@ def run_batch(
         ))
     physics_steps = last_k * round(tick_s * PHYSICS_RATE_HZ)
     return BatchResult(tuple(records), tuple(summaries), n * physics_steps, wall,
-                       last_k * tick_s)
+                       last_k * tick_s, cpu)
