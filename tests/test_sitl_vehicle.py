@@ -239,3 +239,22 @@ def test_accelerometer_in_steady_flight_reads_gravity_in_body_axes() -> None:
     sphi, cphi = math.sin(s.phi_rad), math.cos(s.phi_rad)
     assert (fx, fy, fz) == pytest.approx((-G * sth, G * cth * sphi, G * cth * cphi), abs=0.01)
     assert fx < -0.4  # the accelerometer sees the tilt
+
+
+def test_position_hold_brakes_from_cruise() -> None:
+    """The autopilot's brake/hold: a PositionHold at the current point while flying 2 m/s."""
+    v = SimVehicle(PARAMS, (0.0, 0.0), 0.0, start_z_m=5.0)
+    v.command(VelocityYawRate(2.0, 0.0, hold_altitude_m=5.0))
+    v.advance(5.0)
+    s = v.state
+    v.command(PositionHold(s.x_m, s.y_m, 5.0, s.psi_rad))
+    past, settled_s = 0.0, 0.0
+    while v.t_s < 11.0 - 1e-9:
+        v.advance(0.01)
+        d = v.state.x_m - s.x_m
+        past = max(past, d)
+        if abs(d) > 0.05:
+            settled_s = v.t_s - 5.0
+    assert 0.3 < past < 0.8  # measured 0.59 m
+    assert settled_s < 2.5  # measured 1.85 s
+    assert abs(v.state.y_m - s.y_m) < 0.01
