@@ -90,15 +90,17 @@ def test_sim_target_inside_an_obstacle_fails_without_collision(tmp_path: Path) -
 
 def test_sim_default_out_dir_and_bad_input(tmp_path: Path) -> None:
     mission, world = write_files(tmp_path, "{id: P, x: 3.0, y: 3.0, radius_m: 0.5}")
-    code, _, err = finish(geoavoid("sim", str(mission), "--world", str(world), cwd=tmp_path))
+    code, _, err = finish(
+        geoavoid("sim", str(mission), "--world", str(world), "--model", "kinematic", cwd=tmp_path)
+    )
     assert code == 0, err
     assert (tmp_path / "geoavoid-sim" / "short_line" / "summary.json").is_file()
     code, _, err = finish(
-        geoavoid("sim", str(mission), "--world", str(world), "--model", "full", cwd=tmp_path)
+        geoavoid("sim", str(mission), "--world", str(world), "--model", "kinematic",
+                 "--realtime", cwd=tmp_path)
     )
     assert code == 2
-    assert "--model full" in err
-    assert "not built yet" in err
+    assert "--realtime" in err
     broken = tmp_path / "broken.yaml"
     broken.write_text("home: {lat: 47.0, lon: 8.0, alt_m: 1.0}\nstart: {x: 0.0}\n", "utf-8")
     code, _, err = finish(geoavoid("sim", str(mission), "--world", str(broken), cwd=tmp_path))
@@ -110,7 +112,10 @@ def test_sim_default_out_dir_and_bad_input(tmp_path: Path) -> None:
 def demos(tmp_path_factory: pytest.TempPathFactory) -> dict[int, tuple[int, str, Path]]:
     # Both examples at once: two processes for two cores.
     dirs = {n: tmp_path_factory.mktemp(f"demo{n}") for n in (1, 2)}
-    processes = {n: geoavoid("demo", "--example", str(n), cwd=dirs[n]) for n in (1, 2)}
+    processes = {
+        n: geoavoid("demo", "--example", str(n), "--model", "kinematic", cwd=dirs[n])
+        for n in (1, 2)
+    }
     results = {}
     for n, process in processes.items():
         code, out, err = finish(process)

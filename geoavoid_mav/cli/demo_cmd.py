@@ -1,18 +1,25 @@
-"""``geoavoid demo [--example 1|2]``: the paper's example, kinematic model, no other argument.
+"""``geoavoid demo [--example 1|2]``: the paper's example, no other argument.
 
 Flies configs/missions/paper_exampleN.yaml in configs/worlds/paper_exampleN.yaml with the
 service's default guidance (R_safe = R_mc + 0.2 m) and the mission's gains, writes
-./geoavoid-demo/summary.json, prints it and a table next to the paper's figures.
+./geoavoid-demo/summary.json, prints it and a table next to the paper's figures. By default on
+the full stack (``geoavoid sim --model full``: SITL and service over MAVLink, also
+report.png and flight.rrd); ``--model kinematic`` flies the unicycle of Eq. (5) in one process.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from geoavoid_mav.errors import ExitCode
 from geoavoid_mav.sim.run import SimResult, example_files, run_kinematic
+
+if TYPE_CHECKING:
+    from geoavoid_mav.sim.fullstack import FullStackResult
 
 OUT_DIR = Path("geoavoid-demo")
 
@@ -52,7 +59,10 @@ def results_table(example: int, result: SimResult) -> str:
 def _run(args: argparse.Namespace) -> int:
     started = time.monotonic()
     mission, world = example_files(args.example)
-    result = run_kinematic(mission, world, OUT_DIR, t_command_start=started)
+    if getattr(args, "model", "kinematic") == "full":
+        result = run_full_demo(mission, world, started)
+    else:
+        result = run_kinematic(mission, world, OUT_DIR, t_command_start=started)
     print(result.summary.to_json(), end="")
     print()
     print(results_table(args.example, result), end="")
@@ -63,14 +73,41 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     """Add ``demo``."""
     parser = subparsers.add_parser(
         "demo",
-        help="fly the paper's example (kinematic model); writes ./geoavoid-demo/",
+        help="fly the paper's example (full stack by default); writes ./geoavoid-demo/",
         description=(
-            "Fly the paper's example 1 or 2 on the kinematic model with the service's default "
-            "guidance, write ./geoavoid-demo/summary.json, print it and a table of results "
-            "next to the paper's figures. Exit 0 on success, 1 otherwise."
+            "Fly the paper's example 1 or 2 with the service's default guidance, write "
+            "./geoavoid-demo/summary.json, print it and a table of results next to the "
+            "paper's figures. Exit 0 on success, 1 otherwise."
         ),
     )
     parser.add_argument(
         "--example", type=int, choices=(1, 2), default=1, help="which example (default 1)"
     )
+    add_model_option(parser)
     parser.set_defaults(func=_run)
+
+
+# --------------------------------------------------------------------------- full model (H9)
+# The demo on the full stack (geoavoid_mav/sim/fullstack.py), as ``geoavoid sim --model full``.
+
+
+def add_model_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--model",
+        choices=("full", "kinematic"),
+        default="full",
+        help=(
+            "full (default): SITL and service as processes over MAVLink/UDP, px4 personality; "
+            "kinematic: the unicycle of Eq. (5) in one process"
+        ),
+    )
+
+
+def run_full_demo(mission: Path, world: Path, started: float) -> FullStackResult:
+    """The example on the full stack into ./geoavoid-demo/ (PX4 personality, lockstep)."""
+    from geoavoid_mav.sim.fullstack import FullStackOptions, run_fullstack  # noqa: PLC0415
+
+    options = FullStackOptions(mission_path=mission, world_path=world, out_dir=OUT_DIR)
+    result = run_fullstack(options, t_command_start=started)
+    print(f"report: {result.report_path}, recording: {result.rrd_path}", file=sys.stderr)
+    return result

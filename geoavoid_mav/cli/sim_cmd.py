@@ -1,9 +1,10 @@
 """``geoavoid sim MISSION --world WORLD ...``: one whole simulated flight, scored in summary.json.
 
-Only ``--model kinematic`` exists so far (the guidance core on the unicycle of Eq. 5, in one
-process, no MAVLink); it is the default until the full-stack model (SITL and service as
-separate processes over UDP) is built, and ``--model full`` says so with a ConfigError.
-Prints summary.json and exits 0 when the flight succeeded, 1 when it did not.
+``--model full`` (the default) flies the real stack: ``geoavoid sitl`` and ``geoavoid serve`` as
+separate processes over UDP loopback, the mission uploaded and started over MAVLink
+(geoavoid_mav/sim/fullstack.py); ``--model kinematic`` flies the guidance core on the unicycle
+of Eq. 5 in one process, no MAVLink. Prints summary.json and exits 0 when the flight
+succeeded, 1 when it did not.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from geoavoid_mav.errors import ConfigError, ExitCode
 from geoavoid_mav.sim.run import run_kinematic
 
 MODELS = ("full", "kinematic")
-DEFAULT_MODEL = "kinematic"
+DEFAULT_MODEL = "full"
 
 
 DEFAULT_OUT_ROOT = Path("geoavoid-sim")
@@ -67,19 +68,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         choices=MODELS,
         default=DEFAULT_MODEL,
         help=(
-            "kinematic: the guidance core on the unicycle of Eq. (5), in one process (the "
-            "default for now); full: SITL and service over MAVLink (not built yet)"
+            "full (default): SITL and service as processes over MAVLink/UDP; kinematic: the "
+            "guidance core on the unicycle of Eq. (5), in one process"
         ),
     )
     parser.add_argument(
         "--seed",
         type=int,
-        default=0,
+        default=None,
         metavar="N",
-        help="random seed (the kinematic model senses perfectly and has no random element)",
+        help=(
+            "random seed: replaces the world's seed (sensor noise, dropout, gusts) in the full "
+            "model; the kinematic model senses perfectly and has no random element"
+        ),
     )
     parser.add_argument(
-        "--no-rrd", action="store_true", help="do not write flight.rrd (not written yet anyway)"
+        "--no-rrd", action="store_true", help="do not write DIR/flight.rrd (full model)"
     )
     parser.add_argument(
         "--realtime", action="store_true", help="pace the full-stack model to wall-clock time"

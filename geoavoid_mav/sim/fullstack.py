@@ -18,8 +18,10 @@ The flight ends when the service reports DONE, STOPPED or STOOD_DOWN (its STATUS
 ``2 x path length / v_r + 30 s`` of simulated time from the start of tracking (the kinematic
 model's limit), with up to ``STARTUP_LIMIT_S`` of simulated time before it for arming and
 take-off; a wall-clock guard of ``2 x (both) + 60 s`` catches a stalled stack. At the limit the
-service is told to abort (hold) and the flight is scored as it is (not a success). Then the
-service and the SITL get SIGTERM (SIGKILL after ``STOP_TIMEOUT_S``).
+service is told to abort (hold) and the flight is scored as it is (not a success). After the
+end the autopilot's hold gets ``SETTLE_S`` of simulated time to bring the vehicle to rest (the
+truth's last sample is where it stopped: ``reached_target`` needs it still), then the service
+and the SITL get SIGTERM (SIGKILL after ``STOP_TIMEOUT_S``).
 
 Where the summary's inputs come from:
 
@@ -85,6 +87,9 @@ AUTOPILOTS = ("px4", "ardupilot")
 START_TIMEOUT_S = 60.0  # wall: two interpreters starting on a loaded 2-core machine
 STARTUP_LIMIT_S = 120.0  # simulated: mission start to tracking (arming, take-off, mode)
 STOP_TIMEOUT_S = 5.0
+LOCKSTEP_TIMEOUT_S = 2.0
+SETTLE_S = 3.0  # autopilot time the hold gets to stop the vehicle after DONE / STOPPED
+SETTLE_WALL_S = 10.0
 SERVICE_READY_TEXT = "geoavoid: autopilot link up"
 TERMINAL_RE = re.compile(r"^geoavoid: (DONE|STOPPED|STOOD_DOWN)\b")
 FLYING_TEXT = "geoavoid: FLYING"
@@ -263,7 +268,13 @@ class _Flight:
         if self.rrd_path is not None:
             serve += ["--rerun", f"save:{self.rrd_path}"]
         self.service = _Child(_geoavoid_argv(*serve), out / "serve.log")
-        pace = ["--speedup", "1"] if options.realtime else ["--lockstep"]
+        # A loaded machine must not change a lockstep flight: the SITL waits up to
+        # LOCKSTEP_TIMEOUT_S of wall time for each setpoint before it advances without one.
+        pace = (
+            ["--speedup", "1"]
+            if options.realtime
+            else ["--lockstep", "--lockstep-timeout", f"{LOCKSTEP_TIMEOUT_S:g}"]
+        )
         self.sitl = _Child(
             _geoavoid_argv(
                 "sitl", *pace, "--autopilot", options.autopilot, "--world", str(world_for_sitl),
@@ -332,6 +343,7 @@ class _Flight:
         while True:
             self.pump(0.1)
             if any(TERMINAL_RE.search(text) for _, text in self.log.texts):
+                self._settle()
                 return True
             self._check_children()
             t_ms = self.log.last_t_ms
@@ -346,6 +358,15 @@ class _Flight:
                 self._abort()
                 return False
 
+    def _settle(self) -> None:
+        """Let the autopilot's hold bring the vehicle to rest (SETTLE_S of autopilot time, at
+        most SETTLE_WALL_S of wall time): the truth's last sample is where it stopped."""
+        t_end_ms = self.log.last_t_ms + int(SETTLE_S * 1e3)
+        deadline = time.monotonic() + SETTLE_WALL_S
+        while self.log.last_t_ms < t_end_ms and time.monotonic() < deadline:
+            self._check_children()
+            self.pump(0.05)
+
     def _abort(self) -> None:
         command_id, params = ABORT
         with contextlib.suppress(LinkError):
@@ -356,6 +377,7 @@ class _Flight:
         deadline = time.monotonic() + STOP_TIMEOUT_S
         while time.monotonic() < deadline:
             if any(TERMINAL_RE.search(text) for _, text in self.log.texts):
+                self._settle()
                 return
             self.pump(0.1)
 

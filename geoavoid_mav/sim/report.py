@@ -85,7 +85,7 @@ def write_report(
     ax_a.plot(t, masked(beta), "--", label="beta+")
     ax_a.plot(t, masked(-beta), ":", label="beta-")
     ax_a.set_title("(a) alpha tracking beta+/- [rad]")
-    ax_a.legend(loc="best")
+    ax_a.legend(loc="upper right")
 
     if truth is not None:
         cols = truth.columns
@@ -95,7 +95,7 @@ def write_report(
         ax_b.plot(tt, np.degrees(cols["theta_rad"][keep]), label="pitch theta")
     ax_b.plot(t, np.degrees(record.psi_rad[span]), label="heading psi")
     ax_b.set_title("(b) attitude [deg]")
-    ax_b.legend(loc="best")
+    ax_b.legend(loc="upper right")
 
     ax_c.plot(t, masked(series.get("e_rad", zeros)))
     ax_c.set_title("(c) angular tracking error e = beta - alpha [rad]")
@@ -104,13 +104,13 @@ def write_report(
     ax_d.plot(t, series.get("e2_m", zeros), label="e2 [m]")
     ax_d.plot(t, series.get("e3_rad", zeros), label="e3 [rad]")
     ax_d.set_title("(d) position tracking errors (Eq. 7)")
-    ax_d.legend(loc="best")
+    ax_d.legend(loc="upper right")
 
     speed = np.hypot(record.vx_mps[span], record.vy_mps[span])
     ax_e.plot(t, speed, label="v_m")
     ax_e.axhline(params.v_ref_mps, color="k", linestyle="--", label="v_r")
     ax_e.set_title("(e) velocity [m/s]")
-    ax_e.legend(loc="best")
+    ax_e.legend(loc="upper right")
 
     ax_f.plot(t, series.get("omega_rad_s", zeros))
     ax_f.set_title("(f) heading rate omega [rad/s]")
@@ -134,7 +134,7 @@ def write_report(
     ax_g.plot([tx], [ty], "r*", markersize=12, label="T")
     ax_g.set_aspect("equal", adjustable="datalim")
     ax_g.set_title("(g) path in 2-D (x east, y north) [m]")
-    ax_g.legend(loc="best")
+    ax_g.legend(loc="upper left")
 
     for obstacle in scenario.obstacles:
         ox = obstacle.x + obstacle.vx * record.t_s[span]
@@ -146,7 +146,7 @@ def write_report(
     ax_h.axhline(params.d_active_m, color="k", linestyle="--", label="D_active")
     ax_h.set_ylim(0.0, max(params.d_detect_m * 1.5, 1.0))
     ax_h.set_title("(h) distance D_t against R [m]")
-    ax_h.legend(loc="best")
+    ax_h.legend(loc="upper right")
 
     for ax in (ax_a, ax_b, ax_c, ax_d, ax_e, ax_f, ax_h):
         ax.set_xlabel("t [s]")
@@ -154,7 +154,8 @@ def write_report(
         for episode in record.episodes:
             ax.axvspan(episode.t_start_s - t0, episode.t_end_s - t0, color="orange", alpha=0.15)
     ax_g.grid(True, alpha=0.3)
-    fig.tight_layout()
+    # Fixed margins: tight_layout and legend placement "best" cost seconds on long series.
+    fig.subplots_adjust(left=0.06, right=0.98, bottom=0.04, top=0.95, hspace=0.35, wspace=0.15)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=80)
     plt.close(fig)

@@ -1,0 +1,175 @@
+"""``geoavoid sim --model full`` and ``geoavoid demo``: the whole stack as real processes.
+
+Each flight is ``geoavoid sim`` run as a subprocess, which itself starts ``geoavoid sitl
+--lockstep`` and ``geoavoid serve`` on free loopback UDP ports, uploads and starts the mission
+over MAVLink and scores the SITL's truth. Checked on the paper's two examples with both
+autopilot personalities: success, O1 passed on the left and O2 on the right (the paper's
+Figure 7/8), no centre closer than R_ob + R_mc + margin, the avoidance episodes attributed to
+the obstacles in order, report.png and flight.rrd written. A world with an obstacle on T gives
+exit 1 with reached_target false and no collision. The demo runs example 1 on the full stack
+and its summary matches the sim's of the same flight (same world, seed and personality).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from tests.test_service_visual import entity_rows
+from tests.test_summary_cli import finish, geoavoid
+from tests.tools.processes import REPO_ROOT
+
+CONFIGS = REPO_ROOT / "configs"
+R_OB_M = 1.0
+R_MC_M = 0.35
+MARGIN_M = 0.2  # the service's default GA_R_SAFE
+CLEARANCE_M = R_OB_M + R_MC_M + MARGIN_M
+PAPER_T2_S = {1: 2.4, 2: 5.6}
+TARGET = {1: (21.0, 15.0), 2: (17.6, 14.6)}
+#: Run-to-run spread of a full-stack flight: take-off runs free (not lockstep), so the flight
+#: starts from the same hover a few simulated milliseconds apart (measured: <= 8 mm in
+#: distances, <= 0.1 s in times).
+REPEAT_DISTANCE_TOL_M = 0.02
+REPEAT_TIME_TOL_S = 0.25
+
+FLIGHTS: dict[tuple[int, str], dict[str, Any]] = {}
+
+
+def run_sim(tmp_path: Path, *args: str) -> tuple[int, str, str, Path]:
+    tmp_path.mkdir(parents=True, exist_ok=True)
+    out = tmp_path / "out"
+    code, stdout, stderr = finish(geoavoid("sim", *args, "--out", str(out), cwd=tmp_path))
+    return code, stdout, stderr, out
+
+
+def first_episode(summary: dict[str, Any], obstacle: str) -> dict[str, Any]:
+    return next(e for e in summary["avoidance_episodes"] if e["obstacle"] == obstacle)
+
+
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+@pytest.mark.parametrize("example", [1, 2])
+def test_paper_example_on_the_full_stack(tmp_path: Path, example: int, autopilot: str) -> None:
+    mission = CONFIGS / "missions" / f"paper_example{example}.yaml"
+    world = CONFIGS / "worlds" / f"paper_example{example}.yaml"
+    rrd = example == 1 and autopilot == "ardupilot"  # one flight checks the recording
+    extra = [] if rrd else ["--no-rrd"]
+    code, stdout, stderr, out = run_sim(
+        tmp_path, str(mission), "--world", str(world), "--model", "full",
+        "--autopilot", autopilot, *extra,
+    )
+    assert code == 0, stderr + stdout
+    summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    assert json.loads(stdout) == summary
+    FLIGHTS[(example, autopilot)] = summary
+    print(f"\nexample {example} {autopilot}: {json.dumps(summary)}")
+
+    assert summary["autopilot"] == autopilot
+    assert summary["success"] is True
+    assert summary["reached_target"] is True
+    assert summary["collided"] is False
+    assert summary["arrival_error_m"] <= 0.2
+    sides = {o["id"]: o["side"] for o in summary["obstacles"]}
+    assert sides == {"O1": "left", "O2": "right"}
+    for obstacle in summary["obstacles"]:
+        assert obstacle["min_distance_m"] >= CLEARANCE_M - 0.01, obstacle
+        assert obstacle["min_distance_m"] <= CLEARANCE_M + 0.3, obstacle  # avoided, not fled
+    episodes = summary["avoidance_episodes"]
+    assert episodes[0]["obstacle"] == "O1"
+    assert [e["side"] for e in episodes if e["obstacle"] == "O1"] == ["left"] * sum(
+        e["obstacle"] == "O1" for e in episodes
+    )
+    assert {e["side"] for e in episodes if e["obstacle"] == "O2"} == {"right"}
+    o1, o2 = first_episode(summary, "O1"), first_episode(summary, "O2")
+    assert abs(o1["t_start_s"] - PAPER_T2_S[example]) <= 1.0
+    assert o1["t_start_s"] < o2["t_start_s"]
+    assert all(e["t_start_s"] <= e["t_end_s"] for e in episodes)
+    # Flight time near the path's run time at v_r (27 m / 32 m at 2 m/s) plus the detours.
+    assert 10.0 <= summary["flight_time_s"] <= 30.0
+    assert summary["wall_time_s"] > 0.0
+    assert summary["total_wall_time_s"] > summary["wall_time_s"]
+
+    png = out / "report.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert png.stat().st_size > 50_000  # eight panels of lines, not an empty canvas
+    if rrd:
+        rows = entity_rows(out / "flight.rrd")
+        # One row per guidance step of the flight: 50 Hz over the flight time, within 20 %.
+        steps = summary["flight_time_s"] * 50.0
+        assert 0.8 * steps <= rows["/world/vehicle"] <= 1.3 * steps + 100
+        assert rows["/series/alpha"] > 0
+    else:
+        assert not (out / "flight.rrd").exists()
+
+
+def test_obstacle_on_the_target_is_not_reached_and_not_hit(tmp_path: Path) -> None:
+    world = tmp_path / "blocked.yaml"
+    world.write_text(
+        "home: {lat: 47.397742, lon: 8.545594, alt_m: 488.0}\n"
+        "start: {x: 0.0, y: 0.0, yaw_deg: 35.54}\n"
+        "obstacles:\n  - {id: OT, x: 21.0, y: 15.0, radius_m: 1.0}\n"
+        "sensor: {sectors: 72, max_range_m: 5.0, rate_hz: 10.0, noise_std_m: 0.0}\n",
+        encoding="utf-8",
+    )
+    mission = CONFIGS / "missions" / "paper_example1.yaml"
+    code, stdout, stderr, out = run_sim(
+        tmp_path, str(mission), "--world", str(world), "--model", "full", "--no-rrd",
+    )
+    assert code == 1, stderr + stdout
+    summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    assert summary["success"] is False
+    assert summary["reached_target"] is False
+    assert summary["collided"] is False
+    (obstacle,) = summary["obstacles"]
+    # Stopped (BLOCKED) outside the risk circle, within D_active (3 m) of the obstacle.
+    assert CLEARANCE_M <= obstacle["min_distance_m"] <= 3.0 + 0.3
+    assert summary["arrival_error_m"] >= CLEARANCE_M
+
+
+def test_bad_input_exits_2_before_anything_starts(tmp_path: Path) -> None:
+    world = CONFIGS / "worlds" / "paper_example1.yaml"
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: x\nframe: enu\naltitude_m: -5.0\nspeed_mps: 2.0\n"
+                   "waypoints:\n  - [0.0, 0.0]\n  - [1.0, 1.0]\n", encoding="utf-8")
+    code, _, stderr, out = run_sim(tmp_path, str(bad), "--world", str(world), "--model", "full")
+    assert code == 2
+    assert "altitude_m" in stderr
+    assert not out.exists()  # nothing was started, nothing written
+
+
+def test_demo_runs_example_1_on_the_full_stack(tmp_path: Path) -> None:
+    code, stdout, stderr = finish(geoavoid("demo", "--example", "1", cwd=tmp_path))
+    assert code == 0, stderr + stdout
+    demo_dir = tmp_path / "geoavoid-demo"
+    summary = json.loads((demo_dir / "summary.json").read_text(encoding="utf-8"))
+    assert summary["autopilot"] == "px4"
+    assert summary["success"] is True
+    assert (demo_dir / "report.png").is_file()
+    assert (demo_dir / "flight.rrd").is_file()
+    assert "first avoidance activation t2 [s]" in stdout
+    assert "2.4" in stdout  # the paper's t2 next to ours
+    # The same flight as ``geoavoid sim`` of example 1 on px4 (same world, seed, commands),
+    # up to the take-off's free-run spread.
+    sim = FLIGHTS.get((1, "px4"))
+    if sim is None:  # this test alone: fly the sim of the same example for the comparison
+        mission = CONFIGS / "missions" / "paper_example1.yaml"
+        world = CONFIGS / "worlds" / "paper_example1.yaml"
+        code, _, stderr, out = run_sim(
+            tmp_path / "sim", str(mission), "--world", str(world), "--model", "full", "--no-rrd"
+        )
+        assert code == 0, stderr
+        sim = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    for key in ("mission", "autopilot", "success", "collided", "reached_target"):
+        assert summary[key] == sim[key], key
+    assert abs(summary["flight_time_s"] - sim["flight_time_s"]) <= REPEAT_TIME_TOL_S
+    assert abs(summary["arrival_error_m"] - sim["arrival_error_m"]) <= REPEAT_DISTANCE_TOL_M
+    assert abs(summary["path_length_m"] - sim["path_length_m"]) <= 0.1
+    for a, b in zip(summary["obstacles"], sim["obstacles"], strict=True):
+        assert (a["id"], a["side"]) == (b["id"], b["side"])
+        assert abs(a["min_distance_m"] - b["min_distance_m"]) <= REPEAT_DISTANCE_TOL_M
+    for obstacle in ("O1", "O2"):
+        a, b = first_episode(summary, obstacle), first_episode(sim, obstacle)
+        assert a["side"] == b["side"]
+        assert abs(a["t_start_s"] - b["t_start_s"]) <= REPEAT_TIME_TOL_S
