@@ -385,3 +385,23 @@ def test_a_moving_obstacle_is_tracked_without_lag_and_a_still_one_stays_still() 
         still.add_scan(_look(pose, [(5.0, 6.0, 1.0)]), pose)
     (ob,) = still.obstacles(5.9).obstacles
     assert math.hypot(ob.vx_mps, ob.vy_mps) < 0.05
+
+
+def test_a_clock_that_goes_back_starts_afresh() -> None:
+    perception = Perception()
+    for k in range(5):
+        t = 500.0 + 0.1 * k
+        pose = PoseEnu(t, 0.0, 0.0, 0.0)
+        perception.add_scan(_look(pose, [(4.0, 0.0, 1.0)]), pose)
+    # Out of order by less than the jump threshold: an ordinary late scan.
+    late = PoseEnu(499.9, 0.0, 0.0, 0.0)
+    perception.add_scan(_look(late, [(4.0, 0.0, 1.0)]), late)
+    assert perception.clock_resets == 0
+    # The autopilot rebooted: time starts again near zero, and the old obstacle is gone.
+    pose = PoseEnu(0.5, 0.0, 0.0, 0.0)
+    perception.add_scan(_look(pose, [(0.0, 4.0, 0.5)]), pose)
+    assert perception.clock_resets == 1
+    (ob,) = perception.obstacles(0.5).obstacles
+    assert math.hypot(ob.x_m, ob.y_m - 4.0) < 0.2
+    assert perception.unknown_fraction(0.0, math.radians(20), 0.5) == 0.0
+    assert perception.unknown_fraction(0.0, math.radians(20), 1.5) == 1.0

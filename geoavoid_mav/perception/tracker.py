@@ -49,6 +49,8 @@ from geoavoid_mav.perception.detect import (
 from geoavoid_mav.perception.geometry import nearest_return_m
 from geoavoid_mav.perception.scan import RangeScan, RejectReason, ScanRejectedError
 
+CLOCK_JUMP_S = 1.0  # a scan this much older than the newest one means the clock went back
+
 
 @dataclass(frozen=True)
 class PerceptionConfig:
@@ -151,8 +153,10 @@ class Perception:
         self.config = config or PerceptionConfig()
         self.rejections: Counter[RejectReason] = Counter()
         self.accepted_scans = 0
+        self.clock_resets = 0
         self._tracks: list[_Track] = []
         self._next_id = 1
+        self._newest_t_s = -math.inf
         self._coverage: dict[int, deque[_Coverage]] = {}
         n_bins = max(1, round(2.0 * math.pi / self.config.ring_bin_rad))
         self._bin_rad = 2.0 * math.pi / n_bins
@@ -165,6 +169,12 @@ class Perception:
         if not pose.is_finite():
             self.rejections[RejectReason.BAD_POSE] += 1
             return RejectReason.BAD_POSE
+        if scan.t_s < self._newest_t_s - CLOCK_JUMP_S:
+            # The clock went back (autopilot reboot, a new SITL): what was seen is from
+            # another timeline, and its times would never expire.
+            self.reset()
+            self.clock_resets += 1
+        self._newest_t_s = max(self._newest_t_s, scan.t_s)
         self.accepted_scans += 1
         self._remember_coverage(scan, pose)
         self._associate(detect(scan, pose, self.config.detection), scan.t_s)
@@ -230,6 +240,12 @@ class Perception:
             self.rejections[rejected.reason] += 1
             return rejected.reason
         return self.add_scan(scan, pose)
+
+    def reset(self) -> None:
+        """Forget every track and all coverage (counters and track ids carry on)."""
+        self._tracks = []
+        self._coverage = {}
+        self._newest_t_s = -math.inf
 
     # -- output ------------------------------------------------------------------------------
 
