@@ -105,6 +105,13 @@ def test_mixer_inverts_eq2_and_keeps_torques_when_saturated() -> None:
     assert u1 < u1_max
     w = mix(0.0, 0.0, 0.0, 0.0)
     assert w == pytest.approx((AIR.motor_min_rad_s,) * 4)
+    # Near full thrust a big yaw torque gives way: thrust and roll are kept, yaw is cut.
+    u1 = 0.9 * u1_max
+    u1_got, u2_got, _, u4_got = forces(mix(u1, 0.1, 0.0, 0.2))
+    assert (u1_got, u2_got) == pytest.approx((u1, 0.1), rel=1e-9)
+    assert 0.0 < u4_got < 0.2
+    # With room to spare, the same yaw torque is delivered in full.
+    assert forces(mix(0.5 * u1_max, 0.1, 0.0, 0.2))[3] == pytest.approx(0.2, rel=1e-9)
 
 
 def test_pid_derivative_on_measurement_and_conditional_integration() -> None:

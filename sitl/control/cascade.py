@@ -14,8 +14,8 @@ One control step, frame E (ENU), from a :class:`Target` to motor-speed commands:
 5. thrust U1 = m (g + a_z) / (cos phi cos theta) (tilt compensation);
 6. attitude P -> rate references; yaw rate reference r_ff + K_psi wrap(psi_r - psi);
 7. rate PIDs (angular acceleration) times the inertia -> U2, U3, U4;
-8. inverse of Eq. (2) -> W_i^2; if a motor leaves [W_min^2, W_max^2] the collective is shifted
-   (torques keep priority over thrust), then each is clipped; W_i = sqrt(W_i^2).
+8. inverse of Eq. (2) -> W_i^2, desaturated in the order roll/pitch, thrust, yaw (see
+   :func:`make_mixer`), then each clipped; W_i = sqrt(W_i^2).
 
 On the ground (z <= 0) the attitude and yaw-rate references are zero and only the climb-rate
 loop integrates: the contact holds the vehicle level and still, so nothing there is the loops'
@@ -127,9 +127,11 @@ def make_mixer(
     W1^2 = U1/4b - U3/2lb + U4/4d      W2^2 = U1/4b - U2/2lb - U4/4d
     W3^2 = U1/4b + U3/2lb + U4/4d      W4^2 = U1/4b + U2/2lb - U4/4d
 
-    When a W_i^2 leaves [W_min^2, W_max^2] the common (collective) part is shifted so the
-    differences, i.e. the torques, survive (torques have priority over thrust); what still
-    does not fit is clipped.
+    Saturation is resolved in the order of the autopilots' sequential desaturation (roll and
+    pitch, then thrust, then yaw): roll and pitch are mixed with the collective first, and if
+    a W_i^2 leaves [W_min^2, W_max^2] the collective is shifted so the roll and pitch torques
+    survive; then the yaw term is cut to the headroom left (the weak yaw torque of d = 1.3e-7
+    would otherwise eat thrust); what still does not fit is clipped.
     """
     b = airframe.thrust_coeff_n_s2
     inv_4b = 1.0 / (4.0 * b)
@@ -144,19 +146,26 @@ def make_mixer(
         coll = u1 * inv_4b
         roll = u2 * inv_2lb
         pitch = u3 * inv_2lb
-        yaw = u4 * inv_4d
-        s1 = coll - pitch + yaw
-        s2 = coll - roll - yaw
-        s3 = coll + pitch + yaw
-        s4 = coll + roll - yaw
-        shift = minimum(0.0, w2_max - max4(s1, s2, s3, s4)) + maximum(
-            0.0, w2_min - min4(s1, s2, s3, s4)
+        r1 = coll - pitch
+        r2 = coll - roll
+        r3 = coll + pitch
+        r4 = coll + roll
+        shift = minimum(0.0, w2_max - max4(r1, r2, r3, r4)) + maximum(
+            0.0, w2_min - min4(r1, r2, r3, r4)
         )
+        r1 = r1 + shift
+        r2 = r2 + shift
+        r3 = r3 + shift
+        r4 = r4 + shift
+        # Yaw adds to motors 1 and 3 and takes from 2 and 4: cut it to what both sides allow.
+        room_up = minimum(w2_max - maximum(r1, r3), minimum(r2, r4) - w2_min)
+        room_down = minimum(w2_max - maximum(r2, r4), minimum(r1, r3) - w2_min)
+        yaw = clip(u4 * inv_4d, -maximum(room_down, 0.0), maximum(room_up, 0.0))
         return (
-            sqrt(clip(s1 + shift, w2_min, w2_max)),
-            sqrt(clip(s2 + shift, w2_min, w2_max)),
-            sqrt(clip(s3 + shift, w2_min, w2_max)),
-            sqrt(clip(s4 + shift, w2_min, w2_max)),
+            sqrt(clip(r1 + yaw, w2_min, w2_max)),
+            sqrt(clip(r2 - yaw, w2_min, w2_max)),
+            sqrt(clip(r3 + yaw, w2_min, w2_max)),
+            sqrt(clip(r4 - yaw, w2_min, w2_max)),
         )
 
     return mix
@@ -267,7 +276,7 @@ class Cascade:
         u3 = a.iyy_kg_m2 * self.q.update(qr - q, q)
         u4 = a.izz_kg_m2 * self.r.update(rr - r, r)
 
-        # 8. inverse of Eq. (2) with desaturation by the collective
+        # 8. inverse of Eq. (2), desaturated roll/pitch first, then thrust, then yaw
         w1, w2, w3, w4 = self._mix(u1, u2, u3, u4)
         w1 = w1 * active
         w2 = w2 * active
