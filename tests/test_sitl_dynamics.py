@@ -258,3 +258,31 @@ def test_batch_gusts_have_the_same_statistics() -> None:
     assert np.array_equal(again.advance()[0], samples[0, 0])
     with pytest.raises(ConfigError, match="mean_enu_mps"):
         BatchGustProcess(np.zeros((3, 3)), 0.8, 0.5, 0.01, seed=3)
+
+
+def test_torque_free_rotation_conserves_energy_and_angular_momentum() -> None:
+    """Eq. (1)'s rotational rows are Euler's equations: with no torque, both invariants hold.
+
+    Distinct inertias, so every gyroscopic coupling term (and its sign) takes part.
+    """
+    air = msgspec.structs.replace(AIR, ixx_kg_m2=0.01, iyy_kg_m2=0.02, izz_kg_m2=0.035)
+    step = make_rk4_step(air, SCALAR_OPS, 1e-3)
+    w = air.hover_motor_rad_s  # equal motors: thrust, but no torque
+    s = list(hover_state(0.0, 0.0, 100.0, 0.0, w))
+    s[9:12] = [1.5, -2.0, 3.0]
+    inertia = (air.ixx_kg_m2, air.iyy_kg_m2, air.izz_kg_m2)
+
+    def invariants(state: list[float]) -> tuple[float, float]:
+        rates = state[9:12]
+        energy = sum(i * r * r for i, r in zip(inertia, rates, strict=True)) / 2
+        momentum = sum((i * r) ** 2 for i, r in zip(inertia, rates, strict=True))
+        return energy, momentum
+
+    e0, l0 = invariants(s)
+    start_rates = s[9:12]
+    for _ in range(2000):
+        s = step(s, (w,) * 4, STILL)
+    e1, l1 = invariants(s)
+    assert e1 == pytest.approx(e0, rel=1e-9)
+    assert l1 == pytest.approx(l0, rel=1e-9)
+    assert max(abs(a - b) for a, b in zip(s[9:12], start_rates, strict=True)) > 0.5  # it tumbled
