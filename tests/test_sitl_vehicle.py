@@ -202,10 +202,17 @@ def test_bench_script_prints_one_json_object() -> None:
     )
     result = json.loads(out.stdout)
     assert result["bench"] == "sitl_physics"
-    assert result["scalar_rk4_step_us"] > 0.0
+    # Shape and sanity only: speed targets live in the bench, not in a test on a shared machine.
+    keys = {"scalar_rk4_step_us", "scalar_control_update_us", "batch_rk4_step_us",
+            "batch_vehicle_steps_per_s", "batch_closed_loop_vehicle_steps_per_s",
+            "simvehicle_realtime_factor", "simvehicle_realtime_factor_control_1khz"}
+    assert keys <= set(result)
+    assert keys == set(result["cpu"])
     assert set(result["batch_rk4_step_us"]) == {"1", "100", "10000"}
-    assert result["batch_vehicle_steps_per_s"]["10000"] > 0.0
-    assert result["simvehicle_realtime_factor"] > 1.0
+    for figures in (result, result["cpu"]):
+        assert figures["scalar_rk4_step_us"] > 0.0
+        assert figures["batch_vehicle_steps_per_s"]["10000"] > 0.0
+        assert figures["simvehicle_realtime_factor"] > 0.0
 
 
 def test_armed_on_the_ground_nothing_moves_or_winds_up() -> None:
