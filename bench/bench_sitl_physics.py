@@ -42,7 +42,7 @@ def timed(repeats: int, run: Callable[[], object]) -> tuple[float, float]:
         run()
         best_wall = min(best_wall, time.perf_counter() - w0)
         best_cpu = min(best_cpu, time.process_time() - c0)
-    return best_wall, best_cpu
+    return max(best_wall, 1e-9), max(best_cpu, 1e-9)  # a coarse clock must not divide by 0
 
 
 def main() -> int:
