@@ -71,10 +71,19 @@ def stop_time(rig: Rig) -> float:
     raise AssertionError(f"never STOPPED: {rig.stats['events']}")
 
 
-def horizontal_setpoints_after(flight: FlightTruth, t_s: float) -> np.ndarray:
-    after = flight.after(t_s + 0.05)  # the setpoint sent at t_s arrives one step later
+def assert_zero_then_hold(flight: FlightTruth, t_s: float) -> None:
+    """After the stop at autopilot time ``t_s``: the newest setpoint the autopilot holds turns
+    to zero horizontal velocity no later than it leaves offboard, and stays zero."""
+    after = flight.after(t_s)
     sp = np.hypot(flight.column("sp_vx_mps")[after], flight.column("sp_vy_mps")[after])
-    return sp[np.isfinite(sp)]
+    modes = np.array(flight.truth.text["mode"])[after]
+    zero = np.flatnonzero(sp == 0.0)
+    assert zero.size > 0, "no zero-velocity setpoint after the stop"
+    first_zero = int(zero[0])
+    assert (sp[first_zero:] == 0.0).all()
+    left_offboard = np.flatnonzero(modes != "OFFBOARD")
+    assert left_offboard.size > 0
+    assert first_zero <= int(left_offboard[0])
 
 
 @pytest.mark.parametrize(
@@ -100,14 +109,15 @@ def test_stale_stream_gives_zero_velocity_then_hold(
     assert reason in text
     wait_hold(rig)
     elapsed = time.monotonic() - stopped_wall
+    settle = time.monotonic() + 1.0  # the autopilot's hold brakes the vehicle to rest
+    while time.monotonic() < settle:
+        rig.pump(0.05)
     rig.stop_service()
     flight = rig.close()
     t_stop = stop_time(rig)
     assert t_stop > flight.t_track_s
-    # Every setpoint after the stop had zero horizontal velocity.
-    sp = horizontal_setpoints_after(flight, t_stop)
-    assert sp.size > 0
-    assert float(sp.max()) == 0.0
+    # Zero velocity first, then the hold.
+    assert_zero_then_hold(flight, t_stop)
     # And the vehicle came to rest.
     speed = math.hypot(flight.column("vx_mps")[-1], flight.column("vy_mps")[-1])
     assert speed < 0.2
@@ -249,5 +259,4 @@ def test_mission_abort_from_the_cli_holds(rig_factory) -> None:  # noqa: F811
     wait_hold(rig)
     rig.stop_service()
     flight = rig.close()
-    sp = horizontal_setpoints_after(flight, stop_time(rig))
-    assert float(sp.max()) == 0.0
+    assert_zero_then_hold(flight, stop_time(rig))

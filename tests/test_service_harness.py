@@ -143,7 +143,7 @@ class Rig:
             self.pump(0.1)
 
     def start_up(self) -> None:
-        """Wait for the autopilot and the service (IDLE, link up) to be heard on the ground."""
+        """Wait for the autopilot and the service (IDLE) to be heard on the ground."""
         self.ground.wait_heartbeat(START_TIMEOUT_S)
         deadline = time.monotonic() + START_TIMEOUT_S
         while time.monotonic() < deadline:
@@ -156,7 +156,8 @@ class Rig:
             raise AssertionError(
                 "no HEARTBEAT from component 191:\n" + "\n".join(self.service.drain()[-20:])
             )
-        self.wait_text(r"autopilot link up", START_TIMEOUT_S)
+        # The service's first STATUSTEXTs may leave before the SITL has heard this ground
+        # tool (and so before it routes to it); ``start`` retries until the service is ready.
 
     def upload(self, mission_path: Path) -> None:
         mission = load_mission(mission_path)
@@ -193,7 +194,13 @@ class Rig:
         )
 
     def start(self) -> None:
-        pending = self.command(mavlink.MAV_CMD_MISSION_START)
+        """MISSION_START, retried while the service has not yet seen the autopilot."""
+        deadline = time.monotonic() + 10.0
+        while True:
+            pending = self.command(mavlink.MAV_CMD_MISSION_START)
+            if pending.accepted or time.monotonic() > deadline:
+                break
+            self.pump(0.2)
         assert pending.accepted, pending
 
     def autopilot_command(self, command_id: int, params: tuple[float, ...]) -> PendingCommand:

@@ -42,6 +42,7 @@ class PerceptionFeed:
         self._config = config
         self._perception = Perception(config)
         self._last_scan_wall_s = -math.inf
+        self._last_scan_t_s = -math.inf
         self._t_s = math.nan
         self.rejected = 0
 
@@ -80,6 +81,7 @@ class PerceptionFeed:
             self.rejected += 1
             return False
         self._last_scan_wall_s = wall_s
+        self._last_scan_t_s = t_s
         self._t_s = t_s
         return True
 
@@ -88,6 +90,9 @@ class PerceptionFeed:
 
     def last_scan_wall_s(self) -> float:
         return self._last_scan_wall_s
+
+    def last_scan_t_s(self) -> float:
+        return self._last_scan_t_s
 
     def blind_in_direction(self, direction_rad: float, half_width_rad: float) -> bool:
         if math.isnan(self._t_s):

@@ -90,9 +90,10 @@ class ObstacleFeed(Protocol):
 
     ``on_scan`` takes OBSTACLE_DISTANCE / DISTANCE_SENSOR with the pose at the scan's time and
     returns False (counted by the feed) for a scan it rejected; ``obstacles`` gives the tracked
-    obstacles as the guidance core's arrays (N = 1); ``last_scan_wall_s`` the wall time of the
-    newest accepted scan (-inf before any); ``blind_in_direction`` whether unknown sectors
-    cover the cone of half-width ``half_width_rad`` around ENU direction ``direction_rad``.
+    obstacles as the guidance core's arrays (N = 1); ``last_scan_wall_s`` / ``last_scan_t_s``
+    the wall / autopilot time of the newest accepted scan (-inf before any);
+    ``blind_in_direction`` whether unknown sectors cover the cone of half-width
+    ``half_width_rad`` around ENU direction ``direction_rad``.
     """
 
     def on_scan(
@@ -100,6 +101,7 @@ class ObstacleFeed(Protocol):
     ) -> bool: ...
     def obstacles(self, t_s: float) -> Obstacles: ...
     def last_scan_wall_s(self) -> float: ...
+    def last_scan_t_s(self) -> float: ...
     def blind_in_direction(self, direction_rad: float, half_width_rad: float) -> bool: ...
     def reset(self) -> None: ...
 
@@ -132,6 +134,42 @@ class MissionSource(Protocol):
     @property
     def error(self) -> str: ...
     def mission(self) -> LoadedMission: ...
+
+
+@dataclass(frozen=True)
+class PositionSample:
+    """A LOCAL_POSITION_NED's fields (same names, NED metres and m/s, ms of autopilot time);
+    :meth:`extrapolated` dead-reckons it between samples for the guidance-rate timer tick."""
+
+    time_boot_ms: int
+    x: float
+    y: float
+    z: float
+    vx: float
+    vy: float
+    vz: float
+
+    @classmethod
+    def of(cls, msg: Message) -> PositionSample:
+        return cls(
+            int(msg.time_boot_ms),
+            float(msg.x),
+            float(msg.y),
+            float(msg.z),
+            float(msg.vx),
+            float(msg.vy),
+            float(msg.vz),
+        )
+
+    def extrapolated(self, time_boot_ms: int) -> PositionSample:
+        dt = (time_boot_ms - self.time_boot_ms) / 1000.0
+        return replace(
+            self,
+            time_boot_ms=time_boot_ms,
+            x=self.x + self.vx * dt,
+            y=self.y + self.vy * dt,
+            z=self.z + self.vz * dt,
+        )
 
 
 class _Sequence:
@@ -226,6 +264,7 @@ class Service:
         self._gparams: GuidanceParams | None = None
         self._last_t_s = math.nan
         self._last_sent_wall_s = -math.inf
+        self._last_sent_t_s = -math.inf
         self._stream_since_t_s = math.nan
         self._telemetry_t_s = -math.inf
         self._recv_wall_s = 0.0
@@ -305,6 +344,10 @@ class Service:
             self._on_scan(msg, now_wall_s)
         elif kind == "LOCAL_POSITION_NED":
             self.on_position(msg, now_wall_s)
+        elif kind == "ATTITUDE" and self._position_overdue():
+            # Positions stopped but the autopilot's clock runs on: tick on its time, so the
+            # failsafe and the zero-velocity stream keep pace with it in lockstep too.
+            self.timer_tick(now_wall_s)
 
     def _for_me(self, msg: Message) -> bool:
         system = int(getattr(msg, "target_system", 0))
@@ -393,7 +436,10 @@ class Service:
         altitude = -float(lpn.z) if lpn is not None else math.nan
         obstacles_fresh = True
         if cfg.require_obstacle_data:
-            obstacles_fresh = now_wall_s - self.feed.last_scan_wall_s() < cfg.obstacle_timeout_s
+            obstacles_fresh = (
+                now_wall_s - self.feed.last_scan_wall_s() < cfg.obstacle_timeout_s
+                and t_s - self.feed.last_scan_t_s() < cfg.obstacle_timeout_s
+            )
         streaming = 0.0
         if not math.isnan(self._stream_since_t_s):
             streaming = t_s - self._stream_since_t_s
@@ -404,8 +450,8 @@ class Service:
             in_offboard=in_offboard,
             in_hold=in_hold,
             altitude_m=altitude,
-            position_fresh=d.age_s("LOCAL_POSITION_NED", now_wall_s) < cfg.position_timeout_s,
-            attitude_fresh=d.age_s("ATTITUDE", now_wall_s) < cfg.attitude_timeout_s,
+            position_fresh=self._fresh("LOCAL_POSITION_NED", now_wall_s, cfg.position_timeout_s),
+            attitude_fresh=self._fresh("ATTITUDE", now_wall_s, cfg.attitude_timeout_s),
             obstacles_fresh=obstacles_fresh,
             blind_ahead=self._blind_ahead(),
             start_requested=self._start_requested,
@@ -417,6 +463,20 @@ class Service:
             arrived=arrived,
             blocked=blocked,
         )
+
+    def _position_overdue(self) -> bool:
+        period_s = 1.0 / self.config.guidance_rate_hz
+        return (
+            self.dispatcher.autopilot_age_s("LOCAL_POSITION_NED") > 2.0 * period_s
+            and self._t_now() - self._last_sent_t_s >= period_s
+        )
+
+    def _fresh(self, msg_type: str, now_wall_s: float, limit_s: float) -> bool:
+        """Younger than ``limit_s`` on both clocks: the wall clock catches a frozen autopilot
+        or link, the autopilot clock (advanced by the other stream) a stream that stopped
+        while simulated time runs faster than real time."""
+        d = self.dispatcher
+        return d.age_s(msg_type, now_wall_s) < limit_s and d.autopilot_age_s(msg_type) < limit_s
 
     def _blind_ahead(self) -> bool:
         """Unknown sectors ahead, as of the newest scan (the coverage changes only with one)."""
@@ -441,9 +501,12 @@ class Service:
 
     # ------------------------------------------------------------------ the tick
 
-    def on_position(self, lpn: Message, now_wall_s: float) -> None:
+    def on_position(self, msg: Message, now_wall_s: float) -> None:
         """Guidance, machine and exactly one setpoint for one LOCAL_POSITION_NED."""
-        t_ms = int(lpn.time_boot_ms)
+        self._tick(PositionSample.of(msg), now_wall_s)
+
+    def _tick(self, lpn: PositionSample, now_wall_s: float, *, received: bool = True) -> None:
+        t_ms = lpn.time_boot_ms
         t_s = t_ms / 1000.0
         command = None
         arrived = blocked = False
@@ -457,9 +520,10 @@ class Service:
         if kind is SetpointKind.GUIDANCE and command is None:
             kind = SetpointKind.HOVER  # entered FLYING on this tick: guidance starts next tick
         self._send_setpoint(kind, t_ms, lpn, command)
+        self._run_actions(now_wall_s)
         if diag is not None:
             self._telemetry(t_ms, t_s, diag)
-        if kind is not SetpointKind.NONE:
+        if kind is not SetpointKind.NONE and received:
             self.counters.latency_s.append(self._wall() - self._recv_wall_s)
         if self._pending_frame is not None:
             # Drawn after the setpoint went out: visualisation never delays the autopilot.
@@ -467,7 +531,7 @@ class Service:
             self._pending_frame = None
         self._last_t_s = t_s
 
-    def _guide(self, lpn: Message, t_s: float) -> tuple:
+    def _guide(self, lpn: PositionSample, t_s: float) -> tuple:
         assert self._mission is not None  # FLYING implies a mission
         assert self._gparams is not None
         att = self.dispatcher.latest("ATTITUDE")
@@ -524,23 +588,56 @@ class Service:
         return command, diag, mode
 
     def timer_tick(self, now_wall_s: float) -> None:
-        """The guidance-rate tick when no position arrived: failsafes and the stop stream."""
+        """The guidance-rate tick when no position arrived in two periods.
+
+        Flying with a fresh position, guidance runs on the newest LOCAL_POSITION_NED
+        dead-reckoned to the autopilot's newest time (ATTITUDE keeps that clock going), so the
+        laws run at least at the guidance rate; otherwise the machine still runs (failsafes)
+        and the stop stream continues."""
+        two_periods_s = 2.0 / self.config.guidance_rate_hz
+        recently = (
+            now_wall_s - self._last_sent_wall_s < two_periods_s
+            and self._t_now() - self._last_sent_t_s < two_periods_s
+        )
+        newest = self.dispatcher.latest("LOCAL_POSITION_NED")
+        fresh = newest is not None and self._fresh(
+            "LOCAL_POSITION_NED", now_wall_s, self.config.position_timeout_s
+        )
+        t_ms = round(self._t_now() * 1000.0)
+        if (
+            not recently
+            and fresh
+            and self.state.phase is Phase.FLYING
+            and newest is not None
+            and t_ms > int(newest.time_boot_ms)
+            and (math.isnan(self._last_t_s) or t_ms > round(self._last_t_s * 1000.0))
+        ):
+            sample = PositionSample.of(newest).extrapolated(t_ms)
+            self._tick(sample, now_wall_s, received=False)
+            self.counters.timer_setpoints += 1
+            return
         t_s = self._t_now()
         self._advance(t_s, now_wall_s, False, False)
-        lpn = self.dispatcher.latest("LOCAL_POSITION_NED")
         kind = self._setpoint_kind
         if kind is SetpointKind.GUIDANCE:
-            kind = SetpointKind.HOVER  # no new position: hold still rather than fly blind
-        # Positions answered recently (the normal case, lockstep included): nothing more to send.
-        recently = now_wall_s - self._last_sent_wall_s < 2.0 / self.config.guidance_rate_hz
-        if kind is not SetpointKind.NONE and lpn is not None and not recently:
-            fresh = self.dispatcher.age_s("LOCAL_POSITION_NED", now_wall_s) < (
-                self.config.position_timeout_s
-            )
-            self._send_setpoint(kind, int(lpn.time_boot_ms), lpn if fresh else None, None)
+            kind = SetpointKind.HOVER  # no position to fly on: hold still rather than fly blind
+        acting = bool(self._actions[1])
+        if kind is not SetpointKind.NONE and newest is not None and (acting or not recently):
+            sample = PositionSample.of(newest) if fresh else None
+            # Stamped with the autopilot's newest time (ATTITUDE runs on when positions stop).
+            stamp = max(int(newest.time_boot_ms), t_ms)
+            self._send_setpoint(kind, stamp, sample, None)
             self.counters.timer_setpoints += 1
+        self._run_actions(now_wall_s)
 
     _setpoint_kind = SetpointKind.NONE
+    _actions: tuple[float, tuple[Action, ...]] = (0.0, ())
+
+    def _run_actions(self, now_wall_s: float) -> None:
+        t_s, actions = self._actions
+        self._actions = (t_s, ())
+        for action in actions:
+            self._act(action, t_s, now_wall_s)
 
     def _advance(self, t_s: float, now_wall_s: float, arrived: bool, blocked: bool) -> None:
         if self._sequence is not None:
@@ -555,8 +652,8 @@ class Service:
         out = step(self.state, inputs, self._machine_config())
         self.state = out.state
         self._setpoint_kind = out.setpoint
-        for action in out.actions:
-            self._act(action, t_s, now_wall_s)
+        # Carried out after this tick's setpoint: a stop sends its zero velocity, then the hold.
+        self._actions = (t_s, out.actions)
         if out.state.phase is not before.phase or out.state.reason is not before.reason:
             text = out.state.phase.value
             if out.state.reason is not StopReason.NONE:
@@ -676,7 +773,7 @@ class Service:
     # ------------------------------------------------------------------ output
 
     def _send_setpoint(
-        self, kind: SetpointKind, t_ms: int, lpn: Message | None, command: object
+        self, kind: SetpointKind, t_ms: int, lpn: PositionSample | None, command: object
     ) -> None:
         if kind is SetpointKind.NONE:
             self._stream_since_t_s = math.nan
@@ -706,6 +803,7 @@ class Service:
         if self.dispatcher.age_s("HEARTBEAT", now) >= self.config.heartbeat_timeout_s:
             self.counters.setpoints_link_down += 1
         self._last_sent_wall_s = now
+        self._last_sent_t_s = t_s
 
     def _telemetry(self, t_ms: int, t_s: float, diag: object) -> None:
         if t_s - self._telemetry_t_s < TELEMETRY_PERIOD_S:
