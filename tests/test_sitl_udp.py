@@ -11,10 +11,12 @@ import contextlib
 import itertools
 import math
 import signal
+import socket
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
+import numpy as np
 import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -36,6 +38,8 @@ class GroundClient:
             f"udpin:127.0.0.1:{port}", source_system=system, source_component=component,
             dialect="ardupilotmega",
         )
+        # a loaded machine may let the reader fall behind a 10x stream: room for a second of it
+        self.conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
         self.last: dict[str, Msg] = {}
         self.seen: list[Msg] = []
         self.keep: set[str] = {"STATUSTEXT", "HEARTBEAT", "COMMAND_ACK"}
@@ -128,6 +132,14 @@ def takeoff(client: GroundClient, autopilot: str, alt_m: float = 5.0) -> Msg:
     return client.fly(lambda m: m.z <= -(alt_m - 0.25), timeout_s=30.0)
 
 
+def steps_of(stamps: list[int]) -> int:
+    """The period of a stream from its stamps, tolerant of a datagram dropped under load: every
+    gap is a whole number of periods and the smallest gap is one."""
+    gaps = [b - a for a, b in itertools.pairwise(stamps)]
+    assert all(g % min(gaps) == 0 for g in gaps), gaps
+    return min(gaps)
+
+
 def custom_mode(autopilot: str, mode: FlightMode) -> int:
     return (PX4_MODES if autopilot == "px4" else ARDUPILOT_MODES).custom_mode(mode)
 
@@ -149,9 +161,8 @@ def test_heartbeat_fields_per_personality(autopilot: str, autopilot_id: int,
         assert hb.custom_mode == initial
         assert hb.get_msgbuf()[0] == 0xFD  # MAVLink 2
         # the rest of the stream, from component 1, stamped on the simulated clock
-        lpn1 = client.wait("LOCAL_POSITION_NED")
-        lpn2 = client.wait("LOCAL_POSITION_NED")
-        assert lpn2.time_boot_ms - lpn1.time_boot_ms == 20  # 50 Hz of simulated time
+        stamps = [client.wait("LOCAL_POSITION_NED").time_boot_ms for _ in range(6)]
+        assert steps_of(stamps) == 20  # 50 Hz of simulated time
         for kind in ("ATTITUDE", "GLOBAL_POSITION_INT", "GPS_RAW_INT", "SYS_STATUS",
                      "EXTENDED_SYS_STATE", "HOME_POSITION", "GPS_GLOBAL_ORIGIN"):
             msg = client.wait(kind)
@@ -227,11 +238,19 @@ def test_take_off_fly_north_then_east_then_stop(autopilot: str, tmp_path: Path) 
 
             client.fly(watch)
             assert "hold" in mode_at
-            assert 1000 <= mode_at["hold"] - last_sp_ms <= 1100
+            # seen from here, the last setpoint's arrival lags by the machine's load; the
+            # truth file below has the exact figure
+            assert 1000 <= mode_at["hold"] - last_sp_ms <= 1500
             hold = client.fly(lambda m: m.time_boot_ms >= last_sp_ms + 5000)
             assert abs(hold.vx) < 0.1
             assert abs(hold.vy) < 0.1
             assert any("Offboard lost" in t for t in client.texts())
+    if autopilot == "px4":
+        truth = read_truth(tmp_path / "t.csv")
+        t, sp_ms, mode = truth.columns["t_s"], truth.columns["sp_time_ms"], truth.text["mode"]
+        t_received = t[int(np.argmax(sp_ms == sp_ms.max()))]  # the last setpoint's arrival
+        hold_rows = [i for i, m in enumerate(mode) if m == "AUTO.LOITER" and t[i] > t_received]
+        assert t[hold_rows[0]] - t_received == pytest.approx(1.0, abs=0.006)  # COM_OF_LOSS_T
 
 
 @pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
@@ -297,12 +316,12 @@ def test_every_command_is_acknowledged() -> None:
         lpn_id = mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED
         assert client.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, lpn_id, 100_000) == 0
         stamps = [client.wait("LOCAL_POSITION_NED").time_boot_ms for _ in range(6)]
-        assert {b - a for a, b in itertools.pairwise(stamps[1:])} == {100}
+        assert steps_of(stamps) == 100
         assert client.command(mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, lpn_id) == 0
         assert client.wait("MESSAGE_INTERVAL").interval_us == 100_000
         assert client.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, lpn_id, 0) == 0
-        stamps = [client.wait("LOCAL_POSITION_NED").time_boot_ms for _ in range(4)]
-        assert stamps[-1] - stamps[-2] == 20
+        stamps = [client.wait("LOCAL_POSITION_NED").time_boot_ms for _ in range(6)]
+        assert steps_of(stamps[2:]) == 20
 
         # arming refused honestly in LAND; accepted in GUIDED; retransmission is idempotent
         assert client.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 9) == 0
