@@ -23,7 +23,12 @@ from dataclasses import dataclass, field
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from geoavoid_mav.errors import ConfigError
-from geoavoid_mav.mavlink.messages import AUTOPILOT_COMPONENT_ID, SYSTEM_ID, new_encoder
+from geoavoid_mav.mavlink.messages import (
+    AUTOPILOT_COMPONENT_ID,
+    SYSTEM_ID,
+    new_encoder,
+    target_of,
+)
 
 
 def parse_out_url(url: str) -> tuple[str, int]:
@@ -112,8 +117,7 @@ class Router:
     def route(self, endpoint: Endpoint, msg: mavlink.MAVLink_message) -> bool:
         """Forward ``msg`` where it is going; return True when the autopilot should handle it."""
         self.learn(endpoint, msg)
-        target_system = int(getattr(msg, "target_system", 0) or 0)
-        target_component = int(getattr(msg, "target_component", 0) or 0)
+        target_system, target_component = target_of(msg)
         for_us = target_system in (0, SYSTEM_ID) and target_component in (
             0, AUTOPILOT_COMPONENT_ID
         )

@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -165,7 +164,3 @@ def read_truth(path: str | Path) -> Truth:
         columns={k: np.asarray(v, dtype=np.float64) for k, v in numeric.items()},
         text={k: tuple(v) for k, v in text.items()},
     )
-
-
-def nan_if_none(value: float | None) -> float:
-    return math.nan if value is None else value
