@@ -40,6 +40,14 @@ Where the summary's inputs come from:
   governing obstacle inside one AVOID stretch is not seen (one episode).
 - wall_time_s: wall time between the ground hearing ``geoavoid: FLYING`` and ``guidance
   ARRIVED``/``BLOCKED`` (or the end); total_wall_time_s: the whole command.
+
+Repeatability: the flight from the start of tracking is lockstepped (the SITL waits up to
+LOCKSTEP_TIMEOUT_S of wall time for each setpoint, so machine load does not change it), but
+arming and take-off are not (the SITL free-runs at 20x until the companion streams in
+offboard; the service's commands land at wall-clock-dependent simulated times). Two runs start
+tracking from the same hover at different simulated times, so the 10 Hz scans fall at other
+phases of the flight: summaries agree to millimetres and tens of milliseconds (measured: <= 8
+mm in distances), and a re-activation near a risk circle may come or not.
 """
 
 from __future__ import annotations
@@ -238,7 +246,7 @@ def _is_field(name: str) -> bool:
     return name in GuidanceParams.__dataclass_fields__
 
 
-def _seeded_world(world_path: Path, seed: int | None, directory: Path) -> Path:
+def seeded_world(world_path: Path, seed: int | None, directory: Path) -> Path:
     """The world file to give the SITL: the original, or a copy with ``seed`` replaced."""
     if seed is None:
         return world_path
@@ -556,7 +564,7 @@ def run_fullstack(
     out = options.out_dir
     out.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="geoavoid-sim-") as scratch:
-        world_for_sitl = _seeded_world(options.world_path, options.seed, Path(scratch))
+        world_for_sitl = seeded_world(options.world_path, options.seed, Path(scratch))
         flight = _Flight(options, world_for_sitl)
         wall_track = wall_stop = math.nan
         try:
