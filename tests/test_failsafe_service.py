@@ -166,10 +166,12 @@ def test_nan_and_out_of_range_inputs_are_ignored_and_counted(rig_factory) -> Non
             rig.pump(0.02)
     finally:
         stranger.close()
-    rig.wait_text(r"geoavoid: (DONE|STOPPED)", 120.0)
+    # It flies on regardless: the avoidance of O1 (about 2.4 s into tracking) comes and goes.
+    rig.wait_text(r"guidance AVOID", 60.0)
+    rig.wait_text(r"guidance TRACK", 60.0)
     stats = rig.stop_service()
     flight = rig.close()
-    assert stats["phase"] == "DONE"
+    assert stats["reason"] == "shutdown"  # only the test's SIGTERM stopped it
     assert stats["invalid_messages"] >= 40
     counts = stats["invalid_counts"]
     assert counts["LOCAL_POSITION_NED: x not finite"] >= 10

@@ -102,10 +102,12 @@ def test_paper_example_flown_by_the_service(
     assert min(d_t) >= clearance - 0.35  # the sensed D_t (perception) near the true one
     if recording is not None:
         rows = entity_rows(recording)
-        steps = stats["guidance_steps"]
-        assert rows["/world/vehicle"] == steps
-        assert rows["/series/e1"] == steps
-        assert 0 < rows["/series/alpha"] < steps  # only while an obstacle governs
+        frames = stats["frames_logged"]
+        # 25 frames per second of flight (guidance runs at 50 Hz; drawing every other step).
+        assert frames == pytest.approx(stats["guidance_steps"] / 2, abs=3)
+        assert rows["/world/vehicle"] == frames
+        assert rows["/series/e1"] == frames
+        assert 0 < rows["/series/alpha"] < frames  # only while an obstacle governs
         for entity in ("/world/path", "/world/reference", "/world/risk", "/world/cone"):
             assert entity in rows, entity
     LATENCIES.append(

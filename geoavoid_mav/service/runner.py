@@ -73,6 +73,7 @@ TELEMETRY_PERIOD_S = 0.1  # NAMED_VALUE_FLOAT at 10 Hz of autopilot time
 SHUTDOWN_GRACE_S = 1.5  # SIGTERM: hold, then exit within 2 s
 DT_MIN_S = 1e-3  # guidance period bounds: a duplicate or late sample never gives dt 0 or huge
 DT_MAX_S = 0.1
+RERUN_PERIOD_S = 0.04  # rerun frames at 25 Hz of autopilot time: drawing costs milliseconds
 HEADING_SPEED_MPS = 0.5  # below this the ground track's direction is not a heading
 
 
@@ -211,6 +212,7 @@ class Counters:
     timer_setpoints: int = 0
     scans_rejected: int = 0
     commands_refused: int = 0
+    frames_logged: int = 0
     setpoints_link_down: int = 0  # must stay 0: no setpoint while the heartbeat is lost
     latency_s: list[float] = field(default_factory=list)
 
@@ -274,6 +276,7 @@ class Service:
         self._cmd_v = (0.0, 0.0)
         self._blind = True
         self._pending_frame: tuple | None = None
+        self._frame_t_s = -math.inf
         self._yaw_kp = 2.0
         self._lead_s = 0.3
         self._lag_margin_m = 0.0
@@ -529,6 +532,7 @@ class Service:
             # Drawn after the setpoint went out: visualisation never delays the autopilot.
             self._visualise(*self._pending_frame)
             self._pending_frame = None
+            self.counters.frames_logged += 1
         self._last_t_s = t_s
 
     def _guide(self, lpn: PositionSample, t_s: float) -> tuple:
@@ -583,7 +587,8 @@ class Service:
             self._say(f"guidance {mode.name}")
             self.events.append((t_s, f"guidance {mode.name}"))
             self._last_mode = mode
-        if self.sink is not None:
+        if self.sink is not None and t_s - self._frame_t_s >= RERUN_PERIOD_S - 1e-6:
+            self._frame_t_s = t_s
             self._pending_frame = (t_s, x, y, psi, obstacles, diag)
         return command, diag, mode
 
@@ -879,6 +884,7 @@ class Service:
             "latency_p99_ms": round(pct(0.99), 3),
             "latency_samples": len(lat),
             "setpoints_link_down": self.counters.setpoints_link_down,
+            "frames_logged": self.counters.frames_logged,
             "invalid_messages": self.dispatcher.invalid_total,
             "invalid_counts": {
                 f"{k[0]}: {k[1]}": v for k, v in self.dispatcher.invalid_counts.items()
