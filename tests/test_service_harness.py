@@ -9,9 +9,11 @@ messages the SITL routes to component 191.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import re
+import socket
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -264,8 +266,16 @@ def rig_factory(tmp_path: Path):
 # --------------------------------------------------------------------------- protocol tests
 
 
-def test_service_comes_up_idle_and_serves_its_parameters(rig_factory) -> None:
-    """IDLE at start, never flies by itself; GA_* over the parameter protocol; commands ACKed."""
+def test_service_comes_up_idle_and_serves_its_parameters(
+    rig_factory, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """IDLE at start, never flies by itself; GA_* over the parameter protocol; commands ACKed;
+    sd_notify READY=1 / WATCHDOG=1 / STOPPING=1 on a real unix datagram socket."""
+    notify_path = tmp_path / "notify.sock"
+    notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    notify.bind(str(notify_path))
+    monkeypatch.setenv("NOTIFY_SOCKET", str(notify_path))
+    monkeypatch.setenv("WATCHDOG_USEC", "1000000")  # ping every 0.5 s
     rig = rig_factory("px4", CONFIGS / "worlds" / "paper_example1.yaml")
     rig.start_up()
     # The whole list, each with the count and its index, through the autopilot's routing.
@@ -301,6 +311,27 @@ def test_service_comes_up_idle_and_serves_its_parameters(rig_factory) -> None:
     assert rig.service_rc == 0
     assert rig.stats["phase"] == "IDLE"
     assert rig.stats["setpoints"] == 0
+    datagrams: list[str] = []
+    notify.settimeout(0.2)
+    with contextlib.suppress(TimeoutError):
+        while True:
+            datagrams.append(notify.recv(4096).decode())
+    notify.close()
+    lines = [line for d in datagrams for line in d.split("\n")]
+    assert "READY=1" in lines
+    assert lines.count("WATCHDOG=1") >= 3  # several seconds up, a ping every 0.5 s
+    assert lines[-1] == "STOPPING=1"
+    assert any(line.startswith("STATUS=geoavoid: autopilot link up") for line in lines)
+
+
+def test_bad_config_exits_2_naming_the_field(tmp_path: Path) -> None:
+    path = tmp_path / "service.yaml"
+    path.write_text("guidance_rate_hz: fast\n")
+    proc = geoavoid("serve", "--config", str(path), "--connect", "udpin:127.0.0.1:0")
+    rc = proc.proc.wait(timeout=60.0)
+    proc.stop()
+    assert rc == 2
+    assert any(f"{path}:1: guidance_rate_hz" in line for line in proc.lines), proc.lines
 
 
 def test_service_asks_for_its_rate_and_refuses_to_start_when_it_does_not_arrive(
