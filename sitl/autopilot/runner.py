@@ -131,6 +131,10 @@ class Sitl:
         self.transport = UdpTransport(self.router)
         params = ParamServer(bytewise_encoding=personality.bytewise_param_encoding)
         self.mission = MissionServer(home_item=personality.mission_home_item)
+        # ArduPilot reports home as mission item 0; the world's home is the vehicle's home.
+        self.mission.set_home(
+            round(world.home_lat_deg * 1e7), round(world.home_lon_deg * 1e7), world.home_alt_m
+        )
         truth = None
         if options.truth_path is not None:
             truth = TruthWriter(options.truth_path, self._truth_meta(), [o.id for o in
