@@ -125,3 +125,33 @@ def test_paper_example_flown_by_the_service(
 def obstacle_xy(flight: FlightTruth, obstacle_id: str) -> tuple[float, float]:
     xy = flight.truth.obstacle_xy(obstacle_id)
     return float(xy[0, 0]), float(xy[0, 1])
+
+
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+def test_short_mission_ending_in_land(rig_factory, tmp_path: Path, autopilot: str) -> None:  # noqa: F811
+    """on_arrival: land -> the autopilot's land mode at T, DONE once it has disarmed."""
+    mission = tmp_path / "hop.yaml"
+    mission.write_text(
+        "name: hop\nframe: enu\naltitude_m: 3.0\nspeed_mps: 2.0\nfinal_approach_m: 2.0\n"
+        "on_arrival: land\nwaypoints:\n  - [0.0, 0.0]\n  - [4.0, 3.0]\n"
+    )
+    world = tmp_path / "open.yaml"
+    world.write_text(
+        "home: {lat: 47.397742, lon: 8.545594, alt_m: 488.0}\n"
+        "start: {x: 0.0, y: 0.0, yaw_deg: 36.87}\nobstacles: []\n"
+    )
+    rig = rig_factory(autopilot, world)
+    rig.start_up()
+    rig.upload(mission)
+    rig.start()
+    text = rig.wait_text(r"geoavoid: (DONE|STOPPED|STOOD_DOWN)", FLIGHT_TIMEOUT_S)
+    stats = rig.stop_service()
+    flight = rig.close()
+    assert text == "geoavoid: DONE (arrived)"
+    phases = [e for _, e in stats["events"] if not e.startswith(("guidance", "link"))]
+    assert phases[-2:] == ["LANDING", "DONE"]
+    x_end = float(flight.column("x_m")[-1])
+    y_end = float(flight.column("y_m")[-1])
+    assert math.hypot(x_end - 4.0, y_end - 3.0) <= 0.3
+    assert float(flight.column("z_m")[-1]) < 0.1  # on the ground
+    assert flight.column("armed")[-1] == 0
