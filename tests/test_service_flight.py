@@ -21,6 +21,7 @@ import pytest
 
 from tests.test_service_harness import CONFIGS, FlightTruth, rig_factory  # noqa: F401 - fixture
 from tests.test_service_visual import entity_rows
+from tests.tools.processes import geoavoid
 
 EXAMPLES = {
     1: {"target": (21.0, 15.0), "activation_s": 2.4},
@@ -140,10 +141,15 @@ def test_short_mission_ending_in_land(rig_factory, tmp_path: Path, autopilot: st
         "home: {lat: 47.397742, lon: 8.545594, alt_m: 488.0}\n"
         "start: {x: 0.0, y: 0.0, yaw_deg: 36.87}\nobstacles: []\n"
     )
-    rig = rig_factory(autopilot, world)
+    rig = rig_factory(autopilot, world, extra_ground=True)
     rig.start_up()
     rig.upload(mission)
-    rig.start()
+    # Started from the command line this time, as an operator would.
+    cli = geoavoid("mission", "start", "--connect", f"udpin:127.0.0.1:{rig.cli_port}")
+    rc = cli.proc.wait(timeout=60.0)
+    cli.stop()
+    assert rc == 0, "\n".join(cli.lines)
+    assert "mission start accepted" in "\n".join(cli.lines)
     text = rig.wait_text(r"geoavoid: (DONE|STOPPED|STOOD_DOWN)", FLIGHT_TIMEOUT_S)
     stats = rig.stop_service()
     flight = rig.close()
