@@ -157,3 +157,30 @@ def test_laws_broadcast_vehicle_against_obstacles() -> None:
     assert d.shape == (2, 3)
     assert d[1, 1] == pytest.approx(2.0)
     assert d[0, 0] == pytest.approx(math.hypot(2.5, 1.0))
+
+
+def test_merge_circles_encloses_close_neighbours_only() -> None:
+    # Circle (0, 0, 1) with neighbours (1.5, 0, 1) (overlapping), (0, 2.2, 1) (0.2 m gap) and
+    # (-5, 0, 1) (3 m gap). One pass encloses the one reaching farthest out: (1.5, 0, 1) and
+    # (0, 2.2, 1) reach 2.5 and 3.2 -> the latter first: R = (2.2 + 1 + 1)/2 = 2.1 at (0, 1.1).
+    ox = np.array([[1.5, 0.0, -5.0]])
+    oy = np.array([[0.0, 2.2, 0.0]])
+    r = np.ones((1, 3))
+    cand = np.ones((1, 3), dtype=bool)
+    cx, cy, cr = laws.merge_circles(
+        np.zeros(1), np.zeros(1), np.ones(1), ox, oy, r, cand, 0.3, 1
+    )
+    np.testing.assert_allclose([cx[0], cy[0], cr[0]], [0.0, 1.1, 2.1])
+    # More passes also take (1.5, 0, 1) in but never the far one; the result holds both.
+    cx, cy, cr = laws.merge_circles(
+        np.zeros(1), np.zeros(1), np.ones(1), ox, oy, r, cand, 0.3, 4
+    )
+    for i in (0, 1):
+        assert math.hypot(ox[0, i] - cx[0], oy[0, i] - cy[0]) + 1.0 <= cr[0] + 1e-9
+    assert math.hypot(-5.0 - cx[0], 0.0 - cy[0]) - 1.0 > cr[0]
+    # With a zero gap only overlapping circles merge: the first pass takes (1.5, 0) only.
+    # (The grown circle may then overlap more: enclosing circles are conservative.)
+    cx, cy, cr = laws.merge_circles(
+        np.zeros(1), np.zeros(1), np.ones(1), ox, oy, r, cand, 0.0, 1
+    )
+    np.testing.assert_allclose([cx[0], cy[0], cr[0]], [0.75, 0.0, 1.75])

@@ -107,12 +107,14 @@ def test_side_is_latched_and_episode_continues_until_completion() -> None:
 
 def test_most_threatening_active_obstacle_governs_and_starts_a_new_episode() -> None:
     vehicle = VehicleState.of(0.0, 0.0, 0.0)
-    # Both in the cone and within D_active; the second has the smaller D - R.
-    obstacles = Obstacles.of([2.8, 2.3], [0.5, -0.6], [1.0, 1.0])
-    state, _cmd, diag = step(vehicle, obstacles)
+    # Two small obstacles (R = 0.3 + 0.35), both in the cone and within D_active, their risk
+    # circles 0.16 m apart (no merge with the paper's zero gap); the second is nearer.
+    obstacles = Obstacles.of([2.8, 1.4], [0.3, -0.1], [0.3, 0.3])
+    state, _, diag = step(vehicle, obstacles)
     assert state.governing[0] == 1
-    assert state.side[0] == Side.LEFT  # alpha = +0.255 for (2.3, -0.6)
-    assert diag.d_m[0] == pytest.approx(math.hypot(2.3, 0.6))
+    assert state.side[0] == Side.LEFT  # alpha = +0.0713 for (1.4, -0.1)
+    assert diag.d_m[0] == pytest.approx(math.hypot(1.4, 0.1))
+    assert diag.r_m[0] == pytest.approx(0.65)
     # Governing obstacle 0 in an ongoing episode: obstacle 1 is more threatening -> switch.
     prior = dataclasses.replace(
         state,
@@ -124,6 +126,29 @@ def test_most_threatening_active_obstacle_governs_and_starts_a_new_episode() -> 
     assert state.governing[0] == 1
     assert state.episodes[0] == 2
     assert state.side[0] == Side.LEFT
+
+
+def test_overlapping_obstacles_are_one_cluster_and_one_episode() -> None:
+    vehicle = VehicleState.of(0.0, 0.0, 0.0)
+    # Risk circles of R = 1.35 with centres 1.21 m apart: one cluster, enclosed by the circle
+    # of radius (1.2083 + 2.7) / 2 = 1.9541 m centred between them.
+    obstacles = Obstacles.of([2.8, 2.3], [0.5, -0.6], [1.0, 1.0])
+    state, _, diag = step(vehicle, obstacles)
+    assert state.governing[0] == 1  # least clearance
+    assert diag.r_m[0] == pytest.approx((math.hypot(0.5, 1.1) + 2.7) / 2)
+    # The side comes from the cluster's centre (2.55, -0.05): alpha = +0.0196 -> LEFT.
+    assert state.side[0] == Side.LEFT
+    assert state.episodes[0] == 1
+    prior = dataclasses.replace(
+        state,
+        governing=np.array([0]),
+        side=np.array([Side.RIGHT], dtype=np.int8),
+        mode=np.array([Mode.AVOID], dtype=np.int8),
+    )
+    state, _, _ = step(vehicle, obstacles, state=prior)
+    assert state.governing[0] == 0  # obstacle 1 belongs to the episode's cluster
+    assert state.episodes[0] == 1  # so no new episode
+    assert state.side[0] == Side.RIGHT  # and the latched side stays
 
 
 def test_inside_the_risk_circle_escapes_straight_away() -> None:

@@ -8,7 +8,14 @@ import numpy as np
 import pytest
 
 from geoavoid_mav.files import load_mission, load_world
-from geoavoid_mav.guidance import GuidanceParams, Mode
+from geoavoid_mav.guidance import (
+    GuidanceParams,
+    GuidanceState,
+    Mode,
+    Obstacles,
+    VehicleState,
+    guidance_step,
+)
 from geoavoid_mav.guidance.laws import lyapunov_v0
 from geoavoid_mav.path import ReferencePath
 from geoavoid_mav.sim.kinematic import (
@@ -156,3 +163,43 @@ def test_batch_study_gives_one_episode_per_obstacle() -> None:
     assert result["episodes_mean"] > 0.3  # most first obstacles needed an avoidance
     assert result["min_clearance_m"] >= -1e-6
     assert result["v_peak_mps"] <= GuidanceParams.defaults().v_max_mps
+
+
+def test_clusters_are_passed_around_not_threaded() -> None:
+    # paper-notes 4. Two vehicles at once: a pair of overlapping risk circles straddling the
+    # path (a saddle between them trapped the plain method: ESCAPE/AVOID thousands of times)
+    # and a wall of three overlapping ones across it.
+    params = GuidanceParams.defaults()
+    reference = ReferencePath.from_waypoints([(0.0, 0.0), (11.0, 0.0)], [0.0, 0.0])
+    ox = np.array([[5.0, 5.0, 5.0], [5.0, 5.0, 5.0]])
+    oy = np.array([[1.0, -1.0, 0.0], [0.0, 1.5, -1.5]])
+    radius = np.array([[0.6, 0.6, 0.6], [0.7, 0.7, 0.7]])
+    valid = np.array([[True, True, False], [True, True, True]])
+    obstacles = Obstacles(ox, oy, radius, valid)
+    n = 2
+    x, y, psi, vx, vy = (np.zeros(n) for _ in range(5))
+    state = GuidanceState.initial(n)
+    least = np.full((n, 3), np.inf)
+    escapes = np.zeros(n, dtype=int)
+    dt = 1e-3
+    for _ in range(20000):
+        state, cmd, _ = guidance_step(
+            state, VehicleState(x, y, psi, vx, vy), obstacles, reference,
+            np.array(reference.end_xy_m), params, dt,
+        )
+        escapes += cmd.mode == Mode.ESCAPE
+        unicycle = cmd.mode <= Mode.AVOID
+        xu, yu, pu = unicycle_step(x, y, psi, cmd.speed_mps, cmd.omega_rad_s, dt)
+        vx = np.where(unicycle, cmd.speed_mps * np.cos(psi), cmd.vx_mps)
+        vy = np.where(unicycle, cmd.speed_mps * np.sin(psi), cmd.vy_mps)
+        x = np.where(unicycle, xu, x + cmd.vx_mps * dt)
+        y = np.where(unicycle, yu, y + cmd.vy_mps * dt)
+        psi = np.where(unicycle, pu, psi + cmd.omega_rad_s * dt)
+        least = np.minimum(least, np.hypot(ox - x[:, None], oy - y[:, None]))
+        if np.all(state.mode == Mode.ARRIVED):
+            break
+    assert np.all(state.mode == Mode.ARRIVED)
+    clearance = np.where(valid, least - (radius + params.r_safe_m), np.inf)
+    assert clearance.min() >= -1e-3
+    assert state.episodes.max() <= 2
+    assert escapes.max() < 500  # at most a brief step out of a freshly merged circle

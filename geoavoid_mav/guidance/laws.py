@@ -172,6 +172,47 @@ def avoidance_law(
     return num / avoidance_denominator(d_m, r_m, k_avoid, dt_s)
 
 
+def merge_circles(
+    cx_m: Array,
+    cy_m: Array,
+    cr_m: Array,
+    x_o_m: Array,
+    y_o_m: Array,
+    r_m: Array,
+    candidates: NDArray[np.bool_],
+    gap_m: float,
+    passes: int,
+) -> tuple[Array, Array, Array]:
+    """Grow the circles (cx, cy, cr), shape (N,), to enclose the candidate risk circles
+    (N, M) that come within gap_m of them (paper-notes 4: no threading between obstacles
+    whose risk circles nearly touch).
+
+    Each pass encloses the one candidate reaching farthest out of the current circle: the
+    smallest circle holding both has radius (d + cr + r_k) / 2 and its centre on the line of
+    centres. A fixed number of passes (not a loop over obstacles) bounds the work.
+    """
+    for _ in range(passes):
+        dx = x_o_m - cx_m[:, None]
+        dy = y_o_m - cy_m[:, None]
+        d = np.hypot(dx, dy)
+        reach = d + r_m
+        touching = candidates & (d < cr_m[:, None] + r_m + gap_m) & (reach > cr_m[:, None] + 1e-9)
+        if not touching.any():
+            break
+        k = np.argmax(np.where(touching, reach, -np.inf), axis=1)
+        rows = np.arange(k.shape[0])
+        grow = touching[rows, k]
+        d_k = d[rows, k]
+        r_k = r_m[rows, k]
+        encloses = r_k >= d_k + cr_m  # the candidate holds the whole current circle
+        r_new = np.where(encloses, r_k, 0.5 * (d_k + cr_m + r_k))
+        shift = np.where(encloses, 1.0, (r_new - cr_m) / np.where(d_k > 0.0, d_k, 1.0))
+        cx_m = np.where(grow, cx_m + dx[rows, k] * shift, cx_m)
+        cy_m = np.where(grow, cy_m + dy[rows, k] * shift, cy_m)
+        cr_m = np.where(grow, r_new, cr_m)
+    return cx_m, cy_m, cr_m
+
+
 def segment_clear(
     x_m: ArrayLike,
     y_m: ArrayLike,

@@ -3,7 +3,8 @@
 Two constructors:
 
 - :meth:`GuidanceParams.paper` reproduces the paper's kinematic setting (Tables 1-2: R_safe =
-  R_mc, unbounded reference lead, |omega| <= 5 rad/s as in the paper-notes study).
+  R_mc, unbounded reference lead, |omega| <= 5 rad/s as in the paper-notes study; only
+  overlapping risk circles are merged).
 - :meth:`GuidanceParams.defaults` is the service default: R_safe = R_mc + 0.2 m, bounded lead,
   |omega| <= 3 rad/s (the usual multicopter yaw-rate limit, about 170 deg/s).
 
@@ -48,6 +49,9 @@ class GuidanceParams:
             pi/2 + this (the obstacle is this far behind abeam) [rad]; inf: never by angle.
         avoid_exit_hysteresis_m: an episode also ends once ||D_t|| > D_active + this [m].
         escape_speed_mps: speed straight away from the centre when inside the risk circle [m/s].
+        merge_gap_m: the governing obstacle is merged with every sensed risk circle closer to
+            it than this (overlapping ones always), and the enclosing circle is avoided: the
+            vehicle goes around a cluster instead of threading a gap (paper-notes 4) [m].
     """
 
     k1: float = 0.8
@@ -70,6 +74,7 @@ class GuidanceParams:
     avoid_exit_angle_rad: float = 0.3
     avoid_exit_hysteresis_m: float = 0.5
     escape_speed_mps: float = 1.0
+    merge_gap_m: float = 0.3
 
     def __post_init__(self) -> None:
         problems: list[str] = []
@@ -91,7 +96,7 @@ class GuidanceParams:
             if not getattr(self, name) > 0.0:
                 problems.append(f"{name}: must be > 0, got {getattr(self, name)!r}")
         non_negative = ("r_mc_m", "r_safe_margin_m", "avoid_exit_angle_rad",
-                        "avoid_exit_hysteresis_m")
+                        "avoid_exit_hysteresis_m", "merge_gap_m")
         for name in non_negative:
             if not getattr(self, name) >= 0.0:
                 problems.append(f"{name}: must be >= 0, got {getattr(self, name)!r}")
@@ -123,6 +128,7 @@ class GuidanceParams:
         """The paper's setting (Tables 1-2): zero margin, unbounded lead, 5 rad/s limit."""
         base: dict[str, Any] = {
             "r_safe_margin_m": 0.0,
+            "merge_gap_m": 0.0,
             "lead_max_m": math.inf,
             "omega_max_rad_s": 5.0,
             "v_max_mps": 5.0,

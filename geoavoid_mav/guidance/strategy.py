@@ -24,6 +24,11 @@ omega_avoid): the tracking law cannot then take the heading into the cone, and u
 vehicle rejoin the path without leaving the episode -- so each obstacle gives one episode and
 omega does not chatter between the two laws' limits.
 
+Clusters (paper-notes 4, gaps): the governing obstacle's risk circle is merged with every sensed
+one that overlaps it or comes within merge_gap_m (laws.merge_circles), and Eq. (15)-(30) act on
+the enclosing circle; its centre decides the side; an active obstacle of the episode's own
+cluster continues the episode; inside the merged circle the vehicle ESCAPEs it.
+
 Reference time-scaling (paper-notes "reference running ahead"): the reference arc length moves
 at ds/dt = v_r * clip((L_max - lead) / L_ramp, r_min, 1), lead = the reference's along-path distance
 ahead of the vehicle ((ref - M) . t_ref). The scaled v_r and omega_r = curvature * v_r are the
@@ -47,6 +52,7 @@ from geoavoid_mav.guidance.params import GuidanceParams
 from geoavoid_mav.guidance.types import (
     Command,
     Diagnostics,
+    FloatArray,
     GuidanceState,
     Mode,
     Obstacles,
@@ -61,6 +67,7 @@ _ESCAPE = int(Mode.ESCAPE)
 _APPROACH = int(Mode.APPROACH)
 _ARRIVED = int(Mode.ARRIVED)
 _BLOCKED = int(Mode.BLOCKED)
+_MERGE_PASSES = 4  # enough for the clusters a 5 m sensor sees; each pass encloses one more
 
 
 def guidance_step(
@@ -155,6 +162,19 @@ def guidance_step(
     def take(values: np.ndarray, index: np.ndarray) -> np.ndarray:
         return values[rows, index]
 
+    columns = np.arange(m)[None, :]
+
+    def cluster(g_index: np.ndarray, use: np.ndarray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Centre and radius of obstacle g's risk circle merged with its close neighbours."""
+        cx = x + take(dx, g_index)
+        cy = y + take(dy, g_index)
+        cr = take(r, g_index)
+        if m > 1 and use.any():
+            others = sensed & (columns != g_index[:, None]) & use[:, None]
+            passes = min(m - 1, _MERGE_PASSES)
+            cx, cy, cr = laws.merge_circles(cx, cy, cr, ox, oy, r, others, p.merge_gap_m, passes)
+        return cx, cy, cr
+
     mode = np.zeros(n, dtype=np.int8)  # Mode.TRACK == 0
     side = state.side.copy()
     governing = np.zeros(n, dtype=np.int64) - 1
@@ -167,16 +187,29 @@ def guidance_step(
         # ESCAPE from the governing obstacle belongs to its episode (a lagging vehicle may
         # graze R; that must not start a new episode, paper-notes 1).
         was_avoid = ((state.mode == _AVOID) | (state.mode == _ESCAPE)) & (state.governing >= 0)
-        g_prev = np.maximum(state.governing, 0)
+        g_prev = np.minimum(np.maximum(state.governing, 0), m - 1)
+        pcx, pcy, pcr = cluster(g_prev, was_avoid)
+        # The episode's cluster is behind (Definition 5 with hysteresis) or far away.
         prev_done = (
             ~take(sensed, g_prev)
-            | (np.abs(take(alpha, g_prev)) > laws.HALF_PI + p.avoid_exit_angle_rad)
+            | (np.abs(laws.detection_angle(psi, np.arctan2(pcy - y, pcx - x)))
+               > laws.HALF_PI + p.avoid_exit_angle_rad)
             | (take(d, g_prev) > p.d_active_m + p.avoid_exit_hysteresis_m)
         )
-        continuing = was_avoid & ~prev_done
-        new_episode = any_active & ~(was_avoid & (j_act == state.governing))
-        governing = np.where(any_active, j_act, np.where(continuing, state.governing, -1))
-        side = np.where(new_episode, laws.side_from_alpha(take(alpha, j_act)), side)
+        # An active obstacle of the episode's own cluster does not start a new episode.
+        in_cluster = (
+            np.hypot(take(ox, j_act) - pcx, take(oy, j_act) - pcy) + take(r, j_act)
+            <= pcr + 1e-9
+        )
+        same = was_avoid & in_cluster
+        new_episode = any_active & ~same
+        continuing = was_avoid & (~prev_done | (any_active & same))
+        governing = np.where(new_episode, j_act, np.where(continuing, g_prev, -1))
+        if new_episode.any():
+            # Definition 4 on the cluster's circle: alpha >= 0 -> LEFT.
+            ncx, ncy, _ = cluster(j_act, new_episode)
+            alpha_new = laws.detection_angle(psi, np.arctan2(ncy - y, ncx - x))
+            side = np.where(new_episode, laws.side_from_alpha(alpha_new), side)
         avoiding = governing >= 0
         mode[avoiding] = _AVOID
 
@@ -221,12 +254,25 @@ def guidance_step(
     if m > 0:
         g = np.where(mode == _ESCAPE, j_in, np.maximum(governing, 0))
         g_valid = (mode == _AVOID) | (mode == _ESCAPE)
-        d_g = take(d, g)
-        r_g = take(r, g)
-        alpha_g = take(alpha, g)
-        beta_g = take(beta, g)
-        dx_g = take(dx, g)
-        dy_g = take(dy, g)
+        if m > 1 and g_valid.any():
+            # The governing obstacle stands for its cluster: every sensed risk circle within
+            # merge_gap_m of it is enclosed in one circle, which the laws then avoid.
+            cx, cy, r_g = cluster(g, g_valid)
+            dx_g = cx - x
+            dy_g = cy - y
+            d_g = np.hypot(dx_g, dy_g)
+            alpha_g = laws.detection_angle(psi, np.arctan2(dy_g, dx_g))
+            beta_g = laws.tangent_angle(r_g, d_g)
+            # Inside the merged circle (between two close obstacles): escape it.
+            squeezed = (mode == _AVOID) & (d_g <= r_g)
+            mode[squeezed] = _ESCAPE
+        else:
+            dx_g = take(dx, g)
+            dy_g = take(dy, g)
+            r_g = take(r, g)
+            d_g = take(d, g)
+            alpha_g = take(alpha, g)
+            beta_g = take(beta, g)
     else:
         g_valid = np.zeros(n, dtype=bool)
         d_g = r_g = alpha_g = beta_g = dx_g = dy_g = np.zeros(n)
