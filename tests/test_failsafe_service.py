@@ -148,20 +148,40 @@ def test_blind_sectors_ahead_stop_the_vehicle(rig_factory, tmp_path: Path) -> No
 def test_nan_and_out_of_range_inputs_are_ignored_and_counted(rig_factory) -> None:  # noqa: F811
     rig = rig_factory("px4", WORLD1)
     fly_until_tracking(rig)
-    # A stranger claiming the autopilot's ids sends poisoned LOCAL_POSITION_NED straight to the
-    # service's port; the link reads it (and does not re-pin), the dispatcher drops it.
+    # A stranger sends poisoned messages straight to the service's port: obstacle scans as a
+    # companion sensor of the vehicle (system 1, component 158: the dispatcher takes sensor
+    # messages from any component) and positions claiming the autopilot's own ids (dropped as
+    # a forgery by the link, or as invalid by the dispatcher: either way counted, never used).
     stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    encoder = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    sensor = mavlink.MAVLink(None, srcSystem=1, srcComponent=158)
+    forger = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     nan = math.nan
+    distances = [300] * 72
+
+    def scan(**fields: float) -> mavlink.MAVLink_message:
+        base = {"min_distance": 20, "max_distance": 500, "increment_f": 5.0, "angle_offset": 0.0}
+        base.update(fields)
+        return mavlink.MAVLink_obstacle_distance_message(
+            4_000_000,
+            0,
+            distances,
+            5,
+            int(base["min_distance"]),
+            int(base["max_distance"]),
+            base["increment_f"],
+            base["angle_offset"],
+            mavlink.MAV_FRAME_BODY_FRD,
+        )
+
     bad = [
-        mavlink.MAVLink_local_position_ned_message(4_000_000, nan, 0.0, -5.0, 0.0, 0.0, 0.0),
-        mavlink.MAVLink_local_position_ned_message(4_000_000, 1e9, 0.0, -5.0, 0.0, 0.0, 0.0),
-        mavlink.MAVLink_local_position_ned_message(4_000_000, 0.0, 0.0, -5.0, math.inf, 0, 0),
-        mavlink.MAVLink_attitude_message(4_000_000, 0.0, 0.0, 99.0, 0.0, 0.0, 0.0),
+        (sensor, scan(angle_offset=nan)),
+        (sensor, scan(min_distance=500, max_distance=20)),
+        (forger, mavlink.MAVLink_local_position_ned_message(4_000_000, nan, 0, -5, 0, 0, 0)),
+        (forger, mavlink.MAVLink_local_position_ned_message(4_000_000, 1e9, 0, -5, 0, 0, 0)),
     ]
     try:
         for _ in range(10):
-            for msg in bad:
+            for encoder, msg in bad:
                 stranger.sendto(msg.pack(encoder), ("127.0.0.1", rig.service_port))
             rig.pump(0.02)
     finally:
@@ -172,15 +192,21 @@ def test_nan_and_out_of_range_inputs_are_ignored_and_counted(rig_factory) -> Non
     stats = rig.stop_service()
     flight = rig.close()
     assert stats["reason"] == "shutdown"  # only the test's SIGTERM stopped it
-    assert stats["invalid_messages"] >= 40
     counts = stats["invalid_counts"]
-    assert counts["LOCAL_POSITION_NED: x not finite"] >= 10
-    assert counts["LOCAL_POSITION_NED: x out of range"] >= 10
-    assert counts["ATTITUDE: yaw out of range"] >= 10
-    # No NaN setpoint ever reached the autopilot.
+    assert counts["OBSTACLE_DISTANCE: angle_offset not finite"] == 10
+    assert counts["OBSTACLE_DISTANCE: max_distance <= min_distance"] == 10
+    forged = (
+        counts.get("LOCAL_POSITION_NED: x not finite", 0)
+        + counts.get("LOCAL_POSITION_NED: x out of range", 0)
+        + stats["link_spoofed"]
+    )
+    assert forged == 20
+    # No NaN setpoint ever reached the autopilot, and the real track never jumped.
     after = flight.after(flight.t_track_s + 0.05)
     for name in ("sp_vx_mps", "sp_vy_mps", "sp_vz_mps", "sp_omega_rad_s"):
         assert np.isfinite(flight.column(name)[after]).all(), name
+    d1 = np.hypot(flight.column("x_m")[after] - 6.5, flight.column("y_m")[after] - 4.0)
+    assert float(d1.min()) >= 1.55
 
 
 def test_heartbeat_loss_stops_setpoints_and_reconnects(rig_factory) -> None:  # noqa: F811
@@ -262,3 +288,27 @@ def test_mission_abort_from_the_cli_holds(rig_factory) -> None:  # noqa: F811
     rig.stop_service()
     flight = rig.close()
     assert_zero_then_hold(flight, stop_time(rig))
+
+
+def test_slow_positions_guidance_still_runs_at_its_rate(rig_factory) -> None:  # noqa: F811
+    """LOCAL_POSITION_NED at 10 Hz: between positions, guidance runs on the newest one
+    dead-reckoned to the autopilot's clock (ATTITUDE still at 50 Hz), at 50 Hz."""
+    rig = rig_factory("px4", WORLD1)
+    fly_until_tracking(rig)
+    slow = rig.autopilot_command(
+        mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 1e5)
+    )
+    assert slow.accepted
+    rig.wait_text(r"guidance AVOID", 60.0)
+    rig.wait_text(r"guidance TRACK", 60.0)  # O1 passed
+    stats = rig.stop_service()
+    flight = rig.close()
+    span_s = stats["last_guidance_t_s"] - flight.t_track_s
+    assert span_s > 2.0
+    assert stats["guidance_steps"] / span_s > 40.0
+    assert stats["timer_setpoints"] > 20  # the dead-reckoned ticks
+    assert stats["phase"] == "STOPPED"  # by the test's SIGTERM, not by a failsafe
+    assert stats["reason"] == "shutdown"
+    after = flight.after(flight.t_track_s)
+    d1 = np.hypot(flight.column("x_m")[after] - 6.5, flight.column("y_m")[after] - 4.0)
+    assert float(d1.min()) >= 1.55

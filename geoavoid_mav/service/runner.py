@@ -470,8 +470,8 @@ class Service:
     def _position_overdue(self) -> bool:
         period_s = 1.0 / self.config.guidance_rate_hz
         return (
-            self.dispatcher.autopilot_age_s("LOCAL_POSITION_NED") > 2.0 * period_s
-            and self._t_now() - self._last_sent_t_s >= period_s
+            self.dispatcher.autopilot_age_s("LOCAL_POSITION_NED") >= 0.5 * period_s
+            and self._t_now() - self._last_sent_t_s >= 0.99 * period_s
         )
 
     def _fresh(self, msg_type: str, now_wall_s: float, limit_s: float) -> bool:
@@ -593,16 +593,16 @@ class Service:
         return command, diag, mode
 
     def timer_tick(self, now_wall_s: float) -> None:
-        """The guidance-rate tick when no position arrived in two periods.
+        """The guidance-rate tick when no position was answered for a period.
 
         Flying with a fresh position, guidance runs on the newest LOCAL_POSITION_NED
         dead-reckoned to the autopilot's newest time (ATTITUDE keeps that clock going), so the
         laws run at least at the guidance rate; otherwise the machine still runs (failsafes)
         and the stop stream continues."""
-        two_periods_s = 2.0 / self.config.guidance_rate_hz
+        period_s = 1.0 / self.config.guidance_rate_hz
         recently = (
-            now_wall_s - self._last_sent_wall_s < two_periods_s
-            and self._t_now() - self._last_sent_t_s < two_periods_s
+            now_wall_s - self._last_sent_wall_s < period_s * 0.99
+            and self._t_now() - self._last_sent_t_s < period_s * 0.99
         )
         newest = self.dispatcher.latest("LOCAL_POSITION_NED")
         fresh = newest is not None and self._fresh(
@@ -890,7 +890,10 @@ class Service:
                 f"{k[0]}: {k[1]}": v for k, v in self.dispatcher.invalid_counts.items()
             },
             "scans_rejected": self.counters.scans_rejected,
+            # Packets claiming the autopilot's ids from another address (link layer, if any).
+            "link_spoofed": int(getattr(self.link.stats, "spoofed", 0)),
             "tracking_start_t_s": self.tracking_start_t_s,
+            "last_guidance_t_s": self._last_t_s,
             "events": self.events,
         }
 
