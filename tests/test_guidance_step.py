@@ -336,3 +336,12 @@ def test_params_validation_names_the_field() -> None:
         GuidanceParams(r_safe_margin_m=-0.1)
     assert GuidanceParams.paper().r_safe_m == pytest.approx(0.35)
     assert GuidanceParams.defaults().r_safe_m == pytest.approx(0.55)
+
+
+@pytest.mark.parametrize("dt_s", [0.0, -1e-3, math.nan, math.inf])
+def test_bad_control_period_is_refused(dt_s: float) -> None:
+    with pytest.raises(ConfigError, match="dt_s"):
+        guidance_step(
+            GuidanceState.initial(1), VehicleState.of(0.0, 0.0, 0.0), Obstacles.none(), LINE,
+            np.asarray(T), GuidanceParams.paper(), dt_s,
+        )

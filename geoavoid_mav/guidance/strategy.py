@@ -46,6 +46,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
+from geoavoid_mav.errors import ConfigError
 from geoavoid_mav.frames import wrap_pi
 from geoavoid_mav.guidance import laws
 from geoavoid_mav.guidance.params import GuidanceParams
@@ -93,6 +94,8 @@ def guidance_step(
     Returns:
         (next state, saturated finite command, diagnostics of the governing obstacle).
     """
+    if not 0.0 < dt_s < math.inf:
+        raise ConfigError(f"dt_s: the control period must be a positive number, got {dt_s!r}")
     p = params
     n = state.s_m.shape[0]
     target = np.asarray(target_xy_m, dtype=np.float64)
