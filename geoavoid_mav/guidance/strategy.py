@@ -17,12 +17,14 @@ Per vehicle, in priority order (all vehicles at once, no Python loop over vehicl
 Avoidance episodes (paper-notes 2, 4, 6). The governing obstacle is the active one (Eq. 22-23)
 of least clearance ||D_t|| - R; a different governing obstacle starts a new episode, whose side
 is sign(alpha) at its start (alpha >= 0 -> LEFT) and stays latched. With no obstacle active the
-episode continues until Definition 5 completes it (cos alpha < 0: the obstacle is abeam or
-behind) or ||D_t|| > D_active + hysteresis. While in AVOID, omega is the avoidance law, except
-where the tracking law turns further away from the obstacle (side * omega_track >= side *
-omega_avoid): the tracking law cannot then take the heading into the cone, and using it lets the
-vehicle rejoin the path without leaving the episode -- so each obstacle gives one episode and
-omega does not chatter between the two laws' limits.
+episode continues until Definition 5 completes it with hysteresis (|alpha| > pi/2 +
+avoid_exit_angle_rad: the obstacle is that far behind abeam; exiting at cos alpha < 0 itself
+was measured to re-enter the cone at once) or ||D_t|| > D_active + avoid_exit_hysteresis_m.
+ESCAPE from the governing obstacle stays in its episode. While in AVOID, omega is the
+avoidance law, except where the tracking law turns further away from the obstacle
+(side * omega_track >= side * omega_avoid): the tracking law cannot then take the heading into
+the cone, and using it lets the vehicle rejoin the path without leaving the episode -- so each
+obstacle gives one episode and omega does not chatter between the two laws' limits.
 
 Clusters (paper-notes 4, gaps): the governing obstacle's risk circle is merged with every sensed
 one that overlaps it or comes within merge_gap_m (laws.merge_circles), and Eq. (15)-(30) act on
