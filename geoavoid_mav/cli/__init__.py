@@ -23,6 +23,7 @@ SUBCOMMAND_MODULES: tuple[str, ...] = (
     "geoavoid_mav.cli.sitl_cmd",
     "geoavoid_mav.cli.sim_cmd",
     "geoavoid_mav.cli.demo_cmd",
+    "geoavoid_mav.cli.campaign_cmd",
 )
 
 

@@ -1,0 +1,212 @@
+"""Fly campaign scenarios on the batch simulator, in parallel chunks, and judge each outcome.
+
+Each chunk is one :func:`sitl.batch.run_batch` over many vehicles (vectorisation is where the
+speed is); chunks go to ``jobs`` worker processes. A scenario's result does not depend on its
+chunk: its seed is its own, the wind is steady (no shared gust process), and the batch
+simulator ends each vehicle's record at its own stop or time limit.
+
+Outcome rules (the summary is the shared scorer's, sitl.batch -> score_flight):
+
+- ``collision``: summary ``collided``.
+- ``success``: summary ``success`` (stopped within 0.2 m of T, no collision, inside the limit).
+- ``safe_stop``: the guidance stopped (BLOCKED) without collision and without reaching T.
+- ``timeout``: the time limit ran out (no stop), or T was reached after it.
+- ``not_reached``: the guidance declared ARRIVED but the vehicle did not settle within 0.2 m.
+
+Expected: ``success`` for a feasible scenario, ``safe_stop`` for an infeasible-by-design one
+(reaching T without contact is impossible there by construction, so no honest success).
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing
+import os
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from enum import Enum
+from typing import Any, TextIO
+
+from geoavoid_mav.campaign.scenarios import CampaignScenario, ScenarioClass, generate_scenario
+from geoavoid_mav.errors import ConfigError
+from geoavoid_mav.sim.record import StopCause
+from geoavoid_mav.sim.summary import Summary
+
+MAX_DEFAULT_CHUNK = 200
+MIN_DEFAULT_CHUNK = 50
+# Fields of summary.json that are wall-clock times: left out of the campaign's scenario
+# records so the same seed gives the same report.
+WALL_FIELDS = ("wall_time_s", "total_wall_time_s")
+
+
+class Outcome(Enum):
+    """How one campaign flight ended (module docstring)."""
+
+    SUCCESS = "success"
+    COLLISION = "collision"
+    SAFE_STOP = "safe_stop"
+    TIMEOUT = "timeout"
+    NOT_REACHED = "not_reached"
+
+
+def expected_outcome(scenario_class: ScenarioClass) -> Outcome:
+    """SUCCESS for a feasible scenario, SAFE_STOP for an infeasible-by-design one."""
+    return Outcome.SUCCESS if scenario_class.feasible else Outcome.SAFE_STOP
+
+
+@dataclass(frozen=True)
+class ScenarioResult:
+    """One flown scenario.
+
+    index, seed, scenario_class, shape: the scenario's identity (scenarios.py).
+    outcome, expected: Outcome enums. stop_cause: why the batch record ended (StopCause value).
+    min_clearance_m: least over the world's obstacles of min_distance_m - (R_ob + R_mc) [m]
+    (negative = collision; NaN when the world has no obstacle). summary: summary.json's
+    fields without the wall times (WALL_FIELDS).
+    """
+
+    index: int
+    seed: int
+    scenario_class: ScenarioClass
+    shape: str
+    outcome: Outcome
+    expected: Outcome
+    stop_cause: str
+    min_clearance_m: float
+    summary: dict[str, Any]
+
+    @property
+    def as_expected(self) -> bool:
+        return self.outcome is self.expected
+
+
+def judge(summary: Summary, stop_cause: StopCause) -> Outcome:
+    """The Outcome of one scored flight (module docstring)."""
+    if summary.collided:
+        return Outcome.COLLISION
+    if summary.success:
+        return Outcome.SUCCESS
+    if stop_cause is StopCause.BLOCKED and not summary.reached_target:
+        return Outcome.SAFE_STOP
+    if stop_cause is StopCause.ARRIVED and not summary.reached_target:
+        return Outcome.NOT_REACHED
+    return Outcome.TIMEOUT
+
+
+def min_clearance_m(summary: Summary) -> float:
+    """Least min_distance_m - (R_ob + R_mc) over the obstacles [m]; NaN without obstacles."""
+    values = [o.min_distance_m - (o.radius_m + summary.vehicle_radius_m)
+              for o in summary.obstacles]
+    return round(min(values), 4) if values else math.nan
+
+
+def fly_scenarios(scenarios: Sequence[CampaignScenario]) -> list[ScenarioResult]:
+    """Fly the scenarios as one batch (one run_batch) and judge each."""
+    from sitl.batch import BatchScenarios, run_batch  # noqa: PLC0415 - heavy, worker-side
+
+    batch = BatchScenarios.from_files([(sc.mission, sc.world) for sc in scenarios])
+    result = run_batch(batch)
+    out: list[ScenarioResult] = []
+    for sc, record, summary in zip(scenarios, result.records, result.summaries, strict=True):
+        data = {k: v for k, v in summary.to_dict().items() if k not in WALL_FIELDS}
+        out.append(ScenarioResult(
+            index=sc.index, seed=sc.seed, scenario_class=sc.scenario_class,
+            shape=sc.shape.value, outcome=judge(summary, record.stop_cause),
+            expected=expected_outcome(sc.scenario_class), stop_cause=record.stop_cause.value,
+            min_clearance_m=min_clearance_m(summary), summary=data,
+        ))
+    return out
+
+
+def _fly_chunk(job: tuple[int, tuple[int, ...]]) -> list[ScenarioResult]:
+    campaign_seed, indices = job
+    return fly_scenarios([generate_scenario(campaign_seed, i) for i in indices])
+
+
+def default_jobs() -> int:
+    """The cores this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def default_chunk(n: int, jobs: int) -> int:
+    """Vehicles per run_batch: big enough to vectorise, small enough for progress and balance
+    (about four chunks per worker, 50 to 200 vehicles, never more than n / jobs)."""
+    chunk = min(MAX_DEFAULT_CHUNK, max(MIN_DEFAULT_CHUNK, math.ceil(n / (4 * jobs))))
+    return max(1, min(chunk, math.ceil(n / jobs)))
+
+
+class Progress:
+    """Progress on a stream: a redrawn bar on a TTY, else a plain line every ``every_s``."""
+
+    def __init__(self, total: int, stream: TextIO | None = None, every_s: float = 5.0) -> None:
+        self.total = total
+        self.stream = sys.stderr if stream is None else stream
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.every_s = every_s
+        self.t0 = time.monotonic()
+        self._last = -math.inf
+
+    def update(self, done: int, bad: int) -> None:
+        now = time.monotonic()
+        elapsed = now - self.t0
+        rate = done / elapsed if elapsed > 0 else 0.0
+        if self.tty:
+            width = 30
+            fill = round(width * done / self.total)
+            self.stream.write(
+                f"\r[{'#' * fill}{'.' * (width - fill)}] {done}/{self.total} scenarios, "
+                f"{bad} unexpected, {elapsed:.0f} s, {rate:.1f}/s"
+            )
+            if done == self.total:
+                self.stream.write("\n")
+        elif done == self.total or now - self._last >= self.every_s:
+            self.stream.write(f"campaign: {done}/{self.total} scenarios flown, {bad} unexpected, "
+                              f"{elapsed:.1f} s\n")
+            self._last = now
+        self.stream.flush()
+
+
+def run_scenarios(
+    campaign_seed: int,
+    n: int,
+    *,
+    jobs: int,
+    chunk: int,
+    on_progress: Callable[[int, int], None] | None = None,
+) -> list[ScenarioResult]:
+    """Fly scenarios 0..n-1 of the campaign; results in index order.
+
+    ``on_progress(done, unexpected)`` is called after each chunk.
+    """
+    if n < 1:
+        raise ConfigError(f"--n: expected at least 1 scenario, got {n}")
+    if jobs < 1:
+        raise ConfigError(f"--jobs: expected at least 1 process, got {jobs}")
+    if chunk < 1:
+        raise ConfigError(f"--chunk: expected at least 1 scenario per batch, got {chunk}")
+    work = [(campaign_seed, tuple(range(start, min(n, start + chunk))))
+            for start in range(0, n, chunk)]
+    results: list[ScenarioResult] = []
+    bad = 0
+
+    def collect(part: list[ScenarioResult]) -> None:
+        nonlocal bad
+        results.extend(part)
+        bad += sum(not r.as_expected for r in part)
+        if on_progress is not None:
+            on_progress(len(results), bad)
+
+    if jobs == 1 or len(work) == 1:
+        for job in work:
+            collect(_fly_chunk(job))
+    else:
+        with multiprocessing.get_context("fork").Pool(min(jobs, len(work))) as pool:
+            for part in pool.imap_unordered(_fly_chunk, work):
+                collect(part)
+    results.sort(key=lambda r: r.index)
+    return results
