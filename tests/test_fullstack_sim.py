@@ -29,11 +29,14 @@ MARGIN_M = 0.2  # the service's default GA_R_SAFE
 CLEARANCE_M = R_OB_M + R_MC_M + MARGIN_M
 PAPER_T2_S = {1: 2.4, 2: 5.6}
 TARGET = {1: (21.0, 15.0), 2: (17.6, 14.6)}
-#: Run-to-run spread of a full-stack flight: take-off runs free (not lockstep), so the flight
-#: starts from the same hover a few simulated milliseconds apart (measured: <= 8 mm in
-#: distances, <= 0.1 s in times).
-REPEAT_DISTANCE_TOL_M = 0.02
-REPEAT_TIME_TOL_S = 0.25
+#: Run-to-run spread of a full-stack flight: take-off runs free (not lockstep), so tracking
+#: starts from the same hover at another simulated time and the 10 Hz scans fall at other
+#: phases; a re-activation near a risk circle may come or not (measured over 10 runs of example
+#: 1 on px4: 22 mm in distances, 0.02 s in the first activation, 0.46 s in flight time and in
+#: the activation at O2).
+REPEAT_DISTANCE_TOL_M = 0.03
+REPEAT_ACTIVATION_TOL_S = 0.15
+REPEAT_FLIGHT_TIME_TOL_S = 1.0
 
 FLIGHTS: dict[tuple[int, str], dict[str, Any]] = {}
 
@@ -96,10 +99,16 @@ def test_paper_example_on_the_full_stack(tmp_path: Path, example: int, autopilot
     assert png.stat().st_size > 50_000  # eight panels of lines, not an empty canvas
     if rrd:
         rows = entity_rows(out / "flight.rrd")
-        # One row per guidance step of the flight: 50 Hz over the flight time, within 20 %.
-        steps = summary["flight_time_s"] * 50.0
-        assert 0.8 * steps <= rows["/world/vehicle"] <= 1.3 * steps + 100
-        assert rows["/series/alpha"] > 0
+        # Every frame the service says it drew is in the file, and it drew the whole flight
+        # (at least 10 frames per simulated second).
+        stats_line = next(
+            line for line in (out / "serve.log").read_text(encoding="utf-8").splitlines()
+            if line.startswith("geoavoid serve: stats ")
+        )
+        frames = json.loads(stats_line.split("stats ", 1)[1])["frames_logged"]
+        assert rows["/world/vehicle"] == frames
+        assert frames >= 10.0 * summary["flight_time_s"]
+        assert 0 < rows["/series/alpha"] < frames  # only while an obstacle governs
     else:
         assert not (out / "flight.rrd").exists()
 
@@ -163,13 +172,15 @@ def test_demo_runs_example_1_on_the_full_stack(tmp_path: Path) -> None:
         sim = json.loads((out / "summary.json").read_text(encoding="utf-8"))
     for key in ("mission", "autopilot", "success", "collided", "reached_target"):
         assert summary[key] == sim[key], key
-    assert abs(summary["flight_time_s"] - sim["flight_time_s"]) <= REPEAT_TIME_TOL_S
+    assert abs(summary["flight_time_s"] - sim["flight_time_s"]) <= REPEAT_FLIGHT_TIME_TOL_S
     assert abs(summary["arrival_error_m"] - sim["arrival_error_m"]) <= REPEAT_DISTANCE_TOL_M
-    assert abs(summary["path_length_m"] - sim["path_length_m"]) <= 0.1
+    assert abs(summary["path_length_m"] - sim["path_length_m"]) <= 0.5
     for a, b in zip(summary["obstacles"], sim["obstacles"], strict=True):
         assert (a["id"], a["side"]) == (b["id"], b["side"])
         assert abs(a["min_distance_m"] - b["min_distance_m"]) <= REPEAT_DISTANCE_TOL_M
-    for obstacle in ("O1", "O2"):
+    # The first activation comes from the same hover and track; later ones inherit the spread
+    # of the avoidance before them.
+    for obstacle, tol_s in (("O1", REPEAT_ACTIVATION_TOL_S), ("O2", REPEAT_FLIGHT_TIME_TOL_S)):
         a, b = first_episode(summary, obstacle), first_episode(sim, obstacle)
         assert a["side"] == b["side"]
-        assert abs(a["t_start_s"] - b["t_start_s"]) <= REPEAT_TIME_TOL_S
+        assert abs(a["t_start_s"] - b["t_start_s"]) <= tol_s, obstacle

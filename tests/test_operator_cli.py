@@ -139,16 +139,27 @@ def test_operator_uploads_checks_and_flies_a_mission(rig_factory, tmp_path: Path
     print(f"\noperator flight: arrived {math.hypot(x - 17.6, y - 14.6):.3f} m from T")
 
 
-def test_abort_mid_flight_holds_where_it_was_sent(rig_factory) -> None:  # noqa: F811
-    world_path = CONFIGS / "worlds" / "paper_example1.yaml"
+def test_abort_mid_flight_holds_where_it_was_sent(rig_factory, tmp_path: Path) -> None:  # noqa: F811
+    # A long straight line at 1.5 m/s with nothing in the way: wherever the abort lands (the
+    # CLI's start-up puts it a few seconds into the flight), the vehicle is cruising.
+    world_path = tmp_path / "open.yaml"
+    world_path.write_text(
+        "home: {lat: 47.397742, lon: 8.545594, alt_m: 488.0}\n"
+        "start: {x: 0.0, y: 0.0, yaw_deg: 0.0}\nobstacles: []\n", encoding="utf-8",
+    )
+    mission_path = tmp_path / "line.yaml"
+    mission_path.write_text(
+        "name: line\nframe: enu\naltitude_m: 5.0\nspeed_mps: 1.5\n"
+        "waypoints:\n  - [0.0, 0.0]\n  - [60.0, 0.0]\n", encoding="utf-8",
+    )
     rig = rig_factory("ardupilot", world_path, extra_ground=True)
     rig.start_up()
-    rig.upload(CONFIGS / "missions" / "paper_example1.yaml")
     url = f"udpin:{LOOPBACK}:{rig.cli_port}"
+    code, _, err = cli("mission", "upload", mission_path, "--connect", url)
+    assert code == 0, err
     code, _, err = cli("mission", "start", "--connect", url)
     assert code == 0, err
     rig.wait_text(r"geoavoid: FLYING", FLIGHT_TIMEOUT_S)
-    # Interpreter start and the heartbeat wait put the abort a few seconds into the flight.
     abort = cli_background("mission", "abort", "--connect", url)
     while abort.poll() is None:
         rig.pump(0.1)
@@ -167,6 +178,7 @@ def test_abort_mid_flight_holds_where_it_was_sent(rig_factory) -> None:  # noqa:
     x, y = flight.column("x_m"), flight.column("y_m")
     speed = np.hypot(flight.column("vx_mps"), flight.column("vy_mps"))
     assert speed[k] >= 1.0, "the abort must come while the vehicle is flying"
+    assert x[k] <= 55.0, "and before the end of the line"
     drift = np.hypot(x[k:] - x[k], y[k:] - y[k])
     assert float(drift.max()) <= 1.0, float(drift.max())
     assert t[-1] - t_stop >= 5.0  # held for a while, not just stopped at the end of the file

@@ -14,9 +14,10 @@ What runs (all on 127.0.0.1, free UDP ports picked by the OS):
   sent to component 191 as ``geoavoid mission start`` does.
 
 The flight ends when the service reports DONE, STOPPED or STOOD_DOWN (its STATUSTEXT
-``geoavoid: <PHASE>``, routed to the ground by the SITL) or at the time limit: the flight's
-``2 x path length / v_r + 30 s`` of simulated time from the start of tracking (the kinematic
-model's limit), with up to ``STARTUP_LIMIT_S`` of simulated time before it for arming and
+``geoavoid: <PHASE>``, routed to the ground by the SITL; should that one datagram be lost,
+``HOLD_GRACE_S`` of the autopilot's own hold after FLYING ends it too) or at the time limit:
+the flight's ``2 x path length / v_r + 30 s`` of simulated time from the start of tracking (the
+kinematic model's limit), with up to ``STARTUP_LIMIT_S`` of simulated time before it for arming and
 take-off; a wall-clock guard of ``2 x (both) + 60 s`` catches a stalled stack. At the limit the
 service is told to abort (hold) and the flight is scored as it is (not a success). After the
 end the autopilot's hold gets ``SETTLE_S`` of simulated time to bring the vehicle to rest (the
@@ -84,11 +85,14 @@ from geoavoid_mav.guidance import GuidanceParams, Mode, Side
 from geoavoid_mav.mavlink.commands import run_command
 from geoavoid_mav.mavlink.link import MavlinkLink
 from geoavoid_mav.mavlink.messages import SERVICE_COMPONENT_ID, mavlink
+from geoavoid_mav.mavlink.profiles import AutopilotProfile
 from geoavoid_mav.service.config import default_config_path, load_service_config
 from geoavoid_mav.sim.kinematic import KinematicScenario
 from geoavoid_mav.sim.record import SERIES_NAMES, EpisodeRecord, FlightRecord, StopCause
 from geoavoid_mav.sim.run import scenario_from_files
 from geoavoid_mav.sim.summary import Summary, score_flight, write_summary
+from geoavoid_mav.util.atomic import write_text_atomic
+from sitl.netem import LinkFaults, Relay, faults_report, sitl_pace
 
 LOOPBACK = "127.0.0.1"
 AUTOPILOTS = ("px4", "ardupilot")
@@ -98,6 +102,7 @@ STOP_TIMEOUT_S = 5.0
 LOCKSTEP_TIMEOUT_S = 2.0
 SETTLE_S = 3.0  # autopilot time the hold gets to stop the vehicle after DONE / STOPPED
 SETTLE_WALL_S = 10.0
+HOLD_GRACE_S = 5.0  # autopilot time in hold after FLYING with no terminal STATUSTEXT heard
 SERVICE_READY_TEXT = "geoavoid: autopilot link up"
 TERMINAL_RE = re.compile(r"^geoavoid: (DONE|STOPPED|STOOD_DOWN)\b")
 FLYING_TEXT = "geoavoid: FLYING"
@@ -108,6 +113,11 @@ GUIDANCE_PERIOD_S = 0.02  # the service's default 50 Hz: one guidance step
 
 _GUIDANCE_EVENT = re.compile(r"^guidance ([A-Z]+)$")
 _AVOIDING = {"AVOID", "ESCAPE"}
+#: The service has started the mission: a phase past IDLE, or a retry refused in one.
+_STARTED_RE = re.compile(
+    r"^geoavoid: (start refused in )?(LOADING|ENTERING_MODE|ARMING|TAKING_OFF|"
+    r"ENTERING_OFFBOARD|FLYING)\b"
+)
 
 
 @dataclass(frozen=True)
@@ -127,6 +137,8 @@ class FullStackOptions:
     rrd: bool = True
     realtime: bool = False
     report: bool = True
+    # A fault-injecting relay between the SITL and the service (sitl/netem.py); None: direct.
+    link_faults: LinkFaults | None = None
 
 
 @dataclass
@@ -140,15 +152,22 @@ class GroundLog:
     texts: list[tuple[float, str]] = field(default_factory=list)
     named: list[tuple[int, str, float]] = field(default_factory=list)
     last_t_ms: int = -1
+    autopilot_heartbeat: mavlink.MAVLink_message | None = None
+    service_heard: bool = False
 
     def take(self, msg: mavlink.MAVLink_message) -> None:
         kind = msg.get_type()
-        if kind == "LOCAL_POSITION_NED" and msg.get_srcComponent() == 1:
-            self.last_t_ms = int(msg.time_boot_ms)
+        if msg.get_srcComponent() == 1:
+            if kind == "LOCAL_POSITION_NED":
+                self.last_t_ms = int(msg.time_boot_ms)
+            elif kind == "HEARTBEAT":
+                self.autopilot_heartbeat = msg
             return
         if msg.get_srcComponent() != SERVICE_COMPONENT_ID:
             return
-        if kind == "STATUSTEXT":
+        if kind == "HEARTBEAT":
+            self.service_heard = True
+        elif kind == "STATUSTEXT":
             self.texts.append((time.monotonic(), str(msg.text)))
         elif kind == "NAMED_VALUE_FLOAT":
             self.named.append((int(msg.time_boot_ms), str(msg.name), float(msg.value)))
@@ -173,6 +192,8 @@ class FullStackResult:
     report_path: Path | None
     rrd_path: Path | None
     stats: dict[str, Any]
+    #: summary.json's additive fields over a faulty link (sitl.netem.faults_report), else {}
+    extras: dict[str, Any] = field(default_factory=dict)
 
 
 class _Child:
@@ -270,24 +291,27 @@ class _Flight:
         if self.rrd_path is not None and self.rrd_path.exists():
             self.rrd_path.unlink()
         self.log = GroundLog()
+        self.profile: AutopilotProfile | None = None
         # Bound before the SITL starts, so nothing it sends to the ground port is lost.
         self.link: MavlinkLink = open_ground_link(f"udpin:{LOOPBACK}:{ground_port}")
+        faults = options.link_faults
+        self.relay = Relay(service_port, faults).start() if faults is not None else None
+        service_out = (
+            self.relay.vehicle_url if self.relay is not None
+            else f"udpout:{LOOPBACK}:{service_port}"
+        )
         serve = ["serve", "--connect", f"udpin:{LOOPBACK}:{service_port}"]
         if self.rrd_path is not None:
             serve += ["--rerun", f"save:{self.rrd_path}"]
         self.service = _Child(_geoavoid_argv(*serve), out / "serve.log")
         # A loaded machine must not change a lockstep flight: the SITL waits up to
         # LOCKSTEP_TIMEOUT_S of wall time for each setpoint before it advances without one.
-        pace = (
-            ["--speedup", "1"]
-            if options.realtime
-            else ["--lockstep", "--lockstep-timeout", f"{LOCKSTEP_TIMEOUT_S:g}"]
-        )
+        pace = sitl_pace(faults, options.realtime, LOCKSTEP_TIMEOUT_S)
         self.sitl = _Child(
             _geoavoid_argv(
                 "sitl", *pace, "--autopilot", options.autopilot, "--world", str(world_for_sitl),
                 "--out", f"udpout:{LOOPBACK}:{ground_port}",
-                "--out", f"udpout:{LOOPBACK}:{service_port}",
+                "--out", service_out,
                 "--truth", str(self.truth_path),
             ),
             out / "sitl.log",
@@ -309,19 +333,23 @@ class _Flight:
             self.link.send_heartbeat(now)
 
     def wait_ready(self) -> None:
-        """Autopilot heartbeat, then the service's 'autopilot link up' (exit 3 if not)."""
+        """Autopilot heartbeat, then the service's: its 1 Hz HEARTBEAT or its 'autopilot link
+        up' STATUSTEXT (a single datagram may be lost; the heartbeat repeats). Exit 3 if not."""
         try:
-            self.link.wait_heartbeat(START_TIMEOUT_S)
+            info = self.link.wait_heartbeat(START_TIMEOUT_S)
         except LinkError:
             self._check_children()
             raise
+        self.profile = info.profile
         deadline = time.monotonic() + START_TIMEOUT_S
-        while self.log.first_text(re.escape(SERVICE_READY_TEXT)) is None:
+        while not (
+            self.log.service_heard or self.log.first_text(re.escape(SERVICE_READY_TEXT))
+        ):
             self._check_children()
             if time.monotonic() > deadline:
                 raise LinkError(
-                    f"the service (component {SERVICE_COMPONENT_ID}) did not report "
-                    f"{SERVICE_READY_TEXT!r} within {START_TIMEOUT_S:g} s"
+                    f"the service (component {SERVICE_COMPONENT_ID}) was not heard within "
+                    f"{START_TIMEOUT_S:g} s"
                 )
             self.pump(0.1)
 
@@ -333,8 +361,8 @@ class _Flight:
                 self.link, command_id, params, target=SERVICE, check=False,
                 on_message=self.log.take,
             )
-            if pending.accepted:
-                return
+            if pending.accepted or self.log.first_text(_STARTED_RE) is not None:
+                return  # over a lossy link the ACCEPTED may be lost and a retry refused
             if pending.result is not None and pending.result.name != "TEMPORARILY_REJECTED":
                 raise FlightError(
                     f"MAV_CMD_MISSION_START refused: MAV_RESULT_{pending.result.name}"
@@ -348,6 +376,7 @@ class _Flight:
         wall_limit = 2.0 * (STARTUP_LIMIT_S + flight_limit_s) + 60.0
         wall_deadline = time.monotonic() + wall_limit
         track_t_ms: int | None = None
+        hold_since_ms: int | None = None
         while True:
             self.pump(0.1)
             if any(TERMINAL_RE.search(text) for _, text in self.log.texts):
@@ -357,6 +386,21 @@ class _Flight:
             t_ms = self.log.last_t_ms
             if track_t_ms is None and self.log.first_text(re.escape(FLYING_TEXT)) is not None:
                 track_t_ms = t_ms
+            # Should the terminal STATUSTEXT be lost, the autopilot's own hold after FLYING
+            # (the service hands over to it at the end) ends the wait after HOLD_GRACE_S.
+            beat = self.log.autopilot_heartbeat
+            holding = (
+                track_t_ms is not None
+                and beat is not None
+                and self.profile is not None
+                and self.profile.is_hold(beat)
+            )
+            if not holding:
+                hold_since_ms = None
+            elif hold_since_ms is None:
+                hold_since_ms = t_ms
+            if hold_since_ms is not None and (t_ms - hold_since_ms) / 1e3 >= HOLD_GRACE_S:
+                return True
             over_sim = (
                 (t_ms - t_start_ms) / 1e3 > STARTUP_LIMIT_S
                 if track_t_ms is None
@@ -396,6 +440,8 @@ class _Flight:
         finally:
             self.sitl.stop()
             self.link.close()
+            if self.relay is not None:
+                self.relay.stop()
         stats: dict[str, Any] = {}
         for line in self.service.log_path.read_text(encoding="utf-8").splitlines():
             if line.startswith(STATS_PREFIX):
@@ -548,6 +594,11 @@ def build_record(
     )
 
 
+def _say(text: str) -> None:
+    """Progress of a full-stack run on stderr (stdout carries summary.json)."""
+    print(f"geoavoid sim: {text}", file=sys.stderr, flush=True)
+
+
 def run_fullstack(
     options: FullStackOptions, *, t_command_start: float | None = None
 ) -> FullStackResult:
@@ -569,9 +620,12 @@ def run_fullstack(
         wall_track = wall_stop = math.nan
         try:
             flight.wait_ready()
+            _say(f"SITL ({options.autopilot}) and service up; uploading {mission.name}")
             upload_to_vehicle(flight.link, mission, params, on_message=flight.log.take)
             flight.start_mission()
-            flight.fly(limit_s)
+            _say(f"mission started; flying (time limit {limit_s:.0f} s from tracking start)")
+            finished = flight.fly(limit_s)
+            _say("service done" if finished else "time limit: aborted")
             flying = flight.log.first_text(re.escape(FLYING_TEXT))
             stopping = flight.log.first_text(STOP_TEXT_RE)
             wall_track = flying[0] if flying else math.nan
@@ -607,5 +661,8 @@ def run_fullstack(
         )
     summary = summary.with_total_wall_time(time.monotonic() - started)
     path = write_summary(summary, out)
+    extras = faults_report(flight.relay, stats) if flight.relay is not None else {}
+    if extras:  # additive fields after the contract's, the file replaced atomically
+        write_text_atomic(path, json.dumps({**summary.to_dict(), **extras}, indent=2) + "\n")
     rrd = flight.rrd_path if flight.rrd_path is not None and flight.rrd_path.exists() else None
-    return FullStackResult(summary, record, scenario, path, report_path, rrd, stats)
+    return FullStackResult(summary, record, scenario, path, report_path, rrd, stats, extras)
