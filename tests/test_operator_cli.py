@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import os
+import pty
 import socket
 import subprocess
 import sys
@@ -62,6 +63,31 @@ def cli_background(*args: str | Path) -> subprocess.Popen[str]:
         [sys.executable, "-m", "geoavoid_mav", *map(str, args)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
     )
+
+
+def cli_on_tty_stderr(*args: str | Path) -> tuple[int, str]:
+    """``geoavoid ARGS`` with stderr on a pseudo-terminal; (exit code, what stderr showed)."""
+    master, slave = pty.openpty()
+    env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
+    try:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "geoavoid_mav", *map(str, args)],
+            stdout=subprocess.DEVNULL, stderr=slave, env=env,
+        )
+        os.close(slave)
+        chunks: list[bytes] = []
+        while True:
+            try:
+                data = os.read(master, 4096)
+            except OSError:  # EIO: the child closed the terminal
+                break
+            if not data:
+                break
+            chunks.append(data)
+        code = proc.wait(timeout=CLI_TIMEOUT_S)
+    finally:
+        os.close(master)
+    return code, b"".join(chunks).decode("utf-8", errors="replace")
 
 
 def read_service_params(rig: Any, names: list[str]) -> dict[str, float]:
@@ -249,13 +275,17 @@ def test_upload_cut_off_midway_keeps_the_previous_mission(tmp_path: Path) -> Non
         relay.start()
         url = f"udpin:{LOOPBACK}:{cli_port}"
         try:
-            code, _, err = cli("mission", "upload", previous, "--connect", url)
-            assert code == 0, err
+            code, progress = cli_on_tty_stderr("mission", "upload", previous, "--connect", url)
+            assert code == 0, progress
+            # ArduPilot: home, speed, 5 waypoints, loiter; a terminal sees the count go up.
+            assert "uploading: 1/8 items" in progress
+            assert "uploading: 8/8 items" in progress
             relay.arm(cut_after=2)
             started = time.monotonic()
             code, _, err = cli("mission", "upload", new, "--connect", url)
             took = time.monotonic() - started
             assert code == 1, err
+            assert "uploading:" not in err  # stderr is a pipe here: no progress
             assert "stalled" in err or "no MISSION_REQUEST" in err, err
             assert relay.cut
             assert relay.items_passed == 2
