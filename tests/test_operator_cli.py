@@ -6,8 +6,8 @@ running behind the SITL's routing (tests/test_service_harness.py's rig).
   download (a mission file that uploads back to the same items), start, the flight ends DONE
   at T;
 - abort mid-flight: the vehicle holds within 1 m of where the service stopped it (truth);
-- an upload cut off after two items (a relay socket that stops forwarding) exits 1 and the
-  vehicle keeps its previous mission;
+- an upload cut off after two items (a relay socket that stops forwarding), or refused by the
+  vehicle (more items than it holds), exits 1 and the vehicle keeps its previous mission;
 - a bad file exits 2 with nothing sent; no vehicle exits 3 with no mission message sent.
 """
 
@@ -290,6 +290,16 @@ def test_upload_cut_off_midway_keeps_the_previous_mission(tmp_path: Path) -> Non
             assert relay.cut
             assert relay.items_passed == 2
             relay.arm(cut_after=None)
+            # More items than the vehicle holds (2000): refused with NO_SPACE, nothing replaced.
+            too_long = tmp_path / "too_long.yaml"
+            points = "".join(f"  - [{i}.0, 0.0]\n" for i in range(2001))
+            too_long.write_text(
+                "name: too_long\nframe: enu\naltitude_m: 5.0\nspeed_mps: 2.0\n"
+                f"waypoints:\n{points}", encoding="utf-8",
+            )
+            code, _, err = cli("mission", "upload", too_long, "--connect", url)
+            assert code == 1, err
+            assert "NO_SPACE" in err
             back_path = tmp_path / "back.yaml"
             code, _, err = cli("mission", "download", "--connect", url, "-o", back_path)
             assert code == 0, err
