@@ -304,7 +304,8 @@ def test_stranger_heartbeat_does_not_redirect_setpoints(
     assert [m.get_type() for m in link.recv(0.1)] == ["HEARTBEAT"]  # kept by wait_heartbeat
 
     # A stranger claims to be the autopilot (system 1, component 1) from another port, and a
-    # ground station (255) sends too. Both are read; neither takes the destination.
+    # ground station (255) sends too. The ground's is read, the stranger's dropped as spoofed
+    # (hostile-input hardening, issue 6); neither takes the destination.
     stranger = StandInAutopilot()
     ground = StandInAutopilot(system=255, component=190)
     try:
@@ -313,9 +314,10 @@ def test_stranger_heartbeat_does_not_redirect_setpoints(
             other.send(other.heartbeat())
         got = []
         deadline = time.monotonic() + 2.0
-        while len(got) < 2 and time.monotonic() < deadline:
+        while link.stats.spoofed + len(got) < 2 and time.monotonic() < deadline:
             got += [m for m in link.recv(0.1) if m.get_type() == "HEARTBEAT"]
-        assert len(got) == 2
+        assert [m.get_srcSystem() for m in got] == [255]
+        assert link.stats.spoofed == 1
         assert link.stats.foreign_packets == 2
         assert link.peer_address == autopilot.address
 

@@ -16,8 +16,9 @@ from __future__ import annotations
 import argparse
 
 from geoavoid_mav.mavlink.commands import run_command
-from geoavoid_mav.mavlink.link import MavlinkLink
+from geoavoid_mav.mavlink.link import MavlinkLink, SigningConfig
 from geoavoid_mav.mavlink.messages import SERVICE_COMPONENT_ID, SYSTEM_ID, mavlink
+from geoavoid_mav.mavlink.signing import add_signing_arguments, load_signing_key
 
 DEFAULT_GROUND_URL = "udpin:0.0.0.0:14550"
 GROUND_SYSTEM_ID = 255  # the usual ground-station system id
@@ -28,11 +29,23 @@ START = (mavlink.MAV_CMD_MISSION_START, (0.0, 0.0))
 ABORT = (mavlink.MAV_CMD_DO_PAUSE_CONTINUE, (0.0,))
 
 
-def send_service_command(url: str, command: tuple[int, tuple[float, ...]]) -> int:
+def ground_signing(key_file: str | None) -> SigningConfig | None:
+    """``--signing-key FILE`` -> the ground link's signing (None without the option); the
+    key file is checked (ConfigError naming it, exit 2) before anything is sent."""
+    if key_file is None:
+        return None
+    return SigningConfig(load_signing_key(key_file, what="--signing-key").secret)
+
+
+def send_service_command(
+    url: str, command: tuple[int, tuple[float, ...]], signing_key: str | None = None
+) -> int:
     """Send one command to component 191 and wait for the ACK; raises the project's errors."""
     command_id, params = command
+    signing = ground_signing(signing_key)
     with MavlinkLink.open(
-        url, source_system=GROUND_SYSTEM_ID, source_component=GROUND_COMPONENT_ID
+        url, source_system=GROUND_SYSTEM_ID, source_component=GROUND_COMPONENT_ID,
+        signing=signing,
     ) as link:
         link.wait_heartbeat(HEARTBEAT_TIMEOUT_S)
         run_command(link, command_id, params, target=(SYSTEM_ID, SERVICE_COMPONENT_ID))
@@ -40,13 +53,13 @@ def send_service_command(url: str, command: tuple[int, tuple[float, ...]]) -> in
 
 
 def _start(args: argparse.Namespace) -> int:
-    send_service_command(args.connect, START)
+    send_service_command(args.connect, START, args.signing_key)
     print("mission start accepted by the service")
     return 0
 
 
 def _abort(args: argparse.Namespace) -> int:
-    send_service_command(args.connect, ABORT)
+    send_service_command(args.connect, ABORT, args.signing_key)
     print("mission abort accepted: the service holds")
     return 0
 
@@ -64,4 +77,5 @@ def register_control(mission_subparsers: argparse._SubParsersAction) -> None:
             metavar="URL",
             help=f"MAVLink URL of the ground link (default {DEFAULT_GROUND_URL})",
         )
+        add_signing_arguments(parser)
         parser.set_defaults(func=func)

@@ -44,6 +44,7 @@ from geoavoid_mav.cli.mission_control import (
     GROUND_COMPONENT_ID,
     GROUND_SYSTEM_ID,
     HEARTBEAT_TIMEOUT_S,
+    ground_signing,
 )
 from geoavoid_mav.errors import ConfigError, LinkError, ProtocolError
 from geoavoid_mav.files import Home, Mission, dump_mission_yaml, load_mission
@@ -62,6 +63,7 @@ from geoavoid_mav.mavlink.mission_items import (
     items_from_mission,
     mission_from_items,
 )
+from geoavoid_mav.mavlink.signing import add_signing_arguments
 from geoavoid_mav.service.params import PARAM_SPECS
 
 Message = mavlink.MAVLink_message
@@ -117,10 +119,13 @@ def load_for_upload(path: Path) -> tuple[Mission, tuple[tuple[str, float], ...]]
     return mission, check_guidance_keys(mission, str(path))
 
 
-def open_ground_link(url: str) -> MavlinkLink:
-    """The ground station's link (system 255, component 190) talking to the autopilot."""
+def open_ground_link(url: str, signing_key: str | None = None) -> MavlinkLink:
+    """The ground station's link (system 255, component 190) talking to the autopilot,
+    signed with the key file ``signing_key`` when given (checked first: ConfigError)."""
+    signing = ground_signing(signing_key)
     return MavlinkLink.open(
-        url, source_system=GROUND_SYSTEM_ID, source_component=GROUND_COMPONENT_ID
+        url, source_system=GROUND_SYSTEM_ID, source_component=GROUND_COMPONENT_ID,
+        signing=signing,
     )
 
 
@@ -285,7 +290,7 @@ def _tty_progress() -> Progress | None:
 
 def _upload(args: argparse.Namespace) -> int:
     mission, params = load_for_upload(Path(args.file))
-    with open_ground_link(args.connect) as link:
+    with open_ground_link(args.connect, args.signing_key) as link:
         report = upload_to_vehicle(link, mission, params, progress=_tty_progress())
     applied = ", ".join(f"{name}={value:g}" for name, value in report.params) or "none"
     print(
@@ -297,7 +302,7 @@ def _upload(args: argparse.Namespace) -> int:
 
 def _download(args: argparse.Namespace) -> int:
     out = Path(args.output) if args.output is not None else None
-    with open_ground_link(args.connect) as link:
+    with open_ground_link(args.connect, args.signing_key) as link:
         mission = download_from_vehicle(link, mission_name_for(out))
     text = dump_mission_yaml(mission)
     if out is None:
@@ -338,6 +343,7 @@ def register_transfer(mission_subparsers: argparse._SubParsersAction) -> None:
             metavar="URL",
             help=f"MAVLink URL of the ground link (default {DEFAULT_GROUND_URL})",
         )
+        add_signing_arguments(parser)
         parser.set_defaults(func=func)
 
 

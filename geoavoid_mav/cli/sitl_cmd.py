@@ -16,6 +16,7 @@ from pathlib import Path
 from types import FrameType
 
 from geoavoid_mav.errors import ConfigError, ExitCode
+from geoavoid_mav.mavlink.signing import add_signing_arguments, load_signing_key
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -41,6 +42,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     parser.add_argument("--truth", type=Path, help="write the true state (CSV) to FILE")
     parser.add_argument("--duration", type=float, default=None, metavar="SECONDS",
                         help="stop after this much simulated time (default: run until killed)")
+    add_signing_arguments(parser, link_id=True)
     parser.set_defaults(func=run)
 
 
@@ -56,6 +58,16 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(
             f"--lockstep-timeout {args.lockstep_timeout!r}: expected seconds in (0, 60]"
         )
+    from sitl.autopilot.endpoints import SitlSigning  # noqa: PLC0415
+
+    signing = None
+    if args.signing_key is not None:
+        if not 0 <= args.signing_link_id <= 255:
+            raise ConfigError(f"--signing-link-id {args.signing_link_id}: expected 0..255")
+        key = load_signing_key(args.signing_key, what="--signing-key")
+        signing = SitlSigning(key.secret, args.signing_link_id, bool(args.accept_unsigned))
+    elif args.accept_unsigned:
+        raise ConfigError("--accept-unsigned: only meaningful with --signing-key FILE")
     world = load_sim_world(args.world) if args.world is not None else DEFAULT_WORLD
     vehicle = load_vehicle_params(args.vehicle or DEFAULT_VEHICLE_FILE)
     options = SitlOptions(
@@ -67,6 +79,7 @@ def run(args: argparse.Namespace) -> int:
         speedup=float(args.speedup),
         truth_path=args.truth,
         lockstep_timeout_s=float(args.lockstep_timeout),
+        signing=signing,
     )
     sitl = build_sitl(options)
 
@@ -77,7 +90,8 @@ def run(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGINT, on_signal)
     print(
         f"geoavoid sitl: {options.autopilot} on {', '.join(options.out_urls)}"
-        f" ({'lockstep' if options.lockstep else f'speedup {options.speedup:g}'})",
+        f" ({'lockstep' if options.lockstep else f'speedup {options.speedup:g}'})"
+        + (f", signing on (key file {args.signing_key})" if signing is not None else ""),
         file=sys.stderr, flush=True,
     )
     try:

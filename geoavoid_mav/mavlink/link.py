@@ -23,7 +23,15 @@ when :meth:`MavlinkLink.unpin` is called.
 
 Signing: :class:`SigningConfig` is the hook for MAVLink 2 message signing (secret key, link id);
 outgoing messages are signed and incoming ones must carry a valid signature unless
-``accept_unsigned`` is set. Messages that fail the check are counted as ``bad_signature``.
+``accept_unsigned`` is set. Messages that fail the check are counted as ``bad_signature``, and
+within it as ``replayed`` (a timestamp not newer than its stream's, from any address: one
+:class:`~geoavoid_mav.mavlink.signing.SignatureVerifier` serves every per-sender parser) or
+``unsigned``; none of them reaches the caller.
+
+Spoofing (udpin, hostile-input hardening): once the target is pinned, a packet from another
+address that claims the target's own ids (system and component) is dropped and counted as
+``spoofed``: the autopilot speaks from its pinned address, so such a packet is a forgery or a
+loop, and taking its LOCAL_POSITION_NED or HEARTBEAT would let a stranger steer guidance.
 """
 
 from __future__ import annotations
@@ -47,6 +55,7 @@ from geoavoid_mav.mavlink.messages import (
     mavlink,
 )
 from geoavoid_mav.mavlink.profiles import AutopilotProfile, profile_for_autopilot
+from geoavoid_mav.mavlink.signing import SignatureFailure, SignatureVerifier, configure_encoder
 
 Address = tuple[str, int]
 Message = mavlink.MAVLink_message
@@ -56,8 +65,6 @@ _MAX_READS_PER_CALL = 2048  # bounds one drain so a flood cannot starve the call
 _MAX_PARSERS = 64  # per-sender parser states kept (UDP), bounded against floods
 _HEARTBEAT_PERIOD_S = 1.0
 _DEFAULT_BAUD = 115200
-# MAVLink signing timestamps count 10 us units from 2015-01-01 00:00:00 UTC.
-_SIGNING_EPOCH_UNIX_S = 1420070400
 
 
 class Transport(Enum):
@@ -152,7 +159,12 @@ class LinkStats:
         bytes_received: bytes read.
         messages_received: well-formed messages returned by ``recv``.
         bad_data: chunks dropped as not MAVLink, bad CRC, bad length (pymavlink BAD_DATA).
-        bad_signature: messages refused by the signing check.
+        bad_signature: messages refused by the signing check (all reasons; the next two
+            count parts of it).
+        replayed: of those, signed messages with an old timestamp (replay, stale stream).
+        unsigned: of those, unsigned messages (signing on, unsigned not accepted).
+        spoofed: packets from a non-pinned address claiming the target's ids (dropped;
+            counted in foreign_packets too).
         truncated: datagrams that ended inside a message (remainder discarded).
         unknown_messages: well-formed messages of an id the dialect lacks (dropped).
         foreign_packets: packets from an address other than the pinned peer (still read).
@@ -167,6 +179,9 @@ class LinkStats:
     messages_received: int = 0
     bad_data: int = 0
     bad_signature: int = 0
+    replayed: int = 0
+    unsigned: int = 0
+    spoofed: int = 0
     truncated: int = 0
     unknown_messages: int = 0
     foreign_packets: int = 0
@@ -230,11 +245,15 @@ class _Writer:
         self._link._write(bytes(data))
 
 
-def _new_parser(signing: SigningConfig | None) -> mavlink.MAVLink:
+def _new_parser(
+    signing: SigningConfig | None, verifier: SignatureVerifier | None = None
+) -> mavlink.MAVLink:
     parser = mavlink.MAVLink(None)
     parser.robust_parsing = True
     if signing is not None:
         parser.signing.secret_key = signing.secret_key
+        if verifier is not None:
+            verifier.install(parser)
         if signing.accept_unsigned:
             parser.signing.allow_unsigned_callback = lambda _mav, _msg_id: True
     return parser
@@ -289,13 +308,12 @@ class MavlinkLink:
         self._encoder = mavlink.MAVLink(
             _Writer(self), srcSystem=source_system, srcComponent=source_component
         )
+        self._verifier: SignatureVerifier | None = None
         if signing is not None:
-            self._encoder.signing.secret_key = signing.secret_key
-            self._encoder.signing.link_id = signing.link_id
-            self._encoder.signing.sign_outgoing = True
-            # The signing spec wants real (UTC) time here, so a restarted node's timestamps
-            # keep increasing; no other use of wall time depends on it.
-            self._encoder.signing.timestamp = int((time.time() - _SIGNING_EPOCH_UNIX_S) * 1e5)
+            # The signing clock is real (UTC) time, so a restarted node's timestamps keep
+            # increasing (geoavoid_mav.mavlink.signing); no other use of wall time depends on it.
+            configure_encoder(self._encoder, signing.secret_key, signing.link_id)
+            self._verifier = SignatureVerifier(signing.secret_key)
         self._parsers: dict[Address | None, mavlink.MAVLink] = {}
         self._counts: collections.Counter[str] = collections.Counter()
         self._backlog: collections.deque[Message] = collections.deque(maxlen=4096)
@@ -523,7 +541,7 @@ class MavlinkLink:
                 # Many senders (a port scan, a flood): forget all but the pinned peer's state.
                 keep = self._parsers.get(self._pinned)
                 self._parsers = {} if keep is None else {self._pinned: keep}
-            parser = _new_parser(self._signing)
+            parser = _new_parser(self._signing, self._verifier)
             self._parsers[address] = parser
         messages = parser.parse_buffer(data) or []
         if address is not None and _discard_partial(parser):
@@ -532,15 +550,51 @@ class MavlinkLink:
             kind = msg.get_type()
             if kind == "BAD_DATA":
                 signature = getattr(msg, "reason", "") == "Invalid signature"
-                self._counts["bad_signature" if signature else "bad_data"] += 1
+                if signature:
+                    self._counts["bad_signature"] += 1
+                    detail = self._signature_refusal(msg)
+                    if detail:
+                        self._counts[detail] += 1
+                else:
+                    self._counts["bad_data"] += 1
                 continue
             if kind.startswith("UNKNOWN_"):
                 self._counts["unknown_messages"] += 1
+                continue
+            if address is not None and self._spoofed(msg, address):
+                self._counts["spoofed"] += 1
+                self._counts["foreign_packets"] += 1
                 continue
             if address is not None:
                 self._note_sender(msg, address)
             self._counts["messages_received"] += 1
             out.append(msg)
+
+    def _signature_refusal(self, msg: Message) -> str:
+        """The detail counter of one signing refusal: unsigned, replayed or none (forged)."""
+        data = bytes(getattr(msg, "data", b""))
+        signed = len(data) > 2 and data[0] == mavlink.PROTOCOL_MARKER_V2 and data[2] & 0x01
+        if not signed:
+            return "unsigned"
+        verifier = self._verifier
+        failure = verifier.last_failure if verifier is not None else None
+        if failure in (SignatureFailure.REPLAY, SignatureFailure.STALE_STREAM):
+            return "replayed"
+        return ""
+
+    def _spoofed(self, msg: Message, address: Address) -> bool:
+        """A non-pinned sender claiming the pinned target's ids (see the module docstring)."""
+        return (
+            self.endpoint.transport is Transport.UDP_IN
+            and self._pinned is not None
+            and address != self._pinned
+            and msg.get_srcSystem() == self.target_system
+            and msg.get_srcComponent() == self.target_component
+            and (
+                self._repin_after_s is None
+                or self._clock() - self._pinned_heard_s < self._repin_after_s
+            )
+        )
 
     def _note_sender(self, msg: Message, address: Address) -> None:
         """Peer pinning (udpin): who gets our messages."""

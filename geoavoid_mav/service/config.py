@@ -20,6 +20,22 @@ from geoavoid_mav.files import load_yaml_struct
 from geoavoid_mav.service.params import ParamStore
 
 
+class SigningSection(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """``signing:`` of the service config: MAVLink 2 signing of the service's link.
+
+    Fields:
+        key_file: path of the key file (32 raw bytes or 64 hex characters, mode 0600 or
+            stricter; a relative path is taken from the working directory). Read when the
+            service starts; never logged.
+        link_id: link id stamped on what the service signs (0..255).
+        accept_unsigned: also take unsigned messages (default false: refused and counted).
+    """
+
+    key_file: str
+    link_id: int = 0
+    accept_unsigned: bool = False
+
+
 class ServiceConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     """``configs/service.yaml``.
 
@@ -46,6 +62,7 @@ class ServiceConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
             without a range sensor fly (then nothing is avoided; logged at start).
         guidance: defaults of the GA_* parameters by field name (k1, k2, ..., vz_max_mps).
         rerun: ``spawn``, ``connect`` or ``save:FILE``; empty for no visualisation.
+        signing: MAVLink 2 signing (:class:`SigningSection`); absent: off.
     """
 
     connect: str = "udpin:0.0.0.0:14540"
@@ -67,6 +84,7 @@ class ServiceConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     require_obstacle_data: bool = True
     guidance: dict[str, float] = msgspec.field(default_factory=dict)
     rerun: str = ""
+    signing: SigningSection | None = None
 
     def field_problems(self) -> Iterable[tuple[tuple[str, ...], str]]:
         """Range checks msgspec's types cannot express (the loader adds file and line)."""
@@ -106,6 +124,11 @@ def _field_problems(config: ServiceConfig) -> Iterable[tuple[tuple[str, ...], st
     rerun = config.rerun
     if rerun and rerun not in ("spawn", "connect") and not rerun.startswith("save:"):
         yield ("rerun",), f"expected spawn, connect or save:FILE, got {rerun!r}"
+    if config.signing is not None:
+        if not 0 <= config.signing.link_id <= 255:
+            yield ("signing", "link_id"), f"expected 0..255, got {config.signing.link_id}"
+        if not config.signing.key_file.strip():
+            yield ("signing", "key_file"), "expected the path of a key file, got ''"
     try:
         ParamStore(config.guidance)
     except ConfigError as error:

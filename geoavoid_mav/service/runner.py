@@ -22,6 +22,7 @@ exit within 2 s).
 from __future__ import annotations
 
 import math
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -41,10 +42,11 @@ from geoavoid_mav.guidance import (
 )
 from geoavoid_mav.mavlink.commands import CommandResult, CommandSender, message_interval_command
 from geoavoid_mav.mavlink.dispatcher import Dispatcher
-from geoavoid_mav.mavlink.link import MavlinkLink
+from geoavoid_mav.mavlink.link import MavlinkLink, SigningConfig
 from geoavoid_mav.mavlink.messages import SERVICE_COMPONENT_ID, SYSTEM_ID, mavlink
 from geoavoid_mav.mavlink.profiles import AutopilotProfile, profile_for_autopilot
 from geoavoid_mav.mavlink.setpoints import SetpointLimits, SetpointWriter
+from geoavoid_mav.mavlink.signing import load_signing_key
 from geoavoid_mav.service.config import ServiceConfig
 from geoavoid_mav.service.machine import (
     RESTING_PHASES,
@@ -74,6 +76,8 @@ SHUTDOWN_GRACE_S = 1.5  # SIGTERM: hold, then exit within 2 s
 DT_MIN_S = 1e-3  # guidance period bounds: a duplicate or late sample never gives dt 0 or huge
 DT_MAX_S = 0.1
 RERUN_PERIOD_S = 0.04  # rerun frames at 25 Hz of autopilot time: drawing costs milliseconds
+RX_STATUS_PERIOD_S = 1.0  # wall: NAMED_VALUE_INT "RX_BAD", the dropped-input total
+RX_LOG_PERIOD_S = 5.0  # wall: the "rx dropped" log line, when the counts changed
 HEADING_SPEED_MPS = 0.5  # below this the ground track's direction is not a heading
 
 
@@ -892,6 +896,7 @@ class Service:
             "scans_rejected": self.counters.scans_rejected,
             # Packets claiming the autopilot's ids from another address (link layer, if any).
             "link_spoofed": int(getattr(self.link.stats, "spoofed", 0)),
+            "rx_dropped": self.rx_dropped(),
             "tracking_start_t_s": self.tracking_start_t_s,
             "last_guidance_t_s": self._last_t_s,
             "events": self.events,
@@ -925,6 +930,7 @@ class Service:
                 self.commands.tick(now)
                 if self.link.heartbeat_due(now):
                     self.link.send_heartbeat(now)
+                self._report_rx(now)
                 self._check_rates()
                 if self.notifier is not None:
                     # WATCHDOG=1 from the guidance loop itself: a stalled loop stops the pings.
@@ -935,6 +941,46 @@ class Service:
             if self.sink is not None:
                 self.sink.close()
         return 0
+
+    # -- hostile input (issue 6): what was dropped, as a MAVLink status and a log line
+
+    _rx_status_wall_s = -math.inf
+    _rx_log_wall_s = -math.inf
+    _rx_logged = ""
+
+    def rx_dropped(self) -> dict[str, int]:
+        """Received input dropped so far, by reason (link framing and signing, spoofed
+        autopilot ids, and messages the dispatcher found invalid)."""
+        stats = self.link.stats
+        return {
+            "bad_data": stats.bad_data,
+            "truncated": stats.truncated,
+            "unknown": stats.unknown_messages,
+            "bad_signature": stats.bad_signature,
+            "replayed": stats.replayed,
+            "unsigned": stats.unsigned,
+            "spoofed": stats.spoofed,
+            "invalid": self.dispatcher.invalid_total,
+        }
+
+    def _report_rx(self, now_wall_s: float) -> None:
+        """NAMED_VALUE_INT ``RX_BAD`` (the total) once a wall second; a log line on stderr
+        every RX_LOG_PERIOD_S when the counts changed."""
+        if now_wall_s - self._rx_status_wall_s >= RX_STATUS_PERIOD_S:
+            self._rx_status_wall_s = now_wall_s
+            counts = self.rx_dropped()
+            total = sum(v for k, v in counts.items() if k not in ("replayed", "unsigned"))
+            t_s = self._t_now()
+            t_ms = int(t_s * 1000.0) & 0xFFFFFFFF if math.isfinite(t_s) and t_s > 0 else 0
+            self.link.send(
+                mavlink.MAVLink_named_value_int_message(t_ms, b"RX_BAD", min(total, 2**31 - 1))
+            )
+        if now_wall_s - self._rx_log_wall_s >= RX_LOG_PERIOD_S:
+            self._rx_log_wall_s = now_wall_s
+            line = " ".join(f"{k}={v}" for k, v in self.rx_dropped().items())
+            if line != self._rx_logged:
+                self._rx_logged = line
+                print(f"geoavoid serve: rx dropped {line}", file=sys.stderr, flush=True)
 
     def _shutdown_done(self, now_wall_s: float) -> bool:
         """SIGTERM handled: the machine is at rest, the hold sent, no setpoint owed."""
@@ -949,12 +995,21 @@ class Service:
 
 
 def open_link(config: ServiceConfig, url: str | None = None) -> MavlinkLink:
-    """The service's link: component 191, the configured autopilot as the pinned target."""
+    """The service's link: component 191, the configured autopilot as the pinned target,
+    signed when the config has a ``signing:`` block (its key file is read and checked here:
+    ConfigError naming the file)."""
+    signing = None
+    if config.signing is not None:
+        key = load_signing_key(config.signing.key_file, what="service config: signing.key_file")
+        signing = SigningConfig(
+            key.secret, config.signing.link_id, config.signing.accept_unsigned
+        )
     try:
         return MavlinkLink.open(
             url or config.connect,
             target_system=config.target_system,
             target_component=config.target_component,
+            signing=signing,
         )
     except OSError as error:  # pragma: no cover - MavlinkLink maps these already
         raise LinkError(f"{url or config.connect}: {error}") from error

@@ -12,23 +12,72 @@ target_component (absent = broadcast 0):
 - to anything else, or broadcast: forwarded, unchanged bytes, to the endpoints where that
   (system, component) was last heard from, or to every other endpoint while it is unknown;
 - never sent back to the endpoint it came from.
+
+Hostile input (issue 6): every datagram is parsed on its own (an unfinished message at its end
+is counted as truncated and dropped, so it cannot swallow the next good one); bytes that are
+not MAVLink, bad CRCs, messages of unknown ids, refused signatures and messages claiming this
+autopilot's own ids (system 1, component 1: a loop or a forgery) are dropped and counted in
+:class:`RxCounters`. With MAVLink 2 signing on (:class:`SitlSigning`), every endpoint's parser
+checks signatures with one shared :class:`~geoavoid_mav.mavlink.signing.SignatureVerifier`.
 """
 
 from __future__ import annotations
 
 import select
 import socket
+from collections import Counter
 from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from geoavoid_mav.errors import ConfigError
+from geoavoid_mav.mavlink.link import _discard_partial
 from geoavoid_mav.mavlink.messages import (
     AUTOPILOT_COMPONENT_ID,
     SYSTEM_ID,
     new_encoder,
     target_of,
 )
+from geoavoid_mav.mavlink.signing import SignatureFailure, SignatureVerifier
+
+# Bounds one drain so a flood on one endpoint cannot starve the loop (the rest waits in the
+# socket buffer for the next poll).
+MAX_READS_PER_CALL = 2048
+
+#: RxCounters names, in the order of the SITL's log line.
+RX_COUNTER_NAMES: tuple[str, ...] = (
+    "bad_data", "truncated", "unknown", "bad_signature", "replayed", "unsigned", "spoofed",
+)
+
+
+@dataclass(frozen=True)
+class SitlSigning:
+    """MAVLink 2 signing of the SITL (``geoavoid sitl --signing-key FILE``).
+
+    Fields:
+        secret_key: the 32-byte shared secret (never logged).
+        link_id: the link id stamped on what the SITL signs (0..255).
+        accept_unsigned: also take unsigned messages (default False: refused and counted).
+    """
+
+    secret_key: bytes = field(repr=False)
+    link_id: int = 0
+    accept_unsigned: bool = False
+
+
+class RxCounters:
+    """Received datagrams the SITL dropped, by reason (``RX_COUNTER_NAMES``), all endpoints."""
+
+    def __init__(self) -> None:
+        self.counts: Counter[str] = Counter()
+
+    @property
+    def total(self) -> int:
+        # bad_signature already includes replayed and unsigned
+        return sum(self.counts[n] for n in RX_COUNTER_NAMES if n not in ("replayed", "unsigned"))
+
+    def line(self) -> str:
+        return " ".join(f"{n}={self.counts[n]}" for n in RX_COUNTER_NAMES)
 
 
 def parse_out_url(url: str) -> tuple[str, int]:
@@ -65,15 +114,33 @@ class Endpoint:
     parser: mavlink.MAVLink = field(repr=False)
     rx_packets: int = 0
     tx_errors: int = 0
+    rx: RxCounters = field(default_factory=RxCounters, repr=False)
+    verifier: SignatureVerifier | None = field(default=None, repr=False)
 
     @classmethod
-    def open(cls, index: int, url: str) -> Endpoint:
+    def open(
+        cls,
+        index: int,
+        url: str,
+        *,
+        signing: SitlSigning | None = None,
+        verifier: SignatureVerifier | None = None,
+        rx: RxCounters | None = None,
+    ) -> Endpoint:
+        """Bind the endpoint's socket; with ``signing``, its parser checks signatures with
+        ``verifier`` (shared by all endpoints) and counts into ``rx`` (shared too)."""
         address = parse_out_url(url)
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
         sock.bind(("127.0.0.1" if address[0].startswith("127.") else "0.0.0.0", 0))
         sock.setblocking(False)
-        return cls(index, url, address, sock, new_encoder(255, 0))
+        parser = new_encoder(255, 0)
+        if signing is not None:
+            verifier = verifier or SignatureVerifier(signing.secret_key)
+            verifier.install(parser)
+            if signing.accept_unsigned:
+                parser.signing.allow_unsigned_callback = lambda _mav, _msg_id: True
+        return cls(index, url, address, sock, parser, rx=rx or RxCounters(), verifier=verifier)
 
     def send(self, data: bytes) -> None:
         try:
@@ -85,7 +152,7 @@ class Endpoint:
     def receive(self) -> list[mavlink.MAVLink_message]:
         """Every message in the datagrams waiting on this socket (non-blocking)."""
         out: list[mavlink.MAVLink_message] = []
-        while True:
+        for _ in range(MAX_READS_PER_CALL):
             try:
                 data = self.sock.recv(65535)
             except (BlockingIOError, InterruptedError):
@@ -96,8 +163,37 @@ class Endpoint:
             try:
                 msgs = self.parser.parse_buffer(data) or []
             except mavlink.MAVError:
+                self.rx.counts["bad_data"] += 1
+                _discard_partial(self.parser)
                 continue
-            out.extend(m for m in msgs if m.get_type() != "BAD_DATA")
+            if _discard_partial(self.parser):
+                self.rx.counts["truncated"] += 1
+            for msg in msgs:
+                kind = msg.get_type()
+                if kind == "BAD_DATA":
+                    self._count_bad(msg)
+                elif kind.startswith("UNKNOWN_"):
+                    self.rx.counts["unknown"] += 1
+                elif (msg.get_srcSystem(), msg.get_srcComponent()) == (
+                    SYSTEM_ID, AUTOPILOT_COMPONENT_ID
+                ):
+                    self.rx.counts["spoofed"] += 1
+                else:
+                    out.append(msg)
+        return out
+
+    def _count_bad(self, msg: mavlink.MAVLink_message) -> None:
+        if getattr(msg, "reason", "") != "Invalid signature":
+            self.rx.counts["bad_data"] += 1
+            return
+        self.rx.counts["bad_signature"] += 1
+        data = bytes(getattr(msg, "data", b""))
+        if not (len(data) > 2 and data[0] == mavlink.PROTOCOL_MARKER_V2 and data[2] & 0x01):
+            self.rx.counts["unsigned"] += 1
+        elif self.verifier is not None and self.verifier.last_failure in (
+            SignatureFailure.REPLAY, SignatureFailure.STALE_STREAM
+        ):
+            self.rx.counts["replayed"] += 1
 
     def close(self) -> None:
         self.sock.close()

@@ -20,6 +20,7 @@ that reads the wall clock (``time.monotonic``):
 from __future__ import annotations
 
 import math
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -30,9 +31,10 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from geoavoid_mav.errors import ConfigError
 from geoavoid_mav.mavlink.messages import AUTOPILOT_COMPONENT_ID, SYSTEM_ID, new_encoder
+from geoavoid_mav.mavlink.signing import SignatureVerifier, configure_encoder
 from sitl.autopilot.clock import SimClock
 from sitl.autopilot.core import Autopilot
-from sitl.autopilot.endpoints import Endpoint, Router
+from sitl.autopilot.endpoints import Endpoint, Router, RxCounters, SitlSigning
 from sitl.autopilot.ftp import FtpServer
 from sitl.autopilot.handlers import SendFn
 from sitl.autopilot.mission_server import MissionServer
@@ -49,6 +51,8 @@ CONTROL_RATE_HZ = 200  # the core's step: LOCAL_POSITION_NED every 4th, truth ev
 PHYSICS_RATE_HZ = 1000
 INNER_CONTROL_RATE_HZ = 500
 MAX_LAG_S = 0.25
+RX_STATUS_PERIOD_S = 1.0  # wall: NAMED_VALUE_INT "RX_BAD" (dropped datagrams, all reasons)
+RX_LOG_PERIOD_S = 5.0  # wall: the stderr line of the drop counters, when they changed
 
 
 @dataclass(frozen=True)
@@ -65,14 +69,17 @@ class SitlOptions:
     control_rate_hz: int = CONTROL_RATE_HZ
     lockstep_timeout_s: float = 0.2
     free_run_speedup: float = 20.0
+    signing: SitlSigning | None = None
 
 
 class UdpTransport:
     """The core's :class:`sitl.autopilot.core.Transport` over the router's endpoints."""
 
-    def __init__(self, router: Router) -> None:
+    def __init__(self, router: Router, signing: SitlSigning | None = None) -> None:
         self.router = router
         self.encoder = new_encoder(SYSTEM_ID, AUTOPILOT_COMPONENT_ID)
+        if signing is not None:
+            configure_encoder(self.encoder, signing.secret_key, signing.link_id)
         self.sent = 0
 
     def send(self, msg: mavlink.MAVLink_message) -> None:
@@ -126,9 +133,15 @@ class Sitl:
             physics_rate_hz=PHYSICS_RATE_HZ, control_rate_hz=INNER_CONTROL_RATE_HZ,
             wind=wind_model(world), seed=world.seed,
         )
-        endpoints = [Endpoint.open(i, url) for i, url in enumerate(options.out_urls)]
+        self.rx = RxCounters()
+        signing = options.signing
+        verifier = SignatureVerifier(signing.secret_key) if signing is not None else None
+        endpoints = [
+            Endpoint.open(i, url, signing=signing, verifier=verifier, rx=self.rx)
+            for i, url in enumerate(options.out_urls)
+        ]
         self.router = Router(endpoints)
-        self.transport = UdpTransport(self.router)
+        self.transport = UdpTransport(self.router, signing)
         params = ParamServer(bytewise_encoding=personality.bytewise_param_encoding)
         self.mission = MissionServer(home_item=personality.mission_home_item)
         # ArduPilot reports home as mission item 0; the world's home is the vehicle's home.
@@ -151,6 +164,9 @@ class Sitl:
         )
         self.received = 0
         self._stop = False
+        self._rx_status_wall_s = -math.inf
+        self._rx_log_wall_s = -math.inf
+        self._rx_logged = ""
 
     def _truth_meta(self) -> dict[str, object]:
         w = self.options.world
@@ -182,6 +198,21 @@ class Sitl:
 
     def stop(self) -> None:
         self._stop = True
+
+    def report_rx(self, now_wall_s: float) -> None:
+        """The drop counters (hostile input, issue 6): NAMED_VALUE_INT ``RX_BAD`` once a wall
+        second, and a stderr line every RX_LOG_PERIOD_S when they changed."""
+        if now_wall_s - self._rx_status_wall_s >= RX_STATUS_PERIOD_S:
+            self._rx_status_wall_s = now_wall_s
+            t_ms = int(self.autopilot.t_s * 1000.0) & 0xFFFFFFFF
+            total = min(self.rx.total, 2**31 - 1)
+            self.transport.send(mavlink.MAVLink_named_value_int_message(t_ms, b"RX_BAD", total))
+        if now_wall_s - self._rx_log_wall_s >= RX_LOG_PERIOD_S:
+            self._rx_log_wall_s = now_wall_s
+            line = self.rx.line()
+            if line != self._rx_logged:
+                self._rx_logged = line
+                print(f"geoavoid sitl: rx dropped {line}", file=sys.stderr, flush=True)
 
     # --- the outer loop --------------------------------------------------------------------
 
@@ -228,9 +259,11 @@ class Sitl:
                         anchor_wall, anchor_sim = now, ap.t_s
             if stopping():
                 break
+            self.report_rx(time.monotonic())
             ap.step()
 
     def close(self) -> None:
+        print(f"geoavoid sitl: rx dropped {self.rx.line()}", file=sys.stderr, flush=True)
         if self.truth is not None:
             self.truth.close()
         self.router.close()

@@ -1,0 +1,11 @@
+# expect: altitude_m
+name: broken
+frame: enu
+altitude_m: .inf
+speed_mps: 2.0
+turn_radius_m: 0.0
+final_approach_m: 2.0
+on_arrival: hold
+waypoints:
+  - [0.0, 0.0]
+  - [21.0, 15.0]

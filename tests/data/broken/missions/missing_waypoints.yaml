@@ -1,0 +1,8 @@
+# expect: waypoints
+name: broken
+frame: enu
+altitude_m: 5.0
+speed_mps: 2.0
+turn_radius_m: 0.0
+final_approach_m: 2.0
+on_arrival: hold

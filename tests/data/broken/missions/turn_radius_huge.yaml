@@ -1,0 +1,12 @@
+# expect: turn_radius_m
+name: broken
+frame: enu
+altitude_m: 5.0
+speed_mps: 2.0
+turn_radius_m: 1.0e9
+final_approach_m: 2.0
+on_arrival: hold
+waypoints:
+  - [0.0, 0.0]
+  - [10.0, 0.0]
+  - [10.0, 10.0]

@@ -1,0 +1,3 @@
+# expect: guidance.k7
+guidance:
+  k7: 1.0

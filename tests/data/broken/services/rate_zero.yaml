@@ -1,0 +1,2 @@
+# expect: guidance_rate_hz
+guidance_rate_hz: 0.0

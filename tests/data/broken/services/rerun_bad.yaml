@@ -1,0 +1,2 @@
+# expect: rerun
+rerun: record-everything

@@ -1,0 +1,2 @@
+# expect: command_retries
+command_retries: many

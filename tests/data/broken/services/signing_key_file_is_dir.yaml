@@ -1,0 +1,3 @@
+# expect: signing.key_file
+signing:
+  key_file: /tmp

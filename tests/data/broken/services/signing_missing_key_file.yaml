@@ -1,0 +1,3 @@
+# expect: signing.key_file
+signing:
+  link_id: 1

@@ -1,0 +1,2 @@
+# expect: tag
+connect: !!python/object/new:socket.socket []

@@ -1,0 +1,2 @@
+# expect: target_system
+target_system: 300

@@ -1,0 +1,2 @@
+# expect: position_timeout_s
+position_timeout_s: .nan

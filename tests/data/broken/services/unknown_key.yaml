@@ -1,0 +1,2 @@
+# expect: guidance_rate
+guidance_rate: 50.0
