@@ -436,3 +436,70 @@ class Relay:
                     for name, t_s in self.cut_events
                 ],
             }
+
+
+# --------------------------------------------------------------------------- in ``geoavoid sim``
+
+#: Lockstep's wait for each setpoint when the link loses datagrams (no delay): a lost position
+#: or setpoint costs one such wait, then the SITL free-runs to the next exchange. 20 % loss each
+#: way loses 36 % of the exchanges; at 50 Hz that is 18 waits per simulated second, so this
+#: timeout sets the wall time (measured in docs/reliability.md).
+LOSSY_LOCKSTEP_TIMEOUT_S = 0.05
+
+
+def sitl_pace(faults: LinkFaults | None, realtime: bool, lockstep_timeout_s: float) -> list[str]:
+    """The SITL's pacing flags for a flight over this relay.
+
+    No faults: as asked (``--speedup 1`` when ``realtime``, else lockstep). A delay or jitter
+    is wall time: in lockstep the SITL would wait out the round trip at every 20 ms step
+    (about 5x slower than real time) and the vehicle would never feel the latency, so the
+    SITL runs real-time and the delay is a real latency. Loss, duplicates, reorder or a cut
+    alone keep lockstep with the short LOSSY_LOCKSTEP_TIMEOUT_S.
+    """
+    if realtime or (faults is not None and faults.delays):
+        return ["--speedup", "1"]
+    if faults is not None and faults.active:
+        lockstep_timeout_s = min(lockstep_timeout_s, LOSSY_LOCKSTEP_TIMEOUT_S)
+    return ["--lockstep", "--lockstep-timeout", f"{lockstep_timeout_s:g}"]
+
+
+def faults_report(relay: Relay, stats: dict[str, Any]) -> dict[str, Any]:
+    """summary.json's additive fields for a flight over the relay: ``link_faults`` (the
+    faults, counters, cut events), ``stop_reason`` / ``final_phase`` (the service's) and its
+    ``events`` in seconds from the start of tracking (the summary's time base)."""
+    t0 = stats.get("tracking_start_t_s")
+    events = [
+        {"t_s": round(float(t_s) - float(t0), 3) if t0 is not None else None, "event": str(text)}
+        for t_s, text in stats.get("events", [])
+    ]
+    return {
+        "link_faults": relay.report(),
+        "stop_reason": str(stats.get("reason", "")),
+        "final_phase": str(stats.get("phase", "")),
+        "events": events,
+    }
+
+
+#: The chance, per flight of about a hundred autopilot heartbeats, that the service's
+#: heartbeat timeout trips on loss alone.
+FALSE_LINK_LOSS_P = 1e-2
+HEARTBEAT_PERIOD_S = 1.0  # the autopilot's HEARTBEAT rate (PX4 and ArduPilot: 1 Hz)
+
+
+def service_overrides(faults: LinkFaults | None, heartbeat_timeout_s: float) -> dict[str, float]:
+    """Service config fields to change for a flight over this relay ({} for none).
+
+    The service declares the link lost after ``heartbeat_timeout_s`` without an autopilot
+    HEARTBEAT (default 2.5 s: two missed 1 Hz beats). With loss p, k beats in a row are lost
+    with probability p^k: at 20 % loss two in a row come about once a minute, so the default
+    would stop a lossy flight for a link that works. The timeout is raised to the k beats
+    (plus half a period) that make a false trip rarer than FALSE_LINK_LOSS_P per hundred
+    beats; 20 % loss gives 6.5 s (PX4's own data-link loss time COM_DL_LOSS_T is 10 s).
+    """
+    if faults is None or faults.loss <= 0.0:
+        return {}
+    if faults.loss >= 1.0:
+        return {}  # nothing gets through: any timeout trips
+    beats = math.ceil(math.log(FALSE_LINK_LOSS_P / 100.0) / math.log(faults.loss))
+    timeout_s = beats * HEARTBEAT_PERIOD_S + 0.5 * HEARTBEAT_PERIOD_S
+    return {"heartbeat_timeout_s": timeout_s} if timeout_s > heartbeat_timeout_s else {}

@@ -15,6 +15,7 @@ from pathlib import Path
 
 from geoavoid_mav.errors import ConfigError, ExitCode
 from geoavoid_mav.sim.run import run_kinematic
+from sitl.netem import LinkFaults
 
 MODELS = ("full", "kinematic")
 DEFAULT_MODEL = "full"
@@ -29,6 +30,8 @@ def _run(args: argparse.Namespace) -> int:
         return run_full_model(args, started)
     if args.realtime:
         raise ConfigError("--realtime: only the full-stack model paces to wall-clock time")
+    if link_faults_from_args(args) is not None:
+        raise ConfigError("--link-*: link faults need the full-stack model (--model full)")
     out_dir = Path(args.out) if args.out is not None else None
     result = run_kinematic(
         Path(args.mission),
@@ -88,7 +91,39 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--realtime", action="store_true", help="pace the full-stack model to wall-clock time"
     )
+    add_link_fault_arguments(parser)
     parser.set_defaults(func=_run)
+
+
+# --------------------------------------------------------------------------- link faults (H11)
+# ``--link-*``: a fault-injecting relay between SITL and service (sitl/netem.py), full model.
+
+LINK_FLAGS = (
+    ("loss", "P", "probability a datagram is lost (each direction independently)"),
+    ("delay_ms", "D", "wall-clock delay of every datagram, ms (the SITL then runs real-time)"),
+    ("jitter_ms", "J", "delay varies uniformly in [D - J, D + J] ms"),
+    ("duplicate", "P", "probability a datagram is sent twice"),
+    ("reorder", "P", "probability a datagram is swapped with its successor"),
+    ("cut_at_s", "T", "cut the link T s of simulated time after tracking starts"),
+    ("cut_s", "S", "for S s of simulated time (0: no cut)"),
+)
+
+
+def add_link_fault_arguments(parser: argparse.ArgumentParser) -> None:
+    """The ``--link-*`` flags (full model only; the seed is ``--seed``, else 0)."""
+    group = parser.add_argument_group("link faults (full model; sitl/netem.py)")
+    for name, metavar, text in LINK_FLAGS:
+        group.add_argument(
+            f"--link-{name.replace('_', '-')}", dest=f"link_{name}", type=float, default=0.0,
+            metavar=metavar, help=text,
+        )
+
+
+def link_faults_from_args(args: argparse.Namespace) -> LinkFaults | None:
+    """The relay's LinkFaults, or None when no ``--link-*`` flag asks for a fault."""
+    values = {name: float(getattr(args, f"link_{name}", 0.0)) for name, _, _ in LINK_FLAGS}
+    faults = LinkFaults(**values, seed=int(args.seed or 0))
+    return faults if faults.active else None
 
 
 # --------------------------------------------------------------------------- full model (H9)
@@ -114,7 +149,8 @@ def run_full_model(args: argparse.Namespace, started: float) -> int:
         seed=args.seed,
         rrd=not args.no_rrd,
         realtime=bool(args.realtime),
+        link_faults=link_faults_from_args(args),
     )
     result = run_fullstack(options, t_command_start=started)
-    print(result.summary.to_json(), end="")
+    print(result.summary_path.read_text(encoding="utf-8"), end="")
     return int(ExitCode.OK if result.summary.success else ExitCode.FAILED)

@@ -79,7 +79,7 @@ from geoavoid_mav.cli.mission_transfer import (
     open_ground_link,
     upload_to_vehicle,
 )
-from geoavoid_mav.errors import ConfigError, FlightError, LinkError
+from geoavoid_mav.errors import ConfigError, FlightError, LinkError, ProtocolError
 from geoavoid_mav.files import load_world
 from geoavoid_mav.guidance import GuidanceParams, Mode, Side
 from geoavoid_mav.mavlink.commands import run_command
@@ -92,7 +92,7 @@ from geoavoid_mav.sim.record import SERIES_NAMES, EpisodeRecord, FlightRecord, S
 from geoavoid_mav.sim.run import scenario_from_files
 from geoavoid_mav.sim.summary import Summary, score_flight, write_summary
 from geoavoid_mav.util.atomic import write_text_atomic
-from sitl.netem import LinkFaults, Relay, faults_report, sitl_pace
+from sitl.netem import LinkFaults, Relay, faults_report, service_overrides, sitl_pace
 
 LOOPBACK = "127.0.0.1"
 AUTOPILOTS = ("px4", "ardupilot")
@@ -247,6 +247,20 @@ def _free_udp_ports(count: int) -> list[int]:
             sock.close()
 
 
+def _service_config_for(faults: LinkFaults | None, out: Path) -> list[str]:
+    """``--config DIR/service.yaml`` (the default config with sitl.netem.service_overrides)
+    for a lossy link, else nothing (the default config)."""
+    base = default_config_path()
+    timeout_s = load_service_config(base).heartbeat_timeout_s if base.is_file() else 2.5
+    overrides = service_overrides(faults, timeout_s)
+    if not overrides:
+        return []
+    data = yaml.safe_load(base.read_text(encoding="utf-8")) if base.is_file() else {}
+    path = out / "service.yaml"
+    write_text_atomic(path, yaml.safe_dump({**(data or {}), **overrides}, sort_keys=False))
+    return ["--config", str(path)]
+
+
 def _geoavoid_argv(*args: str) -> list[str]:
     return [sys.executable, "-m", "geoavoid_mav", *args]
 
@@ -301,6 +315,7 @@ class _Flight:
             else f"udpout:{LOOPBACK}:{service_port}"
         )
         serve = ["serve", "--connect", f"udpin:{LOOPBACK}:{service_port}"]
+        serve += _service_config_for(faults, out)
         if self.rrd_path is not None:
             serve += ["--rerun", f"save:{self.rrd_path}"]
         self.service = _Child(_geoavoid_argv(*serve), out / "serve.log")
@@ -594,6 +609,25 @@ def build_record(
     )
 
 
+#: Whole-upload attempts over a lossy link: each exchange of the upload retries a few times,
+#: but 36 % of round trips are lost at 20 % loss each way, so one run of retries can run out.
+LOSSY_UPLOAD_ATTEMPTS = 3
+
+
+def _upload(flight: _Flight, mission: Any, params: Any) -> None:
+    """upload_to_vehicle, tried again from the start over a faulty link (idempotent: the
+    mission is replaced, the parameters set to the same values)."""
+    attempts = LOSSY_UPLOAD_ATTEMPTS if flight.relay is not None else 1
+    for attempt in range(attempts):
+        try:
+            upload_to_vehicle(flight.link, mission, params, on_message=flight.log.take)
+            return
+        except (LinkError, ProtocolError):
+            if attempt + 1 == attempts:
+                raise
+            _say(f"upload failed over the faulty link; attempt {attempt + 2} of {attempts}")
+
+
 def _say(text: str) -> None:
     """Progress of a full-stack run on stderr (stdout carries summary.json)."""
     print(f"geoavoid sim: {text}", file=sys.stderr, flush=True)
@@ -621,7 +655,7 @@ def run_fullstack(
         try:
             flight.wait_ready()
             _say(f"SITL ({options.autopilot}) and service up; uploading {mission.name}")
-            upload_to_vehicle(flight.link, mission, params, on_message=flight.log.take)
+            _upload(flight, mission, params)
             flight.start_mission()
             _say(f"mission started; flying (time limit {limit_s:.0f} s from tracking start)")
             finished = flight.fly(limit_s)

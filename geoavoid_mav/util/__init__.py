@@ -1,0 +1,1 @@
+"""Small helpers with no other home (atomic file writes)."""
