@@ -27,10 +27,13 @@ Simplifications against the full stack, and why they stay within the tolerances 
 
 - Flights start hovering at the flight altitude h over S, heading as the world's start: the
   take-off is not flown (summary times count from the start of tracking in both).
-- Perception: an obstacle is sensed, at its true centre and radius, as of the newest scan in
-  which at least one beam returns from it (the ray-cast decides occlusion and range); the
-  service's tracker estimates the same centres within millimetres from noise-free scans
-  (bench/bench_perception.py). Range noise and dropout are not modelled here.
+- Perception, by default (``tracker=False``, vectorised): an obstacle is sensed, at its true
+  centre and radius, as of the newest scan in which at least one beam returns from it (the
+  ray-cast decides occlusion and range). Range noise and dropout are not modelled then.
+  With ``tracker=True`` each vehicle's scan goes, as OBSTACLE_DISTANCE's fields (centimetres),
+  through its own :class:`geoavoid_mav.perception.Perception` -- the service's tracker, with
+  its estimates of centre and radius from the returns -- at about 3 ms per vehicle-scan: the
+  faithful mode for small batches and for holding the fast mode to it.
 - The SITL's zero-climb altitude latch is the flight altitude h.
 
 Scenarios in one batch may differ in path, obstacles (padded to the largest count), start,
@@ -60,6 +63,7 @@ from geoavoid_mav.guidance import (
     guidance_step,
 )
 from geoavoid_mav.path.reference import PathPoint, ReferencePath, _evaluate
+from geoavoid_mav.perception import Perception, PoseEnu, RangeScan
 from geoavoid_mav.sim.kinematic import KinematicScenario, default_time_limit_s
 from geoavoid_mav.sim.record import EpisodeTracker, FlightRecord, StopCause
 from geoavoid_mav.sim.run import scenario_from_files
@@ -81,7 +85,6 @@ from sitl.vehicle import VehicleParams
 FloatArray = NDArray[np.float64]
 
 HEADING_SPEED_MPS = 0.5  # the service's: below this the ground track is not a heading
-FIRST_DT_S = 1e-3  # the service's first guidance step (no previous sample): DT_MIN_S
 BATCH_AUTOPILOT = "batch"  # summary.json's "autopilot" of a batch flight
 _AVOID = int(Mode.AVOID)
 _ESCAPE = int(Mode.ESCAPE)
@@ -333,6 +336,43 @@ def _target(
     )
 
 
+def _track(
+    perceptions: Sequence[Perception], ranges_m: FloatArray, sensor: RangeSensorConfig,
+    bearings_rad: FloatArray, half_width_rad: float, t_s: float, x: FloatArray, y: FloatArray,
+    psi: FloatArray,
+) -> None:
+    """Each vehicle's scan through OBSTACLE_DISTANCE's fields into its own tracker."""
+    for i, perception in enumerate(perceptions):
+        scan = RangeScan(
+            t_s=t_s, bearings_rad=bearings_rad, distances_m=ranges_m[i], frame=sensor.frame,
+            min_range_m=sensor.min_range_m, max_range_m=sensor.max_range_m,
+            sector_width_rad=2.0 * half_width_rad,
+        )
+        f = scan.to_obstacle_distance_fields()
+        wire = RangeScan.from_obstacle_distance_fields(
+            f.distances_cm, f.increment_deg, f.increment_f_deg, f.angle_offset_deg,
+            f.min_distance_cm, f.max_distance_cm, f.frame, t_s,
+        )
+        perception.add_scan(wire, PoseEnu(t_s, float(x[i]), float(y[i]), float(psi[i])))
+
+
+def _tracked(
+    perceptions: Sequence[Perception], t_s: float, margin_m: float
+) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.bool_]]:
+    """The trackers' obstacles as padded (N, 16) arrays, radii grown by the lag margin (the
+    service's feed: ``obstacles(t).to_guidance(16)``)."""
+    rows = [p.obstacles(t_s).to_guidance(16) for p in perceptions]
+    width = max(1, *(r.x_m.shape[1] for r in rows))
+    n = len(rows)
+    ox, oy, rad = np.zeros((n, width)), np.zeros((n, width)), np.zeros((n, width))
+    valid = np.zeros((n, width), dtype=bool)
+    for i, r in enumerate(rows):
+        m = r.x_m.shape[1]
+        ox[i, :m], oy[i, :m] = r.x_m[0], r.y_m[0]
+        rad[i, :m], valid[i, :m] = r.radius_m[0], r.valid[0]
+    return ox, oy, rad + margin_m, valid
+
+
 def _saturate_xy(vx: FloatArray, vy: FloatArray, limit: float) -> tuple[FloatArray, FloatArray]:
     speed = np.hypot(vx, vy)
     scale = np.where(speed > limit, limit / np.maximum(speed, 1e-300), 1.0)
@@ -347,8 +387,14 @@ def run_batch(
     settle_s: float = 3.0,
     seed: int = 0,
     t_max_s: float | None = None,
+    tracker: bool = False,
+    scan_phase_ticks: int = 0,
 ) -> BatchResult:
     """Fly all N scenarios together and score each (see the module docstring).
+
+    ``tracker``: sense through the service's perception tracker per vehicle (faithful, slow)
+    instead of the vectorised ray-cast visibility. ``scan_phase_ticks``: the first scan comes
+    this many guidance ticks after the start of tracking (the SITL scans on its own clock).
 
     ``t_max_s`` caps the simulated time of the whole batch (None: the longest time limit).
     """
@@ -411,6 +457,7 @@ def run_batch(
     sensed_y = np.zeros((n, m))
     sensed = np.zeros((n, m), dtype=bool)
     grown = orad + lp.lag_margin_m
+    perceptions = [Perception() for _ in range(n)] if tracker else []
 
     gstate = GuidanceState.initial(n)
     psi_cmd = np.full(n, np.nan)
@@ -442,7 +489,7 @@ def run_batch(
         s = sim.dynamics.s
         x, y, z = s[0], s[1], s[2]
         vx, vy = s[3], s[4]
-        psi_meas = s[8]
+        psi_meas = wrap_pi(s[8])  # the batch state's psi is not wrapped
         hist["t"].append(np.float64(t))
         for name, value in (("x", x), ("y", y), ("vx", vx), ("vy", vy), ("psi", psi_meas)):
             hist[name].append(np.array(value, dtype=np.float32))
@@ -455,29 +502,35 @@ def run_batch(
         if done.all() or k == ticks:
             break
 
-        if k % scan_every == 0:
+        if (k - scan_phase_ticks) % scan_every == 0:
             ox = ox0 + ovx * t
             oy = oy0 + ovy * t
             full = cast_nearest_ranges(x, y, psi_meas, ox, oy, orad, bearings, half_width,
                                        max_range, obstacles_valid=ovalid)
             seen = np.zeros((n, m), dtype=bool)
-            for j in range(m):
+            for j in range(0 if tracker else m):
                 one = np.zeros((n, m), dtype=bool)
                 one[:, j] = ovalid[:, j]
                 own = cast_nearest_ranges(x, y, psi_meas, ox, oy, orad, bearings, half_width,
                                           max_range, obstacles_valid=one)
                 # Seen: some beam's nearest return is this obstacle's (occlusion by others).
                 seen[:, j] = (np.isfinite(own) & (own <= full + 1e-9)).any(axis=1)
-            sensed = seen
-            sensed_x = np.where(seen, ox, sensed_x)
-            sensed_y = np.where(seen, oy, sensed_y)
+            if tracker:
+                _track(perceptions, full, batch.sensor, bearings, half_width, t, x, y,
+                       psi_meas)
+            else:
+                sensed = seen
+                sensed_x = np.where(seen, ox, sensed_x)
+                sensed_y = np.where(seen, oy, sensed_y)
+        if tracker:
+            sensed_x, sensed_y, grown, sensed = _tracked(perceptions, t, lp.lag_margin_m)
 
         speed = np.hypot(vx, vy)
         psi_cmd = np.where(np.isfinite(psi_cmd), psi_cmd, psi_meas)
         psi = np.where(speed >= HEADING_SPEED_MPS, np.arctan2(vy, vx), psi_cmd)
         guide = flying & ~hold & ~done
-        # All vehicles enter FLYING together, so the first guided tick is shared.
-        dt = FIRST_DT_S if k == 1 else tick_s
+        # The service's first guided tick already has the hover tick before it: dt = a period.
+        dt = tick_s
         new_state, cmd, _ = guidance_step(
             gstate,
             VehicleState(x, y, psi, vx, vy),
