@@ -7,6 +7,7 @@ from geoavoid_mav.service.config import ServiceConfig
 from geoavoid_mav.service.feeds import MavlinkMissionSource, PerceptionFeed, home_from_origin
 from geoavoid_mav.service.params import ParamStore
 from geoavoid_mav.service.runner import Notifier, Service, open_link
+from geoavoid_mav.state import PersistentParamStore
 
 
 def build_service(
@@ -17,7 +18,11 @@ def build_service(
     notifier: Notifier | None = None,
 ) -> Service:
     """A ready-to-run :class:`Service` listening on ``url`` (default: the config's)."""
-    params = ParamStore(config.guidance)
+    params = (
+        PersistentParamStore(config.guidance, config.state_dir)
+        if config.state_dir
+        else ParamStore(config.guidance)
+    )
     link = open_link(config, url)
     target = (config.target_system, config.target_component)
     holder: list[Service] = []

@@ -63,6 +63,10 @@ class ServiceConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
         guidance: defaults of the GA_* parameters by field name (k1, k2, ..., vz_max_mps).
         rerun: ``spawn``, ``connect`` or ``save:FILE``; empty for no visualisation.
         signing: MAVLink 2 signing (:class:`SigningSection`); absent: off.
+        state_dir: directory where GA_* parameters set at run time are persisted
+            (``params.json``, written atomically; see :mod:`geoavoid_mav.state`) and read back
+            at start; empty (the default): nothing is persisted. The deployment uses
+            ``/var/lib/geoavoid`` (systemd's StateDirectory).
     """
 
     connect: str = "udpin:0.0.0.0:14540"
@@ -85,6 +89,7 @@ class ServiceConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     guidance: dict[str, float] = msgspec.field(default_factory=dict)
     rerun: str = ""
     signing: SigningSection | None = None
+    state_dir: str = ""
 
     def field_problems(self) -> Iterable[tuple[tuple[str, ...], str]]:
         """Range checks msgspec's types cannot express (the loader adds file and line)."""
