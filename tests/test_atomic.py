@@ -41,7 +41,7 @@ BODY_BYTES = 2_000_000  # big enough that a write takes milliseconds: kills land
 KILLS = 25
 
 WRITER = """
-import hashlib, json, os, sys
+import hashlib, json, os, sys, time
 from geoavoid_mav.util.atomic import write_text_atomic
 path, mode, size = sys.argv[1], sys.argv[2], int(sys.argv[3])
 version = int(sys.argv[4])
@@ -57,6 +57,7 @@ while True:
         data = text.encode()
         for i in range(0, len(data), 65536):
             os.write(fd, data[i:i + 65536])
+            time.sleep(0.001)  # a slow disk: the in-place write is open for ~30 ms
         os.close(fd)
     print(version, flush=True)
 """
