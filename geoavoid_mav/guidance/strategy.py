@@ -49,9 +49,9 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from geoavoid_mav.errors import ConfigError
-from geoavoid_mav.frames import wrap_pi
 from geoavoid_mav.guidance import laws
 from geoavoid_mav.guidance.params import GuidanceParams
+from geoavoid_mav.guidance.scalar import step_one
 from geoavoid_mav.guidance.types import (
     Command,
     Diagnostics,
@@ -83,6 +83,40 @@ def guidance_step(
     dt_s: float,
 ) -> tuple[GuidanceState, Command, Diagnostics]:
     """One control step for N vehicles sharing one reference path.
+
+    N = 1 runs :func:`geoavoid_mav.guidance.scalar.step_one` (plain floats, the same laws);
+    N > 1 runs :func:`guidance_step_batch`. Both give the same numbers (tested to 1e-9).
+
+    Args:
+        state: carried state, (N,) arrays (GuidanceState.initial(N) to start).
+        vehicle: (N,) ENU state.
+        obstacles: (N, M) sensed obstacles, ENU.
+        reference: the path (length_m, sample(s_m)); the reference point is sampled at state.s_m.
+        target_xy_m: T, shape (2,) or (N, 2), ENU metres (normally the path's end).
+        params: gains and limits.
+        dt_s: controller period [s] (bounds the Eq. 30 denominator and advances s).
+
+    Returns:
+        (next state, saturated finite command, diagnostics of the governing obstacle).
+    """
+    if not 0.0 < dt_s < math.inf:
+        raise ConfigError(f"dt_s: the control period must be a positive number, got {dt_s!r}")
+    if state.s_m.shape[0] == 1:
+        return step_one(state, vehicle, obstacles, reference, target_xy_m, params, dt_s,
+                        _MERGE_PASSES)
+    return guidance_step_batch(state, vehicle, obstacles, reference, target_xy_m, params, dt_s)
+
+
+def guidance_step_batch(
+    state: GuidanceState,
+    vehicle: VehicleState,
+    obstacles: Obstacles,
+    reference: Reference,
+    target_xy_m: ArrayLike,
+    params: GuidanceParams,
+    dt_s: float,
+) -> tuple[GuidanceState, Command, Diagnostics]:
+    """:func:`guidance_step` as (N,) array operations, for any N (the batch path).
 
     Args:
         state: carried state, (N,) arrays (GuidanceState.initial(N) to start).
@@ -304,7 +338,11 @@ def guidance_step(
         v_esc = min(p.escape_speed_mps, p.v_max_mps)
         vx = np.where(esc, v_esc * away_x / norm, vx)
         vy = np.where(esc, v_esc * away_y / norm, vy)
-        turn = p.k_avoid * wrap_pi(np.arctan2(away_y, away_x) - psi)
+        # The heading error as atan2(h x a, h . a): exactly +pi when backing out of the centre
+        # (a = -h gives a cross product of +0.0), so both paths turn the same way there.
+        c_psi, s_psi = np.cos(psi), np.sin(psi)
+        turn = p.k_avoid * np.arctan2(c_psi * away_y - s_psi * away_x,
+                                      c_psi * away_x + s_psi * away_y)
         omega = np.where(esc, turn, omega)
         speed = np.where(esc, v_esc, speed)
 
