@@ -34,7 +34,7 @@ from geoavoid_mav.errors import ConfigError
 from geoavoid_mav.sim.record import StopCause
 from geoavoid_mav.sim.summary import Summary
 
-MAX_DEFAULT_CHUNK = 200
+MAX_DEFAULT_CHUNK = 500
 MIN_DEFAULT_CHUNK = 50
 # Fields of summary.json that are wall-clock times: left out of the campaign's scenario
 # records so the same seed gives the same report.
@@ -135,8 +135,9 @@ def default_jobs() -> int:
 
 def default_chunk(n: int, jobs: int) -> int:
     """Vehicles per run_batch: big enough to vectorise, small enough for progress and balance
-    (about four chunks per worker, 50 to 200 vehicles, never more than n / jobs)."""
-    chunk = min(MAX_DEFAULT_CHUNK, max(MIN_DEFAULT_CHUNK, math.ceil(n / (4 * jobs))))
+    (about two chunks per worker, 50 to 500 vehicles, never more than n / jobs). A chunk runs
+    until its last flight ends, so its cost is about chunk x the longest time limit."""
+    chunk = min(MAX_DEFAULT_CHUNK, max(MIN_DEFAULT_CHUNK, math.ceil(n / (2 * jobs))))
     return max(1, min(chunk, math.ceil(n / jobs)))
 
 
