@@ -481,6 +481,9 @@ def run_batch(
     hist: dict[str, list[NDArray[Any]]] = {k: [] for k in ("t", "x", "y", "vx", "vy", "psi",
                                                            "mode")}
     rows = np.arange(n)
+    # One vehicle: its own path (a float length_m), as the service flies it; the guidance
+    # core may take a scalar path for N = 1 that expects exactly that.
+    reference = batch.scenarios[0].reference if n == 1 else batch.reference
     wall0 = time.perf_counter()
     cpu0 = time.process_time()
     k = 0
@@ -535,7 +538,7 @@ def run_batch(
             gstate,
             VehicleState(x, y, psi, vx, vy),
             Obstacles(sensed_x, sensed_y, grown, sensed),
-            batch.reference,
+            reference,
             targets,
             params,
             dt,
