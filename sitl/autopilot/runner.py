@@ -264,6 +264,11 @@ class Sitl:
 
     def close(self) -> None:
         print(f"geoavoid sitl: rx dropped {self.rx.line()}", file=sys.stderr, flush=True)
+        print(
+            f"geoavoid sitl: setpoints refused={self.autopilot.refused_setpoints} "
+            f"saturated={self.autopilot.saturated_setpoints}",
+            file=sys.stderr, flush=True,
+        )
         if self.truth is not None:
             self.truth.close()
         self.router.close()

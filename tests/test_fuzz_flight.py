@@ -1,0 +1,338 @@
+"""Hostile input during a real flight: over 100 000 frames at the SITL and at the service.
+
+The rig of the service tests (``geoavoid sitl --lockstep`` + ``geoavoid serve`` subprocesses,
+a ground tool, UDP on 127.0.0.1) flies the paper's example 1 while a fuzzer thread sends:
+
+- to the SITL, as a third ground endpoint (``--out`` to the fuzzer's port; the fuzzer answers
+  the SITL's socket like any ground station): the SITL parses it and routes what is valid on
+  to the service, exactly as an autopilot would forward a ground station's traffic;
+- to the service's own ``udpin`` port, from a stranger's address: read (peer pinning must not
+  let it take the setpoint stream, and frames claiming the autopilot's ids are dropped as
+  spoofed).
+
+Frames (seeded): random garbage, truncated frames, frames with a broken CRC, valid frames with
+NaN / inf / absurd fields (LOCAL_POSITION_NED, ATTITUDE, OBSTACLE_DISTANCE, COMMAND_LONG,
+PARAM_SET, MISSION_*), and a flood of valid messages at about 5 kHz. None of the valid frames
+is a command a ground station could legitimately give (no arm, mode, start, abort, clear): an
+unauthenticated link cannot tell those from the operator's (that is what signing is for).
+
+Judged on the truth and the processes' own counters: both processes alive and answering, the
+flight DONE within 0.2 m of T with no collision, every setpoint the SITL accepted finite and
+within the GA_* limits, none refused or saturated by the SITL, setpoints every guidance period
+in simulated time (largest gap bounded), and the dropped-input counters visible as the
+``RX_BAD`` NAMED_VALUE_INT of both and their ``rx dropped`` log lines.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import re
+import socket
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from geoavoid_mav.mavlink.messages import mavlink, new_encoder
+from tests.test_service_harness import CONFIGS, rig_factory  # noqa: F401 - fixture
+from tests.tools.net import LOOPBACK
+
+FRAMES_TOTAL = 110_000
+FLOOD_FRAMES = 20_000
+BURST = 200  # mixed frames are sent in bursts of this many with a pause between: ~20-40 kHz
+BURST_PAUSE_S = 0.005
+FLOOD_RATE_HZ = 5_000.0
+# The paper's example 1, then on to the east: a longer flight (lockstep runs faster than real
+# time) so that the fuzz falls inside it.
+TARGET = (51.0, 15.0)
+FLIGHT_TIMEOUT_S = 240.0
+NAN = float("nan")
+INF = float("inf")
+HOSTILE_FLOATS = (NAN, INF, -INF, 1e30, -1e30, 3.4e38, 1e-45)
+
+
+class Fuzzer:
+    """Builds the frames (seeded) and sends them from a thread to two addresses."""
+
+    def __init__(self, seed: int) -> None:
+        self.rng = random.Random(seed)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind((LOOPBACK, 0))
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 20)
+        self.stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.stranger.bind((LOOPBACK, 0))
+        self.encoders = {
+            ids: new_encoder(*ids) for ids in ((1, 1), (1, 50), (42, 1), (255, 77), (7, 158))
+        }
+        self.sent = {"sitl": 0, "service": 0}
+        self.kinds: dict[str, int] = {}
+        self.errors = 0
+
+    @property
+    def port(self) -> int:
+        return int(self.sock.getsockname()[1])
+
+    def sitl_address(self, timeout_s: float) -> tuple[str, int]:
+        """The SITL endpoint's address, learnt from its first datagram to the fuzzer."""
+        self.sock.settimeout(timeout_s)
+        _data, address = self.sock.recvfrom(65535)
+        self.sock.setblocking(False)
+        return address[0], int(address[1])
+
+    # --- frames
+
+    def _f(self) -> float:
+        r = self.rng.random()
+        if r < 0.6:
+            return self.rng.choice(HOSTILE_FLOATS)
+        return self.rng.uniform(-1e6, 1e6)
+
+    def _encoder(self) -> mavlink.MAVLink:
+        return self.encoders[self.rng.choice(list(self.encoders))]
+
+    def valid_hostile(self) -> bytes:
+        """One well-formed frame with hostile field values (see the module docstring)."""
+        e = self._encoder()
+        f = self._f
+        rng = self.rng
+        choice = rng.randrange(8)
+        if choice == 0:
+            msg = e.local_position_ned_encode(rng.randrange(2**32), f(), f(), f(), f(), f(), f())
+        elif choice == 1:
+            msg = e.attitude_encode(rng.randrange(2**32), f(), f(), f(), f(), f(), f())
+        elif choice == 2:
+            distances = [rng.choice((0, 1, 65535, rng.randrange(65536))) for _ in range(72)]
+            msg = e.obstacle_distance_encode(
+                rng.randrange(2**64), 0, distances, rng.randrange(256),
+                rng.randrange(65536), rng.randrange(65536), f(), f(), rng.randrange(256),
+            )
+        elif choice == 3:
+            # no arm / mode / start / abort: commands nobody implements, hostile params
+            command = rng.choice((rng.randrange(32000, 40000), 511, 512, 520))
+            if command in (511, 512, 520):
+                params = [NAN, NAN, f(), f(), f(), f(), f()]
+            else:
+                params = [f() for _ in range(7)]
+            msg = e.command_long_encode(
+                1, rng.choice((1, 191, 0)), command, rng.randrange(256), *params
+            )
+        elif choice == 4:
+            name = rng.choice((b"GA_K1", b"GA_V_MAX", b"GA_VZ_MAX", b"GA_W_MAX", b"XX_NONE"))
+            msg = e.param_set_encode(1, rng.choice((1, 191)), name, rng.choice(
+                (NAN, INF, -INF, 1e30, -1e30)), rng.randrange(1, 11))
+        elif choice == 5:
+            msg = e.mission_item_int_encode(
+                1, rng.choice((1, 191)), rng.randrange(65536), rng.randrange(256),
+                rng.randrange(65536), 0, 1, f(), f(), f(), f(),
+                rng.randrange(-2**31, 2**31), rng.randrange(-2**31, 2**31), f(), 0,
+            )
+        elif choice == 6:
+            msg = e.mission_request_int_encode(1, rng.choice((1, 191)), rng.randrange(65536), 0)
+        else:
+            msg = e.mission_ack_encode(1, rng.choice((1, 191)), rng.randrange(256), 0)
+        self.kinds[msg.get_type()] = self.kinds.get(msg.get_type(), 0) + 1
+        return msg.pack(e)
+
+    def frame(self) -> bytes:
+        rng = self.rng
+        r = rng.random()
+        if r < 0.2:
+            self.kinds["garbage"] = self.kinds.get("garbage", 0) + 1
+            head = rng.choice((b"", b"\xfd", b"\xfe"))
+            return head + rng.randbytes(rng.randrange(1, 300))
+        good = self.valid_hostile()
+        if r < 0.4:
+            self.kinds["truncated"] = self.kinds.get("truncated", 0) + 1
+            return good[: rng.randrange(1, len(good))]
+        if r < 0.6:
+            self.kinds["bad_crc"] = self.kinds.get("bad_crc", 0) + 1
+            spot = rng.randrange(10, len(good))
+            return good[:spot] + bytes([good[spot] ^ 0xFF]) + good[spot + 1 :]
+        return good
+
+    def flood_frame(self) -> bytes:
+        e = self.encoders[(42, 1)]
+        if self.rng.random() < 0.5:
+            msg = e.heartbeat_encode(6, 8, 0, 0, 4)
+        else:
+            msg = e.attitude_encode(self.rng.randrange(2**32), 0.1, 0.1, 0.1, 0, 0, 0)
+        self.kinds["flood"] = self.kinds.get("flood", 0) + 1
+        return msg.pack(e)
+
+    # --- sending
+
+    def _send(self, data: bytes, to: str, sitl: tuple[str, int], service: tuple[str, int]) -> None:
+        try:
+            if to == "sitl":
+                self.sock.sendto(data, sitl)
+            else:
+                self.stranger.sendto(data, service)
+            self.sent[to] += 1
+        except OSError:  # a full socket buffer: that frame is lost, the count says so
+            self.errors += 1
+
+    def prepare(self) -> None:
+        """Build every frame beforehand (packing costs more than sending)."""
+        mixed = FRAMES_TOTAL - FLOOD_FRAMES
+        self.mixed = [self.frame() for _ in range(mixed)]
+        self.flood = [self.flood_frame() for _ in range(FLOOD_FRAMES)]
+
+    def run(self, sitl: tuple[str, int], service: tuple[str, int], stop: threading.Event) -> None:
+        """Half the mixed frames in bursts, the 5 kHz flood, then the other half."""
+        first = len(self.mixed) // 2
+        for i, data in enumerate(self.mixed[:first]):
+            if stop.is_set():
+                return
+            self._send(data, "sitl" if i % 2 else "service", sitl, service)
+            if i % BURST == BURST - 1:
+                time.sleep(BURST_PAUSE_S)
+        period = 1.0 / FLOOD_RATE_HZ
+        start = time.monotonic()
+        for i, data in enumerate(self.flood):
+            if stop.is_set():
+                return
+            self._send(data, "sitl" if i % 2 else "service", sitl, service)
+            ahead = start + (i + 1) * period - time.monotonic()
+            if ahead > 0.002:
+                time.sleep(ahead)
+        for i, data in enumerate(self.mixed[first:]):
+            if stop.is_set():
+                return
+            self._send(data, "sitl" if i % 2 else "service", sitl, service)
+            if i % BURST == BURST - 1:
+                time.sleep(BURST_PAUSE_S)
+
+    def close(self) -> None:
+        self.sock.close()
+        self.stranger.close()
+
+
+def _counter(lines: list[str], pattern: str) -> dict[str, int]:
+    found = [ln for ln in lines if re.search(pattern, ln)]
+    assert found, f"no line matching {pattern!r}:\n" + "\n".join(lines[-20:])
+    return {k: int(v) for k, v in re.findall(r"(\w+)=(\d+)", found[-1])}
+
+
+def test_flight_survives_100k_hostile_frames(rig_factory, tmp_path: Path) -> None:  # noqa: F811
+    world = CONFIGS / "worlds" / "paper_example1.yaml"
+    plan = yaml.safe_load((CONFIGS / "missions" / "paper_example1.yaml").read_text())
+    plan["waypoints"] = [[0.0, 0.0], [21.0, 15.0], list(TARGET)]
+    mission = tmp_path / "long.yaml"
+    mission.write_text(yaml.safe_dump(plan))
+    rig = rig_factory("px4", world, extra_ground=True)
+    # the fuzzer takes the third --out's port (the rig's CLI port, free until now)
+    fuzzer = Fuzzer(seed=6)
+    fuzzer.sock.close()
+    fuzzer.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    fuzzer.sock.bind((LOOPBACK, rig.cli_port))
+    stop = threading.Event()
+    thread: threading.Thread | None = None
+    rx_bad: dict[int, list[int]] = {1: [], 191: []}
+    try:
+        fuzzer.prepare()
+        rig.start_up()
+        rig.upload(mission)
+        sitl_address = fuzzer.sitl_address(30.0)
+        rig.start()
+        thread = threading.Thread(
+            target=fuzzer.run, args=(sitl_address, (LOOPBACK, rig.service_port), stop),
+            daemon=True,
+        )
+        t0 = time.monotonic()
+        thread.start()
+        deadline = time.monotonic() + FLIGHT_TIMEOUT_S
+        final = ""
+        sent_before_done = -1
+        while time.monotonic() < deadline:
+            for msg in rig.pump(0.1):
+                if msg.get_type() == "NAMED_VALUE_INT" and msg.name == "RX_BAD":
+                    rx_bad.setdefault(msg.get_srcComponent(), []).append(int(msg.value))
+            done = [t for _, t in rig.texts if re.search(r"geoavoid: (DONE|STOPPED|STOOD_DOWN)", t)]
+            if done and sent_before_done < 0:
+                sent_before_done = sum(fuzzer.sent.values())
+            if done and not thread.is_alive():
+                final = done[0]
+                break
+        fuzz_wall_s = time.monotonic() - t0
+        assert not thread.is_alive(), "the fuzzer did not finish"
+        # both still alive and answering after the fuzz
+        assert rig.sitl.proc.poll() is None
+        assert rig.service.proc.poll() is None
+        assert abs(rig.set_param("GA_K1", 0.8) - 0.8) < 1e-6
+        assert final == "geoavoid: DONE (arrived)", (final, [t for _, t in rig.texts][-10:])
+        stats = rig.stop_service()
+        flight = rig.close()
+    finally:
+        stop.set()
+        if thread is not None:
+            thread.join(5.0)
+        fuzzer.close()
+
+    sent = sum(fuzzer.sent.values())
+    assert sent + fuzzer.errors >= FRAMES_TOTAL
+    assert sent >= 100_000
+    # the fuzz ran during the flight (from arming on): most of it before the vehicle reached T
+    assert sent_before_done >= 60_000, sent_before_done
+    assert stats["phase"] == "DONE"
+    assert stats["setpoints_link_down"] == 0
+
+    # the flight: arrived, no collision (truth)
+    x = flight.column("x_m")
+    y = flight.column("y_m")
+    assert math.hypot(x[-1] - TARGET[0], y[-1] - TARGET[1]) <= 0.2
+    for oid in ("O1", "O2"):
+        ox, oy = flight.truth.obstacle_xy(oid)[0]
+        assert float(np.min(np.hypot(x - ox, y - oy))) >= 1.0 + 0.35
+
+    # every setpoint the SITL accepted: finite, within the service's GA_* limits
+    t = flight.column("t_s")
+    sp_ms = flight.column("sp_time_ms")
+    have = sp_ms >= 0
+    vx, vy = flight.column("sp_vx_mps")[have], flight.column("sp_vy_mps")[have]
+    vz, om = flight.column("sp_vz_mps")[have], flight.column("sp_omega_rad_s")[have]
+    for values in (vx, vy, vz, om):
+        assert np.all(np.isfinite(values))
+    assert float(np.max(np.hypot(vx, vy))) <= 4.0 + 1e-5  # GA_V_MAX
+    assert float(np.max(np.abs(vz))) <= 1.0 + 1e-5  # GA_VZ_MAX
+    assert float(np.max(np.abs(om))) <= 3.0 + 1e-5  # GA_W_MAX
+    sitl_sp = _counter(rig.sitl.lines, r"geoavoid sitl: setpoints refused=")
+    assert sitl_sp == {"refused": 0, "saturated": 0}
+
+    # the setpoint stream's rhythm in simulated time while flying: a new stamp every 20 ms
+    command = np.asarray(flight.truth.text["command"])
+    flying = have & (t >= flight.t_track_s) & (command == "VelocityYawRate")
+    stamps = np.unique(sp_ms[flying])
+    gaps_ms = np.diff(stamps)
+    assert len(stamps) > 500
+    assert float(np.median(gaps_ms)) == 20.0
+    assert float(np.percentile(gaps_ms, 99)) <= 40.0
+    assert float(np.max(gaps_ms)) <= 100.0
+
+    # what was dropped is visible: RX_BAD from both, and the log lines
+    sitl_rx = _counter(rig.sitl.lines, r"geoavoid sitl: rx dropped ")
+    service_rx = stats["rx_dropped"]
+    assert sitl_rx["bad_data"] > 1000
+    assert sitl_rx["truncated"] > 1000
+    assert sitl_rx["spoofed"] > 100
+    assert service_rx["bad_data"] > 1000
+    assert service_rx["truncated"] > 1000
+    assert service_rx["spoofed"] > 100
+    assert service_rx["invalid"] > 100
+    assert rx_bad[1]
+    assert rx_bad[191]
+    assert max(rx_bad[1]) > 1000
+    assert max(rx_bad[191]) > 1000
+    assert any("geoavoid serve: rx dropped" in ln for ln in rig.service.lines)
+    speed = sent / fuzz_wall_s
+    print(
+        f"\nfuzz: {sent} frames sent ({fuzzer.sent}, {fuzzer.errors} send errors) over "
+        f"{fuzz_wall_s:.1f} s wall ({speed:.0f}/s), {sent_before_done} before DONE, "
+        f"kinds {fuzzer.kinds}\n"
+        f"SITL dropped {sitl_rx}; service dropped {service_rx}\n"
+        f"setpoint gaps (sim ms): median {np.median(gaps_ms):.0f}, p99 "
+        f"{np.percentile(gaps_ms, 99):.0f}, max {np.max(gaps_ms):.0f}; "
+        f"RX_BAD last: SITL {rx_bad[1][-1]}, service {rx_bad[191][-1]}"
+    )
