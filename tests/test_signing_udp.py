@@ -24,8 +24,9 @@ from geoavoid_mav.mavlink.link import MavlinkLink, SigningConfig
 from geoavoid_mav.mavlink.messages import mavlink, new_encoder
 from geoavoid_mav.mavlink.signing import configure_encoder
 from tests.tools.net import LOOPBACK, free_udp_ports
-from tests.tools.processes import Process, geoavoid
+from tests.tools.processes import REPO_ROOT, Process, geoavoid
 
+CONFIGS = REPO_ROOT / "configs"
 KEY = bytes(range(200, 232))
 OTHER_KEY = bytes(range(32))
 # no guidance: block (that would need the service, absent here)
@@ -212,3 +213,45 @@ def test_signed_service_applies_signed_param_set_and_ignores_the_rest(tmp_path: 
     assert dropped["bad_signature"] == 3  # all refusals: replay + unsigned + wrong key
     no_key_in(service.lines)
     print(f"\nservice refused: {dropped}")
+
+
+def test_signed_stack_cli_upload_start_abort_through_sitl_and_service(tmp_path: Path) -> None:
+    """SITL and service both signing: the signed CLI uploads (its guidance: block reaches the
+    service as signed PARAM_SETs routed by the SITL), starts and aborts; the unsigned CLI's
+    start is ignored (no answer: exit 3) and the service never flies on it."""
+    ground_port, service_port = free_udp_ports(2)
+    key = key_file(tmp_path, "stack.key", KEY)
+    config = tmp_path / "service.yaml"
+    config.write_text(f"signing:\n  key_file: {key}\n  link_id: 2\n")
+    service = geoavoid("serve", "--config", str(config), "--connect",
+                       f"udpin:{LOOPBACK}:{service_port}")
+    sitl = geoavoid(
+        "sitl", "--autopilot", "px4", "--signing-key", str(key), "--signing-link-id", "1",
+        "--world", str(CONFIGS / "worlds" / "paper_example1.yaml"),
+        "--out", f"udpout:{LOOPBACK}:{ground_port}", "--out", f"udpout:{LOOPBACK}:{service_port}",
+    )
+    url = f"udpin:{LOOPBACK}:{ground_port}"
+    try:
+        sitl.wait_for(r"signing on", START_TIMEOUT_S)
+        rc, lines = cli("mission", "upload", str(CONFIGS / "missions" / "paper_example1.yaml"),
+                        "--connect", url, "--signing-key", str(key))
+        assert rc == 0, "\n".join(lines) + "\n" + "\n".join(service.drain()[-10:])
+        assert "GA_K1=0.8" in "\n".join(lines)  # confirmed by the signed service
+        rc, lines_unsigned = cli("mission", "start", "--connect", url)
+        assert rc == 3, "\n".join(lines_unsigned)
+        rc, lines = cli("mission", "start", "--connect", url, "--signing-key", str(key))
+        assert rc == 0, "\n".join(lines)
+        rc, lines = cli("mission", "abort", "--connect", url, "--signing-key", str(key))
+        assert rc == 0, "\n".join(lines)
+        assert "the service holds" in "\n".join(lines)
+    finally:
+        service.stop()
+        sitl.stop()
+    stats_lines = [ln for ln in service.lines if ln.startswith("geoavoid serve: stats ")]
+    stats = json.loads(stats_lines[-1][len("geoavoid serve: stats "):])
+    events = [e for _, e in stats["events"]]
+    assert events.count("ARMING") == 1  # one start: the signed one
+    assert stats["rx_dropped"]["bad_signature"] == 0  # the unsigned start never got past the SITL
+    counts = rx_line(sitl.lines, "sitl")
+    assert counts["unsigned"] >= 1
+    no_key_in(service.lines + sitl.lines + lines_unsigned)
