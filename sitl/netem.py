@@ -440,10 +440,10 @@ class Relay:
 
 # --------------------------------------------------------------------------- in ``geoavoid sim``
 
-#: Lockstep's wait for each setpoint when the link loses datagrams (no delay): a lost position
-#: or setpoint costs one such wait, then the SITL free-runs to the next exchange. 20 % loss each
-#: way loses 36 % of the exchanges; at 50 Hz that is 18 waits per simulated second, so this
-#: timeout sets the wall time (measured in docs/reliability.md).
+#: Lockstep's wait for each setpoint when the link loses datagrams (no delay). 20 % loss each
+#: way loses 36 % of the 50 Hz exchanges; the service's timer tick answers most of them within
+#: one guidance period, and the wait runs out only when that answer is lost too. Short enough
+#: that those cost little, well above the service's answer time (docs/reliability.md).
 LOSSY_LOCKSTEP_TIMEOUT_S = 0.05
 
 
