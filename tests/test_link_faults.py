@@ -125,3 +125,18 @@ def test_a_3_s_cut_mid_flight_stops_the_vehicle(tmp_path: Path) -> None:
     assert drift < 1.5, drift
     for obstacle in summary["obstacles"]:
         assert obstacle["min_distance_m"] >= CLEARANCE_M, obstacle
+
+
+def test_bad_link_flags_exit_2_naming_the_flag(tmp_path: Path) -> None:
+    for flags, needle in (
+        (("--link-loss", "1.5"), "--link-loss 1.5"),
+        (("--link-delay-ms", "10", "--link-jitter-ms", "20"), "--link-jitter-ms"),
+        (("--link-loss", "0.1", "--model", "kinematic"), "--model full"),
+    ):
+        proc = _sim(tmp_path / "bad", 1, *flags)
+        rc = proc.proc.wait(timeout=60.0)
+        proc.stop()
+        text = "\n".join(proc.lines)
+        assert rc == 2, text
+        assert needle in text, text
+        assert not (tmp_path / "bad" / "summary.json").exists()  # nothing flew
