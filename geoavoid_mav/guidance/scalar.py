@@ -137,10 +137,12 @@ def step_one(
         d = _hypot(dx, dy)
         sensed = ok and d <= p.d_detect_m
         r = laws.risk_radius(ob_r, p.r_mc_m, p.r_safe_margin_m, ops=_S)
-        beta = laws.tangent_angle(r, d, ops=_S)
-        alpha = laws.detection_angle(psi, _atan2(dy, dx), ops=_S)
         clearance = d - r
+        # The cone quantities are read only for sensed obstacles (the governing one is sensed).
+        alpha = beta = 0.0
         if sensed:
+            beta = laws.tangent_angle(r, d, ops=_S)
+            alpha = laws.detection_angle(psi, _atan2(dy, dx), ops=_S)
             # argmin semantics: the first of equal clearances wins.
             if clearance < act_best and laws.avoidance_active(
                 alpha, beta, d, p.d_active_m, ops=_S

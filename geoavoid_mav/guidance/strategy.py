@@ -70,6 +70,9 @@ _ESCAPE = int(Mode.ESCAPE)
 _APPROACH = int(Mode.APPROACH)
 _ARRIVED = int(Mode.ARRIVED)
 _BLOCKED = int(Mode.BLOCKED)
+# The scalar path costs a few microseconds per obstacle, the batch path's cost is nearly flat
+# in M up to ~100 at N = 1: measured crossover near M = 80 (bench/bench_guidance.py).
+_SCALAR_MAX_OBSTACLES = 64
 _MERGE_PASSES = 4  # enough for the clusters a 5 m sensor sees; each pass encloses one more
 
 
@@ -84,8 +87,9 @@ def guidance_step(
 ) -> tuple[GuidanceState, Command, Diagnostics]:
     """One control step for N vehicles sharing one reference path.
 
-    N = 1 runs :func:`geoavoid_mav.guidance.scalar.step_one` (plain floats, the same laws);
-    N > 1 runs :func:`guidance_step_batch`. Both give the same numbers (tested to 1e-9).
+    N = 1 (with up to 64 obstacles) runs :func:`geoavoid_mav.guidance.scalar.step_one` (plain
+    floats, the same laws); otherwise :func:`guidance_step_batch`. Both give the same numbers
+    (tests/test_guidance_scalar.py holds them to 1e-9).
 
     Args:
         state: carried state, (N,) arrays (GuidanceState.initial(N) to start).
@@ -101,7 +105,7 @@ def guidance_step(
     """
     if not 0.0 < dt_s < math.inf:
         raise ConfigError(f"dt_s: the control period must be a positive number, got {dt_s!r}")
-    if state.s_m.shape[0] == 1:
+    if state.s_m.shape[0] == 1 and obstacles.x_m.shape[-1] <= _SCALAR_MAX_OBSTACLES:
         return step_one(state, vehicle, obstacles, reference, target_xy_m, params, dt_s,
                         _MERGE_PASSES)
     return guidance_step_batch(state, vehicle, obstacles, reference, target_xy_m, params, dt_s)

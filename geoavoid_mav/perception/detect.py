@@ -255,38 +255,38 @@ def _estimate(
     cfg: DetectionConfig,
     truncated: bool,
 ) -> Detection:
+    # Plain floats: a cluster holds a handful of sectors, where numpy's per-call overhead
+    # costs more than the arithmetic.
     w = scan.sector_width_rad
-    r = dist[idx]
-    a = np.unwrap(dirs[idx])  # ENU angles, decreasing along the clockwise walk
-    span = abs(float(a[0] - a[-1])) + w  # angular width of the cluster, bridged gaps included
-    m = int(np.argmin(r))
-    r_min = float(r[m])
+    r = dist[idx].tolist()
+    a = _unwrap(dirs[idx].tolist())  # ENU angles, decreasing along the clockwise walk
+    n_idx = len(r)
+    span = abs(a[0] - a[-1]) + w  # angular width of the cluster, bridged gaps included
+    r_min = min(r)
+    m = r.index(r_min)  # the first nearest, as np.argmin
     # Sectors within the range tolerance of the nearest one may each hold the true nearest
     # point (centimetre rounding makes ties): the block of them bounds the centre's bearing,
     # and their inner edges are unknown, so they give no boundary point.
-    near = r <= r_min + cfg.range_tolerance_m
+    near = [v <= r_min + cfg.range_tolerance_m for v in r]
     m_lo = m
     while m_lo > 0 and near[m_lo - 1]:
         m_lo -= 1
     m_hi = m
-    while m_hi < len(r) - 1 and near[m_hi + 1]:
+    while m_hi < n_idx - 1 and near[m_hi + 1]:
         m_hi += 1
     # A bridged dropout next to the nearest block hides the true nearest point: every visible
     # sector then has its inner edge towards the gap, and r_min is unknown.
-    steps = np.abs(np.diff(a))
-    gaps = [g for g in np.nonzero(steps > 1.5 * w)[0] if m_lo - 1 <= g <= m_hi]
+    gaps = [
+        g for g in range(n_idx - 1) if abs(a[g + 1] - a[g]) > 1.5 * w and m_lo - 1 <= g <= m_hi
+    ]
     hidden_nearest = bool(gaps)
     if hidden_nearest:
         m_hi, m_lo = int(gaps[0]), int(gaps[0]) + 1  # the walk crosses the gap between them
     # Inner edges: a sector clockwise of the nearest block (smaller ENU angle) has its inner
     # edge at +w/2, one counter-clockwise of it at -w/2.
-    k = np.arange(len(idx))
-    edge = a + np.where(k > m_hi, w / 2.0, -w / 2.0)
-    others = (k < m_lo) | (k > m_hi)
-    px = pose.x_m + r[others] * np.cos(edge[others])
-    py = pose.y_m + r[others] * np.sin(edge[others])
+    px, py = _edge_points(pose, r, a, w, m_lo, m_hi)
     if hidden_nearest:
-        circle = _kasa_circle(px, py)
+        circle = _kasa_circle(np.array(px), np.array(py))
         if circle is not None and circle[2] > 0.0:
             cx, cy, radius = circle
             radius_c = min(max(radius, cfg.radius_min_m), cfg.radius_max_m)
@@ -298,21 +298,17 @@ def _estimate(
                 y_m=pose.y_m + reach * math.sin(theta),
                 radius_m=radius_c,
                 range_m=max(reach - radius_c, 0.0),
-                n_sectors=len(idx),
+                n_sectors=n_idx,
                 sensor_x_m=pose.x_m,
                 sensor_y_m=pose.y_m,
                 direction_rad=float(wrap_pi(float(a[0] + a[-1]) / 2.0)),
                 width_rad=span,
-                shaped=len(idx) >= 3 and cfg.radius_min_m <= radius <= cfg.radius_max_m,
+                shaped=n_idx >= 3 and cfg.radius_min_m <= radius <= cfg.radius_max_m,
                 truncated=True,
                 source_id=scan.source_id,
             )
         m_lo = m_hi = m  # too few points for a free circle: fall back to the visible nearest
-        k_all = np.arange(len(idx))
-        edge_all = a + np.where(k_all > m, w / 2.0, -w / 2.0)
-        keep = k_all != m
-        px = pose.x_m + r[keep] * np.cos(edge_all[keep])
-        py = pose.y_m + r[keep] * np.sin(edge_all[keep])
+        px, py = _edge_points(pose, r, a, w, m, m)
     theta_bounds = (float(a[max(m_hi, m_lo)]) - w / 2.0, float(a[min(m_lo, m_hi)]) + w / 2.0)
     # The cluster's width bounds the true angular half-width phi: every hit sector touches the
     # circle, so over a span of n sectors 2 phi lies in [(n - 2) w, n w]; an end against an
@@ -322,7 +318,7 @@ def _estimate(
     phi_lo = max((span - 2.0 * w) / 2.0, 0.0)
     phi_hi = math.pi / 2.0 - 1e-3 if open_end else min(span / 2.0, math.pi / 2.0 - 1e-3)
     radius = _radius_from_half_width(r_min, phi)
-    if len(idx) == 1:
+    if n_idx == 1:
         # One sector says only "something within this width at r_min": take the largest
         # circle that fits it (a wide single beam becomes a wide obstacle, never a thin one).
         radius = _radius_from_half_width(r_min, span / 2.0)
@@ -331,7 +327,7 @@ def _estimate(
     # ARC's middle bearing from the ends; the true one lies within the nearest sector.
     theta = float(a[0] + a[-1]) / 2.0
     theta = min(max(theta, theta_bounds[0]), theta_bounds[1])
-    if cfg.method is CentreMethod.FIT and px.size >= 2:
+    if cfg.method is CentreMethod.FIT and len(px) >= 2:
         fitted = _fit(
             pose.x_m,
             pose.y_m,
@@ -346,7 +342,7 @@ def _estimate(
         )
         if fitted is not None:
             theta, radius = fitted
-    shaped = len(idx) >= 3 and cfg.radius_min_m <= radius <= cfg.radius_max_m
+    shaped = n_idx >= 3 and cfg.radius_min_m <= radius <= cfg.radius_max_m
     radius = min(max(radius, cfg.radius_min_m), cfg.radius_max_m)
     reach = r_min + radius
     return Detection(
@@ -355,7 +351,7 @@ def _estimate(
         y_m=pose.y_m + reach * math.sin(theta),
         radius_m=radius,
         range_m=r_min,
-        n_sectors=len(idx),
+        n_sectors=n_idx,
         sensor_x_m=pose.x_m,
         sensor_y_m=pose.y_m,
         direction_rad=float(wrap_pi(float(a[0] + a[-1]) / 2.0)),
@@ -390,36 +386,79 @@ def _radius_from_half_width(r_min: float, phi: float) -> float:
     return r_min * sin_phi / (1.0 - sin_phi)
 
 
+def _unwrap(angles_rad: list[float]) -> list[float]:
+    """np.unwrap (period 2 pi) of a short list, in floats: each step of pi or more is moved by
+    whole turns into [-pi, pi), a step of exactly +pi stays +pi."""
+    out = [angles_rad[0]]
+    correction = 0.0
+    for prev, cur in itertools.pairwise(angles_rad):
+        step = cur - prev
+        if abs(step) >= math.pi:
+            wrapped = (step + math.pi) % (2.0 * math.pi) - math.pi
+            if wrapped == -math.pi and step > 0.0:
+                wrapped = math.pi
+            correction += wrapped - step
+        out.append(cur + correction)
+    return out
+
+
+def _edge_points(
+    pose: PoseEnu, r: list[float], a: list[float], w: float, m_lo: int, m_hi: int
+) -> tuple[list[float], list[float]]:
+    """Inner-edge boundary points of the sectors outside the nearest block [m_lo, m_hi]: a
+    sector clockwise of it (index > m_hi) has its inner edge at +w/2, one before it at -w/2."""
+    px: list[float] = []
+    py: list[float] = []
+    for k, (r_k, a_k) in enumerate(zip(r, a, strict=True)):
+        if m_lo <= k <= m_hi:
+            continue
+        edge = a_k + (w / 2.0 if k > m_hi else -w / 2.0)
+        px.append(pose.x_m + r_k * math.cos(edge))
+        py.append(pose.y_m + r_k * math.sin(edge))
+    return px, py
+
+
 def _fit(
     sx: float,
     sy: float,
     r_min: float,
-    px: NDArray[np.float64],
-    py: NDArray[np.float64],
+    px: list[float],
+    py: list[float],
     theta0: float,
     radius0: float,
     theta_bounds: tuple[float, float],
     radius_bounds: tuple[float, float],
     iterations: int,
 ) -> tuple[float, float] | None:
-    """Box-constrained Gauss-Newton (Levenberg-damped) for (theta, R); None if it diverges."""
+    """Box-constrained Gauss-Newton (Levenberg-damped) for (theta, R); None if it diverges.
+
+    The residual of boundary point p is e = |p - C| - R with C = S + (r_min + R) u(theta);
+    the normal equations of (theta, R) are summed over the points in floats.
+    """
     theta, radius = theta0, radius0
     damping = 1e-6
+    points = list(zip(px, py, strict=True))
     for _ in range(iterations):
         ux, uy = math.cos(theta), math.sin(theta)
         reach = r_min + radius
-        vx = px - (sx + reach * ux)
-        vy = py - (sy + reach * uy)
-        rho = np.maximum(np.hypot(vx, vy), 1e-9)
-        nx, ny = vx / rho, vy / rho
-        e = rho - radius
-        j_theta = -reach * (ny * ux - nx * uy)
-        j_radius = -(nx * ux + ny * uy) - 1.0
-        a11 = float(np.dot(j_theta, j_theta)) + damping
-        a12 = float(np.dot(j_theta, j_radius))
-        a22 = float(np.dot(j_radius, j_radius)) + damping
-        b1 = -float(np.dot(j_theta, e))
-        b2 = -float(np.dot(j_radius, e))
+        cx = sx + reach * ux
+        cy = sy + reach * uy
+        a11 = a12 = a22 = b1 = b2 = 0.0
+        for x_k, y_k in points:
+            vx = x_k - cx
+            vy = y_k - cy
+            rho = max(math.hypot(vx, vy), 1e-9)
+            nx, ny = vx / rho, vy / rho
+            e = rho - radius
+            j_theta = -reach * (ny * ux - nx * uy)
+            j_radius = -(nx * ux + ny * uy) - 1.0
+            a11 += j_theta * j_theta
+            a12 += j_theta * j_radius
+            a22 += j_radius * j_radius
+            b1 -= j_theta * e
+            b2 -= j_radius * e
+        a11 += damping
+        a22 += damping
         det = a11 * a22 - a12 * a12
         if not math.isfinite(det) or det <= 0.0:
             return None

@@ -15,22 +15,31 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from geoavoid_mav.guidance.laws import NUMPY_OPS, LawOps
+
 
 def nearest_return_m(
-    distance_m: ArrayLike, delta_c_rad: ArrayLike, radius_m: ArrayLike, half_width_rad: ArrayLike
+    distance_m: ArrayLike,
+    delta_c_rad: ArrayLike,
+    radius_m: ArrayLike,
+    half_width_rad: ArrayLike,
+    *,
+    ops: LawOps = NUMPY_OPS,
 ) -> NDArray[np.float64]:
     """Nearest return of a circle within a sector, metres (``inf`` when none); broadcasts.
 
-    ``delta_c_rad`` must already be wrapped to (-pi, pi].
+    ``delta_c_rad`` must already be wrapped to (-pi, pi]. ``ops=SCALAR_OPS`` takes and gives
+    floats (the tracker's one-pair association test), the default numpy arrays (the SITL).
     """
-    d = np.asarray(distance_m, dtype=np.float64)
-    r = np.asarray(radius_m, dtype=np.float64)
-    delta_c = np.asarray(delta_c_rad, dtype=np.float64)
-    hw = np.asarray(half_width_rad, dtype=np.float64)
-    delta = np.minimum(np.maximum(0.0, delta_c - hw), delta_c + hw)
-    along = d * np.cos(delta)
-    across = d * np.sin(delta)
+    o = ops
+    d = o.asarray(distance_m)
+    r = o.asarray(radius_m)
+    delta_c = o.asarray(delta_c_rad)
+    hw = o.asarray(half_width_rad)
+    delta = o.minimum(o.maximum(0.0, delta_c - hw), delta_c + hw)
+    along = d * o.cos(delta)
+    across = d * o.sin(delta)
     disc = r * r - across * across
     hit = (disc >= 0.0) & (along > 0.0)
-    ranges = np.where(hit, along - np.sqrt(np.maximum(disc, 0.0)), math.inf)
-    return np.where(d <= r, 0.0, ranges)
+    ranges = o.where(hit, along - o.sqrt(o.maximum(disc, 0.0)), math.inf)
+    return o.where(d <= r, 0.0, ranges)

@@ -179,13 +179,17 @@ class RangeScan:
                 RejectReason.BAD_LENGTH,
                 f"distances: {len(raw)} elements, expected 1..{OBSTACLE_DISTANCE_SECTORS}",
             )
-        values = np.array(
-            [
-                _int_field(v, f"distances[{i}]", RejectReason.BAD_DISTANCE, 0, UINT16_MAX)
-                for i, v in enumerate(raw)
-            ],
-            dtype=np.int64,
-        )
+        if all(type(v) is int for v in raw) and min(raw) >= 0 and max(raw) <= UINT16_MAX:
+            # What pymavlink gives: plain ints in range (the per-element check cost ~1 us each).
+            values = np.array(raw, dtype=np.int64)
+        else:  # the per-element check, which names the first bad element
+            values = np.array(
+                [
+                    _int_field(v, f"distances[{i}]", RejectReason.BAD_DISTANCE, 0, UINT16_MAX)
+                    for i, v in enumerate(raw)
+                ],
+                dtype=np.int64,
+            )
         if not _finite(increment_f_deg):
             raise ScanRejectedError(
                 RejectReason.BAD_INCREMENT, f"increment_f: {increment_f_deg!r} is not finite"

@@ -38,6 +38,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from geoavoid_mav.frames import wrap_pi
+from geoavoid_mav.guidance.laws import SCALAR_OPS
 from geoavoid_mav.guidance.types import Obstacles
 from geoavoid_mav.perception.detect import (
     Detection,
@@ -447,5 +448,6 @@ def _gap_m(det: Detection, track: _Track) -> float:
     delta_c = wrap_pi(det.direction_rad - math.atan2(dy, dx))
     # The margin keeps a grazing beam on a track whose estimate is a little small or off.
     half_width = det.width_rad / 2.0 + _BEAM_MARGIN_RAD
-    expected = float(nearest_return_m(math.hypot(dx, dy), delta_c, track.radius_m, half_width))
+    expected = nearest_return_m(math.hypot(dx, dy), delta_c, track.radius_m, half_width,
+                                ops=SCALAR_OPS)
     return abs(expected - det.range_m)
