@@ -1,0 +1,74 @@
+"""The per-scan float paths of perception against their numpy forms: the same numbers."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from geoavoid_mav.guidance.laws import SCALAR_OPS
+from geoavoid_mav.perception import RangeScan, RejectReason, ScanRejectedError
+from geoavoid_mav.perception.detect import _unwrap
+from geoavoid_mav.perception.geometry import nearest_return_m
+
+
+def _decode(distances: object) -> RangeScan:
+    return RangeScan.from_obstacle_distance_fields(
+        distances, 0, 5.0, -177.5, 20, 500, 12, 1.25  # type: ignore[arg-type]
+    )
+
+
+def test_decode_fast_path_equals_the_per_element_check() -> None:
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        cm = rng.choice([0, 5, 19, 20, 21, 250, 499, 500, 501, 65534, 65535], 72)
+        cm = np.where(rng.random(72) < 0.5, rng.integers(0, 65536, 72), cm)
+        fast = _decode(tuple(int(v) for v in cm))  # plain ints: the fast path
+        slow = _decode(cm.astype(np.int64))  # numpy ints: element by element
+        np.testing.assert_array_equal(fast.distances_m, slow.distances_m)
+        np.testing.assert_array_equal(fast.bearings_rad, slow.bearings_rad)
+        assert np.isnan(fast.distances_m).sum() == (cm == 65535).sum()
+        assert np.isposinf(fast.distances_m).sum() == ((cm > 500) & (cm != 65535)).sum()
+
+
+@pytest.mark.parametrize("bad", [65536, -1, 1.5, math.nan, None])
+def test_decode_names_the_bad_element_among_plain_ints(bad: object) -> None:
+    distances: list[object] = [300] * 72
+    distances[41] = bad
+    with pytest.raises(ScanRejectedError) as info:
+        _decode(distances)
+    assert info.value.reason is RejectReason.BAD_DISTANCE
+    assert "distances[41]" in str(info.value)
+
+
+def test_unwrap_equals_numpy() -> None:
+    rng = np.random.default_rng(4)
+    for _ in range(2000):
+        n = int(rng.integers(1, 12))
+        steps = rng.choice([0.087, -0.087, math.pi, -math.pi, 2 * math.pi, 7.0, -4.0], n)
+        angles = np.cumsum(steps * rng.choice([1.0, 0.0, 0.3], n)) + rng.uniform(-3, 3)
+        ours = _unwrap(angles.tolist())
+        np.testing.assert_allclose(ours, np.unwrap(angles), rtol=0.0, atol=1e-12)
+        assert all(abs(b - a) <= math.pi + 1e-12 for a, b in itertools.pairwise(ours))
+
+
+def test_nearest_return_scalar_equals_numpy() -> None:
+    rng = np.random.default_rng(5)
+    n = 5000
+    d = rng.uniform(0.0, 6.0, n)
+    r = rng.uniform(0.05, 2.0, n)
+    delta_c = rng.uniform(-math.pi, math.pi, n)
+    hw = rng.choice([0.0, 0.0436, 0.3, math.pi / 2], n)
+    # At the tangent and inside the circle too.
+    d[:500] = r[:500] * rng.uniform(0.0, 1.0, 500)
+    delta_c[500:1000] = np.arcsin(np.minimum(r[500:1000] / np.maximum(d[500:1000], r[500:1000]),
+                                             1.0)) + hw[500:1000]
+    batch = nearest_return_m(d, delta_c, r, hw)
+    one = [nearest_return_m(float(a), float(b), float(c), float(e), ops=SCALAR_OPS)
+           for a, b, c, e in zip(d, delta_c, r, hw, strict=True)]
+    assert all(type(v) is float for v in one)
+    np.testing.assert_allclose(one, batch, rtol=0.0, atol=1e-12)
+    assert np.isinf(batch).sum() > 100
+    assert (batch == 0.0).sum() >= 500
