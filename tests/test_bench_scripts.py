@@ -42,7 +42,9 @@ def test_bench_guidance_tiny() -> None:
     for figures in single.values():
         assert _positive(figures["perception_us"])
         assert _positive(figures["guidance_us"])
-        assert figures["total_us"] == round(figures["perception_us"] + figures["guidance_us"], 1)
+        # Each figure is rounded to 0.1 us on its own.
+        total = figures["perception_us"] + figures["guidance_us"]
+        assert abs(figures["total_us"] - total) <= 0.11
     batch = out["batch_m10_by_vehicles"]
     # Vectorised over vehicles: 1000 vehicles in one call cost far less than 1000 calls (N = 1
     # may take the core's scalar path, itself about 100 us on this machine).
