@@ -149,7 +149,7 @@ def _ring_order(scan: RangeScan) -> tuple[NDArray[np.int64], bool]:
     return order.astype(np.int64), bool(full)
 
 
-def _split_runs(ranges: NDArray[np.float64], cfg: DetectionConfig) -> list[tuple[int, int]]:
+def _split_runs(ranges: list[float], cfg: DetectionConfig) -> list[tuple[int, int]]:
     """Split one run of hit ranges into single-obstacle pieces, [start, stop) indices."""
     cuts = [0]
     for i in range(1, len(ranges)):
@@ -163,7 +163,7 @@ def _split_runs(ranges: NDArray[np.float64], cfg: DetectionConfig) -> list[tuple
 
 
 def _split_peaks(
-    ranges: NDArray[np.float64], a: int, b: int, prominence_m: float
+    ranges: list[float], a: int, b: int, prominence_m: float
 ) -> list[tuple[int, int]]:
     """Split [a, b) at its most prominent interior peak, recursively."""
     if b - a < 3:
@@ -172,7 +172,7 @@ def _split_peaks(
     best_j, best_p = -1, prominence_m
     for j in range(1, len(seg) - 1):
         if seg[j] >= seg[j - 1] and seg[j] >= seg[j + 1]:
-            p = seg[j] - max(float(seg[:j].min()), float(seg[j + 1 :].min()))
+            p = seg[j] - max(min(seg[:j]), min(seg[j + 1 :]))
             if p > best_p:
                 best_j, best_p = j, p
     if best_j < 0:
@@ -186,18 +186,21 @@ def _split_peaks(
 def detect(scan: RangeScan, pose: PoseEnu, cfg: DetectionConfig) -> list[Detection]:
     """The obstacles one scan shows, seen from ``pose`` (the pose at ``scan.t_s``)."""
     order, full = _ring_order(scan)
-    dist = scan.distances_m[order]
-    dirs = world_directions_rad(scan, pose)[order]
-    n = len(order)
-    hit = np.isfinite(dist)
-    unknown = np.isnan(dist)
-    if not hit.any():
+    dist_a = scan.distances_m[order]
+    hit_a = np.isfinite(dist_a)
+    if not hit_a.any():
         return []
+    # The walk below reads one sector at a time: lists, not numpy element access.
+    dist = dist_a.tolist()
+    dirs = world_directions_rad(scan, pose)[order].tolist()
+    hit = hit_a.tolist()
+    unknown = np.isnan(dist_a).tolist()
+    n = len(dist)
     # Runs of adjacent hits; a full circle starts the walk on a free sector (a run cannot
     # span it), or failing that on an unknown one.
-    if full and not hit.all():
-        free = np.nonzero(np.isposinf(dist))[0]
-        start = int(free[0]) if free.size else int(np.nonzero(~hit)[0][0])
+    if full and not hit_a.all():
+        free = np.nonzero(np.isposinf(dist_a))[0]
+        start = int(free[0]) if free.size else int(np.nonzero(~hit_a)[0][0])
         walk = [(start + k) % n for k in range(n)]
     else:
         walk = list(range(n))
@@ -234,7 +237,7 @@ def detect(scan: RangeScan, pose: PoseEnu, cfg: DetectionConfig) -> list[Detecti
         bridged.append(crossed)
     detections: list[Detection] = []
     for run, crossed in zip(runs, bridged, strict=True):
-        run_ranges = dist[run]
+        run_ranges = [dist[k] for k in run]
         for a, b in _split_runs(run_ranges, cfg):
             idx = run[a:b]
             before = (idx[0] - 1) % n if (full or idx[0] > 0) else None
@@ -242,14 +245,14 @@ def detect(scan: RangeScan, pose: PoseEnu, cfg: DetectionConfig) -> list[Detecti
             truncated = crossed or any(
                 nb is None or unknown[nb] or (hit[nb] and nb not in idx) for nb in (before, after)
             )
-            detections.append(_estimate(np.asarray(idx), dist, dirs, scan, pose, cfg, truncated))
+            detections.append(_estimate(idx, dist, dirs, scan, pose, cfg, truncated))
     return detections
 
 
 def _estimate(
-    idx: NDArray[np.int64],
-    dist: NDArray[np.float64],
-    dirs: NDArray[np.float64],
+    idx: list[int],
+    dist: list[float],
+    dirs: list[float],
     scan: RangeScan,
     pose: PoseEnu,
     cfg: DetectionConfig,
@@ -258,8 +261,8 @@ def _estimate(
     # Plain floats: a cluster holds a handful of sectors, where numpy's per-call overhead
     # costs more than the arithmetic.
     w = scan.sector_width_rad
-    r = dist[idx].tolist()
-    a = _unwrap(dirs[idx].tolist())  # ENU angles, decreasing along the clockwise walk
+    r = [dist[k] for k in idx]
+    a = _unwrap([dirs[k] for k in idx])  # ENU angles, decreasing along the clockwise walk
     n_idx = len(r)
     span = abs(a[0] - a[-1]) + w  # angular width of the cluster, bridged gaps included
     r_min = min(r)
