@@ -83,6 +83,12 @@ class VehicleState:
         vy_mps: ArrayLike = 0.0,
     ) -> VehicleState:
         """Build from scalars or arrays, broadcast to a common (N,) shape (a scalar -> N = 1)."""
+        values = (x_m, y_m, psi_rad, vx_mps, vy_mps)
+        if all(type(v) is float for v in values):
+            # The service's one vehicle: one (5,) array, (1,) views of it (broadcasting five
+            # scalars cost ~10 us).
+            row = np.array(values, dtype=np.float64)
+            return cls(row[0:1], row[1:2], row[2:3], row[3:4], row[4:5])
         arrays = np.broadcast_arrays(
             *(np.atleast_1d(np.asarray(a, dtype=np.float64)) for a in (x_m, y_m, psi_rad,
                                                                        vx_mps, vy_mps))
