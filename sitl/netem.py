@@ -226,6 +226,8 @@ class Relay:
         #: autopilot time (ms) of the newest LOCAL_POSITION_NED seen, and at tracking start
         self.autopilot_ms: int = -1
         self.track_start_ms: int | None = None
+        #: the relay's clock (time.monotonic) when it passed the FLYING text, or None
+        self.track_start_wall_s: float | None = None
         self.cut_events: list[tuple[str, float]] = []  # ("cut on"/"cut off", autopilot s)
         self._cut_on = False
         self.stopped_reason = ""
@@ -249,6 +251,7 @@ class Relay:
         elif (direction is Direction.TO_VEHICLE and msg_id == MSG_ID_STATUSTEXT
               and self.track_start_ms is None and payload[1:].startswith(FLYING_TEXT)):
             self.track_start_ms = self.autopilot_ms
+            self.track_start_wall_s = self._clock()
 
     def cut_active(self) -> bool:
         """Whether the cut is on at the newest autopilot time seen (module docstring)."""

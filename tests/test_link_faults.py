@@ -67,6 +67,7 @@ def test_both_paper_examples_succeed_with_20_percent_loss_and_50_ms_delay(tmp_pa
         assert summary["collided"] is False
         assert summary["arrival_error_m"] <= 0.2
         assert summary["stop_reason"] == "arrived"
+        assert 0.0 < summary["wall_time_s"] < summary["total_wall_time_s"]
         for obstacle in summary["obstacles"]:
             assert obstacle["min_distance_m"] >= CLEARANCE_M, obstacle
         faults = summary["link_faults"]

@@ -216,6 +216,8 @@ def test_the_cut_runs_on_autopilot_time_from_tracking_start(pair_factory) -> Non
     flying = mavlink.MAVLink_statustext_message(6, b"geoavoid: FLYING").pack(service)
     pair.service.sendto(flying, relay_side)
     assert b"geoavoid: FLYING" in pair.vehicle.recvfrom(2048)[0]
+    assert pair.relay.track_start_ms == 900
+    assert pair.relay.track_start_wall_s is not None
     passed: list[int] = []
     answered = 0
     for t_ms in range(1000, 3000, 20):  # 50 Hz of autopilot time

@@ -663,6 +663,8 @@ def run_fullstack(
             flying = flight.log.first_text(re.escape(FLYING_TEXT))
             stopping = flight.log.first_text(STOP_TEXT_RE)
             wall_track = flying[0] if flying else math.nan
+            if flying is None and flight.relay is not None:  # the text lost after the relay
+                wall_track = flight.relay.track_start_wall_s or math.nan
             wall_stop = stopping[0] if stopping else time.monotonic()
         finally:
             stats = flight.close()
