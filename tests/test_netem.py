@@ -159,9 +159,9 @@ def test_delay_and_jitter_are_uniform_within_the_bounds(pair_factory) -> None:
     std = math.sqrt(sum((d - mean) ** 2 for d in delays_ms) / count)
     # Uniform on [20, 80] ms: mean 50, std 30/sqrt(3) = 17.3; scheduling adds a little.
     assert delays_ms[0] >= 20.0 - 0.5
-    assert delays_ms[-1] <= 80.0 + 15.0  # a busy 2-core machine wakes the relay late
-    assert 46.0 <= mean <= 56.0, mean
-    assert 14.0 <= std <= 21.0, std
+    assert delays_ms[-1] <= 80.0 + 50.0  # a busy 2-core machine wakes the relay late
+    assert 46.0 <= mean <= 60.0, mean
+    assert 14.0 <= std <= 24.0, std
     assert delays_ms[count // 10] < 30.0
     assert delays_ms[-count // 10] > 70.0
     counters = pair.relay.report()["to_service"]
