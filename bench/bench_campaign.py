@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 from geoavoid_mav.campaign.report import build_report, write_report
-from geoavoid_mav.campaign.runner import default_chunk, default_jobs, run_scenarios
+from geoavoid_mav.campaign.runner import Progress, default_chunk, default_jobs, run_scenarios
 
 
 def _cpu_s() -> float:
@@ -39,7 +39,8 @@ def main() -> None:
     chunk = args.chunk or default_chunk(args.n, jobs)
     cpu0 = _cpu_s()
     t0 = time.monotonic()
-    results = run_scenarios(args.seed, args.n, jobs=jobs, chunk=chunk)
+    results = run_scenarios(args.seed, args.n, jobs=jobs, chunk=chunk,
+                            on_progress=Progress(args.n).update)  # on stderr
     wall = time.monotonic() - t0
     cpu = _cpu_s() - cpu0
     report = build_report(results, n=args.n, seed=args.seed, jobs=jobs, chunk=chunk,

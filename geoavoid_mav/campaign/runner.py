@@ -103,13 +103,19 @@ def min_clearance_m(summary: Summary) -> float:
 
 
 def fly_scenarios(scenarios: Sequence[CampaignScenario]) -> list[ScenarioResult]:
-    """Fly the scenarios as one batch (one run_batch) and judge each."""
+    """Fly the scenarios as one batch (one run_batch) and judge each.
+
+    A single scenario is flown as a batch of two copies of itself: at N = 1 the guidance and
+    the batch simulator take their scalar paths, which agree with the vectorised ones to
+    1e-9, not bit for bit, and a replay or a chunk of one must give the campaign's numbers.
+    """
     from sitl.batch import BatchScenarios, run_batch  # noqa: PLC0415 - heavy, worker-side
 
-    batch = BatchScenarios.from_files([(sc.mission, sc.world) for sc in scenarios])
+    flown = list(scenarios) * 2 if len(scenarios) == 1 else list(scenarios)
+    batch = BatchScenarios.from_files([(sc.mission, sc.world) for sc in flown])
     result = run_batch(batch)
     out: list[ScenarioResult] = []
-    for sc, record, summary in zip(scenarios, result.records, result.summaries, strict=True):
+    for sc, record, summary in zip(scenarios, result.records, result.summaries, strict=False):
         data = {k: v for k, v in summary.to_dict().items() if k not in WALL_FIELDS}
         out.append(ScenarioResult(
             index=sc.index, seed=sc.seed, scenario_class=sc.scenario_class,
