@@ -62,9 +62,11 @@ def main() -> None:
         "by_class": counts["by_class"],
         "feasible_success_rate": report["feasible_success_rate"],
         "clearance_percentiles_m": report["clearance_m"]["all"]["percentiles_m"],
+        "failure_mechanisms": report["failure_mechanisms"],
         "failures": [
-            {k: f[k] for k in ("index", "class", "reason", "min_clearance_m",
-                               "arrival_error_m", "replay")}
+            {**{k: f[k] for k in ("index", "class", "reason", "min_clearance_m",
+                                  "arrival_error_m", "replay")},
+             "mechanism": f["diagnosis"]["mechanism"]}
             for f in report["failures"]
         ],
         "report": str(out),

@@ -161,6 +161,12 @@ def test_every_failure_is_listed_with_a_replay_that_exists(runs: Runs) -> None:
         assert load_mission(mission) == scenario.mission
         assert load_world(world) == scenario.world
         assert f"scenario {f['index']} ({f['class']}): {f['reason']}" in runs.stdout
+        diagnosis = f["diagnosis"]
+        assert diagnosis["mechanism"].startswith("collision") == (f["reason"] == "collision")
+        assert diagnosis["distance_to_target_m"] == pytest.approx(f["arrival_error_m"],
+                                                                  abs=1e-3)
+    mechanisms = r["failure_mechanisms"]
+    assert sum(sum(m.values()) for m in mechanisms.values()) == len(r["failures"])
 
 
 def test_infeasible_by_design_scenarios_end_without_collision(runs: Runs) -> None:

@@ -147,6 +147,7 @@ def build_report(
             "min_clearance_m": r.min_clearance_m,
             "arrival_error_m": r.summary["arrival_error_m"],
             "flight_time_s": r.summary["flight_time_s"],
+            "diagnosis": r.diagnosis,
             "replay": replay_command(seed, r.index),
         }
         if r.index in failure_files:
@@ -172,6 +173,7 @@ def build_report(
                for klass in ScenarioClass},
         },
         "failures": failures,
+        "failure_mechanisms": _mechanisms(failures),
         "scenarios": [
             {"index": r.index, "seed": r.seed, "class": r.scenario_class.value,
              "shape": r.shape, "outcome": r.outcome.value, "stop_cause": r.stop_cause,
@@ -185,6 +187,16 @@ def build_report(
             "scenarios_per_s": round(len(results) / wall_time_s, 4) if wall_time_s > 0 else None,
         },
     }
+
+
+def _mechanisms(failures: Sequence[dict[str, Any]]) -> dict[str, dict[str, int]]:
+    """Failures counted by class and diagnosed mechanism."""
+    out: dict[str, dict[str, int]] = {}
+    for f in failures:
+        per_class = out.setdefault(f["class"], {})
+        mechanism = f["diagnosis"]["mechanism"]
+        per_class[mechanism] = per_class.get(mechanism, 0) + 1
+    return {k: dict(sorted(v.items())) for k, v in sorted(out.items())}
 
 
 def write_report(report: dict[str, Any], path: Path) -> Path:

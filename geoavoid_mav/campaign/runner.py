@@ -29,9 +29,12 @@ from dataclasses import dataclass
 from enum import Enum
 from typing import Any, TextIO
 
+import numpy as np
+
 from geoavoid_mav.campaign.scenarios import CampaignScenario, ScenarioClass, generate_scenario
 from geoavoid_mav.errors import ConfigError
-from geoavoid_mav.sim.record import StopCause
+from geoavoid_mav.guidance import Mode
+from geoavoid_mav.sim.record import FlightRecord, StopCause
 from geoavoid_mav.sim.summary import Summary
 
 MAX_DEFAULT_CHUNK = 500
@@ -64,7 +67,8 @@ class ScenarioResult:
     outcome, expected: Outcome enums. stop_cause: why the batch record ended (StopCause value).
     min_clearance_m: least over the world's obstacles of min_distance_m - (R_ob + R_mc) [m]
     (negative = collision; NaN when the world has no obstacle). summary: summary.json's
-    fields without the wall times (WALL_FIELDS).
+    fields without the wall times (WALL_FIELDS). diagnosis: what the truth record says about
+    how the flight ended (:func:`diagnose`).
     """
 
     index: int
@@ -76,6 +80,7 @@ class ScenarioResult:
     stop_cause: str
     min_clearance_m: float
     summary: dict[str, Any]
+    diagnosis: dict[str, Any]
 
     @property
     def as_expected(self) -> bool:
@@ -102,6 +107,64 @@ def min_clearance_m(summary: Summary) -> float:
     return round(min(values), 4) if values else math.nan
 
 
+STILL_MPS = 0.05  # slower than this, the vehicle is standing still
+_MODE_NAMES = {int(m): m.name for m in Mode}
+
+
+def _mode_name(value: int) -> str:
+    return _MODE_NAMES.get(int(value), "NONE")
+
+
+def diagnose(scenario: CampaignScenario, record: FlightRecord, summary: Summary) -> dict[str, Any]:
+    """How a flight ended, from its truth record: the mechanism of a failure in one phrase.
+
+    final_mode, final_speed_mps, distance_to_target_m: at the record's last sample.
+    escape_entries: times the guidance entered ESCAPE (inside a risk circle). closest: the
+    obstacle of least clearance, when [s], and the guidance modes in the second before it.
+    mechanism: ``collision in <modes>``; ``deadlock: standing in AVOID``; ``stall: standing
+    in TRACK outside the final approach`` (T farther than final_approach_m, nothing moves);
+    ``still flying at the limit in <mode>``; ``stopped: <mode>``.
+    """
+    t = record.t_s
+    mode = record.mode.astype(np.int64)
+    speed = np.hypot(record.vx_mps, record.vy_mps)
+    tx, ty = record.target_xy_m
+    to_target = float(np.hypot(record.x_m[-1] - tx, record.y_m[-1] - ty))
+    r_mc = summary.vehicle_radius_m
+    best = (math.inf, 0, "")
+    for o in scenario.world.obstacles:
+        clearance = np.hypot(record.x_m - (o.x + o.vx * t), record.y_m - (o.y + o.vy * t)) - (
+            o.radius_m + r_mc)
+        k = int(np.argmin(clearance))
+        if clearance[k] < best[0]:
+            best = (float(clearance[k]), k, o.id)
+    _, k_min, closest_id = best
+    before = (t >= t[k_min] - 1.0) & (t <= t[k_min])
+    modes_before = sorted({_mode_name(m) for m in mode[before] if m >= 0})
+    final = _mode_name(mode[-1])
+    still = float(speed[-1]) < STILL_MPS
+    if summary.collided:
+        mechanism = f"collision in {'+'.join(modes_before)}"
+    elif still and final == Mode.AVOID.name:
+        mechanism = "deadlock: standing in AVOID"
+    elif still and final == Mode.TRACK.name and to_target > scenario.mission.final_approach_m:
+        mechanism = "stall: standing in TRACK outside the final approach"
+    elif record.stop_cause is StopCause.TIMEOUT:
+        mechanism = f"still flying at the limit in {final}"
+    else:
+        mechanism = f"stopped: {final}"
+    return {
+        "mechanism": mechanism,
+        "final_mode": final,
+        "final_speed_mps": round(float(speed[-1]), 3),
+        "distance_to_target_m": round(to_target, 3),
+        "escape_entries": int(np.sum((mode[1:] == int(Mode.ESCAPE))
+                                     & (mode[:-1] != int(Mode.ESCAPE)))),
+        "closest": {"obstacle": closest_id, "t_s": round(float(t[k_min]), 3),
+                    "modes_in_last_1_s": modes_before} if closest_id else None,
+    }
+
+
 def fly_scenarios(scenarios: Sequence[CampaignScenario]) -> list[ScenarioResult]:
     """Fly the scenarios as one batch (one run_batch) and judge each.
 
@@ -122,6 +185,7 @@ def fly_scenarios(scenarios: Sequence[CampaignScenario]) -> list[ScenarioResult]
             shape=sc.shape.value, outcome=judge(summary, record.stop_cause),
             expected=expected_outcome(sc.scenario_class), stop_cause=record.stop_cause.value,
             min_clearance_m=min_clearance_m(summary), summary=data,
+            diagnosis=diagnose(sc, record, summary),
         ))
     return out
 
