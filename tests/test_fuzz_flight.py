@@ -44,10 +44,11 @@ FRAMES_TOTAL = 110_000
 FLOOD_FRAMES = 20_000
 BURST = 200  # mixed frames are sent in bursts of this many with a pause between: ~20-40 kHz
 BURST_PAUSE_S = 0.005
+SEND_ATTEMPTS = 200
 FLOOD_RATE_HZ = 5_000.0
 # The paper's example 1, then on to the east: a longer flight (lockstep runs faster than real
 # time) so that the fuzz falls inside it.
-TARGET = (51.0, 15.0)
+TARGET = (81.0, 15.0)
 FLIGHT_TIMEOUT_S = 240.0
 NAN = float("nan")
 INF = float("inf")
@@ -64,6 +65,9 @@ class Fuzzer:
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 20)
         self.stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.stranger.bind((LOOPBACK, 0))
+        # non-blocking: on loopback a sender's buffer drains only as the receiver reads, and a
+        # stalled receiver must show up as a failed count, not as a hung test
+        self.stranger.setblocking(False)
         self.encoders = {
             ids: new_encoder(*ids) for ids in ((1, 1), (1, 50), (42, 1), (255, 77), (7, 158))
         }
@@ -165,14 +169,18 @@ class Fuzzer:
     # --- sending
 
     def _send(self, data: bytes, to: str, sitl: tuple[str, int], service: tuple[str, int]) -> None:
-        try:
-            if to == "sitl":
-                self.sock.sendto(data, sitl)
-            else:
-                self.stranger.sendto(data, service)
+        sock, address = (self.sock, sitl) if to == "sitl" else (self.stranger, service)
+        for _attempt in range(SEND_ATTEMPTS):
+            try:
+                sock.sendto(data, address)
+            except BlockingIOError:  # the receiver is behind: let it read
+                time.sleep(0.001)
+                continue
+            except OSError:
+                break
             self.sent[to] += 1
-        except OSError:  # a full socket buffer: that frame is lost, the count says so
-            self.errors += 1
+            return
+        self.errors += 1  # that frame is lost; the count says so
 
     def prepare(self) -> None:
         """Build every frame beforehand (packing costs more than sending)."""
@@ -236,21 +244,24 @@ def test_flight_survives_100k_hostile_frames(rig_factory, tmp_path: Path) -> Non
         rig.start_up()
         rig.upload(mission)
         sitl_address = fuzzer.sitl_address(30.0)
-        rig.start()
         thread = threading.Thread(
             target=fuzzer.run, args=(sitl_address, (LOOPBACK, rig.service_port), stop),
             daemon=True,
         )
         t0 = time.monotonic()
         thread.start()
+        rig.start()  # the operator's start, sent while the fuzz is on
         deadline = time.monotonic() + FLIGHT_TIMEOUT_S
         final = ""
         sent_before_done = -1
+        sent_at_flying = -1
         while time.monotonic() < deadline:
             for msg in rig.pump(0.1):
                 if msg.get_type() == "NAMED_VALUE_INT" and msg.name == "RX_BAD":
                     rx_bad.setdefault(msg.get_srcComponent(), []).append(int(msg.value))
             done = [t for _, t in rig.texts if re.search(r"geoavoid: (DONE|STOPPED|STOOD_DOWN)", t)]
+            if sent_at_flying < 0 and any(t == "geoavoid: FLYING" for _, t in rig.texts):
+                sent_at_flying = sum(fuzzer.sent.values())
             if done and sent_before_done < 0:
                 sent_before_done = sum(fuzzer.sent.values())
             if done and not thread.is_alive():
@@ -274,8 +285,10 @@ def test_flight_survives_100k_hostile_frames(rig_factory, tmp_path: Path) -> Non
     sent = sum(fuzzer.sent.values())
     assert sent + fuzzer.errors >= FRAMES_TOTAL
     assert sent >= 100_000
-    # the fuzz ran during the flight (from arming on): most of it before the vehicle reached T
+    # the fuzz ran during the flight (from the start command on): most of it before the vehicle
+    # reached T, a good part of it while FLYING
     assert sent_before_done >= 60_000, sent_before_done
+    assert sent_before_done - sent_at_flying >= 20_000, (sent_at_flying, sent_before_done)
     assert stats["phase"] == "DONE"
     assert stats["setpoints_link_down"] == 0
 
@@ -307,9 +320,13 @@ def test_flight_survives_100k_hostile_frames(rig_factory, tmp_path: Path) -> Non
     stamps = np.unique(sp_ms[flying])
     gaps_ms = np.diff(stamps)
     assert len(stamps) > 500
+    # A burst parsed while the machine is loaded can hold the service past the SITL's 0.2 s
+    # lockstep wait: then one gap of a few hundred simulated ms (seen once under load).
+    late = int(np.count_nonzero(gaps_ms > 40.0))
     assert float(np.median(gaps_ms)) == 20.0
     assert float(np.percentile(gaps_ms, 99)) <= 40.0
-    assert float(np.max(gaps_ms)) <= 100.0
+    assert late <= 3, late
+    assert float(np.max(gaps_ms)) <= 600.0
 
     # what was dropped is visible: RX_BAD from both, and the log lines
     sitl_rx = _counter(rig.sitl.lines, r"geoavoid sitl: rx dropped ")
@@ -329,10 +346,11 @@ def test_flight_survives_100k_hostile_frames(rig_factory, tmp_path: Path) -> Non
     speed = sent / fuzz_wall_s
     print(
         f"\nfuzz: {sent} frames sent ({fuzzer.sent}, {fuzzer.errors} send errors) over "
-        f"{fuzz_wall_s:.1f} s wall ({speed:.0f}/s), {sent_before_done} before DONE, "
+        f"{fuzz_wall_s:.1f} s wall ({speed:.0f}/s), {sent_at_flying} before FLYING, "
+        f"{sent_before_done} before DONE, "
         f"kinds {fuzzer.kinds}\n"
         f"SITL dropped {sitl_rx}; service dropped {service_rx}\n"
         f"setpoint gaps (sim ms): median {np.median(gaps_ms):.0f}, p99 "
-        f"{np.percentile(gaps_ms, 99):.0f}, max {np.max(gaps_ms):.0f}; "
+        f"{np.percentile(gaps_ms, 99):.0f}, max {np.max(gaps_ms):.0f}, {late} over 40 ms; "
         f"RX_BAD last: SITL {rx_bad[1][-1]}, service {rx_bad[191][-1]}"
     )
