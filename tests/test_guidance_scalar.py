@@ -27,6 +27,7 @@ from geoavoid_mav.guidance.strategy import guidance_step_batch
 from geoavoid_mav.path import ReferencePath
 from geoavoid_mav.sim import kinematic
 from geoavoid_mav.sim.run import example_files, scenario_from_files
+from sitl.batch import BatchReference
 
 DT_S = 0.02
 PATH = ReferencePath.from_waypoints([(0.0, 0.0), (10.0, 0.0), (14.0, 6.0)], [0.0, 1.5, 0.0])
@@ -198,3 +199,14 @@ def test_paper_examples_fly_the_same_both_ways(
         elif isinstance(va, dict):
             for key in va:
                 np.testing.assert_allclose(va[key], vb[key], rtol=0.0, atol=1e-9, err_msg=key)
+
+
+def test_a_batch_reference_of_one_vehicle_takes_the_scalar_path() -> None:
+    # sitl/batch.py's reference carries length_m as an (N,) array and samples arrays.
+    rng = np.random.default_rng(9)
+    reference = BatchReference([PATH])
+    params = GuidanceParams.defaults()
+    for _ in range(200):
+        case = _case(rng, 4)
+        a = _row(guidance_step(*case, reference, TARGET, params, DT_S), 0)
+        _assert_same(a, _row(guidance_step_batch(*case, PATH, TARGET, params, DT_S), 0), "")

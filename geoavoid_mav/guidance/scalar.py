@@ -101,7 +101,9 @@ def step_one(
         scale = 1.0
     else:
         scale = min(max((p.lead_max_m - lead) / p.lead_ramp_m, p.lead_min_rate), 1.0)
-    remaining = reference.length_m - s
+    # A batch reference may carry length_m as a (1,) array; this path works in floats.
+    length_m = _as_float(reference.length_m)
+    remaining = length_m - s
     v_r = (p.v_ref_mps * scale) * (remaining > 0.0)
     omega_r = kappa * v_r
 
@@ -316,7 +318,7 @@ def step_one(
 
     # The reference advances only for vehicles that are flying.
     advance = finite and not latched and mode not in (_ARRIVED, _BLOCKED)
-    s_next = min(s + v_r * dt_s, reference.length_m) if advance else s
+    s_next = min(s + v_r * dt_s, length_m) if advance else s
 
     g_ok = g_valid and finite
     d_rate = laws.obstacle_distance_rate(vx_in, vy_in, dx_g, dy_g, d_g, ops=_S)
