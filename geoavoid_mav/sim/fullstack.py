@@ -378,7 +378,9 @@ class _Flight:
             )
             if pending.accepted or self.log.first_text(_STARTED_RE) is not None:
                 return  # over a lossy link the ACCEPTED may be lost and a retry refused
-            if pending.result is not None and pending.result.name != "TEMPORARILY_REJECTED":
+            # Over the faulty link no ACK at all (TIMEOUT) is a loss to retry, not a refusal.
+            retry = {"TEMPORARILY_REJECTED"} | ({"TIMEOUT"} if self.relay is not None else set())
+            if pending.result is not None and pending.result.name not in retry:
                 raise FlightError(
                     f"MAV_CMD_MISSION_START refused: MAV_RESULT_{pending.result.name}"
                 )
@@ -611,7 +613,7 @@ def build_record(
 
 #: Whole-upload attempts over a lossy link: each exchange of the upload retries a few times,
 #: but 36 % of round trips are lost at 20 % loss each way, so one run of retries can run out.
-LOSSY_UPLOAD_ATTEMPTS = 3
+LOSSY_UPLOAD_ATTEMPTS = 6
 
 
 def _upload(flight: _Flight, mission: Any, params: Any) -> None:
