@@ -85,11 +85,12 @@ def test_sigkill_mid_flight_the_autopilot_stops_and_a_restart_stays_idle(
         rig.start_up()
         _set_autopilot_param(rig, "GUID_TIMEOUT", ARDUPILOT_GUID_TIMEOUT_S)
     fly_until_tracking(rig, MISSION1)
+    # Killed while avoiding O1 (about 2.4 s into tracking): the worst moment to coast.
+    rig.wait_text(r"guidance AVOID", 60.0)
     rig.service.proc.send_signal(signal.SIGKILL)
     assert rig.service.proc.wait(timeout=10.0) == -signal.SIGKILL
     rig.service.stop()
     heartbeat = wait_hold(rig) if autopilot == "px4" else rig.mode_heartbeat()
-    killed_sp_ms = None
     # A new service on the same port: it must come back IDLE and stay silent.
     _restart_service(rig)
     restarted_wall = time.monotonic()
@@ -103,8 +104,12 @@ def test_sigkill_mid_flight_the_autopilot_stops_and_a_restart_stays_idle(
     sp_ms = cols["sp_time_ms"]
     killed_sp_ms = float(np.nanmax(sp_ms))
     t_kill = killed_sp_ms / 1e3
-    assert t_kill > flight.t_track_s if math.isfinite(flight.t_track_s) else True
     speed = np.hypot(cols["vx_mps"], cols["vy_mps"])
+    # Killed mid-flight: under the service's control (offboard / GUIDED), and flying (it
+    # slows while it swings round O1, so the speed at the very instant may be low).
+    k_kill = min(int(np.searchsorted(t, t_kill)), t.size - 1)
+    assert flight.truth.text["mode"][k_kill] in ("OFFBOARD", "GUIDED")
+    assert float(speed[(t > t_kill - 2.0) & (t <= t_kill)].max()) > 1.0
     moving = np.flatnonzero((t >= t_kill) & (speed >= 0.2))
     at_rest_s = (float(t[moving[-1]]) if moving.size else t_kill) - t_kill
     print(f"\n{autopilot}: SIGKILL at t={t_kill:.2f} s; at rest (< 0.2 m/s) {at_rest_s:.2f} s "
