@@ -16,6 +16,7 @@ phase_timeout_s: 60.0
 command_timeout_s: 0.5
 command_retries: 3
 mission_timeout_s: 10.0
+start_align_ms: 0                # > 0: a start waits for the next whole multiple (ms, autopilot time); geoavoid sim uses 1000
 require_obstacle_data: true
 rerun: ""                        # spawn | connect | save:FILE
 guidance:                        # defaults of the GA_* MAVLink parameters of component 191

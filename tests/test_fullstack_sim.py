@@ -8,6 +8,11 @@ Figure 7/8), no centre closer than R_ob + R_mc + margin, the avoidance episodes 
 the obstacles in order, report.png and flight.rrd written. A world with an obstacle on T gives
 exit 1 with reached_target false and no collision. The demo runs example 1 on the full stack
 and its summary matches the sim's of the same flight (same world, seed and personality).
+
+Determinism (issues 3 and 5): the SITL is lockstepped in every phase (the service answers each
+LOCAL_POSITION_NED, with GA_PHASE outside the setpoint stream) and the start is aligned to a
+whole second of autopilot time, so the same mission, world and seed give the same summary.json
+in every field but the two wall times, exactly, and the same truth from the tracking start on.
 """
 
 from __future__ import annotations
@@ -16,8 +21,11 @@ import json
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
+from geoavoid_mav.sim.fullstack import settled_truth
+from sitl.autopilot.truth import read_truth
 from tests.test_service_visual import entity_rows
 from tests.test_summary_cli import finish, geoavoid
 from tests.tools.processes import REPO_ROOT
@@ -29,16 +37,11 @@ MARGIN_M = 0.2  # the service's default GA_R_SAFE
 CLEARANCE_M = R_OB_M + R_MC_M + MARGIN_M
 PAPER_T2_S = {1: 2.4, 2: 5.6}
 TARGET = {1: (21.0, 15.0), 2: (17.6, 14.6)}
-#: Run-to-run spread of a full-stack flight: take-off runs free (not lockstep), so tracking
-#: starts from the same hover at another simulated time and the 10 Hz scans fall at other
-#: phases; a re-activation near a risk circle may come or not (measured over 10 runs of example
-#: 1 on px4: 22 mm in distances, 0.02 s in the first activation, 0.46 s in flight time and in
-#: the activation at O2).
-REPEAT_DISTANCE_TOL_M = 0.03
-REPEAT_ACTIVATION_TOL_S = 0.15
-REPEAT_FLIGHT_TIME_TOL_S = 1.0
+#: The summary fields that may differ between two runs of the same flight: wall clock only.
+WALL_FIELDS = ("wall_time_s", "total_wall_time_s")
 
 FLIGHTS: dict[tuple[int, str], dict[str, Any]] = {}
+OUTS: dict[tuple[int, str], Path] = {}
 
 
 def run_sim(tmp_path: Path, *args: str) -> tuple[int, str, str, Path]:
@@ -46,6 +49,34 @@ def run_sim(tmp_path: Path, *args: str) -> tuple[int, str, str, Path]:
     out = tmp_path / "out"
     code, stdout, stderr = finish(geoavoid("sim", *args, "--out", str(out), cwd=tmp_path))
     return code, stdout, stderr, out
+
+
+def without_wall(summary: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in summary.items() if k not in WALL_FIELDS}
+
+
+def serve_stats(out: Path) -> dict[str, Any]:
+    line = next(
+        line for line in (out / "serve.log").read_text(encoding="utf-8").splitlines()
+        if line.startswith("geoavoid serve: stats ")
+    )
+    return json.loads(line.split("stats ", 1)[1])
+
+
+def tracked_truth(out: Path) -> tuple[float, dict[str, np.ndarray], dict[str, tuple[str, ...]]]:
+    """The truth rows from tracking start to the scored end (the summary's rows), with the
+    absolute-time columns made relative to tracking start, in whole microseconds."""
+    stats = serve_stats(out)
+    truth = settled_truth(read_truth(out / "truth.csv"), stats)
+    t0 = float(stats["tracking_start_t_s"])
+    keep = truth.columns["t_s"] >= t0 - 1e-9
+    columns = {k: v[keep] for k, v in truth.columns.items()}
+    columns["t_s"] = np.round((columns["t_s"] - t0) * 1e6)
+    sp = columns["sp_time_ms"]
+    columns["sp_time_ms"] = np.where(sp >= 0, sp - round(t0 * 1e3), sp)
+    text = {k: tuple(x for x, ok in zip(v, keep, strict=True) if ok)
+            for k, v in truth.text.items()}
+    return t0, columns, text
 
 
 def first_episode(summary: dict[str, Any], obstacle: str) -> dict[str, Any]:
@@ -67,6 +98,7 @@ def test_paper_example_on_the_full_stack(tmp_path: Path, example: int, autopilot
     summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
     assert json.loads(stdout) == summary
     FLIGHTS[(example, autopilot)] = summary
+    OUTS[(example, autopilot)] = out
     print(f"\nexample {example} {autopilot}: {json.dumps(summary)}")
 
     assert summary["autopilot"] == autopilot
@@ -159,28 +191,45 @@ def test_demo_runs_example_1_on_the_full_stack(tmp_path: Path) -> None:
     assert (demo_dir / "flight.rrd").is_file()
     assert "first avoidance activation t2 [s]" in stdout
     assert "2.4" in stdout  # the paper's t2 next to ours
-    # The same flight as ``geoavoid sim`` of example 1 on px4 (same world, seed, commands),
-    # up to the take-off's free-run spread.
+    # The same flight as ``geoavoid sim`` of example 1 on px4 (same world, seed, commands):
+    # the same summary but for the wall times.
     sim = FLIGHTS.get((1, "px4"))
     if sim is None:  # this test alone: fly the sim of the same example for the comparison
-        mission = CONFIGS / "missions" / "paper_example1.yaml"
-        world = CONFIGS / "worlds" / "paper_example1.yaml"
-        code, _, stderr, out = run_sim(
-            tmp_path / "sim", str(mission), "--world", str(world), "--model", "full", "--no-rrd"
-        )
-        assert code == 0, stderr
-        sim = json.loads((out / "summary.json").read_text(encoding="utf-8"))
-    for key in ("mission", "autopilot", "success", "collided", "reached_target"):
-        assert summary[key] == sim[key], key
-    assert abs(summary["flight_time_s"] - sim["flight_time_s"]) <= REPEAT_FLIGHT_TIME_TOL_S
-    assert abs(summary["arrival_error_m"] - sim["arrival_error_m"]) <= REPEAT_DISTANCE_TOL_M
-    assert abs(summary["path_length_m"] - sim["path_length_m"]) <= 0.5
-    for a, b in zip(summary["obstacles"], sim["obstacles"], strict=True):
-        assert (a["id"], a["side"]) == (b["id"], b["side"])
-        assert abs(a["min_distance_m"] - b["min_distance_m"]) <= REPEAT_DISTANCE_TOL_M
-    # The first activation comes from the same hover and track; later ones inherit the spread
-    # of the avoidance before them.
-    for obstacle, tol_s in (("O1", REPEAT_ACTIVATION_TOL_S), ("O2", REPEAT_FLIGHT_TIME_TOL_S)):
-        a, b = first_episode(summary, obstacle), first_episode(sim, obstacle)
-        assert a["side"] == b["side"]
-        assert abs(a["t_start_s"] - b["t_start_s"]) <= tol_s, obstacle
+        sim, _ = fly_example(tmp_path / "sim", 1, "px4")
+    assert without_wall(summary) == without_wall(sim)
+
+
+def fly_example(tmp_path: Path, example: int, autopilot: str) -> tuple[dict[str, Any], Path]:
+    mission = CONFIGS / "missions" / f"paper_example{example}.yaml"
+    world = CONFIGS / "worlds" / f"paper_example{example}.yaml"
+    code, _, stderr, out = run_sim(
+        tmp_path, str(mission), "--world", str(world), "--model", "full",
+        "--autopilot", autopilot, "--no-rrd",
+    )
+    assert code == 0, stderr
+    return json.loads((out / "summary.json").read_text(encoding="utf-8")), out
+
+
+@pytest.mark.parametrize(("example", "autopilot"), [(1, "px4"), (2, "ardupilot")])
+def test_same_seed_gives_the_same_flight_exactly(
+    tmp_path: Path, example: int, autopilot: str
+) -> None:
+    """Two runs of ``geoavoid sim``: summary.json equal in every field but the wall times
+    (exact equality), the truth equal row for row from the tracking start to the scored end."""
+    first = FLIGHTS.get((example, autopilot)), OUTS.get((example, autopilot))
+    if first[0] is None or first[1] is None:  # this test alone: fly the first run here
+        first = fly_example(tmp_path / "first", example, autopilot)
+    summary_a, out_a = first
+    summary_b, out_b = fly_example(tmp_path / "second", example, autopilot)
+    assert without_wall(summary_a) == without_wall(summary_b)
+    assert summary_a["success"] is True
+    t0_a, columns_a, text_a = tracked_truth(out_a)
+    t0_b, columns_b, text_b = tracked_truth(out_b)
+    # tracking starts on the aligned timeline: a whole number of start_align_ms (1 s) apart
+    assert round((t0_a - t0_b) * 1e3) % 1000 == 0
+    n = len(columns_a["t_s"])
+    assert n >= 200 * summary_a["flight_time_s"]  # a row every 5 ms of the flight
+    assert len(columns_b["t_s"]) == n
+    for name, values in columns_a.items():
+        np.testing.assert_array_equal(values, columns_b[name], err_msg=name)
+    assert text_a == text_b

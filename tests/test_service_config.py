@@ -51,3 +51,22 @@ def test_unknown_key_is_an_error(tmp_path: Path) -> None:
         load_service_config(path)
     assert "positon_timeout_s" in str(info.value.problems)
     assert ":1:" in info.value.problems[0]
+
+
+def test_start_align_ms_is_checked_and_defaults_to_no_delay(tmp_path: Path) -> None:
+    path = tmp_path / "service.yaml"
+    path.write_text("{}\n")
+    assert load_service_config(path).start_align_ms == 0  # a real vehicle arms at once
+    path.write_text("start_align_ms: 1000\n")
+    assert load_service_config(path).start_align_ms == 1000
+    for line, bad in ((1, "-20"), (1, "70000")):
+        path.write_text(f"start_align_ms: {bad}\n")
+        with pytest.raises(ConfigError) as info:
+            load_service_config(path)
+        assert f"{path}:{line}: start_align_ms: expected 0..60000 ms, got {bad}" in "\n".join(
+            info.value.problems
+        )
+    path.write_text("start_align_ms: 0.5\n")
+    with pytest.raises(ConfigError) as info:
+        load_service_config(path)
+    assert "start_align_ms" in str(info.value.problems)

@@ -4,6 +4,11 @@ The client plays the service's part of the contract: each LOCAL_POSITION_NED sta
 answered with one SET_POSITION_TARGET_LOCAL_NED stamped T, and its commands are sent at fixed
 simulated times, just before that answer. Two runs of the same sequence must write the same
 truth, bit for bit; the simulated-seconds-per-wall-second figure is printed (run with -s).
+
+As the companion (system 1, component 191) the client answers outside the setpoint stream with
+NAMED_VALUE_FLOAT ``GA_PHASE`` stamped T (IDLE, arming, take-off), and sends its commands just
+after that answer: the SITL holds them to the next LOCAL_POSITION_NED, so the arming lands on
+the same step every run.
 """
 
 from __future__ import annotations
@@ -34,12 +39,23 @@ WORLD = (
 )
 
 
-def fly_lockstep(tmp_path: Path, name: str, autopilot: str = "ardupilot") -> dict[str, float]:
-    """One scripted lockstep flight; returns timing figures. Truth in tmp_path/name."""
+def fly_lockstep(tmp_path: Path, name: str, autopilot: str = "ardupilot", *,
+                 companion: bool = False) -> dict[str, float]:
+    """One scripted lockstep flight; returns timing figures. Truth in tmp_path/name.
+
+    ``companion``: the client is component 191, answers with GA_PHASE until the setpoints start
+    at 5 s, and sends each command after its answer instead of before it."""
     world = tmp_path / "world.yaml"
     world.write_text(WORLD)
     port = free_udp_port()
-    client = GroundClient(port)
+    client = GroundClient(port, system=1, component=191) if companion else GroundClient(port)
+
+    def answer(t_ms: int, sp: tuple[float, ...]) -> None:
+        if companion and t_ms < 5000:
+            client.conn.mav.named_value_float_send(t_ms, b"GA_PHASE", 1.0)
+        else:
+            client.setpoint(t_ms, *sp)
+
     # a generous wall-clock timeout: on a loaded machine a client stall of 0.2 s would let the
     # SITL advance without the answer (by design), and this test wants the answer every time
     proc = geoavoid("sitl", "--lockstep", "--lockstep-timeout", str(TIMEOUT_S),
@@ -55,8 +71,8 @@ def fly_lockstep(tmp_path: Path, name: str, autopilot: str = "ardupilot") -> dic
     figures: dict[str, float] = {}
     try:
         client.wait("HEARTBEAT", timeout_s=30.0)
-        # the first message starts the SITL clock; a setpoint stamped 0 starts the lockstep
-        client.setpoint(0, 0.0, 0.0)
+        # the first message starts the SITL clock; an answer stamped 0 starts the lockstep
+        answer(0, (0.0, 0.0))
         wall_start: float | None = None
         deadline = time.monotonic() + 120.0
         while time.monotonic() < deadline:
@@ -70,7 +86,7 @@ def fly_lockstep(tmp_path: Path, name: str, autopilot: str = "ardupilot") -> dic
                 assert wall_start is not None
                 figures["lockstep_sim_s_per_wall_s"] = 5.0 / (time.monotonic() - wall_start)
                 break
-            if t in script:
+            if t in script and not companion:
                 client.send_command(*script.pop(t))
             if t < 5000:
                 sp = (0.0, 0.0, 0.0, 0.0)
@@ -78,7 +94,9 @@ def fly_lockstep(tmp_path: Path, name: str, autopilot: str = "ardupilot") -> dic
                 sp = (1.0, 0.0, 0.0, 0.2)  # north, turning clockwise
             else:
                 sp = (0.0, -0.8, -0.3, 0.0)  # west, climbing
-            client.setpoint(t, *sp)
+            answer(t, sp)
+            if t in script and companion:
+                client.send_command(*script.pop(t))
         else:
             raise AssertionError("lockstep flight did not reach its end in 120 s wall")
         assert not script, f"commands never sent: {script}"
@@ -93,7 +111,7 @@ def fly_lockstep(tmp_path: Path, name: str, autopilot: str = "ardupilot") -> dic
         figures["silent_wall_s_for_2_sim_s"] = time.monotonic() - wall
         assert later.time_boot_ms >= t_silent + 2000
         assert [t for t in client.texts() if t.startswith("Lockstep")] == [
-            f"Lockstep: no setpoint for {END_MS} ms, free-running"]
+            f"Lockstep: no answer for {END_MS} ms, free-running"]
     finally:
         rc = proc.stop()
         client.close()
@@ -101,9 +119,12 @@ def fly_lockstep(tmp_path: Path, name: str, autopilot: str = "ardupilot") -> dic
     return figures
 
 
-def test_lockstep_is_deterministic_and_paced_by_the_client(tmp_path: Path) -> None:
-    first = fly_lockstep(tmp_path, "a.csv")
-    second = fly_lockstep(tmp_path, "b.csv")
+@pytest.mark.parametrize("companion", [False, True], ids=["setpoints", "companion"])
+def test_lockstep_is_deterministic_and_paced_by_the_client(
+    tmp_path: Path, companion: bool
+) -> None:
+    first = fly_lockstep(tmp_path, "a.csv", companion=companion)
+    second = fly_lockstep(tmp_path, "b.csv", companion=companion)
     print(f"\nlockstep figures: {first} / {second}")
     a = read_truth(tmp_path / "a.csv")
     b = read_truth(tmp_path / "b.csv")
@@ -123,6 +144,10 @@ def test_lockstep_is_deterministic_and_paced_by_the_client(tmp_path: Path) -> No
     assert a.columns["z_m"][i10] > a.columns["z_m"][i75] + 0.3
     assert a.columns["psi_rad"][i75] < a.columns["psi_rad"][i5] - 0.3  # clockwise
     assert a.text["mode"][i10] == "GUIDED"
+    # the arming sent at 200 ms lands on the step after 200 ms (before its answer) or, from
+    # the companion after its answer, is held to the next LOCAL_POSITION_NED (220 ms)
+    armed_t = t[int(np.argmax(a.columns["armed"][:n] > 0))]
+    assert armed_t == pytest.approx(0.225 if companion else 0.205, abs=1e-9)
     # the moving obstacle moved at its velocity; the setpoint column is the ENU conversion
     assert a.obstacle_xy("M1")[i10] == pytest.approx((-3.0 + 0.25 * t[i10], 0.1 * t[i10]))
     assert a.columns["sp_vy_mps"][i75 - 10] == pytest.approx(1.0)  # north is ENU +y

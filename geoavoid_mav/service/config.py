@@ -58,6 +58,11 @@ class ServiceConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
         phase_timeout_s: autopilot-time limit of each transitional phase (arming, take-off...).
         command_timeout_s / command_retries: wall-clock retry interval and count of commands.
         mission_timeout_s: wall-clock limit of the mission download.
+        start_align_ms: a mission start begins at the first LOCAL_POSITION_NED at or after the
+            next whole multiple of this (autopilot time_boot_ms) after the request, so every
+            SITL schedule meets the flight at the same phase each run; costs at most this long
+            before arming on a vehicle. 0 (the default): begin at the next
+            LOCAL_POSITION_NED; ``geoavoid sim --model full`` runs the service with 1000.
         require_obstacle_data: stop when no obstacle data arrives (true); false lets a vehicle
             without a range sensor fly (then nothing is avoided; logged at start).
         guidance: defaults of the GA_* parameters by field name (k1, k2, ..., vz_max_mps).
@@ -85,6 +90,7 @@ class ServiceConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     command_timeout_s: float = 0.5
     command_retries: int = 3
     mission_timeout_s: float = 10.0
+    start_align_ms: int = 0
     require_obstacle_data: bool = True
     guidance: dict[str, float] = msgspec.field(default_factory=dict)
     rerun: str = ""
@@ -120,6 +126,8 @@ def _field_problems(config: ServiceConfig) -> Iterable[tuple[tuple[str, ...], st
         yield ("rate_min_fraction",), f"expected (0, 1], got {config.rate_min_fraction!r}"
     if not 0.0 <= config.blind_half_width_deg <= 180.0:
         yield ("blind_half_width_deg",), f"expected [0, 180], got {config.blind_half_width_deg!r}"
+    if not 0 <= config.start_align_ms <= 60_000:
+        yield ("start_align_ms",), f"expected 0..60000 ms, got {config.start_align_ms}"
     if config.command_retries < 0:
         yield ("command_retries",), f"expected >= 0, got {config.command_retries}"
     if not 1 <= config.target_system <= 255:

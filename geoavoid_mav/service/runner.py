@@ -8,9 +8,17 @@ Per received LOCAL_POSITION_NED (the autopilot clock, ``time_boot_ms``),
 2. runs the guidance core (Eq. 8 / 30 / 31 with the selection rule of Eq. 32) when flying;
 3. steps the state machine (:func:`geoavoid_mav.service.machine.step`) with the freshness
    flags (wall clock, dispatcher), the autopilot's mode and the guidance mode;
-4. sends exactly one SET_POSITION_TARGET_LOCAL_NED stamped with that time_boot_ms (the
-   lockstep contract), horizontal velocity and yaw rate from guidance, vz from a saturated P
-   term holding the flight altitude h, or a hover; nothing when the machine says NONE.
+4. sends the tick's commands, then exactly one answer stamped with that time_boot_ms (the
+   lockstep contract, docs/sitl.md): a SET_POSITION_TARGET_LOCAL_NED (horizontal velocity
+   and yaw rate from guidance, vz from a saturated P term holding the flight altitude h, or a
+   hover), or, when the machine says NONE (no setpoint: one would abort ArduPilot's GUIDED
+   take-off), NAMED_VALUE_FLOAT ``GA_PHASE``. The answer goes last so that a lockstep SITL has
+   handled the commands before the answer lets it step (loopback UDP keeps the order).
+
+A mission start (MAV_CMD_MISSION_START) begins at the first LOCAL_POSITION_NED at or after the
+next whole multiple of ``start_align_ms`` of autopilot time: the operator's command lands at a
+wall-clock-dependent time, the SITL's schedules repeat every second, so an aligned start makes
+the flight's whole timeline a function of the simulated clock only.
 
 The outer loop (:meth:`Service.run`) is the only place that paces on ``time.monotonic``: it
 drains the link, runs a timer tick at the guidance rate when no position arrived (so
@@ -64,7 +72,12 @@ from geoavoid_mav.service.machine import (
     step,
 )
 from geoavoid_mav.service.params import ParamStore
-from geoavoid_mav.service.telemetry import altitude_hold_vz_up, named_values, statustext
+from geoavoid_mav.service.telemetry import (
+    altitude_hold_vz_up,
+    named_values,
+    phase_answer,
+    statustext,
+)
 
 if TYPE_CHECKING:
     from geoavoid_mav.service.visual import RerunSink
@@ -78,6 +91,10 @@ DT_MAX_S = 0.1
 RERUN_PERIOD_S = 0.04  # rerun frames at 25 Hz of autopilot time: drawing costs milliseconds
 RX_STATUS_PERIOD_S = 1.0  # wall: NAMED_VALUE_INT "RX_BAD", the dropped-input total
 RX_LOG_PERIOD_S = 5.0  # wall: the "rx dropped" log line, when the counts changed
+#: wall: a timer tick waits this long for the next LOCAL_POSITION_NED while the autopilot's
+#: clock has not passed the one answered last (a lockstep SITL waits for the answer before it
+#: steps), so a loaded machine's stall adds no wall-timed tick; the stop stream resumes after it.
+QUIET_CLOCK_S = 0.1
 HEADING_SPEED_MPS = 0.5  # below this the ground track's direction is not a heading
 
 
@@ -257,6 +274,8 @@ class Service:
         self.exit_requested = False
         self._sequence: _Sequence | None = None
         self._start_requested = False
+        self._start_at_ms = -math.inf  # autopilot ms at or after which a requested start begins
+        self._answered_ms = -1  # time_boot_ms of the last LOCAL_POSITION_NED answered
         self._abort_requested = False
         self._shutdown_requested = False
         self._shutdown_wall_s = math.inf
@@ -372,6 +391,12 @@ class Service:
                 self._say("start refused: telemetry rate low", mavlink.MAV_SEVERITY_WARNING)
             elif can_start(self.state, self._inputs(self._t_now(), self._wall())):
                 self._start_requested = True
+                align = self.config.start_align_ms
+                if align > 0:
+                    t_ms = round(self._t_now() * 1000.0)
+                    self._start_at_ms = (t_ms // align + 1) * align
+                else:
+                    self._start_at_ms = -math.inf
                 result = mavlink.MAV_RESULT_ACCEPTED
             else:
                 result = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
@@ -461,7 +486,7 @@ class Service:
             attitude_fresh=self._fresh("ATTITUDE", now_wall_s, cfg.attitude_timeout_s),
             obstacles_fresh=obstacles_fresh,
             blind_ahead=self._blind_ahead(),
-            start_requested=self._start_requested,
+            start_requested=self._start_requested and self._start_due(t_s),
             abort_requested=self._abort_requested,
             shutdown_requested=self._shutdown_requested,
             mission=self.mission_source.status,
@@ -470,6 +495,10 @@ class Service:
             arrived=arrived,
             blocked=blocked,
         )
+
+    def _start_due(self, t_s: float) -> bool:
+        """The aligned start time has come (``start_align_ms``; autopilot time)."""
+        return round(t_s * 1000.0) >= self._start_at_ms
 
     def _position_overdue(self) -> bool:
         period_s = 1.0 / self.config.guidance_rate_hz
@@ -526,8 +555,13 @@ class Service:
         kind = self._setpoint_kind
         if kind is SetpointKind.GUIDANCE and command is None:
             kind = SetpointKind.HOVER  # entered FLYING on this tick: guidance starts next tick
-        self._send_setpoint(kind, t_ms, lpn, command)
+        # Commands first, the answer last: a lockstep SITL steps on the answer.
         self._run_actions(now_wall_s)
+        self._send_setpoint(kind, t_ms, lpn, command)
+        if received:
+            if kind is SetpointKind.NONE:
+                self.link.send(phase_answer(t_ms, self.state.phase))
+            self._answered_ms = max(self._answered_ms, t_ms)
         if diag is not None:
             self._telemetry(t_ms, t_s, diag)
         if kind is not SetpointKind.NONE and received:
@@ -614,6 +648,13 @@ class Service:
         )
         t_ms = round(self._t_now() * 1000.0)
         if (
+            newest is not None
+            and t_ms <= self._answered_ms
+            and self._fresh("LOCAL_POSITION_NED", now_wall_s, QUIET_CLOCK_S)
+            and not self._shutdown_requested
+        ):
+            return  # the autopilot's clock waits on the answer already sent: nothing is owed
+        if (
             not recently
             and fresh
             and self.state.phase is Phase.FLYING
@@ -655,13 +696,15 @@ class Service:
         if self.params.changed:
             self._rebuild_params()
         inputs = self._inputs(t_s, now_wall_s, arrived, blocked)
-        self._start_requested = self._abort_requested = False
+        if inputs.start_requested or self._abort_requested:
+            self._start_requested = False  # begun now, or cancelled by the abort
+        self._abort_requested = False
         self._link_events(inputs)
         before = self.state
         out = step(self.state, inputs, self._machine_config())
         self.state = out.state
         self._setpoint_kind = out.setpoint
-        # Carried out after this tick's setpoint: a stop sends its zero velocity, then the hold.
+        # Carried out before this tick's answer (setpoint or GA_PHASE) goes out.
         self._actions = (t_s, out.actions)
         if out.state.phase is not before.phase or out.state.reason is not before.reason:
             text = out.state.phase.value

@@ -5,6 +5,9 @@
 - NAMED_VALUE_FLOAT for the paper's quantities of the governing obstacle and the tracking
   errors: ``D_t`` (Eq. 10), ``alpha`` (Eq. 17), ``beta`` (Eq. 15), ``e`` (Eq. 24), ``e1``,
   ``e2``, ``e3`` (Eq. 7) — names at most 10 characters (the field is char[10]);
+- NAMED_VALUE_FLOAT ``GA_PHASE`` (:func:`phase_answer`): the answer to a LOCAL_POSITION_NED
+  while no setpoint streams, stamped with its time_boot_ms (the lockstep contract of
+  docs/sitl.md), value = the phase's number (:data:`PHASE_NUMBERS`);
 - :func:`altitude_hold_vz_up`: the vertical velocity that holds the flight altitude h, a
   saturated P term, since the paper's laws are planar (Section 5.1: constant altitude h).
 """
@@ -16,6 +19,7 @@ import math
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from geoavoid_mav.guidance import Diagnostics
+from geoavoid_mav.service.machine import Phase
 
 STATUSTEXT_MAX_LEN = 50
 NAMED_VALUE_MAX_LEN = 10
@@ -31,6 +35,21 @@ NAMED_VALUES: tuple[tuple[str, str], ...] = (
     ("e3", "e3_rad"),
 )
 assert all(len(name) <= NAMED_VALUE_MAX_LEN for name, _ in NAMED_VALUES)  # table constant
+
+
+#: NAMED_VALUE_FLOAT.name of the per-LOCAL_POSITION_NED answer outside the setpoint stream.
+PHASE_ANSWER_NAME = "GA_PHASE"
+#: GA_PHASE values: the phases in their declaration order (IDLE 0, LOADING 1 ... STOOD_DOWN 11).
+PHASE_NUMBERS: dict[Phase, int] = {phase: i for i, phase in enumerate(Phase)}
+
+
+def phase_answer(time_boot_ms: int, phase: Phase) -> mavlink.MAVLink_message:
+    """GA_PHASE stamped with the answered LOCAL_POSITION_NED's time_boot_ms (autopilot ms)."""
+    return mavlink.MAVLink_named_value_float_message(
+        time_boot_ms=int(time_boot_ms) & 0xFFFFFFFF,
+        name=PHASE_ANSWER_NAME.encode("ascii"),
+        value=float(PHASE_NUMBERS[phase]),
+    )
 
 
 def statustext(text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> mavlink.MAVLink_message:

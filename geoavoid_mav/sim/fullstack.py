@@ -42,13 +42,13 @@ Where the summary's inputs come from:
 - wall_time_s: wall time between the ground hearing ``geoavoid: FLYING`` and ``guidance
   ARRIVED``/``BLOCKED`` (or the end); total_wall_time_s: the whole command.
 
-Repeatability: the flight from the start of tracking is lockstepped (the SITL waits up to
-LOCKSTEP_TIMEOUT_S of wall time for each setpoint, so machine load does not change it), but
-arming and take-off are not (the SITL free-runs at 20x until the companion streams in
-offboard; the service's commands land at wall-clock-dependent simulated times). Two runs start
-tracking from the same hover at different simulated times, so the 10 Hz scans fall at other
-phases of the flight: summaries agree to millimetres and tens of milliseconds (measured: <= 8
-mm in distances), and a re-activation near a risk circle may come or not.
+Repeatability: the whole flight is lockstepped (the service answers every LOCAL_POSITION_NED,
+with GA_PHASE outside the setpoint stream; the SITL waits up to LOCKSTEP_TIMEOUT_S of wall time
+for each answer, so machine load does not change it) and the service begins the mission on a
+whole second of autopilot time (``start_align_ms``), where every SITL schedule repeats. The
+truth is scored up to SETTLE_S after the service's terminal phase (:func:`settled_truth`, not up
+to the wall-clock moment the SITL is stopped). Two runs with the same seed give the same
+summary.json in every field but wall_time_s and total_wall_time_s, exactly (docs/service.md).
 """
 
 from __future__ import annotations
@@ -65,7 +65,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import IO, Any
 
@@ -100,6 +100,9 @@ START_TIMEOUT_S = 60.0  # wall: two interpreters starting on a loaded 2-core mac
 STARTUP_LIMIT_S = 120.0  # simulated: mission start to tracking (arming, take-off, mode)
 STOP_TIMEOUT_S = 5.0
 LOCKSTEP_TIMEOUT_S = 2.0
+#: The service begins the mission on a whole second of autopilot time, where every SITL
+#: schedule repeats (docs/service.md, start alignment): the flight is a function of the clock.
+SIM_START_ALIGN_MS = 1000
 SETTLE_S = 3.0  # autopilot time the hold gets to stop the vehicle after DONE / STOPPED
 SETTLE_WALL_S = 10.0
 HOLD_GRACE_S = 5.0  # autopilot time in hold after FLYING with no terminal STATUSTEXT heard
@@ -248,13 +251,11 @@ def _free_udp_ports(count: int) -> list[int]:
 
 
 def _service_config_for(faults: LinkFaults | None, out: Path) -> list[str]:
-    """``--config DIR/service.yaml`` (the default config with sitl.netem.service_overrides)
-    for a lossy link, else nothing (the default config)."""
+    """``--config DIR/service.yaml``: the default config with ``start_align_ms`` =
+    SIM_START_ALIGN_MS and, for a lossy link, sitl.netem.service_overrides."""
     base = default_config_path()
     timeout_s = load_service_config(base).heartbeat_timeout_s if base.is_file() else 2.5
-    overrides = service_overrides(faults, timeout_s)
-    if not overrides:
-        return []
+    overrides = {"start_align_ms": SIM_START_ALIGN_MS, **service_overrides(faults, timeout_s)}
     data = yaml.safe_load(base.read_text(encoding="utf-8")) if base.is_file() else {}
     path = out / "service.yaml"
     write_text_atomic(path, yaml.safe_dump({**(data or {}), **overrides}, sort_keys=False))
@@ -466,6 +467,29 @@ class _Flight:
         return stats
 
 
+_TERMINAL_PHASES = ("DONE", "STOPPED", "STOOD_DOWN")
+
+
+def settled_truth(truth: Any, stats: dict[str, Any]) -> Any:
+    """The truth up to SETTLE_S of autopilot time after the service's first terminal phase.
+
+    The SITL runs on until the orchestrator stops it, a wall-clock-dependent moment; scoring
+    the rows up to a time of the service's own (autopilot) clock keeps the summary the same in
+    every lockstep run. Unchanged when no terminal phase is known."""
+    ends = [float(t) for t, text in stats.get("events", []) if str(text) in _TERMINAL_PHASES]
+    if not ends:
+        return truth
+    keep = truth.columns["t_s"] <= ends[0] + SETTLE_S + 1e-9
+    if bool(keep.all()) or not bool(keep.any()):
+        return truth
+    return replace(
+        truth,
+        columns={k: v[keep] for k, v in truth.columns.items()},
+        text={k: tuple(x for x, ok in zip(v, keep, strict=True) if ok)
+              for k, v in truth.text.items()},
+    )
+
+
 def _mode_events(stats: dict[str, Any]) -> list[tuple[float, str]]:
     out: list[tuple[float, str]] = []
     for t_s, text in stats.get("events", []):
@@ -675,6 +699,7 @@ def run_fullstack(
     truth = read_truth(flight.truth_path)
     if len(truth) == 0:
         raise FlightError(f"{flight.truth_path}: the SITL wrote no truth rows")
+    truth = settled_truth(truth, stats)
     record = build_record(
         truth, stats, flight.log.named, scenario.target_xy_m, scenario.obstacles
     )

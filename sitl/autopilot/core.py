@@ -25,6 +25,7 @@ altitude at which it was first asked for, as both autopilots' position controlle
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from typing import Any, Protocol
@@ -34,6 +35,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from geoavoid_mav import frames
 from geoavoid_mav.mavlink.messages import (
     AUTOPILOT_COMPONENT_ID,
+    SERVICE_COMPONENT_ID,
     SYSTEM_ID,
     TYPE_MASK_VELOCITY_YAW_RATE,
     VELOCITY_SETPOINT_FRAMES,
@@ -190,6 +192,10 @@ class RangeSensor(Protocol):
     ) -> list[mavlink.MAVLink_message]: ...
 
 
+#: NAMED_VALUE_FLOAT.name of the companion's lockstep answer outside the setpoint stream.
+LOCKSTEP_NAME = "GA_PHASE"
+
+
 def statustext(text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> mavlink.MAVLink_message:
     """STATUSTEXT (text cut to the 50 bytes the field holds)."""
     return mavlink.MAVLink_statustext_message(severity, text.encode("ascii", "replace")[:50])
@@ -245,9 +251,13 @@ class Autopilot:
         self.last_command: Setpoint = IDLE
         self.refused_setpoints = 0
         self.saturated_setpoints = 0
-        self.lockstep_stamp_ms = -1  # largest time_boot_ms seen on an accepted setpoint
-        self._lockstep_given_up_ms = -1  # no waiting until a setpoint newer than this
+        self.lockstep_stamp_ms = -1  # largest time_boot_ms seen on a lockstep answer
+        self._lockstep_given_up_ms = -1  # no waiting until an answer newer than this
         self.lockstep_timeouts = 0
+        # The companion (component 191 of our system) answered a LOCAL_POSITION_NED with its
+        # stamp: from then on every LOCAL_POSITION_NED waits for its answer, in every phase.
+        self.companion_heard = False
+        self._lpn_stamps: deque[int] = deque(maxlen=16)  # the latest LOCAL_POSITION_NED stamps
         self._warned: set[str] = set()
         self._last_cmd: dict[tuple[int, int, int], tuple[tuple[float, ...], int]] = {}
         self.command_acks = 0
@@ -358,6 +368,7 @@ class Autopilot:
         if msg_id == ids.MAVLINK_MSG_ID_HEARTBEAT:
             return [self.heartbeat()]
         if msg_id == ids.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+            self._lpn_stamps.append(time_boot_ms(t_us))
             return [nav.local_position_ned(t_us, s)]
         if msg_id == ids.MAVLINK_MSG_ID_ATTITUDE:
             return [nav.attitude(t_us, s)]
@@ -446,6 +457,10 @@ class Autopilot:
                 reply(mavlink.MAVLink_timesync_message(self.t_us * 1000, int(msg.ts1)))
         elif kind == "HEARTBEAT":
             return
+        elif kind == "NAMED_VALUE_FLOAT" and str(msg.name).rstrip("\0") == LOCKSTEP_NAME:
+            # The companion's answer while it streams no setpoint (IDLE, arming, take-off...).
+            if msg.get_srcComponent() == SERVICE_COMPONENT_ID:
+                self._on_answer(int(msg.time_boot_ms), msg)
         else:
             for handler in self.handlers:
                 if handler.handle(msg, reply, self.t_s):
@@ -479,8 +494,20 @@ class Autopilot:
         if saturated:
             self.saturated_setpoints += 1
         stamp = int(msg.time_boot_ms)
-        self.lockstep_stamp_ms = max(self.lockstep_stamp_ms, stamp)
+        self._on_answer(stamp, msg)
         self._set(setpoint=CompanionSetpoint(stamp, self.clock.step, vx, vy, vz, omega))
+
+    def _on_answer(self, stamp_ms: int, msg: mavlink.MAVLink_message) -> None:
+        """A lockstep answer (a setpoint, or the companion's GA_PHASE) stamped ``stamp_ms``."""
+        self.lockstep_stamp_ms = max(self.lockstep_stamp_ms, stamp_ms)
+        if (
+            not self.companion_heard
+            # the stamp of a LOCAL_POSITION_NED sent, or of now (the boot-time one at t = 0,
+            # answered before the clock starts)
+            and (stamp_ms in self._lpn_stamps or stamp_ms == time_boot_ms(self.t_us))
+            and (msg.get_srcSystem(), msg.get_srcComponent()) == (SYSTEM_ID, SERVICE_COMPONENT_ID)
+        ):
+            self.companion_heard = True
 
     def _saturate(
         self, vx: float, vy: float, vz: float, omega: float
@@ -829,24 +856,39 @@ class Autopilot:
     # --- lockstep ------------------------------------------------------------------------
 
     def lockstep_wait_stamp_ms(self) -> int | None:
-        """The time_boot_ms a setpoint must carry before the next step, or None (free-run).
+        """The time_boot_ms an answer must carry before the next step, or None (free-run).
 
-        Waiting applies while the companion stream is active: the last LOCAL_POSITION_NED was
-        stamped with the current time, and the service answers it with that stamp.
+        The last LOCAL_POSITION_NED was stamped with the current time and the companion
+        answers it with that stamp. Waiting applies once the companion has answered one
+        LOCAL_POSITION_NED (:attr:`companion_heard`: in every phase from then on), or, for a
+        companion that only streams setpoints, while that stream is active. After a timeout
+        nothing waits until an answer newer than the one before it arrives.
         """
-        if not self.stream_active() or self.lockstep_stamp_ms <= self._lockstep_given_up_ms:
+        if self.lockstep_stamp_ms <= self._lockstep_given_up_ms:
+            return None
+        if not (self.companion_heard or self.stream_active()):
             return None
         if self.schedule.due(self.clock.step).count(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED):
             stamp = time_boot_ms(self.t_us)
             return None if self.lockstep_stamp_ms >= stamp else stamp
         return None
 
+    def lockstep_engaged(self) -> bool:
+        """The companion paces the clock: it answered a LOCAL_POSITION_NED, no wait for an
+        answer has timed out since its last one, and LOCAL_POSITION_NED still streams (with
+        its stream turned off nothing would wait: the clock free-runs, paced)."""
+        return (
+            self.companion_heard
+            and self.lockstep_stamp_ms > self._lockstep_given_up_ms
+            and self.schedule.interval_us(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED) > 0
+        )
+
     def lockstep_timed_out(self) -> None:
-        """The wall-clock wait for a setpoint expired: free-run until a newer one arrives."""
+        """The wall-clock wait for an answer expired: free-run until a newer one arrives."""
         self._lockstep_given_up_ms = self.lockstep_stamp_ms
         self.lockstep_timeouts += 1
         self.transport.send(statustext(
-            f"Lockstep: no setpoint for {time_boot_ms(self.t_us)} ms, free-running",
+            f"Lockstep: no answer for {time_boot_ms(self.t_us)} ms, free-running",
             mavlink.MAV_SEVERITY_NOTICE))
 
 

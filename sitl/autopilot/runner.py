@@ -163,6 +163,7 @@ class Sitl:
             max_motor_rad_s=options.vehicle.airframe.motor_max_rad_s,
         )
         self.received = 0
+        self._held: list[tuple[Endpoint, mavlink.MAVLink_message]] = []
         self._stop = False
         self._rx_status_wall_s = -math.inf
         self._rx_log_wall_s = -math.inf
@@ -185,14 +186,26 @@ class Sitl:
 
     # --- input ---------------------------------------------------------------------------
 
-    def poll(self, timeout_s: float) -> int:
-        """Wait up to ``timeout_s`` (wall) for datagrams; route and handle them. Count them."""
+    def poll(self, timeout_s: float, *, hold_after_ms: int | None = None) -> int:
+        """Wait up to ``timeout_s`` (wall) for datagrams; route and handle them. Count them.
+
+        With ``hold_after_ms``, handling stops once a lockstep answer stamped >= that has been
+        handled: what follows it is held, unhandled, for the next poll. What the companion sent
+        after its answer (a reply to something sent during the wait) then lands at the next
+        LOCAL_POSITION_NED, whatever the wall clock did in between.
+        """
+        batch, self._held = self._held, []
+        for endpoint in self.router.wait_readable(0.0 if batch else timeout_s):
+            batch += [(endpoint, msg) for msg in endpoint.receive()]
         count = 0
-        for endpoint in self.router.wait_readable(timeout_s):
-            for msg in endpoint.receive():
-                count += 1
-                if self.router.route(endpoint, msg):
-                    self.autopilot.handle(msg, endpoint.index)
+        ap = self.autopilot
+        for i, (endpoint, msg) in enumerate(batch):
+            if hold_after_ms is not None and ap.lockstep_stamp_ms >= hold_after_ms:
+                self._held = batch[i:]
+                break
+            count += 1
+            if self.router.route(endpoint, msg):
+                ap.handle(msg, endpoint.index)
         self.received += count
         return count
 
@@ -240,13 +253,17 @@ class Sitl:
             wait_stamp = ap.lockstep_wait_stamp_ms() if opts.lockstep else None
             if wait_stamp is not None:
                 deadline = time.monotonic() + opts.lockstep_timeout_s
-                self.poll(0.0)
+                self.poll(0.0, hold_after_ms=wait_stamp)
                 while ap.lockstep_stamp_ms < wait_stamp and not stopping():
                     left = deadline - time.monotonic()
                     if left <= 0.0:
                         ap.lockstep_timed_out()
                         break
-                    self.poll(left)
+                    self.poll(left, hold_after_ms=wait_stamp)
+                anchor_wall, anchor_sim = time.monotonic(), ap.t_s
+            elif opts.lockstep and ap.lockstep_engaged():
+                # Between two LOCAL_POSITION_NED the companion has nothing to answer: no
+                # reading (what arrives is handled at the next wait), no pacing.
                 anchor_wall, anchor_sim = time.monotonic(), ap.t_s
             else:
                 target = anchor_wall + (ap.t_s - anchor_sim) / speedup
