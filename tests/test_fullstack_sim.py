@@ -225,7 +225,11 @@ def test_same_seed_gives_the_same_flight_exactly(
     assert summary_a["success"] is True
     t0_a, columns_a, text_a = tracked_truth(out_a)
     t0_b, columns_b, text_b = tracked_truth(out_b)
-    # tracking starts on the aligned timeline: a whole number of start_align_ms (1 s) apart
+    # the mission began on a whole second of autopilot time (start_align_ms 1000), so tracking
+    # starts on the same timeline: a whole number of seconds apart
+    for out in (out_a, out_b):
+        (t_load,) = [t for t, event in serve_stats(out)["events"] if event == "LOADING"]
+        assert round(t_load * 1e3) % 1000 == 0, t_load
     assert round((t0_a - t0_b) * 1e3) % 1000 == 0
     n = len(columns_a["t_s"])
     assert n >= 200 * summary_a["flight_time_s"]  # a row every 5 ms of the flight
