@@ -20,6 +20,7 @@ vehicle-step. Perception has no batch form (the batch simulator senses by ray-ca
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
@@ -105,8 +106,7 @@ def batch(n: int, m: int, repeats: int) -> dict[str, float]:
     oy = y[:, None] + rng.uniform(-4.0, 4.0, (n, m))
     obstacles = Obstacles.of(ox, oy, np.full((n, m), 0.55))
     state = GuidanceState.initial(n)
-    state = GuidanceState(state.mode, state.side, state.governing, x.copy(), state.episodes,
-                          state.stop)
+    state = dataclasses.replace(state, s_m=x.copy())
     target = np.array([30.0, 0.0])
     times, cpu = [], []
     for _ in range(repeats):

@@ -546,7 +546,8 @@ def run_batch(
         # Only vehicles being guided take the step (the others keep their state).
         gstate = GuidanceState(*(
             np.where(guide, getattr(new_state, f), getattr(gstate, f))
-            for f in ("mode", "side", "governing", "s_m", "episodes", "stop")
+            for f in ("mode", "side", "governing", "s_m", "episodes", "stop", "best_to_go_m",
+                      "stalled_s")
         ))
         mode = cmd.mode.astype(np.int64)
         omega = cmd.omega_rad_s

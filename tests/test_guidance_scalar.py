@@ -52,7 +52,9 @@ def _assert_same(a: dict[str, object], b: dict[str, object], where: str) -> None
     assert a.keys() == b.keys()
     for name, va in a.items():
         vb = b[name]
-        if isinstance(va, np.floating):
+        if name == "GuidanceState.best_to_go_m" and math.isinf(va):
+            assert va == vb, f"{where}: {name} {va!r} != {vb!r}"  # no step taken yet
+        elif isinstance(va, np.floating):
             assert math.isfinite(va), f"{where}: {name} not finite"
             assert abs(float(va) - float(vb)) <= 1e-9, f"{where}: {name} {va!r} != {vb!r}"
         else:
@@ -114,6 +116,7 @@ def _case(rng: np.random.Generator, m: int) -> tuple[GuidanceState, VehicleState
     }
     if rng.random() < 0.5:  # mostly a fresh flight state, as flights have
         state_vals.update(mode=int(Mode.TRACK), side=0, governing=-1, stop=0)
+    sub = np.random.default_rng(int(s * 1e6))
     state = GuidanceState(
         mode=np.array([state_vals["mode"]], dtype=np.int8),
         side=np.array([state_vals["side"]], dtype=np.int8),
@@ -121,6 +124,10 @@ def _case(rng: np.random.Generator, m: int) -> tuple[GuidanceState, VehicleState
         s_m=np.array([s]),
         episodes=np.array([state_vals["episodes"]], dtype=np.int64),
         stop=np.array([state_vals["stop"]], dtype=np.int8),
+        # A fresh flight, a progressing one, or one close to the approach / no-progress limits
+        # (from their own stream, so the geometries above stay the ones they were).
+        best_to_go_m=np.array([float(sub.choice([math.inf, sub.uniform(0.0, 30.0)]))]),
+        stalled_s=np.array([float(sub.choice([0.0, sub.uniform(0.0, 20.0), 2.995, 14.995]))]),
     )
     if rng.random() < 0.04:
         x = math.nan

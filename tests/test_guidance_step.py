@@ -191,7 +191,8 @@ def test_final_approach_is_a_saturated_p_controller_and_stops_at_t() -> None:
     np.testing.assert_allclose([cmd.vx_mps[0], cmd.vy_mps[0]], [1.5, -0.3])  # K_pos (T - M)
     fast = params.replace(k_pos_per_s=10.0)
     _, cmd, _ = step(VehicleState.of(18.5, 0.3, 0.0), Obstacles.none(), fast, state)
-    assert math.hypot(cmd.vx_mps[0], cmd.vy_mps[0]) == pytest.approx(fast.v_max_mps)
+    # Saturated at v_r (not v_max: a long final approach must not outrun the path's speed).
+    assert math.hypot(cmd.vx_mps[0], cmd.vy_mps[0]) == pytest.approx(fast.v_ref_mps)
     next_state, cmd, _ = step(VehicleState.of(19.99, 0.0, 0.0), Obstacles.none(), params, state)
     assert cmd.mode[0] == Mode.ARRIVED
     assert next_state.stop[0] == StopReason.ARRIVED
@@ -345,3 +346,57 @@ def test_bad_control_period_is_refused(dt_s: float) -> None:
             GuidanceState.initial(1), VehicleState.of(0.0, 0.0, 0.0), Obstacles.none(), LINE,
             np.asarray(T), GuidanceParams.paper(), dt_s,
         )
+
+
+def test_after_the_reference_ends_the_final_approach_flies_from_any_distance_if_clear() -> None:
+    """The post-detour stall: e1 = e3 = 0 with e2 = 3.1 m is an equilibrium of Eq. (8)."""
+    params = GuidanceParams.defaults()
+    ended = dataclasses.replace(GuidanceState.initial(1), s_m=np.array([LINE.length_m]))
+    beside = VehicleState.of(20.0, -3.1, 0.0)  # 3.1 m beside T, heading along the path
+    _, cmd, _ = step(beside, Obstacles.none(), params, ended)
+    assert cmd.mode[0] == Mode.APPROACH
+    np.testing.assert_allclose([cmd.vx_mps[0], cmd.vy_mps[0]], [0.0, 2.0])  # K (T - M), at v_r
+    # A risk circle across the segment M -> T: the tracking law keeps flying (not APPROACH).
+    wall = Obstacles.of([20.0], [-1.5], [0.3])
+    _, cmd, _ = step(beside, wall, params, ended)
+    assert cmd.mode[0] in (Mode.TRACK, Mode.AVOID)
+    # Mid-path, 5 m from T, with progress: the tracking law, as before.
+    _, cmd, _ = step(VehicleState.of(15.0, 0.0, 0.0), Obstacles.none(), params)
+    assert cmd.mode[0] == Mode.TRACK
+
+
+def test_no_progress_for_no_progress_s_stops_blocked_with_its_own_reason() -> None:
+    params = GuidanceParams.defaults(no_progress_s=2.0, approach_after_s=1.0)
+    # A vehicle held still in front of a wall of two merged obstacles, mid-path.
+    wall = Obstacles.of([6.0, 6.0], [-0.8, 0.8], [0.6, 0.6])
+    vehicle = VehicleState.of(4.4, 0.0, 0.0)
+    state = dataclasses.replace(GuidanceState.initial(1), s_m=np.array([4.4]))
+    stalled: list[float] = []
+    stop_at = None
+    for k in range(int(8.0 / DT)):
+        state, cmd, _ = step(vehicle, wall, params, state)
+        stalled.append(float(state.stalled_s[0]))
+        if cmd.mode[0] == Mode.BLOCKED:
+            stop_at = k
+            break
+        assert cmd.mode[0] != Mode.APPROACH  # the segment to T crosses the wall
+    assert stop_at is not None
+    assert state.stop[0] == StopReason.NO_PROGRESS
+    assert cmd.vx_mps[0] == 0.0
+    assert cmd.vy_mps[0] == 0.0
+    # The reference runs on (to_go = length left + ||ref - M|| stands still as it does), so
+    # the stop comes no_progress_s after the first step, not before, not long after.
+    assert stalled[-1] == pytest.approx(2.0, abs=2 * DT)
+    assert stop_at * DT == pytest.approx(2.0, abs=2 * DT)
+    # Latched: the next step stays BLOCKED with the same reason, whatever the vehicle does.
+    state, cmd, _ = step(VehicleState.of(0.0, 0.0, 0.0), Obstacles.none(), params, state)
+    assert cmd.mode[0] == Mode.BLOCKED
+    assert state.stop[0] == StopReason.NO_PROGRESS
+    # A vehicle that keeps moving toward T is never stopped.
+    moving = GuidanceState.initial(1)
+    for k in range(300):
+        x = 2.0 * k * DT
+        moving, cmd, _ = step(VehicleState.of(x, 0.0, 0.0, 2.0, 0.0), Obstacles.none(), params,
+                              moving)
+        assert cmd.mode[0] != Mode.BLOCKED
+    assert moving.stalled_s[0] < 0.3

@@ -52,6 +52,23 @@ class GuidanceParams:
         merge_gap_m: the governing obstacle is merged with every sensed risk circle closer to
             it than this (overlapping ones always), and the enclosing circle is avoided: the
             vehicle goes around a cluster instead of threading a gap (paper-notes 4) [m].
+        escape_near_m: ESCAPE flies away from every sensed risk circle closer than this (the
+            one it is in included), each outward direction weighted by escape_near_m -
+            clearance, so escaping one circle does not push it into a neighbour [m].
+        escape_exit_m: once in ESCAPE, the vehicle escapes until its clearance exceeds this,
+            so the avoidance law of Eq. (30) restarts with sqrt(D^2 - R^2) > 0 (re-entry) [m].
+        avoid_min_speed_mps: v_m in AVOID is at least this: Eq. (8) gives v_m = 0 once the
+            reference lies behind the tangent heading (e1 < 0), and Eq. (30) then gives
+            omega = 0 too -- a measured deadlock; riding the tangent is safe at any speed
+            (Theorem 2) [m/s], >= 0, <= v_max.
+        progress_step_m: the vehicle makes progress when its distance still to go (reference
+            length left + distance to the reference point) falls this much below its least so
+            far [m], > 0.
+        approach_after_s: once the reference has ended, or after this long without progress,
+            the final approach (Eq. 31) flies whatever the distance to T, if the straight
+            segment to T is clear of every sensed risk circle (the post-detour stall) [s].
+        no_progress_s: after this long without progress the vehicle stops: BLOCKED,
+            StopReason.NO_PROGRESS (deadlock, circling in a gap too narrow) [s]; inf: never.
     """
 
     k1: float = 0.8
@@ -75,6 +92,12 @@ class GuidanceParams:
     avoid_exit_hysteresis_m: float = 0.5
     escape_speed_mps: float = 1.0
     merge_gap_m: float = 0.3
+    escape_near_m: float = 0.3
+    escape_exit_m: float = 0.1
+    avoid_min_speed_mps: float = 0.5
+    progress_step_m: float = 0.5
+    approach_after_s: float = 3.0
+    no_progress_s: float = 15.0
 
     def __post_init__(self) -> None:
         problems: list[str] = []
@@ -90,24 +113,29 @@ class GuidanceParams:
             "k1", "k2", "k3", "k_avoid", "d_active_m", "d_detect_m", "v_ref_mps", "v_max_mps",
             "omega_max_rad_s", "k_pos_per_s", "arrive_tol_m", "lead_max_m", "lead_ramp_m",
             "lead_min_rate",
-            "escape_speed_mps",
+            "escape_speed_mps", "progress_step_m", "approach_after_s", "no_progress_s",
         )
         for name in positive:
             if not getattr(self, name) > 0.0:
                 problems.append(f"{name}: must be > 0, got {getattr(self, name)!r}")
         non_negative = ("r_mc_m", "r_safe_margin_m", "avoid_exit_angle_rad",
-                        "avoid_exit_hysteresis_m", "merge_gap_m")
+                        "avoid_exit_hysteresis_m", "merge_gap_m", "escape_near_m",
+                        "escape_exit_m", "avoid_min_speed_mps")
         for name in non_negative:
             if not getattr(self, name) >= 0.0:
                 problems.append(f"{name}: must be >= 0, got {getattr(self, name)!r}")
         for name in dataclasses.fields(self):
             value = getattr(self, name.name)
-            if math.isinf(value) and name.name not in ("lead_max_m", "avoid_exit_angle_rad"):
+            if math.isinf(value) and name.name not in ("lead_max_m", "avoid_exit_angle_rad",
+                                                          "approach_after_s", "no_progress_s"):
                 problems.append(f"{name.name}: must be finite, got {value!r}")
         if self.d_active_m > self.d_detect_m:
             problems.append(
                 f"d_active_m: must be <= d_detect_m ({self.d_detect_m}), got {self.d_active_m}"
             )
+        if self.avoid_min_speed_mps > self.v_max_mps:
+            problems.append(f"avoid_min_speed_mps: must be <= v_max_mps ({self.v_max_mps}),"
+                            f" got {self.avoid_min_speed_mps}")
         if self.lead_min_rate > 1.0:
             problems.append(f"lead_min_rate: must be <= 1, got {self.lead_min_rate!r}")
         if not self.arrive_tol_m < self.final_approach_m:
@@ -129,6 +157,9 @@ class GuidanceParams:
         base: dict[str, Any] = {
             "r_safe_margin_m": 0.0,
             "merge_gap_m": 0.0,
+            "escape_near_m": 0.0,
+            "escape_exit_m": 0.0,
+            "avoid_min_speed_mps": 0.0,
             "lead_max_m": math.inf,
             "omega_max_rad_s": 5.0,
             "v_max_mps": 5.0,

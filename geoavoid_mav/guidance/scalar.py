@@ -40,6 +40,7 @@ _BLOCKED = int(Mode.BLOCKED)
 _STOP_ARRIVED = int(StopReason.ARRIVED)
 _STOP_BLOCKED = int(StopReason.TARGET_BLOCKED)
 _STOP_INVALID = int(StopReason.INVALID_STATE)
+_STOP_NO_PROGRESS = int(StopReason.NO_PROGRESS)
 _INF = math.inf
 _isfinite = math.isfinite
 _hypot = math.hypot
@@ -62,6 +63,7 @@ def step_one(
     params: GuidanceParams,
     dt_s: float,
     merge_passes: int,
+    escape_passes: int = 2,
 ) -> tuple[GuidanceState, Command, Diagnostics]:
     """guidance_step for N = 1 (the caller has checked dt_s and N); same arguments/returns."""
     p = params
@@ -129,6 +131,8 @@ def step_one(
     SENSED: list[bool] = []
     j_act, act_best = 0, _INF
     j_in, in_best = 0, _INF
+    # Once escaping, escape to escape_exit_m of clearance (re-entry hysteresis).
+    exit_m = p.escape_exit_m if state_mode == _ESCAPE else 0.0
     for j in range(m):
         ob_x, ob_y, ob_r = ox_l[j], oy_l[j], rob_l[j]
         ok = valid_l[j] and _isfinite(ob_x) and _isfinite(ob_y) and _isfinite(ob_r) and ob_r >= 0.0
@@ -150,7 +154,7 @@ def step_one(
                 alpha, beta, d, p.d_active_m, ops=_S
             ):
                 j_act, act_best = j, clearance
-            if clearance <= 0.0 and clearance < in_best:
+            if clearance <= exit_m and clearance < in_best:
                 j_in, in_best = j, clearance
         OX.append(ob_x)
         OY.append(ob_y)
@@ -216,7 +220,17 @@ def step_one(
                 break
 
     dist_t = _hypot(tx - x, ty - y)
-    approach = dist_t <= p.final_approach_m and remaining <= p.final_approach_m
+    # Progress (the stall and no-progress rules): the distance still to go along the path.
+    to_go = max(remaining, 0.0) + _hypot(x_r - x, y_r - y)
+    state_best = float(state.best_to_go_m[0])
+    state_stalled = float(state.stalled_s[0])
+    improved = to_go < state_best - p.progress_step_m
+    best_to_go = to_go if improved else state_best
+    stalled_s = 0.0 if improved else state_stalled + dt_s
+    approach = (
+        (dist_t <= p.final_approach_m and remaining <= p.final_approach_m)
+        or remaining <= 0.0 or stalled_s >= p.approach_after_s
+    )
     if approach:
         # Only the final approach needs the segment test (paper-notes 5).
         for k in range(m):
@@ -228,7 +242,8 @@ def step_one(
         mode = _APPROACH
     if arrived:
         mode = _ARRIVED
-    if blocked and not arrived:
+    no_progress = stalled_s >= p.no_progress_s and not blocked
+    if (blocked or no_progress) and not arrived:
         mode = _BLOCKED
     if escaping:
         mode = _ESCAPE
@@ -245,6 +260,7 @@ def step_one(
 
     # Governing-obstacle quantities (ESCAPE: the circle being escaped).
     g_valid = m > 0 and (mode in (_AVOID, _ESCAPE))
+    squeezed = False
     if g_valid:
         g = j_in if mode == _ESCAPE else max(governing, 0)
         if m > 1:
@@ -258,13 +274,16 @@ def step_one(
             # Inside the merged circle (between two close obstacles): escape it.
             if mode == _AVOID and d_g <= r_g:
                 mode = _ESCAPE
+                squeezed = True
         else:
             dx_g, dy_g, r_g, d_g, alpha_g, beta_g = DX[g], DY[g], R[g], D[g], ALPHA[g], BETA[g]
     else:
         d_g = r_g = alpha_g = beta_g = dx_g = dy_g = 0.0
     e = laws.avoidance_error(side, beta_g, alpha_g, ops=_S)
-    omega_avoid = laws.avoidance_law(v_m, e, d_g, r_g, p.k_avoid, dt_s, ops=_S)
     is_avoid = mode == _AVOID
+    if is_avoid:
+        v_m = max(v_m, p.avoid_min_speed_mps)
+    omega_avoid = laws.avoidance_law(v_m, e, d_g, r_g, p.k_avoid, dt_s, ops=_S)
     side_f = float(side)
     use_avoid = is_avoid and side_f * omega_avoid > side_f * omega_track
 
@@ -278,6 +297,34 @@ def step_one(
         # Away from the centre; at the centre itself, back out along the reverse heading.
         away_x = -dx_g if d_g > 0.0 else -math.cos(psi)
         away_y = -dy_g if d_g > 0.0 else -math.sin(psi)
+        # Away from every circle within escape_near_m, weighted by how near, the part toward
+        # any of them projected off (as the batch path).
+        near = [k for k in range(m)
+                if SENSED[k] and D[k] > 0.0 and D[k] - R[k] < p.escape_near_m]
+        if near and not squeezed:
+            out = {k: (-DX[k] / D[k], -DY[k] / D[k]) for k in near}
+            ux = uy = 0.0
+            for k in near:
+                w = p.escape_near_m - (D[k] - R[k])
+                ux += w * out[k][0]
+                uy += w * out[k][1]
+            for _ in range(min(m, escape_passes)):
+                best, best_k = -_INF, -1
+                for k in near:
+                    toward = -(ux * out[k][0] + uy * out[k][1])
+                    if toward > best:  # the first of equal values, as np.argmax
+                        best, best_k = toward, k
+                if best > 0.0:
+                    ux += best * out[best_k][0]
+                    uy += best * out[best_k][1]
+            if _hypot(ux, uy) <= 1e-6:
+                # Between two circles (nothing left): slide sideways, the way the nose points.
+                ox_in, oy_in = (-DX[j_in] / D[j_in], -DY[j_in] / D[j_in]) if D[j_in] > 0.0 \
+                    else (0.0, 0.0)
+                px, py = -oy_in, ox_in
+                turn_side = 1.0 if px * math.cos(psi) + py * math.sin(psi) >= 0.0 else -1.0
+                ux, uy = turn_side * px, turn_side * py
+            away_x, away_y = ux, uy
         norm = _hypot(away_x, away_y)
         if not norm > 0.0:
             norm = 1.0
@@ -293,7 +340,8 @@ def step_one(
         ax = p.k_pos_per_s * (tx - x)
         ay = p.k_pos_per_s * (ty - y)
         a_norm = _hypot(ax, ay)
-        shrink = p.v_max_mps / max(a_norm, 1e-300) if a_norm > p.v_max_mps else 1.0
+        v_cap = min(p.v_ref_mps, p.v_max_mps)
+        shrink = v_cap / max(a_norm, 1e-300) if a_norm > v_cap else 1.0
         vx = ax * shrink
         vy = ay * shrink
         omega = 0.0
@@ -310,7 +358,7 @@ def step_one(
     if mode == _ARRIVED:
         stop = _STOP_ARRIVED
     elif mode == _BLOCKED:
-        stop = _STOP_BLOCKED
+        stop = _STOP_BLOCKED if blocked else _STOP_NO_PROGRESS
     if latched:
         stop = state_stop
     if not finite:
@@ -331,17 +379,19 @@ def step_one(
     if not finite:  # a bad sample changes nothing
         mode, side, governing, episodes = state_mode, state_side, state_gov, state_episodes
     # One array per dtype, the fields are views of it: array creation dominates at N = 1.
+    if not advance:
+        best_to_go, stalled_s = state_best, state_stalled
     floats = np.array(
-        [vx, vy, speed, omega_sat, s_next]
+        [vx, vy, speed, omega_sat, s_next, best_to_go, stalled_s]
         + [v if (use and _isfinite(v)) else 0.0 for v, use in raw]
     )
-    f = [floats[i:i + 1] for i in range(19)]
+    f = [floats[i:i + 1] for i in range(5)] + [floats[i:i + 1] for i in range(7, 21)]
     small = np.array([mode, side, stop, mode], dtype=np.int8)
     big = np.array([governing, episodes], dtype=np.int64)
     flags = np.array([g_ok, use_avoid and finite, saturated and command_ok], dtype=bool)
     next_state = GuidanceState(
         mode=small[0:1], side=small[1:2], governing=big[0:1], s_m=f[4], episodes=big[1:2],
-        stop=small[2:3],
+        stop=small[2:3], best_to_go_m=floats[5:6], stalled_s=floats[6:7],
     )
     command = Command(f[0], f[1], f[2], f[3], small[3:4])
     diagnostics = Diagnostics(

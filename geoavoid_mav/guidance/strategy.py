@@ -5,12 +5,20 @@ Per vehicle, in priority order (all vehicles at once, no Python loop over vehicl
 1. ARRIVED and BLOCKED are latched: zero velocity.
 2. A non-finite vehicle state or target: zero command, stop reason INVALID_STATE (the state is
    kept, so the next finite sample resumes).
-3. ESCAPE: inside a risk circle (||D_t|| <= R, Eq. 14): fly straight away from the centre of the
-   deepest one at escape_speed, turning the heading to face away. No division by ||D_t||.
+3. ESCAPE: inside a risk circle (||D_t|| <= R, Eq. 14; once escaping, until the clearance
+   exceeds escape_exit_m): fly at escape_speed away from every sensed risk circle within
+   escape_near_m (outward directions weighted by escape_near_m - clearance, then the part
+   toward any of them projected off; sideways if nothing is left), turning the heading to
+   face that way.
 4. BLOCKED: T lies inside a sensed obstacle's risk circle and the vehicle is within D_active of
-   that obstacle or the reference has ended: stop (StopReason.TARGET_BLOCKED).
-5. APPROACH (Eq. 31): ||T - M|| <= final_approach, the reference has less than final_approach
-   left to run, and the straight segment M -> T crosses no sensed risk circle (paper-notes 5).
+   that obstacle or the reference has ended: stop (StopReason.TARGET_BLOCKED). Also BLOCKED
+   (StopReason.NO_PROGRESS): no progress for no_progress_s, progress being a fall of
+   progress_step_m in to_go = (reference length left) + ||ref - M|| below its least so far
+   (a deadlock, a stall, circling a ring whose gaps are too narrow).
+5. APPROACH (Eq. 31, saturated at v_r): the straight segment M -> T crosses no sensed risk
+   circle (paper-notes 5) and either ||T - M|| <= final_approach with less than final_approach
+   of reference left, or the reference has ended, or no progress for approach_after_s: the
+   post-detour stall, where e1 = e3 = 0 is an equilibrium of Eq. (8) whatever e2.
    ARRIVED once ||T - M|| <= arrive_tol.
 6. AVOID (Eq. 30): see below. 7. TRACK (Eq. 8) otherwise.
 
@@ -20,7 +28,9 @@ is sign(alpha) at its start (alpha >= 0 -> LEFT) and stays latched. With no obst
 episode continues until Definition 5 completes it with hysteresis (|alpha| > pi/2 +
 avoid_exit_angle_rad: the obstacle is that far behind abeam; exiting at cos alpha < 0 itself
 was measured to re-enter the cone at once) or ||D_t|| > D_active + avoid_exit_hysteresis_m.
-ESCAPE from the governing obstacle stays in its episode. While in AVOID, omega is the
+ESCAPE from the governing obstacle stays in its episode. In AVOID v_m >= avoid_min_speed_mps
+(Eq. 8 gives v_m = 0 once the reference is behind the tangent heading, and Eq. 30 then omega =
+0: a deadlock). While in AVOID, omega is the
 avoidance law, except where the tracking law turns further away from the obstacle
 (side * omega_track >= side * omega_avoid): the tracking law cannot then take the heading into
 the cone, and using it lets the vehicle rejoin the path without leaving the episode -- so each
@@ -74,6 +84,7 @@ _BLOCKED = int(Mode.BLOCKED)
 # in M up to ~100 at N = 1: measured crossover near M = 80 (bench/bench_guidance.py).
 _SCALAR_MAX_OBSTACLES = 64
 _MERGE_PASSES = 4  # enough for the clusters a 5 m sensor sees; each pass encloses one more
+_ESCAPE_PASSES = 2  # projections of the escape direction off neighbouring circles
 
 
 def guidance_step(
@@ -107,7 +118,7 @@ def guidance_step(
         raise ConfigError(f"dt_s: the control period must be a positive number, got {dt_s!r}")
     if state.s_m.shape[0] == 1 and obstacles.x_m.shape[-1] <= _SCALAR_MAX_OBSTACLES:
         return step_one(state, vehicle, obstacles, reference, target_xy_m, params, dt_s,
-                        _MERGE_PASSES)
+                        _MERGE_PASSES, _ESCAPE_PASSES)
     return guidance_step_batch(state, vehicle, obstacles, reference, target_xy_m, params, dt_s)
 
 
@@ -197,7 +208,9 @@ def guidance_step_batch(
     alpha = laws.detection_angle(psi[:, None], np.arctan2(dy, dx))
     active = sensed & laws.avoidance_active(alpha, beta, d, p.d_active_m)
     clearance = d - r
-    inside = sensed & (clearance <= 0.0)
+    # Once escaping, escape to escape_exit_m of clearance (re-entry hysteresis).
+    exit_m = np.where(state.mode == _ESCAPE, p.escape_exit_m, 0.0)
+    inside = sensed & (clearance <= exit_m[:, None])
 
     m = d.shape[1]
     rows = np.arange(n)
@@ -273,7 +286,13 @@ def guidance_step_batch(
         j_in = np.zeros(n, dtype=np.int64)
 
     dist_t = np.hypot(tx - x, ty - y)
-    approach = (dist_t <= p.final_approach_m) & (remaining <= p.final_approach_m)
+    # Progress (the stall and no-progress rules): the distance still to go along the path.
+    to_go = np.maximum(remaining, 0.0) + np.hypot(x_r - x, y_r - y)
+    improved = to_go < state.best_to_go_m - p.progress_step_m
+    best_to_go = np.where(improved, to_go, state.best_to_go_m)
+    stalled_s = np.where(improved, 0.0, state.stalled_s + dt_s)
+    approach = ((dist_t <= p.final_approach_m) & (remaining <= p.final_approach_m)) | (
+        remaining <= 0.0) | (stalled_s >= p.approach_after_s)
     if m > 0 and approach.any():
         # Only the final approach needs the segment test (paper-notes 5).
         crosses = sensed & ~laws.segment_clear(
@@ -283,7 +302,8 @@ def guidance_step_batch(
     arrived = approach & (dist_t <= p.arrive_tol_m)
     mode[approach] = _APPROACH
     mode[arrived] = _ARRIVED
-    mode[blocked & ~arrived] = _BLOCKED
+    no_progress = (stalled_s >= p.no_progress_s) & ~blocked
+    mode[(blocked | no_progress) & ~arrived] = _BLOCKED
     mode[escaping] = _ESCAPE
     latched = (state.mode == _ARRIVED) | (state.mode == _BLOCKED)
     mode = np.where(latched, state.mode, mode).astype(np.int8)
@@ -310,6 +330,7 @@ def guidance_step_batch(
             squeezed = (mode == _AVOID) & (d_g <= r_g)
             mode[squeezed] = _ESCAPE
         else:
+            squeezed = np.zeros(n, dtype=bool)
             dx_g = take(dx, g)
             dy_g = take(dy, g)
             r_g = take(r, g)
@@ -318,10 +339,12 @@ def guidance_step_batch(
             beta_g = take(beta, g)
     else:
         g_valid = np.zeros(n, dtype=bool)
+        squeezed = np.zeros(n, dtype=bool)
         d_g = r_g = alpha_g = beta_g = dx_g = dy_g = np.zeros(n)
     e = laws.avoidance_error(side, beta_g, alpha_g)
-    omega_avoid = laws.avoidance_law(v_m, e, d_g, r_g, p.k_avoid, dt_s)
     is_avoid = mode == _AVOID
+    v_m = np.where(is_avoid, np.maximum(v_m, p.avoid_min_speed_mps), v_m)
+    omega_avoid = laws.avoidance_law(v_m, e, d_g, r_g, p.k_avoid, dt_s)
     side_f = side.astype(np.float64)
     use_avoid = is_avoid & (side_f * omega_avoid > side_f * omega_track)
 
@@ -337,6 +360,34 @@ def guidance_step_batch(
         # Away from the centre; at the centre itself, back out along the reverse heading.
         away_x = np.where(d_g > 0.0, -dx_g, -np.cos(psi))
         away_y = np.where(d_g > 0.0, -dy_g, -np.sin(psi))
+        if m > 0:
+            # Inside a risk circle: away from every circle within escape_near_m, weighted by
+            # how near, then with the part toward any of them removed (_ESCAPE_PASSES
+            # projections), so escaping one circle does not fly into its neighbour.
+            dd = np.where(d > 0.0, d, 1.0)
+            out_x = -dx / dd
+            out_y = -dy / dd
+            near = sensed & (d > 0.0) & (clearance < p.escape_near_m)
+            w = np.where(near, p.escape_near_m - clearance, 0.0)
+            ux = (w * out_x).sum(axis=1)
+            uy = (w * out_y).sum(axis=1)
+            for _ in range(min(m, _ESCAPE_PASSES)):
+                toward = np.where(near, -(ux[:, None] * out_x + uy[:, None] * out_y), -np.inf)
+                k = np.argmax(toward, axis=1)
+                best = np.maximum(take(toward, k), 0.0)  # -inf where none is near
+                proj = best > 0.0
+                ux = np.where(proj, ux + best * take(out_x, k), ux)
+                uy = np.where(proj, uy + best * take(out_y, k), uy)
+            # Between two circles (nothing left): slide sideways, the way the nose points.
+            px = -take(out_y, j_in)
+            py = take(out_x, j_in)
+            turn_side = np.where(px * np.cos(psi) + py * np.sin(psi) >= 0.0, 1.0, -1.0)
+            flat = np.hypot(ux, uy) <= 1e-6
+            ux = np.where(flat, turn_side * px, ux)
+            uy = np.where(flat, turn_side * py, uy)
+            use_sum = ~squeezed & near.any(axis=1)
+            away_x = np.where(use_sum, ux, away_x)
+            away_y = np.where(use_sum, uy, away_y)
         norm = np.hypot(away_x, away_y)
         norm = np.where(norm > 0.0, norm, 1.0)
         v_esc = min(p.escape_speed_mps, p.v_max_mps)
@@ -355,7 +406,8 @@ def guidance_step_batch(
         ax = p.k_pos_per_s * (tx - x)
         ay = p.k_pos_per_s * (ty - y)
         a_norm = np.hypot(ax, ay)
-        shrink = np.where(a_norm > p.v_max_mps, p.v_max_mps / np.maximum(a_norm, 1e-300), 1.0)
+        v_cap = min(p.v_ref_mps, p.v_max_mps)
+        shrink = np.where(a_norm > v_cap, v_cap / np.maximum(a_norm, 1e-300), 1.0)
         vx = np.where(appr, ax * shrink, vx)
         vy = np.where(appr, ay * shrink, vy)
         omega = np.where(appr, 0.0, omega)
@@ -372,7 +424,8 @@ def guidance_step_batch(
 
     stop = np.zeros(n, dtype=np.int8)  # StopReason.NONE
     stop[mode == _ARRIVED] = StopReason.ARRIVED
-    stop[mode == _BLOCKED] = StopReason.TARGET_BLOCKED
+    stop[mode == _BLOCKED] = np.where(blocked, StopReason.TARGET_BLOCKED,
+                                      StopReason.NO_PROGRESS)[mode == _BLOCKED]
     stop = np.where(latched, state.stop, stop)
     stop[~finite] = StopReason.INVALID_STATE
 
@@ -388,6 +441,8 @@ def guidance_step_batch(
         s_m=s_next,
         episodes=np.where(keep, state.episodes, episodes),
         stop=stop,
+        best_to_go_m=np.where(advance, best_to_go, state.best_to_go_m),
+        stalled_s=np.where(advance, stalled_s, state.stalled_s),
     )
     command = Command(vx, vy, speed, omega_sat, next_state.mode.copy())
     g_ok = g_valid & finite

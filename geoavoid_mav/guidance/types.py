@@ -40,6 +40,7 @@ class StopReason(IntEnum):
     ARRIVED = 1  # stopped at T
     TARGET_BLOCKED = 2  # T lies inside a sensed obstacle's risk circle
     INVALID_STATE = 3  # the vehicle state (or target) is not finite
+    NO_PROGRESS = 4  # no progress toward T for no_progress_s (stalled, deadlocked, circling)
 
 
 class PathSample(Protocol):
@@ -142,6 +143,10 @@ class GuidanceState:
     mode: Mode values. side: Side values, latched for an avoidance episode. governing: index
     into the M obstacles of the one that governs (-1 none). s_m: reference arc length [m].
     episodes: avoidance episodes started so far. stop: StopReason values.
+    best_to_go_m: least distance still to go so far, to_go = (reference length left) + ||ref -
+    M|| (||T - M|| once the reference has ended), updated in steps of progress_step_m [m] (inf
+    before the first step). stalled_s: time since to_go last fell progress_step_m below
+    best_to_go_m [s] (the no-progress rules, docs/guidance.md).
     """
 
     mode: NDArray[np.int8]
@@ -150,6 +155,8 @@ class GuidanceState:
     s_m: FloatArray
     episodes: NDArray[np.int64]
     stop: NDArray[np.int8]
+    best_to_go_m: FloatArray
+    stalled_s: FloatArray
 
     @classmethod
     def initial(cls, n: int = 1, s_m: float = 0.0) -> GuidanceState:
@@ -161,6 +168,8 @@ class GuidanceState:
             s_m=np.full(n, float(s_m)),
             episodes=np.zeros(n, dtype=np.int64),
             stop=np.zeros(n, dtype=np.int8),
+            best_to_go_m=np.full(n, np.inf),
+            stalled_s=np.zeros(n),
         )
 
 
