@@ -240,14 +240,8 @@ def test_upload_cut_off_midway_keeps_the_old_mission(vehicle: Vehicle) -> None:
         upload_mission(cut, new, timeout_s=0.2, retries=2,
                        progress=lambda done, _total: progress.append(done))
     assert progress == [1, 2, 3, 4]  # items 0-2 arrived; item 3 was lost with the link
-    # The SITL gives up on its side (MISSION_ACK OPERATION_CANCELLED) and keeps the old one.
-    acks: list[Message] = []
-
-    def cancelled() -> bool:
-        return any(a.type == mavlink.MAV_MISSION_OPERATION_CANCELLED for a in acks)
-
-    vehicle.dispatcher.subscribe("MISSION_ACK", acks.append)
-    assert vehicle.pump(5.0, until=cancelled)
+    # The client told the SITL it gave up (MISSION_ACK OPERATION_CANCELLED), so the SITL has
+    # dropped the half-received list: a download right away answers, with the old mission.
     downloaded = download_mission(vehicle.link)
     start = 1 if home_item else 0
     assert [(i.command, i.x, i.y, i.z) for i in downloaded[start:]] == [
