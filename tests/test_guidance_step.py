@@ -400,3 +400,56 @@ def test_no_progress_for_no_progress_s_stops_blocked_with_its_own_reason() -> No
                               moving)
         assert cmd.mode[0] != Mode.BLOCKED
     assert moving.stalled_s[0] < 0.3
+
+
+def test_escape_flies_out_of_the_circle_and_never_toward_a_near_neighbour() -> None:
+    params = GuidanceParams.defaults()  # R = R_ob + 0.55 m
+    # Inside A (clearance -0.03 m) with B's risk circle 0.22 m away, radially beyond A.
+    a, b = (0.0, 0.0), (0.6, 2.1)
+    obstacles = Obstacles.of([a[0], b[0]], [a[1], b[1]], [0.45, 0.45])
+    x, y = 0.2, 0.95
+    _, cmd, _ = step(VehicleState.of(x, y, 0.0), obstacles, params)
+    assert cmd.mode[0] == Mode.ESCAPE
+    v = np.array([cmd.vx_mps[0], cmd.vy_mps[0]])
+    assert np.linalg.norm(v) == pytest.approx(params.escape_speed_mps)
+    out_a = np.array([x - a[0], y - a[1]]) / math.hypot(x - a[0], y - a[1])
+    to_b = np.array([b[0] - x, b[1] - y]) / math.hypot(b[0] - x, b[1] - y)
+    # The old rule (straight away from A) would fly at 0.99 of its speed toward B.
+    assert float(out_a @ to_b) > 0.98
+    assert float(v @ to_b) <= 1e-9
+    assert float(v @ out_a) >= 0.0
+    # Alone, A is escaped straight outward.
+    _, cmd, _ = step(VehicleState.of(x, y, 0.0), Obstacles.of([a[0]], [a[1]], [0.45]), params)
+    np.testing.assert_allclose([cmd.vx_mps[0], cmd.vy_mps[0]], out_a * params.escape_speed_mps)
+
+
+def test_escape_lasts_until_escape_exit_m_of_clearance() -> None:
+    params = GuidanceParams.defaults()
+    obstacles = Obstacles.of([10.0], [3.0], [0.45])  # R = 1.0, beside the path
+    escaping = dataclasses.replace(GuidanceState.initial(1),
+                                   mode=np.array([Mode.ESCAPE], dtype=np.int8))
+    for clearance, state, expected in (
+        (0.05, escaping, True),  # still within escape_exit_m = 0.1 m: keep escaping
+        (0.15, escaping, False),
+        (0.05, GuidanceState.initial(1), False),  # not escaping yet: only inside R
+        (-0.01, GuidanceState.initial(1), True),
+    ):
+        vehicle = VehicleState.of(10.0, 3.0 - 1.0 - clearance, 0.0)
+        _, cmd, _ = step(vehicle, obstacles, params, state)
+        assert bool(cmd.mode[0] == Mode.ESCAPE) is expected, clearance
+
+
+def test_avoid_keeps_a_minimum_speed_where_eq8_gives_zero() -> None:
+    # Heading north at x = 5 with the reference still at S: e1 = 0 and e3 = -pi/2, so Eq. (8)
+    # gives v_m = 0; an obstacle dead ahead puts the vehicle in AVOID.
+    state = GuidanceState.initial(1)
+    vehicle = VehicleState.of(5.0, 0.0, math.pi / 2)
+    obstacles = Obstacles.of([5.0], [2.5], [0.3])
+    _, cmd, _ = step(vehicle, obstacles, GuidanceParams.paper(), state)
+    assert cmd.mode[0] == Mode.AVOID
+    assert cmd.speed_mps[0] == 0.0  # the paper's law: standing (a deadlock in flight)
+    params = GuidanceParams.defaults()
+    _, cmd, _ = step(vehicle, obstacles, params, state)
+    assert cmd.mode[0] == Mode.AVOID
+    assert cmd.speed_mps[0] == pytest.approx(params.avoid_min_speed_mps)
+    assert math.hypot(cmd.vx_mps[0], cmd.vy_mps[0]) == pytest.approx(0.5)
