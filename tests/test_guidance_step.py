@@ -453,3 +453,18 @@ def test_avoid_keeps_a_minimum_speed_where_eq8_gives_zero() -> None:
     assert cmd.mode[0] == Mode.AVOID
     assert cmd.speed_mps[0] == pytest.approx(params.avoid_min_speed_mps)
     assert math.hypot(cmd.vx_mps[0], cmd.vy_mps[0]) == pytest.approx(0.5)
+
+
+def test_a_large_obstacle_activates_avoidance_d_active_clear_m_out_from_its_risk_circle() -> None:
+    params = GuidanceParams.defaults()  # R = R_ob + 0.55 m, D_active = 3 m
+    ahead = VehicleState.of(5.0, 0.0, 0.0)
+    big = Obstacles.of([8.3], [0.2], [1.5])  # R = 2.05 m: 3.3 m away, clearance 1.25 m
+    small = Obstacles.of([8.3], [0.2], [0.3])  # R = 0.85 m: clearance 2.45 m
+    _, cmd, _ = step(ahead, big, params)
+    assert cmd.mode[0] == Mode.AVOID  # max(3, 2.05 + 1.5) = 3.55 m >= 3.3 m
+    _, cmd, _ = step(ahead, small, params)
+    assert cmd.mode[0] == Mode.TRACK  # max(3, 0.85 + 1.5) = 3 m < 3.3 m
+    _, cmd, _ = step(ahead, big, params.replace(d_active_clear_m=0.0))
+    assert cmd.mode[0] == Mode.TRACK  # the paper's D_active alone
+    _, cmd, _ = step(VehicleState.of(5.0, 0.0, 0.0), Obstacles.of([8.6], [0.2], [1.5]), params)
+    assert cmd.mode[0] == Mode.TRACK  # 3.6 m > 3.55 m

@@ -57,6 +57,9 @@ class GuidanceParams:
             clearance, so escaping one circle does not push it into a neighbour [m].
         escape_exit_m: once in ESCAPE, the vehicle escapes until its clearance exceeds this,
             so the avoidance law of Eq. (30) restarts with sqrt(D^2 - R^2) > 0 (re-entry) [m].
+        d_active_clear_m: avoidance (Eq. 23) is also active within this clearance ||D_t|| - R
+            of a risk circle, so a large obstacle (R near D_active) still leaves room to turn:
+            the effective D_active is max(D_active, R + this) [m], >= 0; 0 is the paper.
         avoid_min_speed_mps: v_m in AVOID is at least this: Eq. (8) gives v_m = 0 once the
             reference lies behind the tangent heading (e1 < 0), and Eq. (30) then gives
             omega = 0 too -- a measured deadlock; riding the tangent is safe at any speed
@@ -95,6 +98,7 @@ class GuidanceParams:
     escape_near_m: float = 0.3
     escape_exit_m: float = 0.1
     avoid_min_speed_mps: float = 0.5
+    d_active_clear_m: float = 1.5
     progress_step_m: float = 0.5
     approach_after_s: float = 3.0
     no_progress_s: float = 15.0
@@ -120,7 +124,7 @@ class GuidanceParams:
                 problems.append(f"{name}: must be > 0, got {getattr(self, name)!r}")
         non_negative = ("r_mc_m", "r_safe_margin_m", "avoid_exit_angle_rad",
                         "avoid_exit_hysteresis_m", "merge_gap_m", "escape_near_m",
-                        "escape_exit_m", "avoid_min_speed_mps")
+                        "escape_exit_m", "avoid_min_speed_mps", "d_active_clear_m")
         for name in non_negative:
             if not getattr(self, name) >= 0.0:
                 problems.append(f"{name}: must be >= 0, got {getattr(self, name)!r}")
@@ -160,6 +164,7 @@ class GuidanceParams:
             "escape_near_m": 0.0,
             "escape_exit_m": 0.0,
             "avoid_min_speed_mps": 0.0,
+            "d_active_clear_m": 0.0,
             "lead_max_m": math.inf,
             "omega_max_rad_s": 5.0,
             "v_max_mps": 5.0,

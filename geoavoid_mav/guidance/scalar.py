@@ -151,7 +151,7 @@ def step_one(
             alpha = laws.detection_angle(psi, _atan2(dy, dx), ops=_S)
             # argmin semantics: the first of equal clearances wins.
             if clearance < act_best and laws.avoidance_active(
-                alpha, beta, d, p.d_active_m, ops=_S
+                alpha, beta, d, max(p.d_active_m, r + p.d_active_clear_m), ops=_S
             ):
                 j_act, act_best = j, clearance
             if clearance <= exit_m and clearance < in_best:
@@ -195,7 +195,8 @@ def step_one(
                 not SENSED[g_prev]
                 or abs(laws.detection_angle(psi, _atan2(pcy - y, pcx - x), ops=_S))
                 > laws.HALF_PI + p.avoid_exit_angle_rad
-                or D[g_prev] > p.d_active_m + p.avoid_exit_hysteresis_m
+                or D[g_prev] > max(p.d_active_m, R[g_prev] + p.d_active_clear_m)
+                + p.avoid_exit_hysteresis_m
             )
             # An active obstacle of the episode's own cluster does not start a new episode.
             same = _hypot(OX[j_act] - pcx, OY[j_act] - pcy) + R[j_act] <= pcr + 1e-9

@@ -22,7 +22,8 @@ Per vehicle, in priority order (all vehicles at once, no Python loop over vehicl
    ARRIVED once ||T - M|| <= arrive_tol.
 6. AVOID (Eq. 30): see below. 7. TRACK (Eq. 8) otherwise.
 
-Avoidance episodes (paper-notes 2, 4, 6). The governing obstacle is the active one (Eq. 22-23)
+Avoidance episodes (paper-notes 2, 4, 6). Eq. (23) uses max(D_active, R + d_active_clear_m),
+so a large obstacle still leaves room to turn. The governing obstacle is the active one (Eq. 22-23)
 of least clearance ||D_t|| - R; a different governing obstacle starts a new episode, whose side
 is sign(alpha) at its start (alpha >= 0 -> LEFT) and stays latched. With no obstacle active the
 episode continues until Definition 5 completes it with hysteresis (|alpha| > pi/2 +
@@ -206,7 +207,9 @@ def guidance_step_batch(
     r = laws.risk_radius(np.where(ok, obstacles.radius_m, 0.0), p.r_mc_m, p.r_safe_margin_m)
     beta = laws.tangent_angle(r, d)
     alpha = laws.detection_angle(psi[:, None], np.arctan2(dy, dx))
-    active = sensed & laws.avoidance_active(alpha, beta, d, p.d_active_m)
+    # Eq. (23) with D_active measured at least d_active_clear_m out from the risk circle.
+    d_act = np.maximum(p.d_active_m, r + p.d_active_clear_m)
+    active = sensed & laws.avoidance_active(alpha, beta, d, d_act)
     clearance = d - r
     # Once escaping, escape to escape_exit_m of clearance (re-entry hysteresis).
     exit_m = np.where(state.mode == _ESCAPE, p.escape_exit_m, 0.0)
@@ -250,7 +253,7 @@ def guidance_step_batch(
             ~take(sensed, g_prev)
             | (np.abs(laws.detection_angle(psi, np.arctan2(pcy - y, pcx - x)))
                > laws.HALF_PI + p.avoid_exit_angle_rad)
-            | (take(d, g_prev) > p.d_active_m + p.avoid_exit_hysteresis_m)
+            | (take(d, g_prev) > take(d_act, g_prev) + p.avoid_exit_hysteresis_m)
         )
         # An active obstacle of the episode's own cluster does not start a new episode.
         in_cluster = (
