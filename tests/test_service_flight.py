@@ -66,6 +66,7 @@ def test_paper_example_flown_by_the_service(
     rig.upload(mission)
     rig.start()
     rig.wait_text(r"geoavoid: (DONE|STOPPED|STOOD_DOWN)", FLIGHT_TIMEOUT_S)
+    rig.wait_at_rest(0.1)
     final = rig.mode_heartbeat()
     stats = rig.stop_service()
     flight = rig.close()

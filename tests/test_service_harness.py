@@ -219,6 +219,17 @@ class Rig:
                     return msg
         raise AssertionError("no autopilot HEARTBEAT")
 
+    def wait_at_rest(self, speed_mps: float = 0.1, timeout_s: float = 10.0) -> None:
+        """Keep the ground link running until LOCAL_POSITION_NED shows the vehicle slower than
+        ``speed_mps``: DONE is said on arrival, while the autopilot's hold is still braking."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            for msg in self.pump(0.1):
+                if msg.get_type() == "LOCAL_POSITION_NED" and math.hypot(msg.vx, msg.vy) < (
+                        speed_mps):
+                    return
+        raise AssertionError(f"the vehicle did not come below {speed_mps} m/s")
+
     # -- the end
 
     def stop_service(self, timeout_s: float = 10.0) -> dict[str, Any]:
