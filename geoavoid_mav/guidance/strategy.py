@@ -134,17 +134,7 @@ def guidance_step_batch(
 ) -> tuple[GuidanceState, Command, Diagnostics]:
     """:func:`guidance_step` as (N,) array operations, for any N (the batch path).
 
-    Args:
-        state: carried state, (N,) arrays (GuidanceState.initial(N) to start).
-        vehicle: (N,) ENU state.
-        obstacles: (N, M) sensed obstacles, ENU.
-        reference: the path (length_m, sample(s_m)); the reference point is sampled at state.s_m.
-        target_xy_m: T, shape (2,) or (N, 2), ENU metres (normally the path's end).
-        params: gains and limits.
-        dt_s: controller period [s] (bounds the Eq. 30 denominator and advances s).
-
-    Returns:
-        (next state, saturated finite command, diagnostics of the governing obstacle).
+    Arguments and result exactly as :func:`guidance_step`, which dispatches here.
     """
     if not 0.0 < dt_s < math.inf:
         raise ConfigError(f"dt_s: the control period must be a positive number, got {dt_s!r}")
