@@ -232,6 +232,17 @@ def _stop(proc: subprocess.Popen[bytes]) -> None:
             proc.wait(timeout=5.0)
 
 
+def _service_linked(msg: object) -> bool:
+    """True for the service's "link up" STATUSTEXT or any HEARTBEAT from component 191."""
+    from geoavoid_mav.mavlink.messages import SERVICE_COMPONENT_ID  # noqa: PLC0415
+
+    kind = msg.get_type()  # type: ignore[attr-defined]
+    if kind == "STATUSTEXT":
+        return "link up" in str(msg.text)  # type: ignore[attr-defined]
+    source = msg.get_srcComponent()  # type: ignore[attr-defined]
+    return kind == "HEARTBEAT" and source == SERVICE_COMPONENT_ID
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration-s", type=float, default=60.0,
@@ -269,10 +280,11 @@ def main() -> int:
         try:
             ground.wait_heartbeat(START_TIMEOUT_S)
             mission, params = load_for_upload(mission_path)
-            # The service must hear the autopilot first (its mission download needs it).
+            # The service must hear the autopilot first (its mission download needs it): its
+            # one-shot "link up" text, or its 1 Hz HEARTBEAT routed to us by the autopilot
+            # (the text alone can be lost, or read while waiting for the autopilot's heartbeat).
             deadline = time.monotonic() + START_TIMEOUT_S
-            while not any("link up" in str(getattr(m, "text", "")) for m in
-                          ground.recv(0.2) if m.get_type() == "STATUSTEXT"):
+            while not any(_service_linked(m) for m in ground.recv(0.2)):
                 if time.monotonic() > deadline or service.poll() is not None:
                     raise RuntimeError("the service never reported 'autopilot link up'")
             upload_to_vehicle(ground, mission, params)
