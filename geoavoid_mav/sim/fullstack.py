@@ -59,7 +59,6 @@ import math
 import os
 import re
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -92,9 +91,9 @@ from geoavoid_mav.sim.record import SERIES_NAMES, EpisodeRecord, FlightRecord, S
 from geoavoid_mav.sim.run import scenario_from_files
 from geoavoid_mav.sim.summary import Summary, score_flight, write_summary
 from geoavoid_mav.util.atomic import write_text_atomic
+from geoavoid_mav.util.net import LOOPBACK, free_udp_ports
 from sitl.netem import LinkFaults, Relay, faults_report, service_overrides, sitl_pace
 
-LOOPBACK = "127.0.0.1"
 AUTOPILOTS = ("px4", "ardupilot")
 START_TIMEOUT_S = 60.0  # wall: two interpreters starting on a loaded 2-core machine
 STARTUP_LIMIT_S = 120.0  # simulated: mission start to tracking (arming, take-off, mode)
@@ -239,17 +238,6 @@ class _Child:
         return int(self.proc.returncode)
 
 
-def _free_udp_ports(count: int) -> list[int]:
-    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(count)]
-    try:
-        for sock in socks:
-            sock.bind((LOOPBACK, 0))
-        return [int(sock.getsockname()[1]) for sock in socks]
-    finally:
-        for sock in socks:
-            sock.close()
-
-
 def _service_config_for(faults: LinkFaults | None, out: Path) -> list[str]:
     """``--config DIR/service.yaml``: the default config with ``start_align_ms`` =
     SIM_START_ALIGN_MS and, for a lossy link, sitl.netem.service_overrides."""
@@ -300,7 +288,7 @@ class _Flight:
     def __init__(self, options: FullStackOptions, world_for_sitl: Path) -> None:
         self.options = options
         out = options.out_dir
-        service_port, ground_port = _free_udp_ports(2)
+        service_port, ground_port = free_udp_ports(2)
         self.truth_path = out / "truth.csv"
         self.rrd_path = out / "flight.rrd" if options.rrd else None
         if self.rrd_path is not None and self.rrd_path.exists():
