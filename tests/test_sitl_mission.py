@@ -7,7 +7,10 @@ import math
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from sitl.autopilot.mission_server import MissionItem, MissionServer, UploadEnd
+from geoavoid_mav.mavlink import mission_items
+from geoavoid_mav.mavlink.mission_items import MissionItem
+from sitl.autopilot import mission_server
+from sitl.autopilot.mission_server import MissionServer, UploadEnd
 from tests.tools.wire import Bus, Ground
 
 HOME = (473977420, 85455940, 488.0)  # lat_e7, lon_e7, alt AMSL m (the paper worlds' home)
@@ -162,6 +165,55 @@ def test_upload_with_legacy_mission_item_scales_to_int(px4) -> None:
     assert back.get_type() == "MISSION_ITEM"
     assert back.x == pytest.approx(47.397742, abs=1e-5)
     assert back.y == pytest.approx(8.545594, abs=1e-5)
+
+
+def test_the_sitl_stores_the_shared_mission_item_record() -> None:
+    # One decoding of MISSION_ITEM / MISSION_ITEM_INT for the SITL and the client.
+    assert mission_server.MissionItem is mission_items.MissionItem
+    assert "_xy_scale" not in vars(mission_server)
+
+
+@pytest.mark.parametrize(
+    ("x", "y", "result"),
+    [
+        (math.nan, 8.5, mavlink.MAV_MISSION_INVALID_PARAM5_X),
+        (47.3, math.inf, mavlink.MAV_MISSION_INVALID_PARAM6_Y),
+        (300.0, 8.5, mavlink.MAV_MISSION_INVALID_PARAM5_X),  # 3e9 does not fit int32
+    ],
+)
+def test_legacy_item_with_bad_x_or_y_is_refused_naming_it(px4, x, y, result) -> None:
+    server, bus, _ = px4
+    upload(bus.ground(255, 190), PLAN_B)
+    gcs = bus.ground(255, 190)
+    gcs.send(mavlink.MAVLink_mission_count_message(1, 1, 1, 0), 1.0)
+    gcs.take("MISSION_REQUEST_INT")
+    bad = mavlink.MAVLink_mission_item_message(
+        1, 1, 0, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_CMD_NAV_WAYPOINT,
+        0, 1, 0.0, 0.0, 0.0, 0.0, x, y, 5.0,
+    )  # fmt: skip
+    gcs.send(bad, 1.0)
+    (ack,) = gcs.take("MISSION_ACK")
+    assert ack.type == result
+    assert server.last_upload_end is UploadEnd.REFUSED_ITEM
+    assert len(server.records) == len(PLAN_B)  # the old mission is kept
+
+
+def test_legacy_item_without_a_position_keeps_params_5_6_plain(px4) -> None:
+    # DO_CHANGE_SPEED in a global frame: x/y are plain params (ArduPilot), not degrees.
+    server, bus, _ = px4
+    gcs = bus.ground(255, 190)
+    gcs.send(mavlink.MAVLink_mission_count_message(1, 1, 1, 0), 0.0)
+    gcs.take("MISSION_REQUEST_INT")
+    gcs.send(mavlink.MAVLink_mission_item_message(
+        1, 1, 0, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_CMD_DO_CHANGE_SPEED,
+        0, 1, 1.0, 2.5, -1.0, 0.0, 3.0, 4.0, 0.0,
+    ), 0.0)  # fmt: skip
+    (ack,) = gcs.take("MISSION_ACK")
+    assert ack.type == mavlink.MAV_MISSION_ACCEPTED
+    (item,) = server.records
+    assert (item.x, item.y, item.param2) == (3, 4, 2.5)
+    (back,) = download(gcs, legacy=True)
+    assert (back.x, back.y) == (3.0, 4.0)
 
 
 def test_stalled_upload_is_retried_then_abandoned_and_old_mission_kept(px4) -> None:

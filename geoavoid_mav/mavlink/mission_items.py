@@ -82,8 +82,22 @@ def f32_decimal(value: float) -> float:
     return float(np.format_float_positional(np.float32(value), unique=True, trim="-"))
 
 
-def _legacy_xy_scale(frame: int) -> float:
-    """MISSION_ITEM float x/y -> MISSION_ITEM_INT int32 x/y, as the MAVLink spec scales them."""
+_INT32_MIN, _INT32_MAX = -(2**31), 2**31 - 1
+
+
+def _has_location(command: int) -> bool:
+    entry = mavlink.enums["MAV_CMD"].get(command)
+    # Like MAVProxy: a command pymavlink does not describe is taken to carry a position.
+    return bool(getattr(entry, "has_location", True)) if entry is not None else True
+
+
+def legacy_xy_scale(frame: int, command: int | None = None) -> float:
+    """MISSION_ITEM float x/y -> MISSION_ITEM_INT int32 x/y, as the MAVLink spec scales them.
+
+    With ``command``: one that carries no position (MAV_CMD_DO_CHANGE_SPEED ...) has plain
+    params 5/6 in any frame, as ArduPilot converts them."""
+    if command is not None and not _has_location(command):
+        return 1.0
     entry = mavlink.enums["MAV_FRAME"].get(frame)
     name = entry.name if entry is not None else ""
     if name.startswith("MAV_FRAME_GLOBAL"):
@@ -91,6 +105,18 @@ def _legacy_xy_scale(frame: int) -> float:
     if frame == FRAME_MISSION:
         return 1.0  # plain params
     return 1e4  # local frames: metres * 1e4
+
+
+
+def legacy_xy_int(name: str, value: float, scale: float) -> int:
+    """One legacy float x or y scaled to MISSION_ITEM_INT's int32; ValueError naming ``name``
+    when it is not finite or does not fit int32."""
+    if not math.isfinite(value):
+        raise ValueError(f"{name}: {value!r} is not finite")
+    scaled = round(value * scale)
+    if not _INT32_MIN <= scaled <= _INT32_MAX:
+        raise ValueError(f"{name}: {value!r} * {scale:g} does not fit int32")
+    return scaled
 
 
 def _same(a: float, b: float) -> bool:
@@ -172,13 +198,16 @@ class MissionItem:
 
     @classmethod
     def from_message(cls, msg: Message) -> MissionItem:
-        """From MISSION_ITEM_INT, or the legacy float MISSION_ITEM (lat/lon rounded to 1e-7)."""
+        """From MISSION_ITEM_INT, or the legacy float MISSION_ITEM (lat/lon rounded to 1e-7).
+
+        Raises ValueError naming the field when a legacy x/y is not finite or overflows int32.
+        """
         kind = msg.get_type()
         if kind == "MISSION_ITEM_INT":
             x, y = int(msg.x), int(msg.y)
         elif kind == "MISSION_ITEM":
-            scale = _legacy_xy_scale(int(msg.frame))
-            x, y = round(float(msg.x) * scale), round(float(msg.y) * scale)
+            scale = legacy_xy_scale(int(msg.frame), int(msg.command))
+            x, y = legacy_xy_int("x", float(msg.x), scale), legacy_xy_int("y", float(msg.y), scale)
         else:
             raise ValueError(f"{kind} is not a mission item")
         return cls(
@@ -203,6 +232,30 @@ class MissionItem:
             target[0], target[1], self.seq, self.frame, self.command, self.current,
             self.autocontinue, self.param1, self.param2, self.param3, self.param4,
             self.x, self.y, self.z, self.mission_type,
+        )
+
+    def to_int_message(
+        self, target: tuple[int, int] = (0, 0), *, current: int | None = None
+    ) -> Message:
+        """MISSION_ITEM_INT addressed to ``target`` (``current`` overrides the stored flag)."""
+        return mavlink.MAVLink_mission_item_int_message(
+            target[0], target[1], self.seq, self.frame, self.command,
+            self.current if current is None else current, self.autocontinue,
+            self.param1, self.param2, self.param3, self.param4,
+            self.x, self.y, self.z, self.mission_type,
+        )
+
+    def to_legacy_message(
+        self, target: tuple[int, int], *, current: int | None = None
+    ) -> Message:
+        """The legacy MISSION_ITEM (float x/y, :func:`legacy_xy_scale`) for a tool that asked
+        with MISSION_REQUEST."""
+        scale = legacy_xy_scale(self.frame, self.command)
+        return mavlink.MAVLink_mission_item_message(
+            target[0], target[1], self.seq, self.frame, self.command,
+            self.current if current is None else current, self.autocontinue,
+            self.param1, self.param2, self.param3, self.param4,
+            self.x / scale, self.y / scale, self.z, self.mission_type,
         )
 
 

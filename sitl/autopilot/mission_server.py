@@ -4,6 +4,9 @@ A pure state machine behind :class:`sitl.autopilot.handlers.MessageHandler` and
 :class:`sitl.autopilot.handlers.MissionStore`, driven by received messages and the simulation
 clock ``now_s`` (timeouts and the 1 Hz MISSION_CURRENT run on it; never on wall time).
 
+Items are the shared :class:`geoavoid_mav.mavlink.mission_items.MissionItem` records (one
+decoding of MISSION_ITEM_INT and the legacy MISSION_ITEM for the SITL and the client).
+
 Upload (ground -> vehicle): MISSION_COUNT -> MISSION_REQUEST_INT(seq) addressed to the uploader's
 system and component -> MISSION_ITEM_INT (or the legacy MISSION_ITEM) -> ... -> MISSION_ACK
 ACCEPTED with the mission_type. The stored mission is replaced only when the last item has
@@ -52,22 +55,12 @@ from enum import Enum
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from geoavoid_mav.mavlink.mission_items import MissionItem, legacy_xy_int, legacy_xy_scale
 from sitl.autopilot.handlers import SendFn
 
 MISSION = mavlink.MAV_MISSION_TYPE_MISSION
 _UINT16_MAX = 0xFFFF
-_INT32_MIN, _INT32_MAX = -(2**31), 2**31 - 1
 
-_GLOBAL_FRAMES: frozenset[int] = frozenset(
-    {
-        mavlink.MAV_FRAME_GLOBAL,
-        mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-        mavlink.MAV_FRAME_GLOBAL_INT,
-        mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-        mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT,
-        mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
-    }
-)
 _VALID_FRAMES: frozenset[int] = frozenset(
     value
     for value, entry in mavlink.enums["MAV_FRAME"].items()
@@ -95,129 +88,6 @@ class UploadEnd(Enum):
     REFUSED_ITEM = "refused_item"
     RESTARTED = "restarted"
     CLEARED = "cleared"
-
-
-def _has_location(command: int) -> bool:
-    entry = mavlink.enums["MAV_CMD"].get(command)
-    # Like MAVProxy: a command pymavlink does not describe is taken to carry a position.
-    return bool(getattr(entry, "has_location", True)) if entry is not None else True
-
-
-def _xy_scale(frame: int, command: int) -> float:
-    """Factor from MISSION_ITEM's float x/y to MISSION_ITEM_INT's int32 x/y (spec of x, y)."""
-    if not _has_location(command):
-        return 1.0
-    if frame in _GLOBAL_FRAMES:
-        return 1e7  # degrees * 1e7
-    if frame == mavlink.MAV_FRAME_MISSION:
-        return 1.0
-    return 1e4  # local frames: metres * 1e4
-
-
-@dataclass(frozen=True)
-class MissionItem:
-    """One stored plan item, the fields of MISSION_ITEM_INT verbatim.
-
-    ``x``, ``y``: int32 (degrees * 1e7 in global frames, metres * 1e4 in local ones, plain
-    params otherwise); ``z``: float (metres in the frame's altitude reference, or param 7);
-    ``param1..4``: floats as the command defines them (NaN allowed: "use default").
-    ``current``/``autocontinue``: 0 or 1 as sent.
-    """
-
-    seq: int
-    frame: int
-    command: int
-    current: int
-    autocontinue: int
-    param1: float
-    param2: float
-    param3: float
-    param4: float
-    x: int
-    y: int
-    z: float
-    mission_type: int = MISSION
-
-    @classmethod
-    def from_message(cls, msg: mavlink.MAVLink_message) -> MissionItem:
-        """From MISSION_ITEM_INT as is, or from the legacy MISSION_ITEM (float x/y scaled).
-
-        Raises ValueError naming the field when a legacy x/y is not finite or overflows int32.
-        """
-        x, y = msg.x, msg.y
-        if msg.get_msgId() == mavlink.MAVLINK_MSG_ID_MISSION_ITEM:
-            scale = _xy_scale(int(msg.frame), int(msg.command))
-            x = _scaled_int("x", float(msg.x), scale)
-            y = _scaled_int("y", float(msg.y), scale)
-        return cls(
-            seq=int(msg.seq),
-            frame=int(msg.frame),
-            command=int(msg.command),
-            current=int(msg.current),
-            autocontinue=int(msg.autocontinue),
-            param1=float(msg.param1),
-            param2=float(msg.param2),
-            param3=float(msg.param3),
-            param4=float(msg.param4),
-            x=int(x),
-            y=int(y),
-            z=float(msg.z),
-            mission_type=int(getattr(msg, "mission_type", MISSION)),
-        )
-
-    def to_int_message(
-        self, target: Peer = (0, 0), *, current: int | None = None
-    ) -> mavlink.MAVLink_mission_item_int_message:
-        """MISSION_ITEM_INT addressed to ``target`` (``current`` overrides the stored flag)."""
-        return mavlink.MAVLink_mission_item_int_message(
-            target[0],
-            target[1],
-            self.seq,
-            self.frame,
-            self.command,
-            self.current if current is None else current,
-            self.autocontinue,
-            self.param1,
-            self.param2,
-            self.param3,
-            self.param4,
-            self.x,
-            self.y,
-            self.z,
-            self.mission_type,
-        )
-
-    def to_legacy_message(
-        self, target: Peer, *, current: int | None = None
-    ) -> mavlink.MAVLink_mission_item_message:
-        """MISSION_ITEM (float x/y) for a ground tool that asked with MISSION_REQUEST."""
-        scale = _xy_scale(self.frame, self.command)
-        return mavlink.MAVLink_mission_item_message(
-            target[0],
-            target[1],
-            self.seq,
-            self.frame,
-            self.command,
-            self.current if current is None else current,
-            self.autocontinue,
-            self.param1,
-            self.param2,
-            self.param3,
-            self.param4,
-            self.x / scale,
-            self.y / scale,
-            self.z,
-            self.mission_type,
-        )
-
-
-def _scaled_int(name: str, value: float, scale: float) -> int:
-    if not math.isfinite(value):
-        raise ValueError(f"{name}: {value!r} is not finite")
-    scaled = round(value * scale)
-    if not _INT32_MIN <= scaled <= _INT32_MAX:
-        raise ValueError(f"{name}: {value!r} * {scale:g} does not fit int32")
-    return scaled
 
 
 @dataclass(frozen=True)
@@ -611,9 +481,9 @@ def _peer(msg: mavlink.MAVLink_message) -> Peer:
 
 
 def _invalid_xy_result(msg: mavlink.MAVLink_message) -> int:
-    scale = _xy_scale(int(msg.frame), int(msg.command))
+    scale = legacy_xy_scale(int(msg.frame), int(msg.command))
     try:
-        _scaled_int("x", float(msg.x), scale)
+        legacy_xy_int("x", float(msg.x), scale)
     except ValueError:
         return mavlink.MAV_MISSION_INVALID_PARAM5_X
     return mavlink.MAV_MISSION_INVALID_PARAM6_Y
