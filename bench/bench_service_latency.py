@@ -12,16 +12,28 @@ streams setpoints, first for ``--duration-s`` with nothing else arriving, then f
 again with ``--flood-hz`` other messages per second (VIBRATION and SCALED_PRESSURE from the
 autopilot's ids, so the service must parse and dispatch them) sent to the service's port.
 
+The service answers each LOCAL_POSITION_NED with its setpoint (the setpoint clock is the
+autopilot's stream, docs/service.md), so the setpoint period can be no steadier than the
+positions it answers. A wall-paced SITL on a shared machine sends them with several ms of
+jitter, so the relay is also the *feeder*: it holds each LOCAL_POSITION_NED (and whatever the
+SITL sent after it) and releases it on an absolute 20 ms schedule -- select() until
+``SPIN_S`` before the deadline, then spin on ``perf_counter`` -- one period behind the SITL
+(``FEED_DELAY_S``: the SITL's own jitter is absorbed), in SCHED_FIFO when the OS allows
+(``--feeder-priority``; a real autopilot's stream is clocked by its hardware). Messages
+between two positions pass at once, in the SITL's order.
+
 latency: LOCAL_POSITION_NED handed to the service's socket -> the SET_POSITION_TARGET_LOCAL_NED
 stamped with the same time_boot_ms back on the relay's socket (two loopback hops included).
-period error: |interval between setpoints - 1 / guidance rate|. The same figure for the
-SITL's LOCAL_POSITION_NED stream is given (``input_period_err_p99_ms``): the setpoints answer
-those, so the service's own jitter is the part beyond the input's.
+period error: |interval between setpoints - 1 / guidance rate|, next to the same figure of the
+feeder's own LOCAL_POSITION_NED releases (``input_period_err_p99_ms``): the service's share
+is the part beyond the feeder's. ``service_cpu_*``: the service's own CPU time (thread time)
+from the receive call's return to the setpoint's send, from its stats line (both windows).
 """
 
 from __future__ import annotations
 
 import argparse
+import collections
 import contextlib
 import json
 import os
@@ -45,6 +57,9 @@ MSG_LPN = 32
 MSG_SETPOINT = 84
 PERIOD_S = 0.02  # the service's default 50 Hz guidance rate
 START_TIMEOUT_S = 90.0
+FEED_DELAY_S = PERIOD_S  # the feeder's schedule runs one period behind the SITL's stream
+SPIN_S = 0.0008  # the feeder spins this long before each release instead of sleeping
+FEEDER_RT_PRIORITY = 20  # SCHED_FIFO priority of the feeder thread (1..99)
 
 
 def _free_ports(count: int) -> list[int]:
@@ -81,8 +96,17 @@ def frames(data: bytes) -> list[tuple[int, int]]:
 class Relay(threading.Thread):
     """SITL <-> service relay that timestamps LOCAL_POSITION_NED out and setpoints back."""
 
-    def __init__(self, sitl_side_port: int, service_port: int, flood_hz: float) -> None:
+    def __init__(
+        self, sitl_side_port: int, service_port: int, flood_hz: float, realtime: bool = False
+    ) -> None:
         super().__init__(daemon=True)
+        self.realtime = realtime
+        self.priority = "normal"
+        #: SITL -> service datagrams not yet released: (data, LOCAL_POSITION_NED stamp or -1)
+        self.queue: collections.deque[tuple[bytes, int]] = collections.deque()
+        self.next_release = -1.0  # perf_counter deadline of the next LOCAL_POSITION_NED
+        self.resyncs = 0  # the schedule fell a period behind (the feeder was not run)
+        self.dropped = 0  # positions dropped from a backlog of more than MAX_QUEUED_LPN
         self.a = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.a.bind((LOOPBACK, sitl_side_port))
         self.b = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -117,12 +141,66 @@ class Relay(threading.Thread):
         self.lpn_times = []
         self.setpoint_times = []
         self.latencies_ns = []
+        self.resyncs = 0
+        self.dropped = 0
+
+    MAX_QUEUED_LPN = 3
+
+    def _release(self) -> None:
+        """Forward the queue: other messages at once, each position at its deadline."""
+        queue = self.queue
+        while queue:
+            data, stamp = queue[0]
+            if stamp >= 0:
+                now = time.perf_counter()
+                if self.next_release < 0.0:
+                    self.next_release = now + FEED_DELAY_S
+                elif now - self.next_release > PERIOD_S:
+                    self.next_release = now  # a period behind: restart the schedule here
+                    self.resyncs += 1
+                if now < self.next_release - SPIN_S:
+                    return
+                while time.perf_counter() < self.next_release:
+                    pass
+                self.b.sendto(data, self.service)
+                sent = time.perf_counter_ns()
+                self.sent_at[stamp] = sent
+                if self.recording:
+                    self.lpn_times.append(sent)
+                self.next_release += PERIOD_S
+            else:
+                self.b.sendto(data, self.service)
+            queue.popleft()
+
+    def _enqueue(self, data: bytes) -> None:
+        stamp = -1
+        for msgid, frame_stamp in frames(data):
+            if msgid == MSG_LPN:
+                stamp = frame_stamp
+        self.queue.append((data, stamp))
+        if stamp >= 0 and sum(1 for _, st in self.queue if st >= 0) > self.MAX_QUEUED_LPN:
+            for i, (_, st) in enumerate(self.queue):
+                if st >= 0:
+                    del self.queue[i]
+                    self.dropped += 1
+                    break
+
+    def _wait_s(self, base_s: float) -> float:
+        if self.queue and self.queue[0][1] >= 0 and self.next_release >= 0.0:
+            return max(0.0, min(base_s, self.next_release - SPIN_S - time.perf_counter()))
+        return 0.0 if self.queue and self.queue[0][1] < 0 else base_s
 
     def run(self) -> None:
+        if self.realtime:
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(FEEDER_RT_PRIORITY))
+                self.priority = f"SCHED_FIFO {FEEDER_RT_PRIORITY}"
+            except (AttributeError, OSError) as error:
+                self.priority = f"normal ({error.__class__.__name__})"
         flood_due = time.perf_counter()
         k = 0
         while not self.stop_flag:
-            timeout = 0.0005 if self.flooding else 0.05
+            timeout = self._wait_s(0.0005 if self.flooding else 0.05)
             ready, _, _ = select.select([self.a, self.b], [], [], timeout)
             for sock in ready:
                 try:
@@ -132,13 +210,7 @@ class Relay(threading.Thread):
                 now = time.perf_counter_ns()
                 if sock is self.a:
                     self.sitl_addr = addr
-                    self.b.sendto(data, self.service)
-                    sent = time.perf_counter_ns()
-                    for msgid, stamp in frames(data):
-                        if msgid == MSG_LPN:
-                            self.sent_at[stamp] = sent
-                            if self.recording:
-                                self.lpn_times.append(sent)
+                    self._enqueue(data)
                 elif self.sitl_addr is not None:
                     self.a.sendto(data, self.sitl_addr)
                     for msgid, stamp in frames(data):
@@ -149,6 +221,7 @@ class Relay(threading.Thread):
                                 self.setpoint_times.append(now)
                                 if t_out is not None:
                                     self.latencies_ns.append(now - t_out)
+            self._release()
             if len(self.sent_at) > 1000:
                 for stamp in sorted(self.sent_at)[:-100]:
                     del self.sent_at[stamp]
@@ -191,6 +264,12 @@ def _stats(relay: Relay, window_s: float) -> dict[str, float | int]:
         "setpoint_period_median_ms": p(sp, 50),
         "period_err_p99_ms": p(np.abs(sp - period_ms), 99),
         "input_period_err_p99_ms": p(np.abs(lp - period_ms), 99),
+        "input_period_err_max_ms": round(float(np.abs(lp - period_ms).max()), 3)
+        if lp.size else float("nan"),
+        "period_err_max_ms": round(float(np.abs(sp - period_ms).max()), 3)
+        if sp.size else float("nan"),
+        "feeder_resyncs": relay.resyncs,
+        "feeder_dropped": relay.dropped,
         "flood_msgs_per_s": round(relay.flood_sent / window_s, 1) if relay.flooding else 0.0,
     }
 
@@ -243,12 +322,28 @@ def _service_linked(msg: object) -> bool:
     return kind == "HEARTBEAT" and source == SERVICE_COMPONENT_ID
 
 
+def _loadavg() -> str:
+    """/proc/loadavg's first three fields (1, 5, 15 min), or "" where there is none."""
+    try:
+        return " ".join(Path("/proc/loadavg").read_text().split()[:3])
+    except OSError:
+        return ""
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration-s", type=float, default=60.0,
                         help="length of each measuring window (alone, then flooded)")
     parser.add_argument("--flood-hz", type=float, default=2000.0,
                         help="other messages per second in the second window")
+    parser.add_argument("--feeder-priority", choices=("fifo", "normal"), default="fifo",
+                        help="the feeder thread's scheduling (fifo falls back to normal when "
+                        "the OS refuses; the service always runs at normal priority)")
+    parser.add_argument("--service-priority", choices=("fifo", "normal"), default="normal",
+                        help="the service's scheduling: fifo is what a unit with "
+                        "CPUSchedulingPolicy=fifo would give it (default: normal, as shipped)")
+    parser.add_argument("--profile-service", metavar="FILE", default="",
+                        help="run the service under cProfile, writing its profile to FILE")
     args = parser.parse_args()
     if not (args.duration_s > 0 and args.flood_hz >= 0):
         parser.error("--duration-s must be > 0 and --flood-hz >= 0")
@@ -268,11 +363,22 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="geoavoid-bench-") as scratch:
         d = Path(scratch)
         mission_path, world_path = _write_files(d, 2 * args.duration_s + 40.0)
-        relay = Relay(relay_port, service_port, args.flood_hz)
+        relay = Relay(relay_port, service_port, args.flood_hz,
+                      realtime=args.feeder_priority == "fifo")
         relay.start()
         ground = open_ground_link(f"udpin:{LOOPBACK}:{ground_port}")
-        service = _spawn([*py, "serve", "--connect", f"udpin:{LOOPBACK}:{service_port}"],
-                         d / "serve.log")
+        profiled = [sys.executable, "-m", "cProfile", "-o",
+                    str(Path(args.profile_service).resolve()), "-m", "geoavoid_mav"]
+        service = _spawn([*(profiled if args.profile_service else py), "serve",
+                          "--connect", f"udpin:{LOOPBACK}:{service_port}"], d / "serve.log")
+        result["service_priority"] = "normal"
+        if args.service_priority == "fifo":
+            try:
+                os.sched_setscheduler(service.pid, os.SCHED_FIFO,
+                                      os.sched_param(FEEDER_RT_PRIORITY - 1))
+                result["service_priority"] = f"SCHED_FIFO {FEEDER_RT_PRIORITY - 1}"
+            except (AttributeError, OSError) as error:
+                result["service_priority"] = f"normal ({error.__class__.__name__})"
         sitl = _spawn([*py, "sitl", "--speedup", "1", "--autopilot", "px4", "--world",
                        str(world_path), "--out", f"udpout:{LOOPBACK}:{ground_port}",
                        "--out", f"udpout:{LOOPBACK}:{relay_port}"], d / "sitl.log")
@@ -323,7 +429,11 @@ def main() -> int:
         if stats_line:
             stats = json.loads(stats_line[-1][len("geoavoid serve: stats "):])
             result["service_own_latency_p99_ms"] = stats.get("latency_p99_ms")
+            result["service_cpu_median_ms"] = stats.get("latency_cpu_median_ms")
+            result["service_cpu_p99_ms"] = stats.get("latency_cpu_p99_ms")
             result["service_phase_at_end"] = stats.get("phase")
+    result["feeder_priority"] = relay.priority
+    result["loadavg"] = _loadavg()
     print(json.dumps(result))
     return 0
 

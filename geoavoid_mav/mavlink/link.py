@@ -474,20 +474,24 @@ class MavlinkLink:
 
     # ------------------------------------------------------------------ receiving
 
-    def recv(self, timeout_s: float) -> list[Message]:
+    def recv(self, timeout_s: float, max_datagrams: int | None = None) -> list[Message]:
         """Every message available now, waiting at most ``timeout_s`` for the first.
 
-        Returns an empty list on timeout. Never raises on malformed input (counted); raises
-        LinkError only when the link itself is gone (TCP closed, serial unplugged).
+        ``max_datagrams`` bounds how many datagrams (reads, for a stream) one call parses, so a
+        caller with a deadline (the service's setpoint tick) gets control back between bursts
+        of a flood; the rest stay queued in the socket for the next call. Returns an empty list
+        on timeout. Never raises on malformed input (counted); raises LinkError only when the
+        link itself is gone (TCP closed, serial unplugged).
         """
+        limit = _MAX_READS_PER_CALL if max_datagrams is None else max(1, int(max_datagrams))
         if self._backlog:
             out = list(self._backlog)
             self._backlog.clear()
-            out.extend(self._drain())
+            out.extend(self._drain(limit))
             return out
         deadline = self._clock() + max(0.0, timeout_s)
         while True:
-            out = self._drain()
+            out = self._drain(limit)
             if out:
                 return out
             remaining = deadline - self._clock()
@@ -500,17 +504,19 @@ class MavlinkLink:
             if not readable:
                 return []
 
-    def _drain(self) -> list[Message]:
+    def _drain(self, limit: int = _MAX_READS_PER_CALL) -> list[Message]:
         out: list[Message] = []
-        for data, address in self._read_chunks():
+        for data, address in self._read_chunks(limit):
             self._counts["datagrams_received"] += 1
             self._counts["bytes_received"] += len(data)
             self._parse(data, address, out)
         return out
 
-    def _read_chunks(self) -> Iterator[tuple[bytes, Address | None]]:
+    def _read_chunks(
+        self, limit: int = _MAX_READS_PER_CALL
+    ) -> Iterator[tuple[bytes, Address | None]]:
         transport = self.endpoint.transport
-        for _ in range(_MAX_READS_PER_CALL):
+        for _ in range(min(limit, _MAX_READS_PER_CALL)):
             try:
                 if transport in (Transport.UDP_IN, Transport.UDP_OUT):
                     data, address = self._handle.recvfrom(_UDP_MAX_DATAGRAM)

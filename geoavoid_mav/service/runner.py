@@ -29,6 +29,7 @@ exit within 2 s).
 
 from __future__ import annotations
 
+import collections
 import math
 import sys
 import time
@@ -96,6 +97,14 @@ RX_LOG_PERIOD_S = 5.0  # wall: the "rx dropped" log line, when the counts change
 #: steps), so a loaded machine's stall adds no wall-timed tick; the stop stream resumes after it.
 QUIET_CLOCK_S = 0.1
 HEADING_SPEED_MPS = 0.5  # below this the ground track's direction is not a heading
+#: Datagrams parsed per receive call: between two calls the loop checks its tick deadline, so
+#: a flood of other messages (2 000/s in the latency bench) never holds a setpoint back for
+#: more than this many parses (about 15 us each).
+RECV_CHUNK_DATAGRAMS = 16
+#: Scans received but not yet through perception (each waits at most for the next answer);
+#: beyond this the oldest is dropped and counted (``scans_dropped``): a backlog of older scans
+#: is worth less than the newest.
+MAX_PENDING_SCANS = 8
 
 
 class Notifier(Protocol):
@@ -235,7 +244,11 @@ class Counters:
     commands_refused: int = 0
     frames_logged: int = 0
     setpoints_link_down: int = 0  # must stay 0: no setpoint while the heartbeat is lost
+    scans_dropped: int = 0  # pending scans dropped unprocessed (MAX_PENDING_SCANS)
     latency_s: list[float] = field(default_factory=list)
+    #: CPU seconds (this thread) from the receive call's return to the setpoint's send, per
+    #: answered LOCAL_POSITION_NED: what the service itself spends, whatever the machine's load
+    latency_cpu_s: list[float] = field(default_factory=list)
 
 
 class Service:
@@ -293,6 +306,9 @@ class Service:
         self._stream_since_t_s = math.nan
         self._telemetry_t_s = -math.inf
         self._recv_wall_s = 0.0
+        self._recv_cpu_s = 0.0
+        #: (msg, t_s, x_m, y_m, psi_rad, wall_s) of each scan received and not yet perceived
+        self._pending_scans: collections.deque[tuple] = collections.deque()
         self._last_mode = Mode.TRACK
         self._psi_cmd = math.nan
         self._yaw_rate_enu = 0.0
@@ -431,6 +447,12 @@ class Service:
             self._rebuild_params()
 
     def _on_scan(self, msg: Message, now_wall_s: float) -> None:
+        """Queue a scan with the pose and times of its arrival; perception runs after the next
+        answer went out (:meth:`_perceive_pending`), so a scan's ~1 ms of perception never
+        delays the setpoint of a LOCAL_POSITION_NED queued behind it. The obstacles it yields
+        are used from the tick after (the scans are 10 Hz, so their age grows by one period
+        at most). Deterministic in lockstep: a scan is perceived after the answer to the
+        first LOCAL_POSITION_NED that follows it in the stream, whatever the datagram split."""
         lpn = self.dispatcher.latest("LOCAL_POSITION_NED")
         att = self.dispatcher.latest("ATTITUDE")
         if lpn is None or att is None:
@@ -438,9 +460,21 @@ class Service:
         x_m, y_m, _ = enu_from_ned(float(lpn.x), float(lpn.y), float(lpn.z))
         psi = float(psi_enu_from_yaw_ned(float(att.yaw)))
         t_s = self.dispatcher.autopilot_time_s
-        if not self.feed.on_scan(msg, t_s, x_m, y_m, psi, now_wall_s):
-            self.counters.scans_rejected += 1
-        elif self.state.phase is Phase.FLYING:
+        if len(self._pending_scans) >= MAX_PENDING_SCANS:
+            self._pending_scans.popleft()
+            self.counters.scans_dropped += 1
+        self._pending_scans.append((msg, t_s, x_m, y_m, psi, now_wall_s))
+
+    def _perceive_pending(self) -> None:
+        """The deferred perception of the queued scans, oldest first (see :meth:`_on_scan`)."""
+        perceived = False
+        while self._pending_scans:
+            msg, t_s, x_m, y_m, psi, wall_s = self._pending_scans.popleft()
+            if not self.feed.on_scan(msg, t_s, x_m, y_m, psi, wall_s):
+                self.counters.scans_rejected += 1
+            else:
+                perceived = True
+        if perceived and self.state.phase is Phase.FLYING:
             self._update_blind()
 
     # ------------------------------------------------------------------ inputs
@@ -562,16 +596,20 @@ class Service:
             if kind is SetpointKind.NONE:
                 self.link.send(phase_answer(t_ms, self.state.phase))
             self._answered_ms = max(self._answered_ms, t_ms)
-        if diag is not None:
-            self._telemetry(t_ms, t_s, diag)
         if kind is not SetpointKind.NONE and received:
             self.counters.latency_s.append(self._wall() - self._recv_wall_s)
+            self.counters.latency_cpu_s.append(time.thread_time() - self._recv_cpu_s)
+        # Deferred work, after the answer went out: telemetry, rerun, then perception.
+        if diag is not None:
+            self._telemetry(t_ms, t_s, diag)
         if self._pending_frame is not None:
             # Drawn after the setpoint went out: visualisation never delays the autopilot.
             self._visualise(*self._pending_frame)
             self._pending_frame = None
             self.counters.frames_logged += 1
         self._last_t_s = t_s
+        if received:
+            self._perceive_pending()
 
     def _guide(self, lpn: PositionSample, t_s: float) -> tuple:
         assert self._mission is not None  # FLYING implies a mission
@@ -654,6 +692,8 @@ class Service:
             and not self._shutdown_requested
         ):
             return  # the autopilot's clock waits on the answer already sent: nothing is owed
+        # No position to answer for a period: the scans queued since must not wait longer.
+        self._perceive_pending()
         if (
             not recently
             and fresh
@@ -917,19 +957,26 @@ class Service:
     def summary(self) -> dict[str, object]:
         """Counters and the LOCAL_POSITION_NED -> setpoint latency (for the exit log line)."""
         lat = sorted(self.counters.latency_s)
+        cpu = sorted(self.counters.latency_cpu_s)
 
-        def pct(q: float) -> float:
-            return lat[min(len(lat) - 1, int(q * len(lat)))] * 1e3 if lat else math.nan
+        def pct(values: list[float], q: float) -> float:
+            if not values:
+                return math.nan
+            return values[min(len(values) - 1, int(q * len(values)))] * 1e3
 
         return {
             "phase": self.state.phase.value,
             "reason": self.state.reason.value,
+            "stop_reason": self.state.reason.name,
             "setpoints": self.setpoints.stats.sent,
             "guidance_steps": self.counters.guidance_steps,
             "timer_setpoints": self.counters.timer_setpoints,
-            "latency_median_ms": round(pct(0.5), 3),
-            "latency_p99_ms": round(pct(0.99), 3),
+            "latency_median_ms": round(pct(lat, 0.5), 3),
+            "latency_p99_ms": round(pct(lat, 0.99), 3),
+            "latency_cpu_median_ms": round(pct(cpu, 0.5), 3),
+            "latency_cpu_p99_ms": round(pct(cpu, 0.99), 3),
             "latency_samples": len(lat),
+            "scans_dropped": self.counters.scans_dropped,
             "setpoints_link_down": self.counters.setpoints_link_down,
             "frames_logged": self.counters.frames_logged,
             "invalid_messages": self.dispatcher.invalid_total,
@@ -962,8 +1009,12 @@ class Service:
                     break
                 if self._shutdown_requested and self._shutdown_done(now):
                     break
-                msgs = self.link.recv(max(0.0, min(next_tick, until_wall_s) - now))
+                msgs = self.link.recv(
+                    max(0.0, min(next_tick, until_wall_s) - now),
+                    max_datagrams=RECV_CHUNK_DATAGRAMS,
+                )
                 self._recv_wall_s = self._wall()
+                self._recv_cpu_s = time.thread_time()
                 for msg in msgs:
                     self.handle(msg, self._recv_wall_s)
                 now = self._wall()
