@@ -42,6 +42,7 @@ altitude and wind; they share the guidance parameters, the vehicle and the senso
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Sequence
@@ -63,7 +64,7 @@ from geoavoid_mav.guidance import (
     guidance_step,
 )
 from geoavoid_mav.path.reference import PathPoint, ReferencePath, _evaluate
-from geoavoid_mav.perception import Perception, PoseEnu, RangeScan
+from geoavoid_mav.perception import Perception, PoseEnu, RangeScan, ScanFrame
 from geoavoid_mav.sim.kinematic import KinematicScenario, default_time_limit_s
 from geoavoid_mav.sim.record import EpisodeTracker, FlightRecord, StopCause
 from geoavoid_mav.sim.run import scenario_from_files
@@ -75,11 +76,12 @@ from sitl.autopilot.runner import (
     PHYSICS_RATE_HZ,
     wind_model,
 )
+from sitl.batch_sensing import BatchTracks, estimate_scan, noisy_returns, owned_returns
 from sitl.control.batch import BatchVehicles
 from sitl.control.cascade import Target
 from sitl.dynamics.state import STATE_SIZE, hover_state
-from sitl.dynamics.wind import BatchGustProcess
-from sitl.sensors.range import RangeSensorConfig, cast_nearest_ranges
+from sitl.dynamics.wind import BatchGustProcess, VehicleStreams, WindModel
+from sitl.sensors.range import RangeSensorConfig
 from sitl.vehicle import VehicleParams
 
 FloatArray = NDArray[np.float64]
@@ -90,6 +92,8 @@ _AVOID = int(Mode.AVOID)
 _ESCAPE = int(Mode.ESCAPE)
 _ARRIVED = int(Mode.ARRIVED)
 _BLOCKED = int(Mode.BLOCKED)
+_SCAN_BLOCK = 8  # scans of noise drawn ahead per vehicle (VehicleStreams)
+SENSOR_NOISE_MODELLED = True  # range noise, dropout and gusts per scenario (the campaign report)
 
 
 @dataclass(frozen=True)
@@ -184,7 +188,12 @@ class BatchScenarios:
 
     scenarios: the N kinematic scenarios (paths, start, T, world obstacles, shared params).
     altitude_m [N]: flight altitude h. wind_mean_enu_mps [N, 2]: mean air velocity.
-    gust_std_mps: gust standard deviation (one for the batch). sensor: the range sensor.
+    gust_std_mps [N]: gust standard deviation per scenario (the world's ``gust_mps``).
+    sensor: the range sensor's geometry and rate (shared by the batch).
+    noise_std_m [N], dropout_prob [N]: the range noise std [m] and the per-sector dropout
+    probability of each scenario's sensor (the world's ``noise_std_m``, ``dropout``).
+    seeds [N]: each scenario's own random seed (the world's ``seed``, 0 without one): its
+    gusts, noise and dropout come from streams of this seed alone, whatever the batch.
     obstacle_x_m, obstacle_y_m, obstacle_vx_mps, obstacle_vy_mps, obstacle_radius_m [N, M]:
     world obstacles at t = 0 (padding: radius 0, valid False). obstacle_valid [N, M].
     time_limit_s [N]: the flight's limit (2 x length / v_r + 30 s).
@@ -193,8 +202,11 @@ class BatchScenarios:
     scenarios: tuple[KinematicScenario, ...]
     altitude_m: FloatArray
     wind_mean_enu_mps: FloatArray
-    gust_std_mps: float
+    gust_std_mps: FloatArray
     sensor: RangeSensorConfig
+    noise_std_m: FloatArray
+    dropout_prob: FloatArray
+    seeds: NDArray[np.int64]
     obstacle_x_m: FloatArray
     obstacle_y_m: FloatArray
     obstacle_vx_mps: FloatArray
@@ -214,13 +226,30 @@ class BatchScenarios:
         scenarios: Sequence[KinematicScenario],
         altitude_m: Sequence[float],
         wind_mean_enu_mps: Sequence[tuple[float, float]] | None = None,
-        gust_std_mps: float = 0.0,
+        gust_std_mps: float | Sequence[float] = 0.0,
         sensor: RangeSensorConfig | None = None,
+        *,
+        noise_std_m: float | Sequence[float] | None = None,
+        dropout_prob: float | Sequence[float] | None = None,
+        seeds: Sequence[int] | None = None,
     ) -> BatchScenarios:
-        """Pad N scenarios into arrays; ConfigError names the scenario that does not fit."""
+        """Pad N scenarios into arrays; ConfigError names the scenario that does not fit.
+
+        ``noise_std_m`` / ``dropout_prob``: one value or N (None: the sensor's own);
+        ``seeds``: N scenario seeds (None: all 0)."""
         n = len(scenarios)
         if n == 0:
             raise ConfigError("batch: no scenarios")
+        sensor = sensor or RangeSensorConfig()
+        gust = _per_scenario("gust_std_mps", gust_std_mps, n, 30.0)
+        noise = _per_scenario("noise_std_m", sensor.noise_std_m if noise_std_m is None
+                              else noise_std_m, n, 10.0)
+        dropout = _per_scenario("dropout_prob", sensor.dropout_prob if dropout_prob is None
+                                else dropout_prob, n, 1.0)
+        seed_arr = np.zeros(n, dtype=np.int64) if seeds is None else np.asarray(
+            seeds, dtype=np.int64).reshape(-1)
+        if seed_arr.shape != (n,) or np.any(seed_arr < 0):
+            raise ConfigError(f"seeds: expected {n} seeds >= 0, got {seeds!r}")
         params = scenarios[0].params
         for i, sc in enumerate(scenarios):
             if sc.params != params:
@@ -248,7 +277,8 @@ class BatchScenarios:
         limits = np.array([default_time_limit_s(sc) for sc in scenarios])
         return cls(
             scenarios=tuple(scenarios), altitude_m=alt, wind_mean_enu_mps=wind,
-            gust_std_mps=float(gust_std_mps), sensor=sensor or RangeSensorConfig(),
+            gust_std_mps=gust, sensor=sensor, noise_std_m=noise, dropout_prob=dropout,
+            seeds=seed_arr,
             obstacle_x_m=ox, obstacle_y_m=oy, obstacle_vx_mps=ovx, obstacle_vy_mps=ovy,
             obstacle_radius_m=orad, obstacle_valid=valid, time_limit_s=limits,
             reference=BatchReference([sc.reference for sc in scenarios]),  # type: ignore[misc]
@@ -259,9 +289,19 @@ class BatchScenarios:
         cls, pairs: Sequence[tuple[Mission, World]], base: GuidanceParams | None = None
     ) -> BatchScenarios:
         """Mission and world files, as ``geoavoid sim`` reads them (service guidance defaults
-        unless ``base``). The sensor and gusts are the first world's (shared by the batch)."""
+        unless ``base``). The sensor's geometry and rate are shared by the batch (ConfigError
+        names a world whose differ); gusts, noise, dropout and seed are each world's own."""
         if not pairs:
             raise ConfigError("batch: no scenarios")
+        shape = ("sectors", "min_range_m", "max_range_m", "rate_hz")
+        for i, (_, world) in enumerate(pairs):
+            for name in shape:
+                if getattr(world.sensor, name) != getattr(pairs[0][1].sensor, name):
+                    raise ConfigError(
+                        f"worlds[{i}].sensor.{name}: {getattr(world.sensor, name)!r} differs "
+                        f"from worlds[0]'s {getattr(pairs[0][1].sensor, name)!r}; one batch "
+                        "shares one sensor geometry and rate"
+                    )
         if base is None:
             from geoavoid_mav.sim.fullstack import service_params  # noqa: PLC0415
 
@@ -277,9 +317,28 @@ class BatchScenarios:
             scenarios,
             [mission.altitude_m for mission, _ in pairs],
             [(w.mean_east_mps, w.mean_north_mps) for w in winds],
-            gust_std_mps=winds[0].gust_std_mps,
+            gust_std_mps=[w.gust_std_mps for w in winds],
             sensor=sensor,
+            noise_std_m=[world.sensor.noise_std_m for _, world in pairs],
+            dropout_prob=[world.sensor.dropout for _, world in pairs],
+            seeds=[0 if world.seed is None else world.seed for _, world in pairs],
         )
+
+
+def _per_scenario(name: str, value: float | Sequence[float], n: int, upper: float
+                  ) -> FloatArray:
+    """One value or N values in [0, upper) (upper itself for a probability) as an (N,) array;
+    ConfigError names the field and the scenario."""
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.ndim == 0:
+        arr = np.full(n, float(arr))
+    if arr.shape != (n,):
+        raise ConfigError(f"{name}: expected one value or {n}, got shape {arr.shape}")
+    bad = ~np.isfinite(arr) | (arr < 0.0) | (arr > upper)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise ConfigError(f"{name}[{i}]: {arr[i]!r} not in [0, {upper:g}]")
+    return arr
 
 
 @dataclass(frozen=True)
@@ -433,8 +492,20 @@ def run_batch(
     states = np.empty((n, STATE_SIZE))
     for i in range(n):
         states[i] = hover_state(start[i, 0], start[i, 1], h[i], psi0[i], air.hover_motor_rad_s)
-    gusts = BatchGustProcess(batch.wind_mean_enu_mps, batch.gust_std_mps, 2.0,
-                             1.0 / INNER_CONTROL_RATE_HZ, seed)
+    if batch.sensor.frame is not ScanFrame.BODY_FRD or abs(
+            batch.sensor.increment_deg * batch.sensor.sectors - 360.0) > 1e-6:
+        raise ConfigError("sensor: the batch simulator senses a full-circle BODY_FRD scan "
+                          f"(got {batch.sensor.sectors} x {batch.sensor.increment_deg:g} deg, "
+                          f"{batch.sensor.frame.value})")
+    # Each vehicle's randomness from its scenario's seed alone (and the run's): streams 0
+    # gusts, 1 range noise, 2 dropout.
+    def streams(key: int) -> list[np.random.SeedSequence]:
+        return [np.random.SeedSequence([int(v), int(seed)], spawn_key=(key,))
+                for v in batch.seeds]
+
+    gusts = BatchGustProcess(batch.wind_mean_enu_mps, batch.gust_std_mps,
+                             WindModel().gust_time_constant_s, 1.0 / INNER_CONTROL_RATE_HZ,
+                             streams(0))
     zero = np.zeros(n)
     no_hold = np.zeros(n, dtype=bool)
     hover_target = _target(n, ctl, zero, zero, zero, zero, h, no_hold, (zero, zero, zero))
@@ -443,20 +514,20 @@ def run_batch(
     # Vehicles start hovering: the motors at the hover speed, as SimVehicle(start_z_m=h).
     w = np.full(n, air.hover_motor_rad_s)
     sim.w_cmd = (w, w.copy(), w.copy(), w.copy())
-    if batch.gust_std_mps == 0.0:
-        gusts.advance()  # no gusts: the mean only, but the process is stepped as in the SITL
 
     bearings = batch.sensor.bearings_rad()
+    sectors = bearings.shape[0]
+    noise_streams = (VehicleStreams(streams(1), sectors, "normal", _SCAN_BLOCK)
+                     if np.any(batch.noise_std_m > 0.0) else None)
+    dropout_streams = (VehicleStreams(streams(2), sectors, "uniform", _SCAN_BLOCK)
+                       if np.any(batch.dropout_prob > 0.0) else None)
     half_width = math.radians(batch.sensor.increment_deg) / 2.0
     max_range = batch.sensor.max_range_m
     ox0, oy0 = batch.obstacle_x_m, batch.obstacle_y_m
     ovx, ovy = batch.obstacle_vx_mps, batch.obstacle_vy_mps
     orad, ovalid = batch.obstacle_radius_m, batch.obstacle_valid
     m = ox0.shape[1]
-    sensed_x = np.zeros((n, m))
-    sensed_y = np.zeros((n, m))
-    sensed = np.zeros((n, m), dtype=bool)
-    grown = orad + lp.lag_margin_m
+    tracks = BatchTracks(n, m)
     perceptions = [Perception() for _ in range(n)] if tracker else []
 
     gstate = GuidanceState.initial(n)
@@ -508,25 +579,26 @@ def run_batch(
         if (k - scan_phase_ticks) % scan_every == 0:
             ox = ox0 + ovx * t
             oy = oy0 + ovy * t
-            full = cast_nearest_ranges(x, y, psi_meas, ox, oy, orad, bearings, half_width,
-                                       max_range, obstacles_valid=ovalid)
-            seen = np.zeros((n, m), dtype=bool)
-            for j in range(0 if tracker else m):
-                one = np.zeros((n, m), dtype=bool)
-                one[:, j] = ovalid[:, j]
-                own = cast_nearest_ranges(x, y, psi_meas, ox, oy, orad, bearings, half_width,
-                                          max_range, obstacles_valid=one)
-                # Seen: some beam's nearest return is this obstacle's (occlusion by others).
-                seen[:, j] = (np.isfinite(own) & (own <= full + 1e-9)).any(axis=1)
+            full, owner = owned_returns(x, y, psi_meas, ox, oy, orad, ovalid, bearings,
+                                        half_width, max_range)
+            readings = noisy_returns(
+                full, batch.noise_std_m, batch.dropout_prob,
+                None if noise_streams is None else noise_streams.draw(),
+                None if dropout_streams is None else dropout_streams.draw(),
+                batch.sensor.min_range_m, max_range)
             if tracker:
-                _track(perceptions, full, batch.sensor, bearings, half_width, t, x, y,
+                _track(perceptions, readings, batch.sensor, bearings, half_width, t, x, y,
                        psi_meas)
             else:
-                sensed = seen
-                sensed_x = np.where(seen, ox, sensed_x)
-                sensed_y = np.where(seen, oy, sensed_y)
+                tracks.update(t, estimate_scan(
+                    x, y, psi_meas, readings, owner, ox, oy, orad,
+                    math.radians(batch.sensor.angle_offset_deg),
+                    math.radians(batch.sensor.increment_deg), max_range))
         if tracker:
             sensed_x, sensed_y, grown, sensed = _tracked(perceptions, t, lp.lag_margin_m)
+        else:
+            sensed_x, sensed_y, sensed_r, sensed = tracks.obstacles(t)
+            grown = sensed_r + lp.lag_margin_m
 
         speed = np.hypot(vx, vy)
         psi_cmd = np.where(np.isfinite(psi_cmd), psi_cmd, psi_meas)
@@ -544,11 +616,10 @@ def run_batch(
             dt,
         )
         # Only vehicles being guided take the step (the others keep their state).
-        gstate = GuidanceState(*(
-            np.where(guide, getattr(new_state, f), getattr(gstate, f))
-            for f in ("mode", "side", "governing", "s_m", "episodes", "stop", "best_to_go_m",
-                      "stalled_s")
-        ))
+        gstate = GuidanceState(**{
+            f.name: np.where(guide, getattr(new_state, f.name), getattr(gstate, f.name))
+            for f in dataclasses.fields(GuidanceState)
+        })
         mode = cmd.mode.astype(np.int64)
         omega = cmd.omega_rad_s
         unicycle = mode <= _AVOID
