@@ -405,3 +405,29 @@ def test_a_clock_that_goes_back_starts_afresh() -> None:
     assert math.hypot(ob.x_m, ob.y_m - 4.0) < 0.2
     assert perception.unknown_fraction(0.0, math.radians(20), 0.5) == 0.0
     assert perception.unknown_fraction(0.0, math.radians(20), 1.5) == 1.0
+
+
+@pytest.mark.parametrize(
+    ("radius", "mean_max_m", "max_max_m"),
+    [(0.3, 0.057, 0.132), (1.0, 0.004, 0.018), (1.5, 0.004, 0.0115)],
+)
+def test_fit_centre_error_at_3_m_holds_the_bench_figures(
+    radius: float, mean_max_m: float, max_max_m: float
+) -> None:
+    """bench/bench_perception.py's noise-free FIT figures (docs/perception.md), same draws:
+    300 random vehicle yaws and obstacle directions, the near surface 3 m away."""
+    rng = np.random.default_rng(42)
+    sensor = RangeSensor(RangeSensorConfig(noise_std_m=0.0), rng)
+    cfg = DetectionConfig(method=CentreMethod.FIT, range_tolerance_m=0.011)
+    errors = []
+    for _ in range(300):
+        psi, bearing = rng.uniform(-math.pi, math.pi, 2)
+        x, y = rng.uniform(-10.0, 10.0, 2)
+        ox = x + (3.0 + radius) * math.cos(bearing)
+        oy = y + (3.0 + radius) * math.sin(bearing)
+        pose = PoseEnu(0.0, float(x), float(y), float(psi))
+        dets = detect(_wire(sensor.scan(0.0, x, y, psi, [ox], [oy], [radius])), pose, cfg)
+        errors.append(min(math.hypot(d.x_m - ox, d.y_m - oy) for d in dets))
+    # Measured: 0.0566 / 0.1316 (R 0.3), 0.0036 / 0.0176 (R 1.0), 0.0035 / 0.0111 (R 1.5).
+    assert float(np.mean(errors)) <= mean_max_m
+    assert max(errors) <= max_max_m

@@ -9,8 +9,15 @@ import numpy as np
 import pytest
 
 from geoavoid_mav.guidance.laws import SCALAR_OPS
-from geoavoid_mav.perception import RangeScan, RejectReason, ScanRejectedError
-from geoavoid_mav.perception.detect import _unwrap
+from geoavoid_mav.perception import (
+    Perception,
+    PoseEnu,
+    RangeScan,
+    RejectReason,
+    ScanFrame,
+    ScanRejectedError,
+)
+from geoavoid_mav.perception.detect import _unwrap, world_directions_rad
 from geoavoid_mav.perception.geometry import nearest_return_m
 
 
@@ -72,3 +79,63 @@ def test_nearest_return_scalar_equals_numpy() -> None:
     np.testing.assert_allclose(one, batch, rtol=0.0, atol=1e-12)
     assert np.isinf(batch).sum() > 100
     assert (batch == 0.0).sum() >= 500
+
+
+def _reference_known_free(
+    directions: np.ndarray, ranges: np.ndarray, reach: float, n_bins: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per bin, from the geometry: a bin is covered by a sector when its centre lies within
+    ``reach`` of the sector's direction (1e-9 rad tolerance); known by a hit or free one."""
+    bins = np.arange(n_bins) * (2.0 * math.pi / n_bins)
+    inside = np.abs(np.angle(np.exp(1j * (bins[None, :] - directions[:, None])))) <= reach + 1e-9
+    seen = ~np.isnan(ranges)
+    return (inside & seen[:, None]).any(0), (inside & np.isposinf(ranges)[:, None]).any(0)
+
+
+@pytest.mark.parametrize("layout", ["full", "partial", "reversed", "irregular", "wide"])
+def test_coverage_bit_masks_equal_the_per_bin_geometry(layout: str) -> None:
+    """The integer-bin coverage ring (runs of sectors as arcs of bits) against a direct per-bin
+    computation, on scans with hits, free sectors and dropouts; unknown is never free."""
+    rng = np.random.default_rng(11)
+    n_bins = 360
+    for trial in range(60):
+        if layout == "full":
+            n, step, offset = 72, 5.0, float(rng.uniform(-180, 180))
+        elif layout == "partial":
+            n, step, offset = 36, 5.0, float(rng.uniform(-180, 180))
+        elif layout == "reversed":
+            n, step, offset = 72, -5.0, float(rng.uniform(-180, 180))
+        elif layout == "wide":
+            n, step, offset = 8, 45.0, float(rng.uniform(-180, 180))
+        else:
+            n, step, offset = 20, 7.0, float(rng.uniform(-180, 180))
+        cm = rng.choice([150, 320, 499, 501, 65535], n, p=[0.2, 0.2, 0.1, 0.35, 0.15])
+        scan = RangeScan.from_obstacle_distance_fields(
+            [int(v) for v in cm], 0, step, offset, 20, 500, 12, 0.0
+        )
+        if layout == "irregular":  # not evenly spaced: the per-sector path
+            jitter = rng.uniform(-0.02, 0.02, n)
+            scan = RangeScan(
+                0.0, scan.bearings_rad + jitter, scan.distances_m, ScanFrame.BODY_FRD, 0.2, 5.0,
+                math.radians(abs(step)),
+            )
+        pose = PoseEnu(0.0, 0.3, -0.2, float(rng.uniform(-math.pi, math.pi)))
+        perception = Perception()
+        perception.add_scan(scan, pose)
+        directions = np.asarray(world_directions_rad(scan, pose))
+        reach = max(scan.sector_width_rad / 2.0, math.pi / n_bins)
+        known, free = _reference_known_free(directions, scan.distances_m, reach, n_bins)
+        _, ring = perception.fused_ring(0.0, pose)
+        np.testing.assert_array_equal(~np.isnan(ring), known, err_msg=f"trial {trial}")
+        np.testing.assert_array_equal(np.isposinf(ring), free & ~np.isfinite(ring))
+        for _ in range(5):
+            direction = float(rng.uniform(-4.0, 4.0))
+            half = float(rng.choice([0.0, 0.05, 0.35, 1.0, 4.0]))
+            bins = np.arange(n_bins) * (2.0 * math.pi / n_bins)
+            cone = np.abs(np.angle(np.exp(1j * (bins - direction)))) <= max(
+                half, math.pi / n_bins
+            ) + 1e-9
+            expected = np.count_nonzero(cone & ~known) / np.count_nonzero(cone)
+            assert perception.unknown_fraction(direction, half, 0.0) == pytest.approx(
+                expected, abs=1e-12
+            )

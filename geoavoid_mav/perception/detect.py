@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import re
 from dataclasses import dataclass
 from enum import Enum
 
@@ -47,6 +48,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from geoavoid_mav.frames import (
+    TWO_PI,
     bearing_ned_from_body_frd,
     enu_from_ned,
     psi_enu_from_yaw_ned,
@@ -131,6 +133,14 @@ class Detection:
     source_id: int
 
 
+
+# One detection as a plain tuple of :class:`Detection`'s fields, in their order: the tracker
+# reads these, since building the frozen dataclass costs more than a cluster's arithmetic.
+RawDetection = tuple[
+    float, float, float, float, float, int, bool, float, float, float, float, bool, int
+]
+
+
 def world_directions_rad(scan: RangeScan, pose: PoseEnu) -> NDArray[np.float64]:
     """ENU direction angles (CCW from east) of the scan's sector centres, shape (N,)."""
     if scan.frame is ScanFrame.BODY_FRD:
@@ -142,20 +152,57 @@ def world_directions_rad(scan: RangeScan, pose: PoseEnu) -> NDArray[np.float64]:
     return np.asarray(psi_enu_from_yaw_ned(np.asarray(bearing_ned)), dtype=np.float64)
 
 
-def _ring_order(scan: RangeScan) -> tuple[NDArray[np.int64], bool]:
-    """Sector indices in clockwise order and whether the scan closes a full circle."""
-    order = np.argsort(np.mod(scan.bearings_rad - scan.bearings_rad[0], 2.0 * math.pi))
-    full = len(order) * scan.sector_width_rad >= 2.0 * math.pi - 1e-6
-    return order.astype(np.int64), bool(full)
+@dataclass(frozen=True)
+class Ring:
+    """How a scan's sectors lie round the vehicle (the same for every scan of one sensor).
+
+    ``order``: sector indices in clockwise order, None when the sectors already are;
+    ``full``: the sectors close a full circle; ``uniform``: in that order each sector follows
+    the previous one by exactly its width (adjacent sectors touch, no gap, no overlap).
+    """
+
+    order: tuple[int, ...] | None
+    full: bool
+    uniform: bool
+    order_array: NDArray[np.int64] | None = None  # ``order`` as an index array
+
+
+_RINGS: dict[tuple[bytes, float], Ring] = {}
+_RINGS_KEPT = 64  # distinct sensor layouts remembered
+
+
+def ring_of(scan: RangeScan) -> Ring:
+    """The scan's :class:`Ring`, computed once per sensor layout (keyed by its bearings)."""
+    key = (scan.bearings_rad.tobytes(), scan.sector_width_rad)
+    ring = _RINGS.get(key)
+    if ring is None:
+        bearings = np.asarray(scan.bearings_rad, dtype=np.float64)
+        rel = np.mod(bearings - bearings[0], 2.0 * math.pi)
+        order = np.argsort(rel)
+        full = len(order) * scan.sector_width_rad >= 2.0 * math.pi - 1e-6
+        steps = np.diff(rel[order])
+        uniform = bool(np.all(np.abs(steps - scan.sector_width_rad) <= 1e-9))
+        listed = tuple(order.tolist())
+        in_order = listed == tuple(range(len(listed)))
+        ring = Ring(
+            None if in_order else listed, bool(full), uniform, None if in_order else order
+        )
+        if len(_RINGS) >= _RINGS_KEPT:
+            _RINGS.clear()
+        _RINGS[key] = ring
+    return ring
 
 
 def _split_runs(ranges: list[float], cfg: DetectionConfig) -> list[tuple[int, int]]:
     """Split one run of hit ranges into single-obstacle pieces, [start, stop) indices."""
     cuts = [0]
+    jump_m = cfg.jump_m
     for i in range(1, len(ranges)):
-        if abs(ranges[i] - ranges[i - 1]) > cfg.jump_m:
+        if abs(ranges[i] - ranges[i - 1]) > jump_m:
             cuts.append(i)
     cuts.append(len(ranges))
+    if len(cuts) == 2 and len(ranges) < 3:
+        return [(0, len(ranges))]
     pieces: list[tuple[int, int]] = []
     for a, b in itertools.pairwise(cuts):
         pieces.extend(_split_peaks(ranges, a, b, cfg.split_prominence_m))
@@ -183,204 +230,267 @@ def _split_peaks(
     return _split_peaks(ranges, a, cut, prominence_m) + _split_peaks(ranges, cut, b, prominence_m)
 
 
+@dataclass(frozen=True)
+class SectorView:
+    """One scan's sectors in clockwise order, as plain lists and bytes (what the per-scan
+    walks read: numpy's per-call overhead costs more than a handful of float operations).
+
+    ``ranges_m``: metres (``nan`` unknown, ``inf`` free); ``directions_rad``: ENU, CCW from
+    east; ``codes``: one byte per sector, :data:`UNKNOWN`, :data:`HIT` or :data:`FREE`, so that
+    runs are found by a regular expression; ``ring``: the layout (:func:`ring_of`).
+    """
+
+    ring: Ring
+    ranges_m: list[float]
+    directions_rad: list[float]
+    codes: bytes
+
+
+UNKNOWN, HIT, FREE = 0, 1, 2
+_HIT_RUNS = re.compile(b"\x01+")
+
+
+def sector_view(scan: RangeScan, pose: PoseEnu) -> SectorView:
+    """The scan seen from ``pose``, in clockwise order (:class:`SectorView`)."""
+    ring = ring_of(scan)
+    ranges = scan.distances_m
+    directions = world_directions_rad(scan, pose)
+    if ring.order is not None:
+        ranges = ranges[ring.order_array]
+        directions = directions[ring.order_array]
+    codes = np.isfinite(ranges).astype(np.uint8)
+    codes[np.isposinf(ranges)] = FREE
+    return SectorView(ring, ranges.tolist(), directions.tolist(), codes.tobytes())
+
+
 def detect(scan: RangeScan, pose: PoseEnu, cfg: DetectionConfig) -> list[Detection]:
     """The obstacles one scan shows, seen from ``pose`` (the pose at ``scan.t_s``)."""
-    order, full = _ring_order(scan)
-    dist_a = scan.distances_m[order]
-    hit_a = np.isfinite(dist_a)
-    if not hit_a.any():
+    view = sector_view(scan, pose)
+    return [Detection(*raw) for raw in detect_raw(view, scan, pose, cfg)]
+
+
+def _positions(start: int, a: int, b: int, n: int) -> list[int]:
+    """Sector indices of walk positions [a, b) on a ring of n walked from ``start``."""
+    a, b = a + start, b + start
+    if b <= n:
+        return list(range(a, b))
+    if a >= n:
+        return list(range(a - n, b - n))
+    return [*range(a, n), *range(b - n)]
+
+
+def detect_raw(
+    view: SectorView, scan: RangeScan, pose: PoseEnu, cfg: DetectionConfig
+) -> list[RawDetection]:
+    """:func:`detect` as :data:`RawDetection` tuples, from the scan's :class:`SectorView`
+    (which the tracker's coverage ring shares)."""
+    codes = view.codes
+    if HIT not in codes:
         return []
-    # The walk below reads one sector at a time: lists, not numpy element access.
-    dist = dist_a.tolist()
-    dirs = world_directions_rad(scan, pose)[order].tolist()
-    hit = hit_a.tolist()
-    unknown = np.isnan(dist_a).tolist()
+    dist, dirs = view.ranges_m, view.directions_rad
     n = len(dist)
+    full = view.ring.full
     # Runs of adjacent hits; a full circle starts the walk on a free sector (a run cannot
     # span it), or failing that on an unknown one.
-    if full and not hit_a.all():
-        free = np.nonzero(np.isposinf(dist_a))[0]
-        start = int(free[0]) if free.size else int(np.nonzero(~hit_a)[0][0])
-        walk = [(start + k) % n for k in range(n)]
-    else:
-        walk = list(range(n))
-    runs: list[list[int]] = []
-    bridged: list[bool] = []
+    start = 0
+    if full and (FREE in codes or UNKNOWN in codes):
+        start = codes.find(FREE) if FREE in codes else codes.find(UNKNOWN)
+        codes = codes[start:] + codes[:start]
+    max_gap, jump_m = cfg.max_unknown_gap, cfg.jump_m
+    runs: list[tuple[list[int], bool]] = []
     current: list[int] = []
-    gap: list[int] = []  # unknown sectors since the last hit of ``current``
     crossed = False
-    for k in walk:
-        if hit[k]:
-            if current and gap:
-                # A dropout inside an obstacle does not split it: bridge a short unknown gap
-                # when the ranges on both sides agree.
-                if (
-                    len(gap) <= cfg.max_unknown_gap
-                    and abs(dist[k] - dist[current[-1]]) <= cfg.jump_m
-                ):
-                    crossed = True
-                else:
-                    runs.append(current)
-                    bridged.append(crossed)
-                    current, crossed = [], False
-            gap = []
-            current.append(k)
-        elif unknown[k] and current:
-            gap.append(k)
-        else:
-            if current:
-                runs.append(current)
-                bridged.append(crossed)
-            current, gap, crossed = [], [], False
+    end = 0  # walk position after the current run's last hit
+    for match in _HIT_RUNS.finditer(codes):
+        a, b = match.span()
+        idx = _positions(start, a, b, n)
+        if current:
+            # A dropout inside an obstacle does not split it: bridge a short unknown gap
+            # when the ranges on both sides agree.
+            gap = a - end
+            if (
+                gap <= max_gap
+                and codes.count(UNKNOWN, end, a) == gap
+                and abs(dist[idx[0]] - dist[current[-1]]) <= jump_m
+            ):
+                current.extend(idx)
+                crossed = True
+                end = b
+                continue
+            runs.append((current, crossed))
+        current, crossed, end = idx, False, b
     if current:
-        runs.append(current)
-        bridged.append(crossed)
-    detections: list[Detection] = []
-    for run, crossed in zip(runs, bridged, strict=True):
+        runs.append((current, crossed))
+    detections: list[RawDetection] = []
+    for run, crossed in runs:
         run_ranges = [dist[k] for k in run]
         for a, b in _split_runs(run_ranges, cfg):
             idx = run[a:b]
-            before = (idx[0] - 1) % n if (full or idx[0] > 0) else None
-            after = (idx[-1] + 1) % n if (full or idx[-1] < n - 1) else None
+            first, last = idx[0], idx[-1]
+            before = (first - 1) % n if (full or first > 0) else None
+            after = (last + 1) % n if (full or last < n - 1) else None
             truncated = crossed or any(
-                nb is None or unknown[nb] or (hit[nb] and nb not in idx) for nb in (before, after)
+                nb is None or math.isnan(dist[nb]) or (dist[nb] < math.inf and nb not in idx)
+                for nb in (before, after)
             )
-            detections.append(_estimate(idx, dist, dirs, scan, pose, cfg, truncated))
+            detections.append(
+                _estimate(
+                    run_ranges[a:b], [dirs[k] for k in idx], scan, pose, cfg, truncated
+                )
+            )
     return detections
 
 
 def _estimate(
-    idx: list[int],
-    dist: list[float],
-    dirs: list[float],
+    r: list[float],
+    directions: list[float],
     scan: RangeScan,
     pose: PoseEnu,
     cfg: DetectionConfig,
     truncated: bool,
-) -> Detection:
+) -> RawDetection:
+    """One cluster (its ranges and ENU directions, in clockwise order) -> a circle."""
     # Plain floats: a cluster holds a handful of sectors, where numpy's per-call overhead
     # costs more than the arithmetic.
     w = scan.sector_width_rad
-    r = [dist[k] for k in idx]
-    a = _unwrap([dirs[k] for k in idx])  # ENU angles, decreasing along the clockwise walk
+    a = _unwrap(directions)  # ENU angles, decreasing along the clockwise walk
     n_idx = len(r)
     span = abs(a[0] - a[-1]) + w  # angular width of the cluster, bridged gaps included
+    middle = float(wrap_pi((a[0] + a[-1]) / 2.0))
     r_min = min(r)
     m = r.index(r_min)  # the first nearest, as np.argmin
     # Sectors within the range tolerance of the nearest one may each hold the true nearest
     # point (centimetre rounding makes ties): the block of them bounds the centre's bearing,
     # and their inner edges are unknown, so they give no boundary point.
-    near = [v <= r_min + cfg.range_tolerance_m for v in r]
+    near_m = r_min + cfg.range_tolerance_m
     m_lo = m
-    while m_lo > 0 and near[m_lo - 1]:
+    while m_lo > 0 and r[m_lo - 1] <= near_m:
         m_lo -= 1
     m_hi = m
-    while m_hi < n_idx - 1 and near[m_hi + 1]:
+    while m_hi < n_idx - 1 and r[m_hi + 1] <= near_m:
         m_hi += 1
     # A bridged dropout next to the nearest block hides the true nearest point: every visible
     # sector then has its inner edge towards the gap, and r_min is unknown.
+    gap_w = 1.5 * w
     gaps = [
-        g for g in range(n_idx - 1) if abs(a[g + 1] - a[g]) > 1.5 * w and m_lo - 1 <= g <= m_hi
+        g
+        for g in range(max(m_lo - 1, 0), min(m_hi, n_idx - 2) + 1)
+        if abs(a[g + 1] - a[g]) > gap_w
     ]
     hidden_nearest = bool(gaps)
     if hidden_nearest:
-        m_hi, m_lo = int(gaps[0]), int(gaps[0]) + 1  # the walk crosses the gap between them
+        m_hi, m_lo = gaps[0], gaps[0] + 1  # the walk crosses the gap between them
     # Inner edges: a sector clockwise of the nearest block (smaller ENU angle) has its inner
     # edge at +w/2, one counter-clockwise of it at -w/2.
-    px, py = _edge_points(pose, r, a, w, m_lo, m_hi)
+    sx, sy = pose.x_m, pose.y_m
+    px, py = _edge_points(sx, sy, r, a, w, m_lo, m_hi)
     if hidden_nearest:
-        circle = _kasa_circle(np.array(px), np.array(py))
+        circle = _kasa_circle(px, py)
         if circle is not None and circle[2] > 0.0:
             cx, cy, radius = circle
             radius_c = min(max(radius, cfg.radius_min_m), cfg.radius_max_m)
-            theta = math.atan2(cy - pose.y_m, cx - pose.x_m)
-            reach = math.hypot(cx - pose.x_m, cy - pose.y_m) - radius + radius_c
-            return Detection(
-                t_s=scan.t_s,
-                x_m=pose.x_m + reach * math.cos(theta),
-                y_m=pose.y_m + reach * math.sin(theta),
-                radius_m=radius_c,
-                range_m=max(reach - radius_c, 0.0),
-                n_sectors=n_idx,
-                sensor_x_m=pose.x_m,
-                sensor_y_m=pose.y_m,
-                direction_rad=float(wrap_pi(float(a[0] + a[-1]) / 2.0)),
-                width_rad=span,
-                shaped=n_idx >= 3 and cfg.radius_min_m <= radius <= cfg.radius_max_m,
-                truncated=True,
-                source_id=scan.source_id,
+            theta = math.atan2(cy - sy, cx - sx)
+            reach = math.hypot(cx - sx, cy - sy) - radius + radius_c
+            return (
+                scan.t_s,
+                sx + reach * math.cos(theta),
+                sy + reach * math.sin(theta),
+                radius_c,
+                max(reach - radius_c, 0.0),
+                n_idx,
+                n_idx >= 3 and cfg.radius_min_m <= radius <= cfg.radius_max_m,
+                sx,
+                sy,
+                middle,
+                span,
+                True,
+                scan.source_id,
             )
         m_lo = m_hi = m  # too few points for a free circle: fall back to the visible nearest
-        px, py = _edge_points(pose, r, a, w, m, m)
-    theta_bounds = (float(a[max(m_hi, m_lo)]) - w / 2.0, float(a[min(m_lo, m_hi)]) + w / 2.0)
+        px, py = _edge_points(sx, sy, r, a, w, m, m)
+    theta_bounds = (a[max(m_hi, m_lo)] - w / 2.0, a[min(m_lo, m_hi)] + w / 2.0)
     # The cluster's width bounds the true angular half-width phi: every hit sector touches the
     # circle, so over a span of n sectors 2 phi lies in [(n - 2) w, n w]; an end against an
     # unknown sector or near the maximum range may hide more of it, lifting the upper bound.
-    open_end = truncated or float(max(r[0], r[-1])) >= 0.9 * scan.max_range_m
+    open_end = truncated or max(r[0], r[-1]) >= 0.9 * scan.max_range_m
     phi = max((span - w) / 2.0, 0.0)
     phi_lo = max((span - 2.0 * w) / 2.0, 0.0)
     phi_hi = math.pi / 2.0 - 1e-3 if open_end else min(span / 2.0, math.pi / 2.0 - 1e-3)
-    radius = _radius_from_half_width(r_min, phi)
     if n_idx == 1:
         # One sector says only "something within this width at r_min": take the largest
         # circle that fits it (a wide single beam becomes a wide obstacle, never a thin one).
         radius = _radius_from_half_width(r_min, span / 2.0)
-    radius_lo = _radius_from_half_width(r_min, phi_lo)
-    radius_hi = min(_radius_from_half_width(r_min, phi_hi), cfg.radius_max_m)
+    else:
+        radius = _radius_from_half_width(r_min, phi)
     # ARC's middle bearing from the ends; the true one lies within the nearest sector.
-    theta = float(a[0] + a[-1]) / 2.0
-    theta = min(max(theta, theta_bounds[0]), theta_bounds[1])
+    theta = min(max((a[0] + a[-1]) / 2.0, theta_bounds[0]), theta_bounds[1])
     if cfg.method is CentreMethod.FIT and len(px) >= 2:
+        radius_lo = max(_radius_from_half_width(r_min, phi_lo), 1e-3)
+        radius_hi = max(min(_radius_from_half_width(r_min, phi_hi), cfg.radius_max_m), 1e-3)
         fitted = _fit(
-            pose.x_m,
-            pose.y_m,
+            sx,
+            sy,
             r_min,
             px,
             py,
             theta,
-            min(max(radius, radius_lo, 1e-3), radius_hi),
+            min(max(radius, radius_lo), radius_hi),
             theta_bounds,
-            (max(radius_lo, 1e-3), max(radius_hi, 1e-3)),
+            (radius_lo, radius_hi),
             cfg.fit_iterations,
+            seeded=not open_end,
         )
         if fitted is not None:
             theta, radius = fitted
     shaped = n_idx >= 3 and cfg.radius_min_m <= radius <= cfg.radius_max_m
     radius = min(max(radius, cfg.radius_min_m), cfg.radius_max_m)
     reach = r_min + radius
-    return Detection(
-        t_s=scan.t_s,
-        x_m=pose.x_m + reach * math.cos(theta),
-        y_m=pose.y_m + reach * math.sin(theta),
-        radius_m=radius,
-        range_m=r_min,
-        n_sectors=n_idx,
-        sensor_x_m=pose.x_m,
-        sensor_y_m=pose.y_m,
-        direction_rad=float(wrap_pi(float(a[0] + a[-1]) / 2.0)),
-        width_rad=span,
-        shaped=shaped,
-        truncated=open_end,
-        source_id=scan.source_id,
+    return (
+        scan.t_s,
+        sx + reach * math.cos(theta),
+        sy + reach * math.sin(theta),
+        radius,
+        r_min,
+        n_idx,
+        shaped,
+        sx,
+        sy,
+        middle,
+        span,
+        open_end,
+        scan.source_id,
     )
 
 
-def _kasa_circle(
-    px: NDArray[np.float64], py: NDArray[np.float64]
-) -> tuple[float, float, float] | None:
-    """Algebraic (Kasa) circle through points: exact for points on a circle, None if < 3."""
-    if px.size < 3:
+def _kasa_circle(px: list[float], py: list[float]) -> tuple[float, float, float] | None:
+    """Algebraic (Kasa) circle through points: exact for points on a circle, None if fewer
+    than three or collinear. The least-squares fit of ``x^2 + y^2 = a x + b y + c`` is the
+    same in coordinates about the points' mean, where the 3x3 normal equations split into
+    ``c`` and a 2x2 system (solved in floats)."""
+    n = len(px)
+    if n < 3:
         return None
-    design = np.column_stack([px, py, np.ones_like(px)])
-    rhs = px * px + py * py
-    solution, _, rank, _ = np.linalg.lstsq(design, rhs, rcond=None)
-    if rank < 3:
-        return None
-    cx, cy = solution[0] / 2.0, solution[1] / 2.0
-    r2 = solution[2] + cx * cx + cy * cy
+    mx = math.fsum(px) / n
+    my = math.fsum(py) / n
+    suu = suv = svv = szu = szv = sz = 0.0
+    for x, y in zip(px, py, strict=True):
+        u, v = x - mx, y - my
+        z = u * u + v * v
+        suu += u * u
+        suv += u * v
+        svv += v * v
+        szu += z * u
+        szv += z * v
+        sz += z
+    det = suu * svv - suv * suv
+    if not det > 1e-12 * (suu + svv) ** 2:
+        return None  # collinear (rank < 3)
+    half_a = (szu * svv - szv * suv) / det / 2.0
+    half_b = (suu * szv - suv * szu) / det / 2.0
+    r2 = sz / n + half_a * half_a + half_b * half_b
     if not math.isfinite(r2) or r2 <= 0.0:
         return None
-    return float(cx), float(cy), math.sqrt(r2)
+    return mx + half_a, my + half_b, math.sqrt(r2)
 
 
 def _radius_from_half_width(r_min: float, phi: float) -> float:
@@ -406,19 +516,118 @@ def _unwrap(angles_rad: list[float]) -> list[float]:
 
 
 def _edge_points(
-    pose: PoseEnu, r: list[float], a: list[float], w: float, m_lo: int, m_hi: int
+    sx: float, sy: float, r: list[float], a: list[float], w: float, m_lo: int, m_hi: int
 ) -> tuple[list[float], list[float]]:
     """Inner-edge boundary points of the sectors outside the nearest block [m_lo, m_hi]: a
     sector clockwise of it (index > m_hi) has its inner edge at +w/2, one before it at -w/2."""
     px: list[float] = []
     py: list[float] = []
-    for k, (r_k, a_k) in enumerate(zip(r, a, strict=True)):
+    half = w / 2.0
+    for k in range(len(r)):
         if m_lo <= k <= m_hi:
             continue
-        edge = a_k + (w / 2.0 if k > m_hi else -w / 2.0)
-        px.append(pose.x_m + r_k * math.cos(edge))
-        py.append(pose.y_m + r_k * math.sin(edge))
+        edge = a[k] + (half if k > m_hi else -half)
+        px.append(sx + r[k] * math.cos(edge))
+        py.append(sy + r[k] * math.sin(edge))
     return px, py
+
+
+def _constrained_seed(
+    sx: float,
+    sy: float,
+    r_min: float,
+    px: list[float],
+    py: list[float],
+    radius0: float,
+    theta_bounds: tuple[float, float],
+    radius_bounds: tuple[float, float],
+) -> tuple[float, float, bool] | None:
+    """Closed-form start for :func:`_fit`: (theta, R, exact), or None.
+
+    With the centre ``c = D u(theta)`` relative to the sensor, ``D = r_min + R``, a point q on
+    the circle satisfies ``q . c - r_min D = (|q|^2 - r_min^2) / 2`` -- linear in
+    ``(c_x, c_y, D)``. Two points: ``c`` is affine in ``D``, and ``|c| = D`` is a quadratic in
+    ``D``, solved exactly (a zero-residual circle, the fit's optimum when inside the bounds;
+    the root nearest ``radius0`` of those inside them). More points: the linear least-squares
+    ``(c_x, c_y, D)`` gives theta, and ``D`` for that theta in closed form,
+    ``D = sum A_k b_k / sum b_k^2`` with ``b_k = q_k . u - r_min``. ``exact``: the two-point
+    circle, which fits both points exactly, so no iteration can improve on it.
+    """
+    if len(px) == 2:
+        q1x, q1y, q2x, q2y = px[0] - sx, py[0] - sy, px[1] - sx, py[1] - sy
+        det = q1x * q2y - q1y * q2x
+        if abs(det) <= 1e-9 * (q1x * q1x + q1y * q1y + q2x * q2x + q2y * q2y):
+            return None
+        r2 = r_min * r_min
+        a1 = (q1x * q1x + q1y * q1y - r2) / 2.0
+        a2 = (q2x * q2x + q2y * q2y - r2) / 2.0
+        # c = c0 + D c1 solves both point equations for any D.
+        c0x = (q2y * a1 - q1y * a2) / det
+        c0y = (q1x * a2 - q2x * a1) / det
+        c1x = r_min * (q2y - q1y) / det
+        c1y = r_min * (q1x - q2x) / det
+        qa = c1x * c1x + c1y * c1y - 1.0
+        qb = c0x * c1x + c0y * c1y
+        qc = c0x * c0x + c0y * c0y
+        if abs(qa) < 1e-12:
+            roots = (-qc / (2.0 * qb),) if qb != 0.0 else ()
+        else:
+            disc = qb * qb - qa * qc
+            if disc < 0.0:
+                return None
+            root = math.sqrt(disc)
+            roots = ((-qb + root) / qa, (-qb - root) / qa)
+        best: tuple[float, float, bool] | None = None
+        for d in roots:
+            radius = d - r_min
+            if not radius_bounds[0] <= radius <= radius_bounds[1]:
+                continue
+            theta = math.atan2(c0y + d * c1y, c0x + d * c1x)
+            # theta_bounds may sit a turn away from atan2's (-pi, pi]
+            theta += TWO_PI * round((theta_bounds[0] - theta) / TWO_PI)
+            if not theta_bounds[0] - 1e-9 <= theta <= theta_bounds[1] + 1e-9:
+                continue
+            if best is None or abs(radius - radius0) < abs(best[1] - radius0):
+                best = (theta, radius, True)
+        return best
+    qs = [(x - sx, y - sy) for x, y in zip(px, py, strict=True)]
+    rhs = [(qx * qx + qy * qy - r_min * r_min) / 2.0 for qx, qy in qs]
+    # Normal equations of the rows (q_x, q_y, -r_min) . (c_x, c_y, D) = A_k.
+    sxx = sxy = syy = sx1 = sy1 = bx = by = b1 = 0.0
+    for (qx, qy), a_k in zip(qs, rhs, strict=True):
+        sxx += qx * qx
+        sxy += qx * qy
+        syy += qy * qy
+        sx1 += qx
+        sy1 += qy
+        bx += qx * a_k
+        by += qy * a_k
+        b1 += a_k
+    n = float(len(qs))
+    m13, m23, m33 = -r_min * sx1, -r_min * sy1, n * r_min * r_min
+    b3 = -r_min * b1
+    det = (
+        sxx * (syy * m33 - m23 * m23)
+        - sxy * (sxy * m33 - m23 * m13)
+        + m13 * (sxy * m23 - syy * m13)
+    )
+    if not math.isfinite(det) or abs(det) <= 1e-12 * (sxx + syy + m33) ** 3:
+        return None
+    cx = (bx * (syy * m33 - m23 * m23) - sxy * (by * m33 - m23 * b3) + m13 * (by * m23 - syy * b3))
+    cy = (sxx * (by * m33 - b3 * m23) - bx * (sxy * m33 - m23 * m13) + m13 * (sxy * b3 - by * m13))
+    theta = math.atan2(cy / det, cx / det)
+    theta += 2.0 * math.pi * round((theta_bounds[0] - theta) / (2.0 * math.pi))
+    theta = min(max(theta, theta_bounds[0]), theta_bounds[1])
+    ux, uy = math.cos(theta), math.sin(theta)
+    num = den = 0.0
+    for (qx, qy), a_k in zip(qs, rhs, strict=True):
+        b_k = qx * ux + qy * uy - r_min
+        num += a_k * b_k
+        den += b_k * b_k
+    if den <= 0.0:
+        return None
+    radius = min(max(num / den - r_min, radius_bounds[0]), radius_bounds[1])
+    return theta, radius, False
 
 
 def _fit(
@@ -432,13 +641,27 @@ def _fit(
     theta_bounds: tuple[float, float],
     radius_bounds: tuple[float, float],
     iterations: int,
+    seeded: bool = True,
 ) -> tuple[float, float] | None:
     """Box-constrained Gauss-Newton (Levenberg-damped) for (theta, R); None if it diverges.
 
     The residual of boundary point p is e = |p - C| - R with C = S + (r_min + R) u(theta);
-    the normal equations of (theta, R) are summed over the points in floats.
+    the normal equations of (theta, R) are summed over the points in floats. It starts from
+    :func:`_constrained_seed` (else from ``theta0``, ``radius0``, the ARC estimate), so it
+    usually only confirms the seed; it stops when the step it takes, after the bounds, is
+    below 1e-7 rad and 1e-6 m.
     """
-    theta, radius = theta0, radius0
+    seed = (
+        _constrained_seed(sx, sy, r_min, px, py, radius0, theta_bounds, radius_bounds)
+        if seeded
+        else None
+    )
+    if seed is None:
+        theta, radius = theta0, radius0
+    else:
+        theta, radius, exact = seed
+        if exact:
+            return float(wrap_pi(theta)), radius
     damping = 1e-6
     points = list(zip(px, py, strict=True))
     for _ in range(iterations):
@@ -467,9 +690,11 @@ def _fit(
             return None
         d_theta = (b1 * a22 - b2 * a12) / det
         d_radius = (a11 * b2 - a12 * b1) / det
-        theta = min(max(theta + d_theta, theta_bounds[0]), theta_bounds[1])
-        radius = min(max(radius + d_radius, radius_bounds[0]), radius_bounds[1])
-        if abs(d_theta) < 1e-7 and abs(d_radius) < 1e-6:
+        new_theta = min(max(theta + d_theta, theta_bounds[0]), theta_bounds[1])
+        new_radius = min(max(radius + d_radius, radius_bounds[0]), radius_bounds[1])
+        step_theta, step_radius = new_theta - theta, new_radius - radius
+        theta, radius = new_theta, new_radius
+        if abs(step_theta) < 1e-7 and abs(step_radius) < 1e-6:
             break
     if not (math.isfinite(theta) and math.isfinite(radius)):
         return None

@@ -30,6 +30,8 @@ Bad message fields are counted per :class:`~geoavoid_mav.perception.scan.RejectR
 from __future__ import annotations
 
 import math
+import re
+from bisect import bisect_left, bisect_right
 from collections import Counter, deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -41,14 +43,20 @@ from geoavoid_mav.frames import wrap_pi
 from geoavoid_mav.guidance.laws import SCALAR_OPS
 from geoavoid_mav.guidance.types import Obstacles
 from geoavoid_mav.perception.detect import (
-    Detection,
+    FREE,
+    UNKNOWN,
     DetectionConfig,
     PoseEnu,
-    detect,
-    world_directions_rad,
+    RawDetection,
+    SectorView,
+    detect_raw,
+    sector_view,
 )
 from geoavoid_mav.perception.geometry import nearest_return_m
 from geoavoid_mav.perception.scan import RangeScan, RejectReason, ScanRejectedError
+
+_SEEN_RUNS = re.compile(b"[\\x01\\x02]+")  # hit or free sectors (SectorView.codes)
+_FREE_RUNS = re.compile(b"\\x02+")
 
 CLOCK_JUMP_S = 1.0  # a scan this much older than the newest one means the clock went back
 
@@ -106,12 +114,13 @@ class ObstacleSet:
         self, max_obstacles: int
     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
         """(x_m, y_m, radius_m, valid), each shape (1, max_obstacles); padding is invalid zeros."""
-        x = np.zeros((1, max_obstacles))
-        y = np.zeros((1, max_obstacles))
-        r = np.zeros((1, max_obstacles))
+        shown = self.obstacles[:max_obstacles]
+        pad = [0.0] * (max_obstacles - len(shown))
+        x = np.array([[ob.x_m for ob in shown] + pad], dtype=np.float64).reshape(1, -1)
+        y = np.array([[ob.y_m for ob in shown] + pad], dtype=np.float64).reshape(1, -1)
+        r = np.array([[ob.radius_m for ob in shown] + pad], dtype=np.float64).reshape(1, -1)
         valid = np.zeros((1, max_obstacles), dtype=bool)
-        for j, ob in enumerate(self.obstacles[:max_obstacles]):
-            x[0, j], y[0, j], r[0, j], valid[0, j] = ob.x_m, ob.y_m, ob.radius_m, True
+        valid[0, : len(shown)] = True
         return x, y, r, valid
 
     def to_guidance(self, max_obstacles: int) -> Obstacles:
@@ -136,15 +145,23 @@ class _Track:
 
 @dataclass(frozen=True)
 class _Coverage:
-    """One scan as coverage of the ring's bins (computed once, when the scan arrives)."""
+    """One scan as coverage of the ring's K bins (bit j of a mask is bin j, centred at
+    ``j * bin`` radians ENU), computed once, when the scan arrives.
+
+    ``known_bins``: bins whose centre lies within a hit or free sector (within ``reach_rad`` of
+    its direction); ``free_bins``: within a free sector. ``sensor_x_m``, ``sensor_y_m``,
+    ``directions_rad``, ``ranges_m``: the pose and the readings (ENU, metres; ``nan`` unknown,
+    ``inf`` free), kept for :meth:`Perception.fused_ring`.
+    """
 
     t_s: float
-    hit_x_m: NDArray[np.float64]  # world point per sector, ENU; nan when not a hit
-    hit_y_m: NDArray[np.float64]
-    bin_index: NDArray[np.int64]  # (E,) ring bins covered by ...
-    bin_sector: NDArray[np.int64]  # (E,) ... these sectors
-    known: NDArray[np.bool_]  # (K,) bins a hit or free reading covers
-    free: NDArray[np.bool_]  # (K,) bins a free reading covers
+    known_bins: int
+    free_bins: int
+    sensor_x_m: float
+    sensor_y_m: float
+    directions_rad: tuple[float, ...]
+    ranges_m: tuple[float, ...]
+    reach_rad: float
 
 
 class Perception:
@@ -160,6 +177,8 @@ class Perception:
         self._newest_t_s = -math.inf
         self._coverage: dict[int, deque[_Coverage]] = {}
         n_bins = max(1, round(2.0 * math.pi / self.config.ring_bin_rad))
+        self._n_bins = n_bins
+        self._all_bins = (1 << n_bins) - 1
         self._bin_rad = 2.0 * math.pi / n_bins
         self._bins = np.asarray(wrap_pi(np.arange(n_bins) * self._bin_rad), dtype=np.float64)
 
@@ -177,8 +196,9 @@ class Perception:
             self.clock_resets += 1
         self._newest_t_s = max(self._newest_t_s, scan.t_s)
         self.accepted_scans += 1
-        self._remember_coverage(scan, pose)
-        self._associate(detect(scan, pose, self.config.detection), scan.t_s)
+        view = sector_view(scan, pose)
+        self._remember_coverage(scan, pose, view)
+        self._associate(detect_raw(view, scan, pose, self.config.detection), scan.t_s)
         self._forget(scan.t_s)
         return None
 
@@ -282,13 +302,19 @@ class Perception:
         a hit's range, ``inf`` where only free readings cover the bin, ``nan`` where none does.
         """
         nearest = np.full(self._bins.shape, math.inf)
-        free = np.zeros(self._bins.shape, dtype=bool)
+        free_bins = 0
         for cov in self._fresh(t_s):
-            ranges = np.hypot(cov.hit_x_m - pose.x_m, cov.hit_y_m - pose.y_m)  # nan: no hit
-            per_element = ranges[cov.bin_sector]
-            hit = np.isfinite(per_element)
-            np.minimum.at(nearest, cov.bin_index[hit], per_element[hit])
-            free |= cov.free
+            for direction, r in zip(cov.directions_rad, cov.ranges_m, strict=True):
+                if not r < math.inf:
+                    continue
+                hit_x = cov.sensor_x_m + r * math.cos(direction)
+                hit_y = cov.sensor_y_m + r * math.sin(direction)
+                lo, count = self._arc(direction - cov.reach_rad, direction + cov.reach_rad)
+                covered = np.arange(lo, lo + count) % self._n_bins
+                range_now = math.hypot(hit_x - pose.x_m, hit_y - pose.y_m)
+                nearest[covered] = np.minimum(nearest[covered], range_now)
+            free_bins |= cov.free_bins
+        free = self._bits(free_bins)
         out = np.where(np.isfinite(nearest), nearest, np.where(free, math.inf, math.nan))
         return self._bins.copy(), out
 
@@ -297,13 +323,13 @@ class Perception:
     ) -> float:
         """Share of the cone ``direction +/- half_width`` (ENU, CCW from east) with no fresh
         reading, 0..1 (1 with no sensor data at all)."""
-        in_cone = np.abs(wrap_pi(self._bins - float(direction_enu_rad))) <= max(
-            float(half_width_rad), self._bin_rad / 2.0
-        )
-        known = np.zeros(self._bins.shape, dtype=bool)
+        half = max(float(half_width_rad), self._bin_rad / 2.0)
+        direction = float(direction_enu_rad)
+        cone = self._mask(direction - half, direction + half)
+        known = 0
         for cov in self._fresh(t_s):
-            known |= cov.known
-        return float(np.count_nonzero(in_cone & ~known)) / float(np.count_nonzero(in_cone))
+            known |= cov.known_bins
+        return (cone & ~known).bit_count() / cone.bit_count()
 
     def blind_in_direction(
         self,
@@ -317,33 +343,38 @@ class Perception:
 
     # -- internals ---------------------------------------------------------------------------
 
-    def _remember_coverage(self, scan: RangeScan, pose: PoseEnu) -> None:
-        dirs = world_directions_rad(scan, pose)
-        hit = np.isfinite(scan.distances_m)
-        r = np.where(hit, scan.distances_m, math.nan)
-        # Bins whose centre lies within a sector's width (at least the nearest bin).
+    def _remember_coverage(self, scan: RangeScan, pose: PoseEnu, view: SectorView) -> None:
+        """The scan's known and free bins: those whose centre lies within a seen sector's width
+        (at least the nearest bin), as integer bit masks."""
         reach = max(scan.sector_width_rad / 2.0, self._bin_rad / 2.0)
-        span = math.ceil(reach / self._bin_rad) + 1
-        k = len(self._bins)
-        centre = np.round(dirs / self._bin_rad).astype(np.int64)
-        candidates = (centre[:, None] + np.arange(-span, span + 1)[None, :]) % k  # (N, 2s+1)
-        inside = np.abs(wrap_pi(self._bins[candidates] - dirs[:, None])) <= reach + 1e-12
-        sector = np.broadcast_to(np.arange(len(dirs))[:, None], candidates.shape)
-        bin_index = candidates[inside]
-        bin_sector = sector[inside]
-        seen = hit | np.isposinf(scan.distances_m)
-        known = np.zeros(k, dtype=bool)
-        known[bin_index[seen[bin_sector]]] = True
-        free = np.zeros(k, dtype=bool)
-        free[bin_index[np.isposinf(scan.distances_m)[bin_sector]]] = True
+        directions, codes = view.directions_rad, view.codes
+        known = free = 0
+        if view.ring.uniform:
+            # Adjacent sectors touch, so a run of seen (or free) sectors covers one arc, from
+            # its last sector's direction (clockwise, the smallest angle) to its first's.
+            w = scan.sector_width_rad
+            for match in _SEEN_RUNS.finditer(codes):
+                a, b = match.span()
+                known |= self._run_mask(directions[a], b - a, w, reach)
+            for match in _FREE_RUNS.finditer(codes):
+                a, b = match.span()
+                free |= self._run_mask(directions[a], b - a, w, reach)
+        else:
+            for direction, code in zip(directions, codes, strict=True):
+                if code != UNKNOWN:
+                    arc = self._mask(direction - reach, direction + reach)
+                    known |= arc
+                    if code == FREE:
+                        free |= arc
         cov = _Coverage(
             t_s=scan.t_s,
-            hit_x_m=pose.x_m + r * np.cos(dirs),
-            hit_y_m=pose.y_m + r * np.sin(dirs),
-            bin_index=bin_index,
-            bin_sector=bin_sector,
-            known=known,
-            free=free,
+            known_bins=known,
+            free_bins=free,
+            sensor_x_m=pose.x_m,
+            sensor_y_m=pose.y_m,
+            directions_rad=tuple(directions),
+            ranges_m=tuple(view.ranges_m),
+            reach_rad=reach,
         )
         history = self._coverage.setdefault(scan.source_id, deque())
         history.append(cov)
@@ -359,68 +390,123 @@ class Perception:
             if t_s - hold <= cov.t_s <= t_s + 1e-9
         ]
 
-    def _associate(self, detections: list[Detection], t_s: float) -> None:
-        cfg = self.config
-        pairs = sorted(
-            (_gap_m(det, tr), i, j)
-            for i, det in enumerate(detections)
-            for j, tr in enumerate(self._tracks)
-        )
+    def _arc(self, lo_rad: float, hi_rad: float) -> tuple[int, int]:
+        """Bins whose centre ``j * bin`` lies in [lo_rad, hi_rad] (ENU, any turn): (first bin,
+        count), the count capped at K. The 1e-9 rad tolerance keeps a bin centre exactly on a
+        sector edge covered whatever the rounding of the edge."""
+        first = math.ceil((lo_rad - 1e-9) / self._bin_rad)
+        count = math.floor((hi_rad + 1e-9) / self._bin_rad) - first + 1
+        return first % self._n_bins, min(max(count, 0), self._n_bins)
+
+    def _mask(self, lo_rad: float, hi_rad: float) -> int:
+        """:meth:`_arc` as a bit mask over the ring."""
+        first, count = self._arc(lo_rad, hi_rad)
+        bits = ((1 << count) - 1) << first
+        return (bits | (bits >> self._n_bins)) & self._all_bins
+
+    def _run_mask(
+        self, first_rad: float, n_sectors: int, width_rad: float, reach_rad: float
+    ) -> int:
+        """Bins covered by ``n_sectors`` adjacent sectors, the first (counter-clockwise-most) at
+        ``first_rad``, each ``width_rad`` clockwise of the previous."""
+        last_rad = first_rad - (n_sectors - 1) * width_rad
+        return self._mask(last_rad - reach_rad, first_rad + reach_rad)
+
+    def _bits(self, mask: int) -> NDArray[np.bool_]:
+        """A bit mask as a (K,) bool array."""
+        raw = np.frombuffer(mask.to_bytes((self._n_bins + 7) // 8, "little"), dtype=np.uint8)
+        return np.unpackbits(raw, bitorder="little")[: self._n_bins].astype(bool)
+
+    def _associate(self, detections: list[RawDetection], t_s: float) -> None:
+        """Greedy nearest neighbour over the (detection, track) pairs within ``gate_m``."""
+        gate = self.config.gate_m
+        tracks = self._tracks
+        pairs: list[tuple[float, int, int]] = []
+        if detections and tracks:
+            # Only pairs within the gate can associate, so each detection is compared with the
+            # tracks in a window of x (tracks sorted by centre x) rather than with all of them:
+            # a centre distance within the gate (the gate plus the blob's radius for an
+            # unshaped track) needs an x difference at most that.
+            by_x = sorted(range(len(tracks)), key=lambda j: tracks[j].x_m)
+            xs = [tracks[j].x_m for j in by_x]
+            reach_x = gate + max((tr.radius_m for tr in tracks if not tr.shaped), default=0.0)
+            for i, det in enumerate(detections):
+                x, y, range_m, shaped, sx, sy = det[1], det[2], det[4], det[6], det[7], det[8]
+                if shaped:
+                    lo = bisect_left(xs, x - reach_x)
+                    hi = bisect_right(xs, x + reach_x)
+                    for j in by_x[lo:hi]:
+                        tr = tracks[j]
+                        centres = math.hypot(x - tr.x_m, y - tr.y_m)
+                        # A shaped detection inside a beam's blob is that blob, seen properly.
+                        gap = centres if tr.shaped else max(0.0, centres - tr.radius_m)
+                        if gap <= gate:
+                            pairs.append((gap, i, j))
+                else:
+                    for j, tr in enumerate(tracks):
+                        # The beam's expected range is at least the track's centre distance
+                        # less its radius: beyond range + gate the pair cannot associate.
+                        if math.hypot(tr.x_m - sx, tr.y_m - sy) - tr.radius_m > range_m + gate:
+                            continue
+                        gap = _gap_m(det, tr)
+                        if gap <= gate:
+                            pairs.append((gap, i, j))
+            pairs.sort()
         used_det: set[int] = set()
         used_track: set[int] = set()
-        for gap_m, i, j in pairs:
-            if gap_m > cfg.gate_m:
-                break
+        for _, i, j in pairs:
             if i in used_det or j in used_track:
                 continue
             used_det.add(i)
             used_track.add(j)
-            self._update(self._tracks[j], detections[i], t_s)
+            self._update(tracks[j], detections[i], t_s)
         for i, det in enumerate(detections):
             if i not in used_det:
-                self._tracks.append(
+                shaped, width = det[6], det[10]
+                tracks.append(
                     _Track(
                         id=self._next_id,
-                        x_m=det.x_m,
-                        y_m=det.y_m,
-                        radius_m=det.radius_m,
+                        x_m=det[1],
+                        y_m=det[2],
+                        radius_m=det[3],
                         last_seen_s=t_s,
                         n_hits=1,
-                        shaped=det.shaped,
-                        evidence_width_rad=math.inf if det.shaped else det.width_rad,
+                        shaped=shaped,
+                        evidence_width_rad=math.inf if shaped else width,
                     )
                 )
                 self._next_id += 1
 
-    def _update(self, track: _Track, det: Detection, t_s: float) -> None:
+    def _update(self, track: _Track, det: RawDetection, t_s: float) -> None:
+        _, det_x, det_y, det_radius, _, _, det_shaped, _, _, _, det_width, det_truncated, _ = det
         previous_s = track.last_seen_s
         track.last_seen_s = max(track.last_seen_s, t_s)
         track.n_hits += 1
-        if track.shaped and not det.shaped:
+        if track.shaped and not det_shaped:
             return  # a single beam confirms the obstacle but says nothing of its shape
-        replace = (det.shaped and not track.shaped) or (
-            not det.shaped and det.width_rad < track.evidence_width_rad - 1e-9
+        replace = (det_shaped and not track.shaped) or (
+            not det_shaped and det_width < track.evidence_width_rad - 1e-9
         )
         if replace:  # better evidence: a shape, or a narrower beam
-            track.x_m, track.y_m, track.radius_m = det.x_m, det.y_m, det.radius_m
-            track.shaped = det.shaped
-            track.evidence_width_rad = math.inf if det.shaped else det.width_rad
+            track.x_m, track.y_m, track.radius_m = det_x, det_y, det_radius
+            track.shaped = det_shaped
+            track.evidence_width_rad = math.inf if det_shaped else det_width
             track.vx_mps = track.vy_mps = 0.0
             return
-        if not det.shaped and det.width_rad > track.evidence_width_rad + 1e-9:
+        if not det_shaped and det_width > track.evidence_width_rad + 1e-9:
             return  # a wider beam than the track's best evidence adds nothing
         # Alpha-beta filter: predict with the estimated velocity, correct by the residual.
         dt = t_s - previous_s
         px = track.x_m + track.vx_mps * dt
         py = track.y_m + track.vy_mps * dt
-        res_x, res_y = det.x_m - px, det.y_m - py
+        res_x, res_y = det_x - px, det_y - py
         weight = max(self.config.smoothing, 1.0 / track.n_hits)
         track.x_m = px + weight * res_x
         track.y_m = py + weight * res_y
-        track.radius_m += weight * (det.radius_m - track.radius_m)
+        track.radius_m += weight * (det_radius - track.radius_m)
         # Only a fully seen obstacle teaches velocity: a cluster cut by the range limit grows
         # as the vehicle nears it, which is not motion.
-        if det.shaped and not det.truncated and dt > 1e-6 and self.config.velocity_gain > 0:
+        if det_shaped and not det_truncated and dt > 1e-6 and self.config.velocity_gain > 0:
             gain = self.config.velocity_gain / dt
             vx = track.vx_mps + gain * res_x
             vy = track.vy_mps + gain * res_y
@@ -435,19 +521,20 @@ class Perception:
 _BEAM_MARGIN_RAD = math.radians(3.0)
 
 
-def _gap_m(det: Detection, track: _Track) -> float:
+def _gap_m(det: RawDetection, track: _Track) -> float:
     """Association distance: between centres (from a shaped detection to an unshaped track's
     blob: to its surface); for a detection without a shape (one beam, radius unknown), between
     its range and the range the track would return in the same sector (``inf`` when the track
     is not in that sector)."""
-    if det.shaped:
-        centres = math.hypot(det.x_m - track.x_m, det.y_m - track.y_m)
+    _, det_x, det_y, _, range_m, _, shaped, sensor_x, sensor_y, direction, width, _, _ = det
+    if shaped:
+        centres = math.hypot(det_x - track.x_m, det_y - track.y_m)
         # A shaped detection inside a beam's blob is that blob, seen properly at last.
         return centres if track.shaped else max(0.0, centres - track.radius_m)
-    dx, dy = track.x_m - det.sensor_x_m, track.y_m - det.sensor_y_m
-    delta_c = wrap_pi(det.direction_rad - math.atan2(dy, dx))
+    dx, dy = track.x_m - sensor_x, track.y_m - sensor_y
+    delta_c = wrap_pi(direction - math.atan2(dy, dx))
     # The margin keeps a grazing beam on a track whose estimate is a little small or off.
-    half_width = det.width_rad / 2.0 + _BEAM_MARGIN_RAD
+    half_width = width / 2.0 + _BEAM_MARGIN_RAD
     expected = nearest_return_m(math.hypot(dx, dy), delta_c, track.radius_m, half_width,
                                 ops=SCALAR_OPS)
-    return abs(expected - det.range_m)
+    return abs(expected - range_m)
