@@ -38,3 +38,17 @@ guidance:                        # defaults of the GA_* MAVLink parameters of co
   lag_margin_m: 0.15             # GA_LAG_MARG m     obstacles grown by the tracking lag
   alt_kp_per_s: 1.0              # GA_ALT_KP   1/s   altitude hold P term
   vz_max_mps: 1.0                # GA_VZ_MAX   m/s
+  no_progress_s: 15.0            # GA_NOPROG_T   s    no progress this long: STOPPED (no progress)
+  progress_step_m: 0.5           # GA_PROG_STEP  m    progress = distance to go falls by this
+  approach_after_s: 3.0          # GA_APPR_AFTER s    stalled this long: Eq. (31) approach if clear
+  avoid_exit_hysteresis_m: 0.5   # GA_EXIT_HYST  m    an avoidance ends beyond D_active + this
+  avoid_exit_angle_rad: 0.3      # GA_EXIT_ANG   rad  ... or once |alpha| > pi/2 + this
+  avoid_min_speed_mps: 0.5       # GA_AVOID_VMIN m/s  least speed in AVOID (<= GA_V_MAX)
+  d_active_clear_m: 1.5          # GA_D_ACT_CLR  m    AVOID also within this of a risk circle
+  escape_speed_mps: 1.0          # GA_ESC_SPEED  m/s  speed out of a risk circle
+  escape_near_m: 0.3             # GA_ESC_NEAR   m    escape away from every circle this near
+  escape_exit_m: 0.1             # GA_ESC_EXIT   m    escape until the clearance exceeds this
+  merge_gap_m: 0.3               # GA_MERGE_GAP  m    risk circles closer than this are one
+  lead_max_m: 2.0                # GA_LEAD_MAX   m    largest lead of the reference point
+  offboard_loss_max_s: 0.5       # GA_LOSS_T_MAX s    largest autopilot offboard-loss timeout flown
+  offboard_loss_set: 1           # GA_LOSS_T_SET -    1: set a larger one down to it; 0: refuse

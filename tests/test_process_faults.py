@@ -4,8 +4,9 @@
 - SIGKILL of the service while it flies: no goodbye, the setpoints just stop. The autopilot's
   own offboard-loss fallback stops the vehicle (PX4: COM_OF_LOSS_T = 1 s, then hold; ArduPilot:
   GUIDED zeroes the velocity after GUID_TIMEOUT): truth speed < 0.2 m/s within a few seconds,
-  no collision. ArduPilot flies with GUID_TIMEOUT = 0.5 s, set by the ground tool before the
-  flight: with the default 3 s the vehicle coasts on the last velocity for 6 m at 2 m/s, and a
+  no collision. Both fly with the offboard-loss timeout at 0.5 s, set by the service itself
+  in its pre-flight check (GA_LOSS_T_MAX, GA_LOSS_T_SET; nothing is set by hand here): with
+  ArduPilot's default 3 s the vehicle coasts on the last velocity for 6 m at 2 m/s, and a
   kill 1 s into example 1 put it into O1 (measured: 0.52 m from its centre; see
   docs/reliability.md).
 - A service restarted after that comes back IDLE and never resumes the flight by itself: no
@@ -21,7 +22,6 @@ import time
 
 import numpy as np
 import pytest
-from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from tests.test_failsafe_service import MISSION1, WORLD1, fly_until_tracking, is_hold, wait_hold
 from tests.test_service_harness import FlightTruth, Rig, rig_factory  # noqa: F401
@@ -29,10 +29,11 @@ from tests.tools.processes import geoavoid
 
 R_OB_M = 1.0
 R_MC_M = 0.35
-#: Autopilot seconds from the last setpoint to rest: the fallback's delay (1 s PX4, 3 s
-#: ArduPilot) plus braking from 2 m/s (about 1.5 s) plus margin.
-STOP_WITHIN_S = {"px4": 4.0, "ardupilot": 3.0}
-ARDUPILOT_GUID_TIMEOUT_S = 0.5
+#: Autopilot seconds from the last setpoint to rest: the fallback's delay (0.5 s as the
+#: service's pre-flight check sets it on both) plus braking from 2 m/s (about 1.5 s) plus
+#: margin (PX4 brakes in its hold mode after the timeout, ArduPilot zeroes the velocity).
+STOP_WITHIN_S = {"px4": 3.0, "ardupilot": 3.0}
+LOSS_PARAM = {"px4": "COM_OF_LOSS_T", "ardupilot": "GUID_TIMEOUT"}
 
 
 def _min_clearance_m(flight: FlightTruth) -> float:
@@ -60,31 +61,14 @@ def _restart_service(rig: Rig) -> None:
         rig.service.drain()[-20:]))
 
 
-def _set_autopilot_param(rig: Rig, name: str, value: float) -> None:
-    msg = mavlink.MAVLink_param_set_message(
-        1, 1, name.encode(), value, mavlink.MAV_PARAM_TYPE_REAL32
-    )
-    for _attempt in range(5):
-        rig.ground.send(msg)
-        deadline = time.monotonic() + 1.0
-        while time.monotonic() < deadline:
-            for reply in rig.pump(0.1):
-                if (reply.get_type() == "PARAM_VALUE" and reply.get_srcComponent() == 1
-                        and reply.param_id == name):
-                    assert reply.param_value == pytest.approx(value)
-                    return
-    raise AssertionError(f"the autopilot did not answer PARAM_SET {name}")
-
-
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 def test_sigkill_mid_flight_the_autopilot_stops_and_a_restart_stays_idle(
     rig_factory, autopilot: str  # noqa: F811
 ) -> None:
     rig = rig_factory(autopilot, WORLD1)
-    if autopilot == "ardupilot":
-        rig.start_up()
-        _set_autopilot_param(rig, "GUID_TIMEOUT", ARDUPILOT_GUID_TIMEOUT_S)
     fly_until_tracking(rig, MISSION1)
+    # The killed service set the timeout before arming (it was 1 s / 3 s).
+    rig.wait_text(rf"geoavoid: {LOSS_PARAM[autopilot]} set to 0.5 s", 1.0)
     # Killed while avoiding O1 (about 2.4 s into tracking): the worst moment to coast.
     rig.wait_text(r"guidance AVOID", 60.0)
     rig.service.proc.send_signal(signal.SIGKILL)

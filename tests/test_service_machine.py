@@ -231,3 +231,39 @@ def test_restart_after_done_is_a_new_mission() -> None:
     out = step(out.state, replace(inp, t_s=40.0, start_requested=True), PX4)
     assert out.state == MachineState(phase=Phase.LOADING, entered_t_s=40.0)
     assert out.actions == (Action.LOAD_MISSION,)
+
+
+@pytest.mark.parametrize("config", [PX4, ARDU], ids=["px4", "ardupilot"])
+def test_loading_waits_for_the_preflight_check_and_stops_when_it_fails(
+    config: MachineConfig,
+) -> None:
+    state, inp = run_to(Phase.LOADING, config)
+    ready = replace(inp, t_s=10.5, mission=MissionStatus.READY)
+    pending = step(state, replace(ready, preflight=CommandStatus.PENDING), config)
+    assert pending.state.phase is Phase.LOADING  # the mission alone is not enough
+    assert pending.actions == ()
+    failed = step(state, replace(ready, preflight=CommandStatus.FAILED), config)
+    assert failed.state.phase is Phase.STOPPED
+    assert failed.state.reason is StopReason.PREFLIGHT_REFUSED
+    assert failed.setpoint is SetpointKind.NONE  # on the ground, disarmed: nothing to stream
+    assert Action.ARM not in failed.actions
+    assert Action.ENTER_OFFBOARD not in failed.actions
+    # A failed check wins even while the mission is still loading.
+    early = step(state, replace(inp, t_s=10.2, preflight=CommandStatus.FAILED), config)
+    assert early.state.reason is StopReason.PREFLIGHT_REFUSED
+    passed = step(state, replace(ready, preflight=CommandStatus.ACCEPTED), config)
+    assert passed.state.phase is (Phase.ENTERING_MODE if config.mode_before_arm else Phase.ARMING)
+
+
+def test_blocked_by_no_progress_is_its_own_stop_reason() -> None:
+    state, inp = run_to(Phase.FLYING, PX4)
+    flying = replace(inp, t_s=20.0, armed=True, in_offboard=True)
+    stalled = step(state, replace(flying, blocked=True, no_progress=True), PX4)
+    assert stalled.state.phase is Phase.STOPPED
+    assert stalled.state.reason is StopReason.NO_PROGRESS
+    assert stalled.setpoint is SetpointKind.HOVER
+    assert stalled.actions == (Action.HOLD,)
+    target = step(state, replace(flying, blocked=True), PX4)
+    assert target.state.reason is StopReason.BLOCKED
+    # no_progress alone (not BLOCKED) stops nothing.
+    assert step(state, replace(flying, no_progress=True), PX4).state.phase is Phase.FLYING

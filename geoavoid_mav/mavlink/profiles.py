@@ -62,6 +62,10 @@ class AutopilotProfile(Protocol):
             (PX4 refuses OFFBOARD otherwise; 0 for ArduPilot).
         home_item_at_seq0: mission item 0 is the home position (ArduPilot), not a waypoint.
         hold_mode: the mode :meth:`hold` asks for.
+        offboard_loss_param: the autopilot parameter that says how long (seconds) the last
+            offboard / GUIDED setpoint is flown once the stream stops (PX4 COM_OF_LOSS_T,
+            default 1 s, then its failsafe mode; ArduPilot GUID_TIMEOUT, default 3 s, then the
+            velocity is zeroed); the service checks it before a flight.
     """
 
     name: str
@@ -71,6 +75,7 @@ class AutopilotProfile(Protocol):
     stream_before_offboard_s: float
     home_item_at_seq0: bool
     hold_mode: FlightMode
+    offboard_loss_param: str
 
     def flight_mode(self, heartbeat: Message) -> FlightMode: ...
     def mode_name(self, heartbeat: Message) -> str: ...
@@ -98,6 +103,7 @@ class _CommonProfile:
     stream_before_offboard_s: float
     home_item_at_seq0: bool
     hold_mode: FlightMode
+    offboard_loss_param: str
     #: Modes :meth:`is_hold` accepts (all hold position with no companion input).
     hold_modes: frozenset[FlightMode]
 
@@ -173,6 +179,7 @@ class Px4Profile(_CommonProfile):
     home_item_at_seq0 = False
     hold_mode = FlightMode.HOLD
     hold_modes = frozenset({FlightMode.HOLD})
+    offboard_loss_param = "COM_OF_LOSS_T"
 
     def takeoff(
         self, altitude_m: float, home_alt_amsl_m: float | None = None, target: Target = _AUTOPILOT
@@ -195,6 +202,7 @@ class ArduPilotProfile(_CommonProfile):
     stream_before_offboard_s = 0.0
     home_item_at_seq0 = True
     hold_modes = frozenset({FlightMode.HOLD, FlightMode.BRAKE})
+    offboard_loss_param = "GUID_TIMEOUT"
 
     def __init__(self, hold_mode: FlightMode = FlightMode.HOLD) -> None:
         if hold_mode not in self.hold_modes:

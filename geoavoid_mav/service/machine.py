@@ -73,6 +73,12 @@ class StopReason(Enum):
     MISSION_FAILED = "mission download failed"
     COMMAND_REFUSED = "command refused"
     TIMEOUT = "timeout"
+    #: the guidance stopped for want of progress (GuidanceParams.no_progress_s: a deadlock,
+    #: circling in a gap too narrow), told apart from BLOCKED (T inside a risk circle)
+    NO_PROGRESS = "no progress"
+    #: the pre-flight check refused the flight (the autopilot's offboard-loss timeout is above
+    #: GA_LOSS_T_MAX and may not be set, or it could not be read or set)
+    PREFLIGHT_REFUSED = "preflight refused"
 
 
 class Action(Enum):
@@ -186,6 +192,10 @@ class Inputs:
         command: the status of the newest command sequence.
         streaming_s: autopilot-time seconds setpoints have streamed without a break.
         arrived / blocked: the guidance core's mode is ARRIVED / BLOCKED.
+        no_progress: with ``blocked``, the guidance's stop reason is NO_PROGRESS (not a
+            blocked target).
+        preflight: the pre-flight parameter check started with the mission download
+            (ACCEPTED once done and passed; LOADING waits for it as for the mission).
     """
 
     t_s: float
@@ -206,6 +216,8 @@ class Inputs:
     streaming_s: float = 0.0
     arrived: bool = False
     blocked: bool = False
+    no_progress: bool = False
+    preflight: CommandStatus = CommandStatus.ACCEPTED
 
 
 @dataclass(frozen=True)
@@ -270,7 +282,10 @@ def step(state: MachineState, inputs: Inputs, config: MachineConfig) -> Step:
         return _stop(inputs, StopReason.ABORTED)
 
     if phase is Phase.LOADING:
-        if inputs.mission is MissionStatus.READY:
+        if inputs.preflight is CommandStatus.FAILED:
+            return _stop(inputs, StopReason.PREFLIGHT_REFUSED)
+        ready = inputs.preflight is CommandStatus.ACCEPTED
+        if inputs.mission is MissionStatus.READY and ready:
             if config.mode_before_arm:
                 return Step(
                     _enter(Phase.ENTERING_MODE, inputs.t_s),
@@ -342,7 +357,8 @@ def step(state: MachineState, inputs: Inputs, config: MachineConfig) -> Step:
         if inputs.blind_ahead:
             return _stop(inputs, StopReason.BLIND_AHEAD)
         if inputs.blocked:
-            return _stop(inputs, StopReason.BLOCKED)
+            reason = StopReason.NO_PROGRESS if inputs.no_progress else StopReason.BLOCKED
+            return _stop(inputs, reason)
         if inputs.arrived:
             if config.on_arrival is OnArrival.LAND:
                 return Step(_enter(Phase.LANDING, inputs.t_s), SetpointKind.HOVER, (Action.LAND,))

@@ -9,7 +9,12 @@ value (what PX4 does, so a ground tool sees the set did not take) and the refusa
 The GA_* gains map onto the guidance core's ``GuidanceParams`` (paper symbols in brackets):
 k1, k2, k3 of the tracking law (Eq. 8), k of the avoidance law (Eq. 30), D_active (Eq. 23),
 D_detect (Eq. 9), R_mc and the margin R_safe - R_mc (Eq. 12-13), K_pos of Eq. (31), and the
-saturation limits the paper leaves implicit.
+saturation limits the paper leaves implicit; then the guidance's answers to paper-notes.md and
+the campaign's failures an operator would tune (no-progress stop, approach after a stall,
+avoidance-exit hysteresis, AVOID speed floor, the D_active clearance of large obstacles, the
+escape and merge distances, the reference's lead bound: docs/guidance.md), their defaults those
+of :meth:`GuidanceParams.defaults`; and the pre-flight check of the autopilot's offboard-loss
+timeout (``GA_LOSS_T_MAX``, ``GA_LOSS_T_SET``; docs/service.md).
 
 The table is the single source of names, ranges and defaults; ``configs/service.yaml`` only
 overrides defaults (by the field name in ``field``).
@@ -24,6 +29,7 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from geoavoid_mav.errors import ConfigError
+from geoavoid_mav.guidance.params import GuidanceParams
 
 PARAM_ID_MAX_LEN = 16  # PARAM_VALUE.param_id is char[16]
 
@@ -39,7 +45,12 @@ class ParamSpec:
     max_value: float
     default: float
     description: str
+    #: the only values accepted, when not empty (a switch: 0 or 1)
+    choices: tuple[float, ...] = ()
 
+
+#: Defaults of the guidance's own rules: the core's service defaults, so the two cannot drift.
+_G = GuidanceParams.defaults()
 
 # Guidance gains (fields of GuidanceParams) then service limits (fields of ServiceLimits).
 PARAM_SPECS: tuple[ParamSpec, ...] = (
@@ -61,6 +72,37 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("GA_LAG_MARG", "lag_margin_m", "m", 0.0, 2.0, 0.15, "obstacle growth for loop lag"),
     ParamSpec("GA_ALT_KP", "alt_kp_per_s", "1/s", 0.0, 10.0, 1.0, "altitude hold P gain"),
     ParamSpec("GA_VZ_MAX", "vz_max_mps", "m/s", 0.1, 5.0, 1.0, "vertical speed limit"),
+    # The guidance's rules beyond the paper (GuidanceParams; docs/guidance.md).
+    ParamSpec("GA_NOPROG_T", "no_progress_s", "s", 1.0, 600.0, _G.no_progress_s,
+              "no progress this long: BLOCKED, no progress"),
+    ParamSpec("GA_PROG_STEP", "progress_step_m", "m", 0.05, 5.0, _G.progress_step_m,
+              "progress = to-go falls by this"),
+    ParamSpec("GA_APPR_AFTER", "approach_after_s", "s", 0.1, 60.0, _G.approach_after_s,
+              "stalled this long: Eq. 31 approach if clear"),
+    ParamSpec("GA_EXIT_HYST", "avoid_exit_hysteresis_m", "m", 0.0, 5.0,
+              _G.avoid_exit_hysteresis_m, "AVOID ends beyond D_active + this"),
+    ParamSpec("GA_EXIT_ANG", "avoid_exit_angle_rad", "rad", 0.0, 1.5, _G.avoid_exit_angle_rad,
+              "AVOID ends once |alpha| > pi/2 + this"),
+    ParamSpec("GA_AVOID_VMIN", "avoid_min_speed_mps", "m/s", 0.0, 5.0, _G.avoid_min_speed_mps,
+              "least v_m in AVOID (<= GA_V_MAX)"),
+    ParamSpec("GA_D_ACT_CLR", "d_active_clear_m", "m", 0.0, 10.0, _G.d_active_clear_m,
+              "AVOID also within this of a risk circle"),
+    ParamSpec("GA_ESC_SPEED", "escape_speed_mps", "m/s", 0.1, 5.0, _G.escape_speed_mps,
+              "ESCAPE speed out of a risk circle"),
+    ParamSpec("GA_ESC_NEAR", "escape_near_m", "m", 0.0, 5.0, _G.escape_near_m,
+              "ESCAPE away from circles this near"),
+    ParamSpec("GA_ESC_EXIT", "escape_exit_m", "m", 0.0, 2.0, _G.escape_exit_m,
+              "ESCAPE until clearance > this"),
+    ParamSpec("GA_MERGE_GAP", "merge_gap_m", "m", 0.0, 5.0, _G.merge_gap_m,
+              "merge risk circles closer than this"),
+    ParamSpec("GA_LEAD_MAX", "lead_max_m", "m", 0.1, 50.0, _G.lead_max_m,
+              "largest lead of the reference"),
+    # Pre-flight (docs/service.md): the autopilot's offboard-loss timeout (PX4 COM_OF_LOSS_T,
+    # ArduPilot GUID_TIMEOUT) is how long a dead service's last setpoint is flown.
+    ParamSpec("GA_LOSS_T_MAX", "offboard_loss_max_s", "s", 0.1, 5.0, 0.5,
+              "largest autopilot offboard-loss timeout"),
+    ParamSpec("GA_LOSS_T_SET", "offboard_loss_set", "-", 0.0, 1.0, 1.0,
+              "1: set a larger timeout to the bound; 0: refuse", (0.0, 1.0)),
 )
 
 GUIDANCE_FIELDS: frozenset[str] = frozenset(
@@ -78,6 +120,18 @@ GUIDANCE_FIELDS: frozenset[str] = frozenset(
         "k_pos_per_s",
         "final_approach_m",
         "arrive_tol_m",
+        "no_progress_s",
+        "progress_step_m",
+        "approach_after_s",
+        "avoid_exit_hysteresis_m",
+        "avoid_exit_angle_rad",
+        "avoid_min_speed_mps",
+        "d_active_clear_m",
+        "escape_speed_mps",
+        "escape_near_m",
+        "escape_exit_m",
+        "merge_gap_m",
+        "lead_max_m",
     }
 )
 
@@ -133,6 +187,9 @@ class ParamStore:
                 f"{value:g} {spec.unit} outside [{spec.min_value:g}, {spec.max_value:g}] "
                 f"({spec.description})"
             )
+        if spec.choices and value not in spec.choices:
+            allowed = " or ".join(f"{c:g}" for c in spec.choices)
+            return f"{value:g} is not {allowed} ({spec.description})"
         return ""
 
     @property

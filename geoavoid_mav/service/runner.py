@@ -49,10 +49,12 @@ from geoavoid_mav.guidance import (
     VehicleState,
     guidance_step,
 )
+from geoavoid_mav.guidance import StopReason as GuidanceStop
 from geoavoid_mav.mavlink.commands import CommandResult, CommandSender, message_interval_command
 from geoavoid_mav.mavlink.dispatcher import Dispatcher
 from geoavoid_mav.mavlink.link import MavlinkLink, SigningConfig
 from geoavoid_mav.mavlink.messages import SERVICE_COMPONENT_ID, SYSTEM_ID, mavlink
+from geoavoid_mav.mavlink.param_check import CheckState, ParamCeilingCheck
 from geoavoid_mav.mavlink.profiles import AutopilotProfile, profile_for_autopilot
 from geoavoid_mav.mavlink.setpoints import SetpointLimits, SetpointWriter
 from geoavoid_mav.mavlink.signing import load_signing_key
@@ -78,6 +80,7 @@ from geoavoid_mav.service.telemetry import (
     named_values,
     phase_answer,
     statustext,
+    stop_answer,
 )
 
 if TYPE_CHECKING:
@@ -286,6 +289,9 @@ class Service:
         self.counters = Counters()
         self.exit_requested = False
         self._sequence: _Sequence | None = None
+        #: the pre-flight check of the autopilot's offboard-loss timeout (started with LOADING)
+        self.preflight: ParamCeilingCheck | None = None
+        self._preflight_reported = False
         self._start_requested = False
         self._start_at_ms = -math.inf  # autopilot ms at or after which a requested start begins
         self._answered_ms = -1  # time_boot_ms of the last LOCAL_POSITION_NED answered
@@ -377,6 +383,9 @@ class Service:
             return
         if kind.startswith("MISSION_") and self.mission_source.on_message(msg):
             return
+        preflight = self.preflight
+        if kind == "PARAM_VALUE" and preflight is not None and preflight.on_message(msg):
+            self._report_preflight()
         if not self.dispatcher.handle(msg, now_wall_s):
             return
         if kind == "HEARTBEAT" and self.profile is None:
@@ -484,7 +493,12 @@ class Service:
         return 0.0 if math.isnan(t) else t
 
     def _inputs(
-        self, t_s: float, now_wall_s: float, arrived: bool = False, blocked: bool = False
+        self,
+        t_s: float,
+        now_wall_s: float,
+        arrived: bool = False,
+        blocked: bool = False,
+        no_progress: bool = False,
     ) -> Inputs:
         d = self.dispatcher
         cfg = self.config
@@ -528,6 +542,8 @@ class Service:
             streaming_s=streaming,
             arrived=arrived,
             blocked=blocked,
+            no_progress=no_progress,
+            preflight=self._preflight_status(),
         )
 
     def _start_due(self, t_s: float) -> bool:
@@ -585,7 +601,8 @@ class Service:
             command, diag, mode = self._guide(lpn, t_s)
             arrived = mode is Mode.ARRIVED
             blocked = mode is Mode.BLOCKED
-        self._advance(t_s, now_wall_s, arrived, blocked)
+        no_progress = blocked and self._guidance_stop() is GuidanceStop.NO_PROGRESS
+        self._advance(t_s, now_wall_s, arrived, blocked, no_progress)
         kind = self._setpoint_kind
         if kind is SetpointKind.GUIDANCE and command is None:
             kind = SetpointKind.HOVER  # entered FLYING on this tick: guidance starts next tick
@@ -660,7 +677,11 @@ class Service:
         if math.isfinite(psi_meas):
             self._yaw_rate_enu += self._yaw_kp * float(wrap_pi(direction - psi_meas))
         if mode is not self._last_mode:
-            self._say(f"guidance {mode.name}")
+            text = f"guidance {mode.name}"
+            if mode is Mode.BLOCKED:
+                # Which stop: a blocked target, or no progress (deadlock, a gap too narrow).
+                text += f" ({self._guidance_stop().name.lower().replace('_', ' ')})"
+            self._say(text)
             self.events.append((t_s, f"guidance {mode.name}"))
             self._last_mode = mode
         if self.sink is not None and t_s - self._frame_t_s >= RERUN_PERIOD_S - 1e-6:
@@ -729,13 +750,27 @@ class Service:
         for action in actions:
             self._act(action, t_s, now_wall_s)
 
-    def _advance(self, t_s: float, now_wall_s: float, arrived: bool, blocked: bool) -> None:
+    def _guidance_stop(self) -> GuidanceStop:
+        """Why the guidance core's command is zero (its GuidanceState.stop of vehicle 0)."""
+        return GuidanceStop(int(self._guidance.stop[0]))
+
+    def _advance(
+        self,
+        t_s: float,
+        now_wall_s: float,
+        arrived: bool,
+        blocked: bool,
+        no_progress: bool = False,
+    ) -> None:
         if self._sequence is not None:
             self._sequence.update(now_wall_s)
         self.mission_source.tick(now_wall_s)
+        if self.preflight is not None and not self.preflight.done:
+            self.preflight.tick(now_wall_s)
+            self._report_preflight()
         if self.params.changed:
             self._rebuild_params()
-        inputs = self._inputs(t_s, now_wall_s, arrived, blocked)
+        inputs = self._inputs(t_s, now_wall_s, arrived, blocked, no_progress)
         if inputs.start_requested or self._abort_requested:
             self._start_requested = False  # begun now, or cancelled by the abort
         self._abort_requested = False
@@ -754,6 +789,7 @@ class Service:
             if out.state.phase in (Phase.STOPPED, Phase.STOOD_DOWN):
                 severity = mavlink.MAV_SEVERITY_WARNING
             self._say(text, severity)
+            self.link.send(stop_answer(round(t_s * 1000.0), out.state.reason))
             self.events.append((t_s, out.state.phase.value))
 
     def _link_events(self, inputs: Inputs) -> None:
@@ -819,6 +855,7 @@ class Service:
         if action is Action.LOAD_MISSION:
             self._mission = None
             self.mission_source.start(now_wall_s)
+            self._start_preflight(now_wall_s)
             return
         if action is Action.START_GUIDANCE:
             self._start_guidance(t_s)
@@ -840,6 +877,53 @@ class Service:
         else:  # pragma: no cover - Action is exhaustive above
             raise AssertionError(action)
         self._sequence = _Sequence(self.commands, specs, action.value, now_wall_s)
+
+    def _start_preflight(self, now_wall_s: float) -> None:
+        """Read the autopilot's offboard-loss timeout; above GA_LOSS_T_MAX, set it down to that
+        (GA_LOSS_T_SET = 1) or refuse the flight (0). A SIGKILLed service's last setpoint is
+        flown this long (ArduPilot's default 3 s once carried the vehicle into O1)."""
+        profile = self.profile
+        self._preflight_reported = False
+        if profile is None:  # pragma: no cover - a start needs the link, so a profile
+            self.preflight = None
+            return
+        by_field = self.params.by_field()
+        cfg = self.config
+        self.preflight = ParamCeilingCheck(
+            self.link,
+            (cfg.target_system, cfg.target_component),
+            profile.offboard_loss_param,
+            by_field["offboard_loss_max_s"],
+            may_set=by_field["offboard_loss_set"] >= 0.5,
+            resend_s=cfg.command_timeout_s,
+            retries=max(1, int(cfg.mission_timeout_s / cfg.command_timeout_s)),
+            clock=self._wall,
+        )
+        self.preflight.start(now_wall_s)
+
+    def _preflight_status(self) -> CommandStatus:
+        check = self.preflight
+        if check is None:
+            return CommandStatus.IDLE
+        if check.state is CheckState.OK:
+            return CommandStatus.ACCEPTED
+        if check.done:
+            return CommandStatus.FAILED
+        return CommandStatus.PENDING
+
+    def _report_preflight(self) -> None:
+        """One STATUSTEXT when the check ends: the value set, or why the flight is refused."""
+        check = self.preflight
+        if check is None or not check.done or self._preflight_reported:
+            return
+        self._preflight_reported = True
+        if check.state is CheckState.OK:
+            if check.was_set:
+                self._say(f"{check.name} set to {check.value:g} s")
+            self.events.append((self._t_now(), f"preflight {check.name} {check.value:g}"))
+            return
+        self._say(f"start refused: {check.reason}", mavlink.MAV_SEVERITY_ERROR)
+        self.events.append((self._t_now(), f"preflight refused: {check.reason}"))
 
     def _home_alt_amsl_m(self) -> float | None:
         home = self.dispatcher.latest("HOME_POSITION")

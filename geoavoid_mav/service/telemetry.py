@@ -8,6 +8,9 @@
 - NAMED_VALUE_FLOAT ``GA_PHASE`` (:func:`phase_answer`): the answer to a LOCAL_POSITION_NED
   while no setpoint streams, stamped with its time_boot_ms (the lockstep contract of
   docs/sitl.md), value = the phase's number (:data:`PHASE_NUMBERS`);
+- NAMED_VALUE_FLOAT ``GA_STOP`` (:func:`stop_answer`) with each phase change: the stop
+  reason's number (:data:`STOP_NUMBERS`: NONE 0 ... NO_PROGRESS 14), so a ground tool tells
+  a deadlock (no progress) from a blocked target without parsing text;
 - :func:`altitude_hold_vz_up`: the vertical velocity that holds the flight altitude h, a
   saturated P term, since the paper's laws are planar (Section 5.1: constant altitude h).
 """
@@ -19,7 +22,7 @@ import math
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from geoavoid_mav.guidance import Diagnostics
-from geoavoid_mav.service.machine import Phase
+from geoavoid_mav.service.machine import Phase, StopReason
 
 STATUSTEXT_MAX_LEN = 50
 NAMED_VALUE_MAX_LEN = 10
@@ -49,6 +52,21 @@ def phase_answer(time_boot_ms: int, phase: Phase) -> mavlink.MAVLink_message:
         time_boot_ms=int(time_boot_ms) & 0xFFFFFFFF,
         name=PHASE_ANSWER_NAME.encode("ascii"),
         value=float(PHASE_NUMBERS[phase]),
+    )
+
+
+#: NAMED_VALUE_FLOAT.name of the stop reason sent with each phase change.
+STOP_ANSWER_NAME = "GA_STOP"
+#: GA_STOP values: the stop reasons in their declaration order (NONE 0, ARRIVED 1, ...).
+STOP_NUMBERS: dict[StopReason, int] = {reason: i for i, reason in enumerate(StopReason)}
+
+
+def stop_answer(time_boot_ms: int, reason: StopReason) -> mavlink.MAVLink_message:
+    """GA_STOP = the number of ``reason`` (autopilot ms of the phase change)."""
+    return mavlink.MAVLink_named_value_float_message(
+        time_boot_ms=int(time_boot_ms) & 0xFFFFFFFF,
+        name=STOP_ANSWER_NAME.encode("ascii"),
+        value=float(STOP_NUMBERS[reason]),
     )
 
 
