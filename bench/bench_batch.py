@@ -6,11 +6,14 @@
 
 Scenarios: paper example 1 (configs/), each vehicle's obstacles moved by up to +/- 0.5 m and
 its target rotated by up to +/- 0.2 rad about S (so the paths differ), a mean wind of up to
-1 m/s from a random direction; one seed. ``vehicle_steps_per_s`` = N x physics steps (1 kHz)
-per wall second of the flight loop (scoring excluded, reported apart as ``score_s``), and per
-CPU second of this process (``vehicle_steps_per_cpu_s``: the machine is shared).
-``--campaign N`` flies N whole flights (to arrival plus 3 s of hold, or the time limit), in
-chunks of ``--chunk`` vehicles, and reports the wall time and the successes.
+1 m/s from a random direction, each its own seed; ``--noise-std-m`` / ``--gust-std-mps`` add
+range noise and gusts (default none, as the paper's world). ``vehicle_steps_per_s`` =
+vehicle-steps of 1 kHz physics (the issue's unit: N x simulated seconds x 1000, whatever rate
+the batch integrates at, ``physics_rate_hz``) per wall second of the flight loop (scoring
+excluded, reported apart as ``score_s``), and per CPU second of this process
+(``vehicle_steps_per_cpu_s``: the machine is shared). ``--campaign N`` flies N whole flights
+(to arrival plus 3 s of hold, or the time limit), in chunks of ``--chunk`` vehicles, and
+reports the wall and CPU time and the successes.
 """
 
 from __future__ import annotations
@@ -63,33 +66,43 @@ def scenarios(n: int, seed: int) -> tuple[list[KinematicScenario], list[tuple[fl
     return out, winds
 
 
-def speed(n: int, sim_s: float) -> dict[str, float]:
+def build(sc: list[KinematicScenario], winds: list[tuple[float, float]], first: int,
+          noise_m: float, gust_mps: float) -> BatchScenarios:
+    n = len(sc)
+    return BatchScenarios.build(sc, [5.0] * n, winds, gust_std_mps=gust_mps,
+                                noise_std_m=noise_m, seeds=list(range(first, first + n)))
+
+
+def speed(n: int, sim_s: float, noise_m: float, gust_mps: float) -> dict[str, float]:
     sc, winds = scenarios(n, seed=n)
-    batch = BatchScenarios.build(sc, [5.0] * n, winds)
+    batch = build(sc, winds, 0, noise_m, gust_mps)
     t0 = time.perf_counter()
+    cpu0 = time.process_time()
     result = run_batch(batch, t_max_s=sim_s)
     total = time.perf_counter() - t0
     return {
         "sim_s": result.sim_time_s,
+        "physics_rate_hz": result.physics_rate_hz,
         "flight_loop_s": round(result.wall_time_s, 3),
         "score_s": round(total - result.wall_time_s, 3),
+        "score_cpu_s": round(time.process_time() - cpu0 - result.cpu_time_s, 3),
         "vehicle_steps_per_s": round(result.vehicle_steps_per_s),
         "flight_loop_cpu_s": round(result.cpu_time_s, 3),
         "vehicle_steps_per_cpu_s": round(result.vehicle_steps / result.cpu_time_s),
     }
 
 
-def campaign(n: int, chunk: int) -> dict[str, float | int]:
+def campaign(n: int, chunk: int, noise_m: float, gust_mps: float) -> dict[str, float | int]:
     sc, winds = scenarios(n, seed=1)
     t0 = time.perf_counter()
+    cpu0 = time.process_time()
     steps = 0
     loop_s = 0.0
     cpu_s = 0.0
     successes = 0
     for start in range(0, n, chunk):
         part = slice(start, min(n, start + chunk))
-        batch = BatchScenarios.build(sc[part], [5.0] * len(sc[part]), winds[part])
-        result = run_batch(batch)
+        result = run_batch(build(sc[part], winds[part], start, noise_m, gust_mps))
         steps += result.vehicle_steps
         loop_s += result.wall_time_s
         cpu_s += result.cpu_time_s
@@ -98,7 +111,10 @@ def campaign(n: int, chunk: int) -> dict[str, float | int]:
     return {
         "scenarios": n,
         "chunk": chunk,
+        "noise_std_m": noise_m,
+        "gust_std_mps": gust_mps,
         "wall_s": round(wall, 1),
+        "cpu_s": round(time.process_time() - cpu0, 1),
         "flight_loop_s": round(loop_s, 1),
         "vehicle_steps_per_s": round(steps / loop_s),
         "flight_loop_cpu_s": round(cpu_s, 1),
@@ -115,13 +131,17 @@ def main() -> int:
     parser.add_argument("--campaign", type=int, default=0, metavar="N",
                         help="also fly N whole paper-example flights")
     parser.add_argument("--chunk", type=int, default=10_000, help="vehicles per batch")
+    parser.add_argument("--noise-std-m", type=float, default=0.0, help="range noise std [m]")
+    parser.add_argument("--gust-std-mps", type=float, default=0.0, help="gust std [m/s]")
     args = parser.parse_args()
     sizes = args.sizes or ([1, 10, 100] if args.tiny else [1, 100, 10_000])
     sim_s = args.sim_s if args.sim_s is not None else (0.2 if args.tiny else 2.0)
     out: dict[str, object] = {"bench": "batch", "tiny": args.tiny}
-    out["by_vehicles"] = {str(n): speed(n, sim_s) for n in sizes}
+    out["by_vehicles"] = {str(n): speed(n, sim_s, args.noise_std_m, args.gust_std_mps)
+                          for n in sizes}
     if args.campaign > 0:
-        out["campaign"] = campaign(args.campaign, args.chunk)
+        out["campaign"] = campaign(args.campaign, args.chunk, args.noise_std_m,
+                                   args.gust_std_mps)
     print(json.dumps(out))
     return 0
 

@@ -76,7 +76,14 @@ from sitl.autopilot.runner import (
     PHYSICS_RATE_HZ,
     wind_model,
 )
-from sitl.batch_sensing import BatchTracks, estimate_scan, noisy_returns, owned_returns
+from sitl.batch_sensing import (
+    SENSOR_NOISE_MODELLED,
+    SENSOR_NOISE_NOTE,
+    BatchTracks,
+    estimate_scan,
+    noisy_returns,
+    owned_returns,
+)
 from sitl.control.batch import BatchVehicles
 from sitl.control.cascade import Target
 from sitl.dynamics.state import STATE_SIZE, hover_state
@@ -88,12 +95,14 @@ FloatArray = NDArray[np.float64]
 
 HEADING_SPEED_MPS = 0.5  # the service's: below this the ground track is not a heading
 BATCH_AUTOPILOT = "batch"  # summary.json's "autopilot" of a batch flight
+__all__ = ["SENSOR_NOISE_MODELLED", "SENSOR_NOISE_NOTE", "BatchReference", "BatchResult",
+           "BatchScenarios", "ServiceLoop", "run_batch"]
 _AVOID = int(Mode.AVOID)
 _ESCAPE = int(Mode.ESCAPE)
 _ARRIVED = int(Mode.ARRIVED)
 _BLOCKED = int(Mode.BLOCKED)
 _SCAN_BLOCK = 8  # scans of noise drawn ahead per vehicle (VehicleStreams)
-SENSOR_NOISE_MODELLED = True  # range noise, dropout and gusts per scenario (the campaign report)
+BATCH_PHYSICS_RATE_HZ = 500  # see run_batch
 
 
 @dataclass(frozen=True)
@@ -180,6 +189,14 @@ class BatchReference:
         x, y, psi = _evaluate(self._x0[r, index], self._y0[r, index], self._psi0[r, index],
                               kappa, ds)
         return PathPoint(x, y, psi, kappa)
+
+    def select(self, index: NDArray[np.int64]) -> BatchReference:
+        """The paths ``index`` (in that order) as a new BatchReference."""
+        out = object.__new__(BatchReference)
+        for name in ("length_m", "_s0", "_len", "_x0", "_y0", "_psi0", "_kappa", "_count"):
+            setattr(out, name, getattr(self, name)[index])
+        out._rows = np.arange(len(index))
+        return out
 
 
 @dataclass(frozen=True)
@@ -345,9 +362,12 @@ def _per_scenario(name: str, value: float | Sequence[float], n: int, upper: floa
 class BatchResult:
     """What a batch run produced: per scenario its FlightRecord and Summary (input order).
 
-    vehicle_steps: N x physics steps run. wall_time_s: wall time of the flight loop [s].
-    sim_time_s: simulated time run [s]. cpu_time_s: this process's CPU time in the flight loop
-    [s] (on a shared machine the wall time also counts waiting for a core).
+    vehicle_steps: vehicle-steps of 1 kHz physics over the flights flown (the sum over the
+    scenarios of each record's duration x 1000; the issue's unit, whatever rate the physics
+    ran at). wall_time_s: wall time of the flight loop [s]. sim_time_s: simulated time run
+    [s]. cpu_time_s: this process's CPU time in the flight loop [s] (on a shared machine the
+    wall time also counts waiting for a core). physics_steps: vehicle x physics steps
+    actually integrated (finished flights leave the batch). physics_rate_hz: their rate.
     """
 
     records: tuple[FlightRecord, ...]
@@ -356,6 +376,8 @@ class BatchResult:
     wall_time_s: float
     sim_time_s: float
     cpu_time_s: float = math.nan
+    physics_steps: int = 0
+    physics_rate_hz: int = PHYSICS_RATE_HZ
 
     @property
     def vehicle_steps_per_s(self) -> float:
@@ -448,8 +470,14 @@ def run_batch(
     t_max_s: float | None = None,
     tracker: bool = False,
     scan_phase_ticks: int = 0,
+    physics_rate_hz: int = BATCH_PHYSICS_RATE_HZ,
 ) -> BatchResult:
     """Fly all N scenarios together and score each (see the module docstring).
+
+    ``physics_rate_hz``: the RK4 step rate, a multiple of the cascade's 500 Hz. The SITL's is
+    1000 Hz; the batch default 500 Hz (one RK4 step per cascade step, the motor command held
+    over it as at 1 kHz) stays within 1e-7 m of it over 10 s of aggressive flight
+    (tests/test_batch_physics.py) at half the cost.
 
     ``tracker``: sense through the service's perception tracker per vehicle (faithful, slow)
     instead of the vectorised ray-cast visibility. ``scan_phase_ticks``: the first scan comes
@@ -509,7 +537,12 @@ def run_batch(
     zero = np.zeros(n)
     no_hold = np.zeros(n, dtype=bool)
     hover_target = _target(n, ctl, zero, zero, zero, zero, h, no_hold, (zero, zero, zero))
-    sim = BatchVehicles(air, ctl, states, hover_target, PHYSICS_RATE_HZ, INNER_CONTROL_RATE_HZ,
+    if isinstance(physics_rate_hz, bool) or not isinstance(physics_rate_hz, int) or (
+            physics_rate_hz <= 0 or physics_rate_hz % INNER_CONTROL_RATE_HZ
+            or round(tick_s * physics_rate_hz) * lp.guidance_rate_hz != physics_rate_hz):
+        raise ConfigError(f"physics_rate_hz: {physics_rate_hz!r} must be a positive multiple "
+                          f"of the cascade's {INNER_CONTROL_RATE_HZ} Hz")
+    sim = BatchVehicles(air, ctl, states, hover_target, physics_rate_hz, INNER_CONTROL_RATE_HZ,
                         gusts=gusts)
     # Vehicles start hovering: the motors at the hover speed, as SimVehicle(start_z_m=h).
     w = np.full(n, air.hover_motor_rad_s)
@@ -532,49 +565,83 @@ def run_batch(
 
     gstate = GuidanceState.initial(n)
     psi_cmd = np.full(n, np.nan)
-    flying = np.zeros(n, dtype=bool)  # the first tick is the service's hover (FLYING entry)
+    first_tick = True  # the service's hover tick on entering FLYING
     hold = np.zeros(n, dtype=bool)
     hold_x = np.zeros(n)
     hold_y = np.zeros(n)
     hold_psi = np.zeros(n)
+    prev_avoid = np.zeros(n, dtype=bool)
+    prev_gov = np.full(n, -1, dtype=np.int64)
+    prev_side = np.zeros(n, dtype=np.int8)
+    prev_t = 0.0
+    prev_sensed_gov = np.zeros((n, 2))
+    noise_std, dropout = batch.noise_std_m, batch.dropout_prob
+    # Per scenario, indexed by scenario (all N): when and why each flight ended.
     stop_t = np.full(n, np.nan)
     end_t = batch.time_limit_s.copy()
     done = np.zeros(n, dtype=bool)
     end_k = np.full(n, -1, dtype=np.int64)
     cause = [StopCause.TIMEOUT] * n
     trackers = [EpisodeTracker() for _ in range(n)]
-    prev_avoid = np.zeros(n, dtype=bool)
-    prev_gov = np.full(n, -1, dtype=np.int64)
-    prev_side = np.zeros(n, dtype=np.int8)
-    prev_t = 0.0
-    prev_sensed_gov = np.zeros((n, 2))
+    # The active set: scenarios still flying (rows of every per-vehicle array above and of the
+    # simulator). A finished flight leaves it (at most every 1/16 of the set), so the
+    # batch stops paying for it; at least two rows stay, so the guidance keeps its vectorised
+    # path (its N = 1 path agrees to 1e-9, not bit for bit).
+    act = np.arange(n)
 
-    hist: dict[str, list[NDArray[Any]]] = {k: [] for k in ("t", "x", "y", "vx", "vy", "psi",
-                                                           "mode")}
-    rows = np.arange(n)
+    hist: list[tuple[NDArray[np.int64], NDArray[Any]]] = []  # (act, (6, A) sample) per tick
     # One vehicle: its own path (a float length_m), as the service flies it; the guidance
     # core may take a scalar path for N = 1 that expects exactly that.
-    reference = batch.scenarios[0].reference if n == 1 else batch.reference
+    reference: Any = batch.scenarios[0].reference if n == 1 else batch.reference
+    physics_steps = 0
+    steps_per_tick = round(tick_s * physics_rate_hz)
     wall0 = time.perf_counter()
     cpu0 = time.process_time()
     k = 0
     for k in range(ticks + 1):
         t = k * tick_s
-        s = sim.dynamics.s
-        x, y, z = s[0], s[1], s[2]
-        vx, vy = s[3], s[4]
+        s = np.array(sim.dynamics.s)  # a copy: the fused physics steps in place
         psi_meas = wrap_pi(s[8])  # the batch state's psi is not wrapped
-        hist["t"].append(np.float64(t))
-        for name, value in (("x", x), ("y", y), ("vx", vx), ("vy", vy), ("psi", psi_meas)):
-            hist[name].append(np.array(value, dtype=np.float32))
-        hist["mode"].append(np.where(flying, gstate.mode, -1).astype(np.int8))
-        # Vehicles whose flight ends at this sample (arrival settled, or the limit).
-        ending = ~done & (t >= end_t - 1e-9)
+        sample = np.empty((6, act.size), dtype=np.float32)
+        sample[0:2] = s[0:2]
+        sample[2:4] = s[3:5]
+        sample[4] = psi_meas
+        sample[5] = -1 if first_tick else gstate.mode
+        hist.append((act, sample))
+        # Flights that end at this sample (arrival settled, or the limit).
+        live = ~done[act]
+        ending = live & (t >= end_t[act] - 1e-9)
         if ending.any():
-            end_k[ending] = k
-            done |= ending
+            end_k[act[ending]] = k
+            done[act[ending]] = True
+            live &= ~ending
         if done.all() or k == ticks:
             break
+        gone = act.size - int(live.sum())
+        if gone and act.size > 2 and 16 * gone >= act.size:
+            keep = np.flatnonzero(live)
+            if keep.size < 2:
+                keep = np.sort(np.r_[keep, np.flatnonzero(~live)[: 2 - keep.size]])
+            act = act[keep]
+            s, psi_meas, live = s[:, keep], psi_meas[keep], live[keep]
+            sim.select(keep)
+            tracks.select(keep)
+            for streams_ in (noise_streams, dropout_streams):
+                if streams_ is not None:
+                    streams_.select(keep)
+            perceptions = [perceptions[i] for i in keep] if tracker else perceptions
+            reference = reference.select(keep)
+            gstate = GuidanceState(**{f.name: getattr(gstate, f.name)[keep]
+                                      for f in dataclasses.fields(GuidanceState)})
+            (h, targets, ox0, oy0, ovx, ovy, orad, ovalid, noise_std, dropout, psi_cmd, hold,
+             hold_x, hold_y, hold_psi, prev_avoid, prev_gov, prev_side, prev_sensed_gov) = (
+                a[keep] for a in (h, targets, ox0, oy0, ovx, ovy, orad, ovalid, noise_std,
+                                  dropout, psi_cmd, hold, hold_x, hold_y, hold_psi, prev_avoid,
+                                  prev_gov, prev_side, prev_sensed_gov))
+        na = act.size
+        rows = np.arange(na)
+        x, y, z = s[0], s[1], s[2]
+        vx, vy = s[3], s[4]
 
         if (k - scan_phase_ticks) % scan_every == 0:
             ox = ox0 + ovx * t
@@ -582,7 +649,7 @@ def run_batch(
             full, owner = owned_returns(x, y, psi_meas, ox, oy, orad, ovalid, bearings,
                                         half_width, max_range)
             readings = noisy_returns(
-                full, batch.noise_std_m, batch.dropout_prob,
+                full, noise_std, dropout,
                 None if noise_streams is None else noise_streams.draw(),
                 None if dropout_streams is None else dropout_streams.draw(),
                 batch.sensor.min_range_m, max_range)
@@ -603,7 +670,7 @@ def run_batch(
         speed = np.hypot(vx, vy)
         psi_cmd = np.where(np.isfinite(psi_cmd), psi_cmd, psi_meas)
         psi = np.where(speed >= HEADING_SPEED_MPS, np.arctan2(vy, vx), psi_cmd)
-        guide = flying & ~hold & ~done
+        guide = ~hold & live & (not first_tick)
         # The service's first guided tick already has the hover tick before it: dt = a period.
         dt = tick_s
         new_state, cmd, _ = guidance_step(
@@ -650,7 +717,7 @@ def run_batch(
         sensed_gov = np.stack((sensed_x[rows, g_safe], sensed_y[rows, g_safe]), axis=1)
         changed = guide & ((avoiding != prev_avoid) | (avoiding & (g != prev_gov)))
         for i in np.flatnonzero(changed):
-            tr = trackers[i]
+            tr = trackers[act[i]]
             if prev_avoid[i]:
                 tr.update(prev_t, _AVOID, int(prev_gov[i]), int(prev_side[i]),
                           (float(prev_sensed_gov[i, 0]), float(prev_sensed_gov[i, 1])))
@@ -666,21 +733,22 @@ def run_batch(
         arrived = guide & (mode == _ARRIVED)
         blocked = guide & (mode == _BLOCKED)
         for i in np.flatnonzero(arrived | blocked):
-            cause[i] = StopCause.ARRIVED if arrived[i] else StopCause.BLOCKED
-        stop_t = np.where(arrived | blocked, t, stop_t)
+            cause[act[i]] = StopCause.ARRIVED if arrived[i] else StopCause.BLOCKED
+        stop_t[act[arrived | blocked]] = t
         hold_x = np.where(arrived, x, hold_x)
         hold_y = np.where(arrived, y, hold_y)
         hold_psi = np.where(arrived, psi_meas, hold_psi)
-        end_t = np.where(arrived, np.minimum(end_t, t + settle_s), end_t)
-        end_t = np.where(blocked, t, end_t)
+        end_t[act[arrived]] = np.minimum(end_t[act[arrived]], t + settle_s)
+        end_t[act[blocked]] = t
         hold |= arrived | blocked
-        flying = np.ones(n, dtype=bool)
+        first_tick = False
 
-        sim.target = _target(n, ctl, cvx, cvy, vz, yaw_rate, h, hold, (hold_x, hold_y,
-                                                                        hold_psi))
+        sim.target = _target(na, ctl, cvx, cvy, vz, yaw_rate, h, hold, (hold_x, hold_y,
+                                                                         hold_psi))
         sim.advance(tick_s)
+        physics_steps += na * steps_per_tick
         if not np.all(np.isfinite(sim.dynamics.s[0])):
-            bad = int(np.flatnonzero(~np.isfinite(sim.dynamics.s[0]))[0])
+            bad = int(act[np.flatnonzero(~np.isfinite(sim.dynamics.s[0]))[0]])
             raise ConfigError(
                 f"scenarios[{bad}] ({batch.scenarios[bad].name}): the vehicle state became "
                 f"non-finite at t = {t + tick_s:.3f} s"
@@ -689,26 +757,29 @@ def run_batch(
     cpu = time.process_time() - cpu0
     last_k = k
     end_k = np.where(end_k < 0, last_k, end_k)
-    t_all = np.array(hist["t"])
-    cols = {name: np.stack(hist[name]) for name in ("x", "y", "vx", "vy", "psi", "mode")}
+    t_all = np.arange(last_k + 1) * tick_s
+    cols = np.full((6, last_k + 1, n), np.nan, dtype=np.float32)
+    for kk, (rows_k, sample_k) in enumerate(hist):
+        cols[:, kk, rows_k] = sample_k
     records: list[FlightRecord] = []
     summaries: list[Summary] = []
     per_vehicle_wall = wall / n
+    all_targets = np.array([sc.target_xy_m for sc in batch.scenarios], dtype=np.float64)
     for i, sc in enumerate(batch.scenarios):
         e = int(end_k[i]) + 1
         episodes = trackers[i].finish()
         t_stop = float(stop_t[i]) if math.isfinite(stop_t[i]) else None
         record = FlightRecord(
             t_s=t_all[:e].copy(),
-            x_m=cols["x"][:e, i].astype(np.float64),
-            y_m=cols["y"][:e, i].astype(np.float64),
-            vx_mps=cols["vx"][:e, i].astype(np.float64),
-            vy_mps=cols["vy"][:e, i].astype(np.float64),
-            psi_rad=cols["psi"][:e, i].astype(np.float64),
-            mode=cols["mode"][:e, i].copy(),
+            x_m=cols[0, :e, i].astype(np.float64),
+            y_m=cols[1, :e, i].astype(np.float64),
+            vx_mps=cols[2, :e, i].astype(np.float64),
+            vy_mps=cols[3, :e, i].astype(np.float64),
+            psi_rad=cols[4, :e, i].astype(np.float64),
+            mode=cols[5, :e, i].astype(np.int8),
             t_track_start_s=0.0,
             t_stop_s=t_stop,
-            target_xy_m=(float(targets[i, 0]), float(targets[i, 1])),
+            target_xy_m=(float(all_targets[i, 0]), float(all_targets[i, 1])),
             episodes=episodes,
             stop_cause=cause[i],
         )
@@ -719,6 +790,9 @@ def run_batch(
             autopilot=BATCH_AUTOPILOT, wall_time_s=per_vehicle_wall,
             total_wall_time_s=per_vehicle_wall, time_limit_s=float(batch.time_limit_s[i]),
         ))
-    physics_steps = last_k * round(tick_s * PHYSICS_RATE_HZ)
-    return BatchResult(tuple(records), tuple(summaries), n * physics_steps, wall,
-                       last_k * tick_s, cpu)
+    # The issue's unit: vehicle-steps of 1 kHz physics over the flights flown (each flight
+    # to the end of its own record), whatever rate the physics ran at.
+    flown_s = float(np.sum(end_k)) * tick_s
+    return BatchResult(tuple(records), tuple(summaries), round(flown_s * 1000.0), wall,
+                       last_k * tick_s, cpu, physics_steps=physics_steps,
+                       physics_rate_hz=physics_rate_hz)

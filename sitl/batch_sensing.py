@@ -53,6 +53,15 @@ from sitl.sensors.range import cast_nearest_ranges
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
+# What the campaign report says of the batch simulator's sensing (its ``simulator`` block).
+SENSOR_NOISE_MODELLED = True
+SENSOR_NOISE_NOTE = (
+    "each scenario's range noise (noise_std_m) and dropout from its own seed; the obstacles "
+    "the guidance gets are estimated from the noisy returns by the tracker's FIT estimate and "
+    "track filter, vectorised (sitl/batch_sensing.py; the tracker's clustering and "
+    "association are not redone: a cluster is one obstacle's returns)"
+)
+
 
 def owned_returns(
     x_m: FloatArray, y_m: FloatArray, psi_rad: FloatArray, ox_m: FloatArray, oy_m: FloatArray,

@@ -4,12 +4,14 @@ The agreement test flies paper example 1 twice: ``geoavoid sim --model full`` (S
 service as subprocesses over UDP, lockstep) and the batch simulator, in one batch with a copy
 of the scenario that has no obstacles (so the padding of the obstacle arrays is exercised).
 Both are scored by the shared scorer; the summaries must agree: the same sides, both arrivals
-within 0.2 m, and for the first obstacle the least centre distance within 3 cm and the start
-of its avoidance within 0.1 s. For the second obstacle 5 cm and 0.4 s only: the tracks agree
-within 1 cm up to 3.5 s, then both graze O1's risk circle and ESCAPE for about 0.3 s (a
-discontinuity of the movement strategy), after which millimetres of difference (the service
-tracker's estimate of O1's centre against the true centre the batch senses) shift the rest
-of the flight by tens of centimetres.
+within 0.2 m, and for both obstacles the least centre distance within 3 cm and the start of
+each avoidance within 0.1 s for O1 and 0.2 s for O2 (measured on 2026-12-12: 3 mm and
+0.02 s for O1, 1 cm and 0.06 s for O2). O2's tolerance was 5 cm and 0.4 s while the batch
+sensed obstacles at their true centres: both flights graze O1's risk circle and ESCAPE for
+about 0.3 s (a discontinuity of the movement strategy), and the millimetres between the
+service tracker's estimate of O1's centre and the true centre then shifted the rest of the
+flight by tens of centimetres. The batch now estimates the centres from the returns with the
+tracker's own arithmetic (sitl/batch_sensing.py), so the two see the same estimates.
 The full stack runs in its own process while the batch flies, so the test costs about one
 flight of the slower of the two.
 """
@@ -77,13 +79,12 @@ def test_batch_flight_agrees_with_the_full_stack(tmp_path: Path) -> None:
     for mine, theirs in zip(got["obstacles"], ref["obstacles"], strict=True):
         assert mine["id"] == theirs["id"]
         assert mine["side"] == theirs["side"] != "none"
-        tolerance_m = 0.03 if mine["id"] == "O1" else 0.05
-        assert abs(mine["min_distance_m"] - theirs["min_distance_m"]) < tolerance_m, (mine, theirs)
+        assert abs(mine["min_distance_m"] - theirs["min_distance_m"]) < 0.03, (mine, theirs)
     first_mine, first_ref = _first_episodes(got), _first_episodes(ref)
     assert set(first_mine) == set(first_ref) == {"O1", "O2"}
     for name, (t_ref, side_ref) in first_ref.items():
         t_mine, side_mine = first_mine[name]
-        tolerance_s = 0.1 if name == "O1" else 0.4
+        tolerance_s = 0.1 if name == "O1" else 0.2
         assert abs(t_mine - t_ref) <= tolerance_s + 1e-9, (name, t_mine, t_ref)
         assert side_mine == side_ref
 

@@ -119,7 +119,7 @@ def test_the_report_is_complete_and_its_counts_add_up(runs: Runs) -> None:
     # Most feasible flights are flown through (a regression in the stack would show here).
     assert by_class["feasible"]["success"] >= 12
     # The honest note on the simulator.
-    assert r["simulator"]["sensor_noise_modelled"] is False
+    assert r["simulator"]["sensor_noise_modelled"] is True
     assert r["timing"]["wall_time_s"] > 0
     assert r["timing"]["scenarios_per_s"] == pytest.approx(N / r["timing"]["wall_time_s"],
                                                            rel=1e-3)

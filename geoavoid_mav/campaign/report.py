@@ -21,6 +21,7 @@ import numpy as np
 from geoavoid_mav.campaign import scenarios as dist
 from geoavoid_mav.campaign.runner import Outcome, ScenarioResult
 from geoavoid_mav.campaign.scenarios import ScenarioClass
+from sitl.batch_sensing import SENSOR_NOISE_MODELLED, SENSOR_NOISE_NOTE
 
 PERCENTILES = (0, 1, 5, 10, 25, 50, 75, 90, 95, 99, 100)
 # Histogram bin edges [m]: 5 cm bins over the interesting range, open-ended outer bins.
@@ -31,11 +32,8 @@ SIMULATOR = {
     "what": ("Eq. (1)-(2) physics at 1 kHz, the SITL's inner cascade at 500 Hz, the ray-cast "
              "range sensor, the service's 50 Hz guidance tick (guidance_step, Eq. 7-33), "
              "scored by geoavoid_mav.sim.summary.score_flight; no MAVLink"),
-    "sensor_noise_modelled": False,
-    "sensor_noise_note": ("the world files carry noise_std_m, but the batch simulator senses "
-                          "each seen obstacle at its true centre and radius (no range noise, "
-                          "no dropout); replay a scenario on the full stack with the sim "
-                          "command to fly it with noise"),
+    "sensor_noise_modelled": SENSOR_NOISE_MODELLED,
+    "sensor_noise_note": SENSOR_NOISE_NOTE,
     "wind": "steady mean wind per scenario; no gusts (gust_mps 0)",
     "takeoff_flown": False,
 }
