@@ -423,3 +423,40 @@ def segment_clear(
     length2 = sx * sx + sy * sy
     u = o.clip((ox * sx + oy * sy) / o.where(length2 > 0.0, length2, 1.0), 0.0, 1.0)
     return o.hypot(ox - u * sx, oy - u * sy) > r_m
+
+
+def barrier_approach_limit(
+    vx_mps: ArrayLike,
+    vy_mps: ArrayLike,
+    dx_m: ArrayLike,
+    dy_m: ArrayLike,
+    d_m: ArrayLike,
+    r_m: ArrayLike,
+    rate_per_s: float,
+    lag_s: float,
+    *,
+    ops: LawOps = NUMPY_OPS,
+) -> Array:
+    """The safety layer's bound: the largest commanded approach speed toward a risk circle.
+
+    h = ||D_t|| - R (Eq. 10, 12) is the clearance; c = v . D_t / ||D_t|| the measured approach
+    speed (Eq. 11: dh/dt = -c). The autopilot's velocity loop is a first-order lag of lag_s
+    (tau) on the commanded velocity, so the vehicle still closes tau c after a command of zero:
+    the barrier acts on h2 = h - tau c. With dv/dt = (v_cmd - v) / tau and the line of sight
+    turning at -v_perp / ||D_t||, dh2/dt = -c_cmd + tau |v_perp|^2 / ||D_t||, hence
+
+        c_cmd <= rate (h - tau c) + tau |v_perp|^2 / ||D_t||
+
+    keeps dh2/dt >= -rate h2 (h2 >= 0 is forward invariant, and h2 >= 0 with c > 0 gives
+    h > 0). The last term is the centripetal credit of riding the circle: the service's
+    velocity command leads the heading by omega tau, inward, by exactly that much
+    (docs/guidance.md, the safety layer). (dx_m, dy_m) = O - M; 0 where ||D_t|| = 0.
+    """
+    o = ops
+    d = o.asarray(d_m)
+    dd = o.where(d > 0.0, d, 1.0)
+    vx = o.asarray(vx_mps)
+    vy = o.asarray(vy_mps)
+    c = (o.mul(vx, dx_m) + o.mul(vy, dy_m)) / dd
+    perp2 = o.maximum(vx * vx + vy * vy - c * c, 0.0)
+    return rate_per_s * (d - r_m - lag_s * c) + lag_s * perp2 / dd

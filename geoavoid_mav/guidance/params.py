@@ -72,6 +72,13 @@ class GuidanceParams:
             segment to T is clear of every sensed risk circle (the post-detour stall) [s].
         no_progress_s: after this long without progress the vehicle stops: BLOCKED,
             StopReason.NO_PROGRESS (deadlock, circling in a gap too narrow) [s]; inf: never.
+        barrier_rate_per_s: the safety layer applied last to every mode's command (the
+            answer to re-entry): the commanded speed toward each sensed risk circle is cut
+            so that h2 = (||D_t|| - R) - barrier_lag_s c decays no faster than this rate
+            (laws.barrier_approach_limit) [1/s], >= 0; 0 disables it (paper()).
+        barrier_lag_s: tau, the autopilot velocity loop's lag the safety layer allows for; the
+            service leads its velocity command by omega tau with the same tau (GA_LEAD_T), and
+            the layer evaluates the command in that led direction [s], >= 0.
     """
 
     k1: float = 0.8
@@ -102,6 +109,8 @@ class GuidanceParams:
     progress_step_m: float = 0.5
     approach_after_s: float = 3.0
     no_progress_s: float = 15.0
+    barrier_rate_per_s: float = 2.0
+    barrier_lag_s: float = 0.3
 
     def __post_init__(self) -> None:
         problems: list[str] = []
@@ -124,7 +133,8 @@ class GuidanceParams:
                 problems.append(f"{name}: must be > 0, got {getattr(self, name)!r}")
         non_negative = ("r_mc_m", "r_safe_margin_m", "avoid_exit_angle_rad",
                         "avoid_exit_hysteresis_m", "merge_gap_m", "escape_near_m",
-                        "escape_exit_m", "avoid_min_speed_mps", "d_active_clear_m")
+                        "escape_exit_m", "avoid_min_speed_mps", "d_active_clear_m",
+                        "barrier_rate_per_s", "barrier_lag_s")
         for name in non_negative:
             if not getattr(self, name) >= 0.0:
                 problems.append(f"{name}: must be >= 0, got {getattr(self, name)!r}")
@@ -165,6 +175,7 @@ class GuidanceParams:
             "escape_exit_m": 0.0,
             "avoid_min_speed_mps": 0.0,
             "d_active_clear_m": 0.0,
+            "barrier_rate_per_s": 0.0,
             "lead_max_m": math.inf,
             "omega_max_rad_s": 5.0,
             "v_max_mps": 5.0,

@@ -17,6 +17,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
+from geoavoid_mav.frames import wrap_pi
 from geoavoid_mav.guidance import laws
 from geoavoid_mav.guidance.params import GuidanceParams
 from geoavoid_mav.guidance.types import (
@@ -64,6 +65,7 @@ def step_one(
     dt_s: float,
     merge_passes: int,
     escape_passes: int = 2,
+    barrier_passes: int = 2,
 ) -> tuple[GuidanceState, Command, Diagnostics]:
     """guidance_step for N = 1 (the caller has checked dt_s and N); same arguments/returns."""
     p = params
@@ -131,6 +133,12 @@ def step_one(
     SENSED: list[bool] = []
     j_act, act_best = 0, _INF
     j_in, in_best = 0, _INF
+    # The safety layer can bind only within this clearance (laws.barrier_approach_limit is at
+    # least rate (h - tau |v|) and no command is faster than v_max): the obstacles it checks.
+    rate = p.barrier_rate_per_s
+    h_cut = (p.v_max_mps / rate + p.barrier_lag_s * _hypot(vx_in, vy_in)) if rate > 0.0 \
+        else -_INF
+    NEAR: list[int] = []
     # Once escaping, escape to escape_exit_m of clearance (re-entry hysteresis).
     exit_m = p.escape_exit_m if state_mode == _ESCAPE else 0.0
     for j in range(m):
@@ -156,6 +164,10 @@ def step_one(
                 j_act, act_best = j, clearance
             if clearance <= exit_m and clearance < in_best:
                 j_in, in_best = j, clearance
+            # Only circles the vehicle is outside of: inside one it ESCAPEs, and a speed cut
+            # could only stop its way out.
+            if 0.0 < clearance < h_cut:
+                NEAR.append(j)
         OX.append(ob_x)
         OY.append(ob_y)
         DX.append(dx)
@@ -351,6 +363,59 @@ def step_one(
     stopped = mode in (_ARRIVED, _BLOCKED) or not finite
     omega_sat = min(max(omega, -p.omega_max_rad_s), p.omega_max_rad_s)
     saturated = omega_sat != omega
+    if NEAR and not stopped:
+        # Of those, the ones this command's speed can violate (the bound is at least
+        # rate (h - tau |v|) and no direction closes faster than the speed).
+        s_cmd = speed if mode <= _AVOID else _hypot(vx, vy)
+        h_cut = s_cmd / rate + p.barrier_lag_s * _hypot(vx_in, vy_in)
+        NEAR = [k for k in NEAR if D[k] - R[k] < h_cut]
+    if NEAR and not stopped:
+        # The safety layer, last (docs/guidance.md): per near risk circle, the commanded speed
+        # toward it may not exceed laws.barrier_approach_limit, evaluated on the velocity the
+        # service will command (TRACK/AVOID: speed along psi + omega tau, its lead). First the
+        # lead is turned out of the circles it violates most (at most barrier_passes, so
+        # turning into a circle is limited to the rate its clearance allows: riding it at h = 0
+        # gives omega = v / ||D_t||), then the speed is cut for what is left.
+        lag = p.barrier_lag_s
+        CAP = [laws.barrier_approach_limit(vx_in, vy_in, DX[k], DY[k], D[k], R[k], rate, lag,
+                                           ops=_S) for k in NEAR]
+        if mode <= _AVOID and lag > 0.0 and speed > 0.0:
+            BEAR = [wrap_pi(_atan2(DY[k], DX[k]) - psi) for k in NEAR]
+            theta = omega_sat * lag
+            theta_max = p.omega_max_rad_s * lag
+            rotated = False
+            for _ in range(barrier_passes):
+                worst, w = 0.0, -1
+                for i in range(len(NEAR)):
+                    violation = speed * math.cos(theta - BEAR[i]) - CAP[i]
+                    if violation > worst:  # the first of equal values, as np.argmax
+                        worst, w = violation, i
+                if w < 0:
+                    break
+                rho = laws.HALF_PI - math.asin(min(max(CAP[w] / speed, -1.0), 1.0))
+                b = BEAR[w]
+                edge = b + rho if wrap_pi(theta - b) >= 0.0 else b - rho
+                theta = min(max(wrap_pi(edge), -theta_max), theta_max)
+                rotated = True
+            if rotated:
+                omega_sat = theta / lag
+        if mode <= _AVOID:
+            direction = psi + omega_sat * lag
+            ux, uy = math.cos(direction), math.sin(direction)
+        else:
+            ux, uy = (vx / s_cmd, vy / s_cmd) if s_cmd > 0.0 else (0.0, 0.0)
+        if s_cmd > 0.0:
+            scale = 1.0
+            for i, k in enumerate(NEAR):
+                a = (ux * DX[k] + uy * DY[k]) / D[k]
+                if a > 0.0:
+                    closing = s_cmd * a
+                    if closing > CAP[i]:
+                        scale = min(scale, max(CAP[i], 0.0) / closing)
+            if scale < 1.0:
+                speed *= scale
+                vx *= scale
+                vy *= scale
     command_ok = not stopped and _isfinite(vx) and _isfinite(vy) and _isfinite(omega_sat)
     if not command_ok:
         vx = vy = omega_sat = speed = 0.0

@@ -21,6 +21,13 @@ Per vehicle, in priority order (all vehicles at once, no Python loop over vehicl
    post-detour stall, where e1 = e3 = 0 is an equilibrium of Eq. (8) whatever e2.
    ARRIVED once ||T - M|| <= arrive_tol.
 6. AVOID (Eq. 30): see below. 7. TRACK (Eq. 8) otherwise.
+8. The safety layer, last, on every mode's command (barrier_rate_per_s > 0; off in paper()):
+   for each sensed risk circle the vehicle is outside of, the commanded approach speed toward
+   it is held to laws.barrier_approach_limit, a barrier on h2 = (||D_t|| - R) - tau c that
+   allows for the autopilot's velocity lag tau = barrier_lag_s, evaluated on the velocity the
+   service will command (TRACK/AVOID: speed along psi + omega tau). First the lead omega tau
+   is turned out of the circle it violates most (barrier passes), then the speed is cut for
+   whatever is left; never reversed, never faster. The answer to re-entry (docs/guidance.md).
 
 Avoidance episodes (paper-notes 2, 4, 6). Eq. (23) uses max(D_active, R + d_active_clear_m),
 so a large obstacle still leaves room to turn. The governing obstacle is the active one (Eq. 22-23)
@@ -60,6 +67,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from geoavoid_mav.errors import ConfigError
+from geoavoid_mav.frames import wrap_pi
 from geoavoid_mav.guidance import laws
 from geoavoid_mav.guidance.params import GuidanceParams
 from geoavoid_mav.guidance.scalar import step_one
@@ -86,6 +94,7 @@ _BLOCKED = int(Mode.BLOCKED)
 _SCALAR_MAX_OBSTACLES = 64
 _MERGE_PASSES = 4  # enough for the clusters a 5 m sensor sees; each pass encloses one more
 _ESCAPE_PASSES = 2  # projections of the escape direction off neighbouring circles
+_BARRIER_PASSES = 2  # turns of the safety layer's lead out of the circle it violates most
 
 
 def guidance_step(
@@ -119,7 +128,7 @@ def guidance_step(
         raise ConfigError(f"dt_s: the control period must be a positive number, got {dt_s!r}")
     if state.s_m.shape[0] == 1 and obstacles.x_m.shape[-1] <= _SCALAR_MAX_OBSTACLES:
         return step_one(state, vehicle, obstacles, reference, target_xy_m, params, dt_s,
-                        _MERGE_PASSES, _ESCAPE_PASSES)
+                        _MERGE_PASSES, _ESCAPE_PASSES, _BARRIER_PASSES)
     return guidance_step_batch(state, vehicle, obstacles, reference, target_xy_m, params, dt_s)
 
 
@@ -409,6 +418,52 @@ def guidance_step_batch(
     stopped = (mode == _ARRIVED) | (mode == _BLOCKED) | ~finite
     omega_sat = np.minimum(np.maximum(omega, -p.omega_max_rad_s), p.omega_max_rad_s)
     saturated = omega_sat != omega
+    if m > 0 and p.barrier_rate_per_s > 0.0:
+        # The safety layer, last (docs/guidance.md; the scalar path says how): the lead turned
+        # out of the circles it violates most, then the speed cut for what is left.
+        lag = p.barrier_lag_s
+        uni = mode <= _AVOID
+        outside = sensed & (d > r)  # inside a circle the vehicle ESCAPEs; a cut only stops it
+        cap = laws.barrier_approach_limit(vx_in[:, None], vy_in[:, None], dx, dy, d, r,
+                                          p.barrier_rate_per_s, lag)
+        turn = uni & ~stopped & (speed > 0.0) & outside.any(axis=1)
+        if lag > 0.0 and turn.any():
+            bear = wrap_pi(np.arctan2(dy, dx) - psi[:, None])
+            theta = omega_sat * lag
+            theta_max = p.omega_max_rad_s * lag
+            rotated = np.zeros(n, dtype=bool)
+            s_div = np.where(speed > 0.0, speed, 1.0)
+            for _ in range(_BARRIER_PASSES):
+                violation = np.where(outside, speed[:, None] * np.cos(theta[:, None] - bear)
+                                     - cap, -np.inf)
+                k = np.argmax(violation, axis=1)
+                fix = turn & (take(violation, k) > 0.0)
+                if not fix.any():
+                    break
+                rho = laws.HALF_PI - np.arcsin(np.clip(take(cap, k) / s_div, -1.0, 1.0))
+                b = take(bear, k)
+                edge = np.where(wrap_pi(theta - b) >= 0.0, b + rho, b - rho)
+                theta = np.where(fix, np.clip(wrap_pi(edge), -theta_max, theta_max),
+                                 theta)
+                rotated |= fix
+            omega_sat = np.where(rotated, theta / lag, omega_sat)
+        s_vec = np.hypot(vx, vy)
+        s_cmd = np.where(uni, speed, s_vec)
+        direction = psi + omega_sat * lag
+        v_div = np.where(s_vec > 0.0, s_vec, 1.0)
+        ux = np.where(uni, np.cos(direction), vx / v_div)
+        uy = np.where(uni, np.sin(direction), vy / v_div)
+        dd = np.where(d > 0.0, d, 1.0)
+        a = (ux[:, None] * dx + uy[:, None] * dy) / dd
+        closing = s_cmd[:, None] * a
+        allowed = np.maximum(cap, 0.0)
+        binds = outside & (closing > allowed)
+        if binds.any():
+            ratio = np.where(binds, allowed / np.where(binds, closing, 1.0), 1.0)
+            scale = np.where(stopped, 1.0, ratio.min(axis=1))
+            speed = speed * scale
+            vx = vx * scale
+            vy = vy * scale
     command_ok = ~stopped & np.isfinite(vx) & np.isfinite(vy) & np.isfinite(omega_sat)
     vx = np.where(command_ok, vx, 0.0)
     vy = np.where(command_ok, vy, 0.0)
