@@ -21,6 +21,7 @@ import contextlib
 import json
 import math
 import os
+import re
 import select
 import signal
 import socket
@@ -33,9 +34,19 @@ from pathlib import Path
 import yaml
 from bench_service_latency import MSG_LPN, frames  # a sibling script (bench/ is on sys.path)
 
+from geoavoid_mav.sim.fullstack import process_cpu_s
+
 REPO = Path(__file__).resolve().parents[1]
 LOOPBACK = "127.0.0.1"
 PY = [sys.executable, "-m", "geoavoid_mav"]
+
+
+def load_average() -> float:
+    """The 1-minute load average (/proc/loadavg; NaN elsewhere): how shared the machine was."""
+    try:
+        return float(Path("/proc/loadavg").read_text(encoding="ascii").split()[0])
+    except (OSError, ValueError, IndexError):
+        return math.nan
 
 
 def full_sim(mission: Path, world: Path, out: Path) -> dict[str, float | bool]:
@@ -47,20 +58,33 @@ def full_sim(mission: Path, world: Path, out: Path) -> dict[str, float | bool]:
         env=dict(os.environ, PYTHONUNBUFFERED="1"), cwd=REPO,
     )
     total = time.monotonic() - t0
+    cpu = re.search(r"tracking CPU: sitl ([0-9.]+) s, service ([0-9.]+) s", proc.stderr)
     summary_path = out / "summary.json"
     if not summary_path.is_file():
         raise RuntimeError(f"geoavoid sim wrote no summary (rc={proc.returncode}):\n"
                            f"{proc.stdout[-2000:]}\n{proc.stderr[-2000:]}")
     s = json.loads(summary_path.read_text())
     wall = float(s["wall_time_s"])
-    return {
+    flight = float(s["flight_time_s"])
+    out_: dict[str, float | bool] = {
         "success": bool(s["success"]),
-        "flight_time_s": float(s["flight_time_s"]),
+        "flight_time_s": flight,
         "tracking_wall_s": wall,
-        "realtime_factor": round(float(s["flight_time_s"]) / wall, 2) if wall > 0 else math.inf,
+        "realtime_factor": round(flight / wall, 2) if wall > 0 else math.inf,
         "total_wall_s": round(total, 2),
-        "total_realtime_factor": round(float(s["flight_time_s"]) / total, 3),
+        "total_realtime_factor": round(flight / total, 3),
     }
+    if cpu is not None:
+        sitl_cpu, service_cpu = float(cpu.group(1)), float(cpu.group(2))
+        out_.update({
+            "tracking_cpu_sitl_s": sitl_cpu,
+            "tracking_cpu_service_s": service_cpu,
+            # What an idle 2-core machine allows: the pipelined lockstep runs both processes
+            # at once (bounded by the busier one), the plain one in turn (their sum).
+            "cpu_realtime_factor_pipelined": round(flight / max(sitl_cpu, service_cpu), 2),
+            "cpu_realtime_factor_in_turn": round(flight / (sitl_cpu + service_cpu), 2),
+        })
+    return out_
 
 
 def sitl_alone(sim_s: float, world: Path) -> dict[str, float]:
@@ -105,6 +129,7 @@ def sitl_alone(sim_s: float, world: Path) -> dict[str, float]:
                 _, addr = sock.recvfrom(65535)
         sock.sendto(setpoint(0, 0.0, 0.0, 0.0, 0.0), addr)
         wall_start = math.nan
+        cpu_start = (math.nan, math.nan)
         deadline = time.monotonic() + 20.0 * sim_s + 60.0
         done = False
         while not done and time.monotonic() < deadline:
@@ -117,10 +142,16 @@ def sitl_alone(sim_s: float, world: Path) -> dict[str, float]:
                     continue
                 if t == 1000:
                     wall_start = time.monotonic()
+                    cpu_start = process_cpu_s(proc.pid), time.process_time()
                 if t >= end_ms:
                     out["sim_s"] = (t - 1000) / 1000.0
                     wall = time.monotonic() - wall_start
+                    sitl_cpu = process_cpu_s(proc.pid) - cpu_start[0]
+                    client_cpu = time.process_time() - cpu_start[1]
                     out["realtime_factor"] = round(out["sim_s"] / wall, 2)
+                    out["sitl_cpu_s"] = round(sitl_cpu, 3)
+                    out["cpu_realtime_factor"] = round(out["sim_s"] / sitl_cpu, 2)
+                    out["client_cpu_s"] = round(client_cpu, 3)
                     done = True
                     break
                 if t in script:
@@ -151,7 +182,8 @@ def main() -> int:
     parser.add_argument("--skip-full", action="store_true", help="only the SITL-alone part")
     args = parser.parse_args()
     sitl_s = args.sitl_s if args.sitl_s is not None else (3.0 if args.tiny else 60.0)
-    result: dict[str, object] = {"bench": "fullstack", "tiny": args.tiny}
+    result: dict[str, object] = {"bench": "fullstack", "tiny": args.tiny,
+                                 "loadavg_start": load_average()}
     with tempfile.TemporaryDirectory(prefix="geoavoid-bench-") as scratch:
         d = Path(scratch)
         world = REPO / "configs" / "worlds" / "paper_example1.yaml"
@@ -166,6 +198,7 @@ def main() -> int:
         if not args.skip_full:
             result["sim_" + mission.stem] = full_sim(mission, world, d / "out")
         result["sitl_alone"] = sitl_alone(sitl_s, world)
+    result["loadavg_end"] = load_average()
     print(json.dumps(result))
     return 0
 

@@ -156,14 +156,27 @@ def frame_header(data: bytes) -> tuple[int, int, int, bytes] | None:
     """(system, component, message id, payload) of the first MAVLink 1 or 2 frame of a
     datagram, or None when it is not one (the payload as sent: MAVLink 2 trims trailing
     zeros)."""
-    if len(data) >= 8 and data[0] == 0xFE:
-        length = data[1]
-        return data[3], data[4], data[5], data[6 : 6 + length]
-    if len(data) >= 12 and data[0] == 0xFD:
-        length = data[1]
-        msg_id = data[7] | (data[8] << 8) | (data[9] << 16)
-        return data[5], data[6], msg_id, data[10 : 10 + length]
-    return None
+    return next(iter(frame_headers(data)), None)
+
+
+def frame_headers(data: bytes) -> list[tuple[int, int, int, bytes]]:
+    """:func:`frame_header` of every frame of a datagram, in order (the SITL batches several
+    packets into one datagram); stops at the first byte that does not start a frame."""
+    out: list[tuple[int, int, int, bytes]] = []
+    i, n = 0, len(data)
+    while i < n:
+        if n - i >= 8 and data[i] == 0xFE:
+            length = data[i + 1]
+            out.append((data[i + 3], data[i + 4], data[i + 5], data[i + 6 : i + 6 + length]))
+            i += 8 + length
+        elif n - i >= 12 and data[i] == 0xFD:
+            length = data[i + 1]
+            msg_id = data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16)
+            out.append((data[i + 5], data[i + 6], msg_id, data[i + 10 : i + 10 + length]))
+            i += 12 + length + (13 if data[i + 2] & 0x01 else 0)  # 13: the signature
+        else:
+            break
+    return out
 
 
 @dataclass(order=True)
@@ -240,10 +253,11 @@ class Relay:
     # ------------------------------------------------------------------ the clock of the cut
 
     def _observe(self, direction: Direction, data: bytes) -> None:
-        header = frame_header(data)
-        if header is None:
-            return
-        system, component, msg_id, payload = header
+        for header in frame_headers(data):
+            self._observe_frame(direction, *header)
+
+    def _observe_frame(self, direction: Direction, system: int, component: int, msg_id: int,
+                       payload: bytes) -> None:
         if (direction is Direction.TO_SERVICE and msg_id == MSG_ID_LOCAL_POSITION_NED
                 and (system, component) == AUTOPILOT_IDS):
             raw = payload[:4].ljust(4, b"\0")
@@ -457,13 +471,14 @@ def sitl_pace(faults: LinkFaults | None, realtime: bool, lockstep_timeout_s: flo
     is wall time: in lockstep the SITL would wait out the round trip at every 20 ms step
     (about 5x slower than real time) and the vehicle would never feel the latency, so the
     SITL runs real-time and the delay is a real latency. Loss, duplicates, reorder or a cut
-    alone keep lockstep with the short LOSSY_LOCKSTEP_TIMEOUT_S.
+    alone keep lockstep with the short LOSSY_LOCKSTEP_TIMEOUT_S. Lockstep is pipelined (the
+    SITL simulates a period while the service answers the last one; docs/sitl.md).
     """
     if realtime or (faults is not None and faults.delays):
         return ["--speedup", "1"]
     if faults is not None and faults.active:
         lockstep_timeout_s = min(lockstep_timeout_s, LOSSY_LOCKSTEP_TIMEOUT_S)
-    return ["--lockstep", "--lockstep-timeout", f"{lockstep_timeout_s:g}"]
+    return ["--lockstep", "--lockstep-pipeline", "--lockstep-timeout", f"{lockstep_timeout_s:g}"]
 
 
 def faults_report(relay: Relay, stats: dict[str, Any]) -> dict[str, Any]:

@@ -40,11 +40,12 @@ WORLD = (
 
 
 def fly_lockstep(tmp_path: Path, name: str, autopilot: str = "ardupilot", *,
-                 companion: bool = False) -> dict[str, float]:
+                 companion: bool = False, pipeline: bool = False) -> dict[str, float]:
     """One scripted lockstep flight; returns timing figures. Truth in tmp_path/name.
 
     ``companion``: the client is component 191, answers with GA_PHASE until the setpoints start
-    at 5 s, and sends each command after its answer instead of before it."""
+    at 5 s, and sends each command after its answer instead of before it. ``pipeline``: the
+    SITL runs ``--lockstep-pipeline`` (each answer applied one period later)."""
     world = tmp_path / "world.yaml"
     world.write_text(WORLD)
     port = free_udp_port()
@@ -58,7 +59,8 @@ def fly_lockstep(tmp_path: Path, name: str, autopilot: str = "ardupilot", *,
 
     # a generous wall-clock timeout: on a loaded machine a client stall of 0.2 s would let the
     # SITL advance without the answer (by design), and this test wants the answer every time
-    proc = geoavoid("sitl", "--lockstep", "--lockstep-timeout", str(TIMEOUT_S),
+    proc = geoavoid("sitl", "--lockstep", *(["--lockstep-pipeline"] if pipeline else []),
+                    "--lockstep-timeout", str(TIMEOUT_S),
                     "--autopilot", autopilot, "--world", str(world),
                     "--out", f"udpout:127.0.0.1:{port}", "--truth", str(tmp_path / name))
     # the setpoint stamped 0 that starts the flight already answers LOCAL_POSITION_NED 0, so
@@ -110,8 +112,10 @@ def fly_lockstep(tmp_path: Path, name: str, autopilot: str = "ardupilot", *,
                             lambda m: m.time_boot_ms >= t_silent + 2000, timeout_s=10.0)
         figures["silent_wall_s_for_2_sim_s"] = time.monotonic() - wall
         assert later.time_boot_ms >= t_silent + 2000
+        # (the pipeline finds the last answer, to END_MS, missing one period later)
+        silent_ms = END_MS + (20 if pipeline else 0)
         assert [t for t in client.texts() if t.startswith("Lockstep")] == [
-            f"Lockstep: no answer for {END_MS} ms, free-running"]
+            f"Lockstep: no answer for {silent_ms} ms, free-running"]
     finally:
         rc = proc.stop()
         client.close()
@@ -119,12 +123,13 @@ def fly_lockstep(tmp_path: Path, name: str, autopilot: str = "ardupilot", *,
     return figures
 
 
+@pytest.mark.parametrize("pipeline", [False, True], ids=["plain", "pipeline"])
 @pytest.mark.parametrize("companion", [False, True], ids=["setpoints", "companion"])
 def test_lockstep_is_deterministic_and_paced_by_the_client(
-    tmp_path: Path, companion: bool
+    tmp_path: Path, companion: bool, pipeline: bool
 ) -> None:
-    first = fly_lockstep(tmp_path, "a.csv", companion=companion)
-    second = fly_lockstep(tmp_path, "b.csv", companion=companion)
+    first = fly_lockstep(tmp_path, "a.csv", companion=companion, pipeline=pipeline)
+    second = fly_lockstep(tmp_path, "b.csv", companion=companion, pipeline=pipeline)
     print(f"\nlockstep figures: {first} / {second}")
     a = read_truth(tmp_path / "a.csv")
     b = read_truth(tmp_path / "b.csv")
@@ -145,9 +150,16 @@ def test_lockstep_is_deterministic_and_paced_by_the_client(
     assert a.columns["psi_rad"][i75] < a.columns["psi_rad"][i5] - 0.3  # clockwise
     assert a.text["mode"][i10] == "GUIDED"
     # the arming sent at 200 ms lands on the step after 200 ms (before its answer) or, from
-    # the companion after its answer, is held to the next LOCAL_POSITION_NED (220 ms)
+    # the companion after its answer, is held to the next LOCAL_POSITION_NED (220 ms); the
+    # pipeline handles every answer, and what came with it, one period (20 ms) later
     armed_t = t[int(np.argmax(a.columns["armed"][:n] > 0))]
-    assert armed_t == pytest.approx(0.225 if companion else 0.205, abs=1e-9)
+    delay_s = 0.02 if pipeline else 0.0
+    assert armed_t == pytest.approx((0.225 if companion else 0.205) + delay_s, abs=1e-9)
+    # the setpoint answering LOCAL_POSITION_NED T is in force from the step after T (plain)
+    # or after T + 20 ms (pipeline) until the next one: its age at a row is 5..20 or 25..40 ms
+    flying = (t >= 5.5) & (t <= 9.9)
+    age_ms = np.round(t[flying] * 1000.0) - a.columns["sp_time_ms"][:n][flying]
+    assert (age_ms.min(), age_ms.max()) == ((25, 40) if pipeline else (5, 20))
     # the moving obstacle moved at its velocity; the setpoint column is the ENU conversion
     assert a.obstacle_xy("M1")[i10] == pytest.approx((-3.0 + 0.25 * t[i10], 0.1 * t[i10]))
     assert a.columns["sp_vy_mps"][i75 - 10] == pytest.approx(1.0)  # north is ENU +y

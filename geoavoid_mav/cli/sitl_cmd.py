@@ -39,6 +39,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
                       help="simulated seconds per wall second (default 1)")
     parser.add_argument("--lockstep-timeout", type=float, default=0.2, metavar="SECONDS",
                         help="lockstep: wall time to wait for a setpoint (default 0.2)")
+    parser.add_argument("--lockstep-pipeline", action="store_true",
+                        help="lockstep: apply each answer one period later and simulate that "
+                             "period while the companion computes (docs/sitl.md)")
     parser.add_argument("--truth", type=Path, help="write the true state (CSV) to FILE")
     parser.add_argument("--duration", type=float, default=None, metavar="SECONDS",
                         help="stop after this much simulated time (default: run until killed)")
@@ -68,6 +71,8 @@ def run(args: argparse.Namespace) -> int:
         signing = SitlSigning(key.secret, args.signing_link_id, bool(args.accept_unsigned))
     elif args.accept_unsigned:
         raise ConfigError("--accept-unsigned: only meaningful with --signing-key FILE")
+    if args.lockstep_pipeline and not args.lockstep:
+        raise ConfigError("--lockstep-pipeline: only meaningful with --lockstep")
     world = load_sim_world(args.world) if args.world is not None else DEFAULT_WORLD
     vehicle = load_vehicle_params(args.vehicle or DEFAULT_VEHICLE_FILE)
     options = SitlOptions(
@@ -80,6 +85,7 @@ def run(args: argparse.Namespace) -> int:
         truth_path=args.truth,
         lockstep_timeout_s=float(args.lockstep_timeout),
         signing=signing,
+        lockstep_pipeline=bool(args.lockstep_pipeline),
     )
     sitl = build_sitl(options)
 

@@ -198,6 +198,18 @@ class FullStackResult:
     extras: dict[str, Any] = field(default_factory=dict)
 
 
+def process_cpu_s(pid: int) -> float:
+    """User + system CPU seconds of a running process (Linux /proc), NaN when unknown.
+
+    For speed figures on a shared machine: CPU time is what an idle one would show."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text(encoding="ascii")
+        fields = stat[stat.rindex(")") + 2 :].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return math.nan
+
+
 class _Child:
     """A subprocess with its output in a log file; :meth:`stop` is SIGTERM, then SIGKILL."""
 
@@ -294,6 +306,8 @@ class _Flight:
         if self.rrd_path is not None and self.rrd_path.exists():
             self.rrd_path.unlink()
         self.log = GroundLog()
+        self.cpu_at_track: tuple[float, float] | None = None  # (SITL, service) CPU seconds
+        self.cpu_at_stop: tuple[float, float] | None = None
         self.profile: AutopilotProfile | None = None
         # Bound before the SITL starts, so nothing it sends to the ground port is lost.
         self.link: MavlinkLink = open_ground_link(f"udpin:{LOOPBACK}:{ground_port}")
@@ -332,9 +346,30 @@ class _Flight:
     def pump(self, timeout_s: float) -> None:
         for msg in self.link.recv(timeout_s):
             self.log.take(msg)
+        self._sample_cpu()
         now = time.monotonic()
         if self.link.heartbeat_due(now):
             self.link.send_heartbeat(now)
+
+    def _sample_cpu(self) -> None:
+        """The children's CPU seconds when tracking starts and when it stops (as heard)."""
+        if self.cpu_at_track is None:
+            if self.log.first_text(re.escape(FLYING_TEXT)) is not None:
+                self.cpu_at_track = self._cpu_now()
+        elif self.cpu_at_stop is None and self.log.first_text(STOP_TEXT_RE) is not None:
+            self.cpu_at_stop = self._cpu_now()
+
+    def _cpu_now(self) -> tuple[float, float]:
+        return process_cpu_s(self.sitl.proc.pid), process_cpu_s(self.service.proc.pid)
+
+    def tracking_cpu_s(self) -> tuple[float, float] | None:
+        """(SITL, service) CPU seconds between ``geoavoid: FLYING`` and ARRIVED/BLOCKED as
+        heard on the ground, or None (not both heard, or no /proc)."""
+        if self.cpu_at_track is None or self.cpu_at_stop is None:
+            return None
+        sitl_s, service_s = (b - a for a, b in zip(self.cpu_at_track, self.cpu_at_stop,
+                                                   strict=True))
+        return None if math.isnan(sitl_s + service_s) else (sitl_s, service_s)
 
     def wait_ready(self) -> None:
         """Autopilot heartbeat, then the service's: its 1 Hz HEARTBEAT or its 'autopilot link
@@ -680,6 +715,9 @@ def run_fullstack(
             if flying is None and flight.relay is not None:  # the text lost after the relay
                 wall_track = flight.relay.track_start_wall_s or math.nan
             wall_stop = stopping[0] if stopping else time.monotonic()
+            cpu = flight.tracking_cpu_s()
+            if cpu is not None:
+                _say(f"tracking CPU: sitl {cpu[0]:.3f} s, service {cpu[1]:.3f} s")
         finally:
             stats = flight.close()
     from sitl.autopilot.truth import read_truth  # noqa: PLC0415 - the SITL package is heavy

@@ -72,13 +72,18 @@ class MessageSchedule:
             for msg_id, (rate_hz, what) in default_rates_hz.items()
         }
         self._period: dict[int, int] = dict(self._default)
+        self._due_step = -1  # due() of this step, asked several times a step: computed once
+        self._due: list[int] = []
 
     def streamable(self, msg_id: int) -> bool:
         return msg_id in self._default
 
     def due(self, step: int) -> list[int]:
-        """Message ids due at ``step`` (each period counts from step 0)."""
-        return [m for m, p in self._period.items() if p and step % p == 0]
+        """Message ids due at ``step`` (each period counts from step 0). Do not modify it."""
+        if step != self._due_step:
+            self._due = [m for m, p in self._period.items() if p and step % p == 0]
+            self._due_step = step
+        return self._due
 
     def set_interval_us(self, msg_id: int, interval_us: float) -> int:
         """Apply MAV_CMD_SET_MESSAGE_INTERVAL; return the period in steps (0 = disabled).
@@ -94,6 +99,7 @@ class MessageSchedule:
         else:
             period = max(1, round(interval_us / self._clock.step_us))
         self._period[msg_id] = period
+        self._due_step = -1
         return period
 
     def interval_us(self, msg_id: int) -> int:

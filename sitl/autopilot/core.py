@@ -249,6 +249,9 @@ class Autopilot:
 
         self.flight = FlightState(mode=personality.initial_mode)
         self.last_command: Setpoint = IDLE
+        # _guided_setpoint's last (companion setpoint, held altitude) and its VelocityYawRate
+        self._guided_key: tuple[CompanionSetpoint, float | None] | None = None
+        self._guided: VelocityYawRate | None = None
         self.refused_setpoints = 0
         self.saturated_setpoints = 0
         self.lockstep_stamp_ms = -1  # largest time_boot_ms seen on a lockstep answer
@@ -729,11 +732,21 @@ class Autopilot:
         if abs(sp.vz_mps) < 1e-3:
             if self.hold_altitude_m is None:
                 self._set(hold_altitude_m=self._altitude_target())
-            return VelocityYawRate(sp.vx_mps, sp.vy_mps, hold_altitude_m=self.hold_altitude_m,
-                                   yaw_rate_rad_s=sp.omega_rad_s)
-        self._set(hold_altitude_m=None)
-        return VelocityYawRate(sp.vx_mps, sp.vy_mps, vz_mps=sp.vz_mps,
-                               yaw_rate_rad_s=sp.omega_rad_s)
+            key = (sp, self.hold_altitude_m)
+            if key != self._guided_key:  # the same set-point every step until a new one
+                self._guided_key = key
+                self._guided = VelocityYawRate(sp.vx_mps, sp.vy_mps,
+                                               hold_altitude_m=self.hold_altitude_m,
+                                               yaw_rate_rad_s=sp.omega_rad_s)
+            return self._guided
+        if self.hold_altitude_m is not None:
+            self._set(hold_altitude_m=None)
+        key = (sp, None)
+        if key != self._guided_key:
+            self._guided_key = key
+            self._guided = VelocityYawRate(sp.vx_mps, sp.vy_mps, vz_mps=sp.vz_mps,
+                                           yaw_rate_rad_s=sp.omega_rad_s)
+        return self._guided
 
     def _flight_setpoint(self) -> Setpoint:
         if (self.mode is FlightMode.GUIDED and self.setpoint is not None
@@ -868,10 +881,14 @@ class Autopilot:
             return None
         if not (self.companion_heard or self.stream_active()):
             return None
-        if self.schedule.due(self.clock.step).count(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED):
+        if self.position_sent_now():
             stamp = time_boot_ms(self.t_us)
             return None if self.lockstep_stamp_ms >= stamp else stamp
         return None
+
+    def position_sent_now(self) -> bool:
+        """LOCAL_POSITION_NED went out at the current step (the lockstep's waiting points)."""
+        return mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED in self.schedule.due(self.clock.step)
 
     def lockstep_engaged(self) -> bool:
         """The companion paces the clock: it answered a LOCAL_POSITION_NED, no wait for an

@@ -43,6 +43,9 @@ from geoavoid_mav.mavlink.signing import SignatureFailure, SignatureVerifier
 # Bounds one drain so a flood on one endpoint cannot starve the loop (the rest waits in the
 # socket buffer for the next poll).
 MAX_READS_PER_CALL = 2048
+#: A batched datagram is sent before it would grow past this: one Ethernet frame's UDP payload
+#: (1472 bytes) less a margin, as PX4 packs its MAVLink messages into network-sized datagrams.
+MAX_DATAGRAM_BYTES = 1400
 
 #: RxCounters names, in the order of the SITL's log line.
 RX_COUNTER_NAMES: tuple[str, ...] = (
@@ -116,6 +119,11 @@ class Endpoint:
     tx_errors: int = 0
     rx: RxCounters = field(default_factory=RxCounters, repr=False)
     verifier: SignatureVerifier | None = field(default=None, repr=False)
+    #: Batching: :meth:`send` queues whole messages and :meth:`flush` sends them as one
+    #: datagram (several MAVLink packets back to back, as a byte stream parser reads them).
+    batch: bool = False
+    datagrams_sent: int = 0
+    _pending: bytearray = field(default_factory=bytearray, repr=False)
 
     @classmethod
     def open(
@@ -126,9 +134,11 @@ class Endpoint:
         signing: SitlSigning | None = None,
         verifier: SignatureVerifier | None = None,
         rx: RxCounters | None = None,
+        batch: bool = False,
     ) -> Endpoint:
         """Bind the endpoint's socket; with ``signing``, its parser checks signatures with
-        ``verifier`` (shared by all endpoints) and counts into ``rx`` (shared too)."""
+        ``verifier`` (shared by all endpoints) and counts into ``rx`` (shared too); with
+        ``batch``, sends are queued until :meth:`flush`."""
         address = parse_out_url(url)
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
@@ -140,9 +150,27 @@ class Endpoint:
             verifier.install(parser)
             if signing.accept_unsigned:
                 parser.signing.allow_unsigned_callback = lambda _mav, _msg_id: True
-        return cls(index, url, address, sock, parser, rx=rx or RxCounters(), verifier=verifier)
+        return cls(index, url, address, sock, parser, rx=rx or RxCounters(), verifier=verifier,
+                   batch=batch)
 
     def send(self, data: bytes) -> None:
+        """One whole MAVLink packet: sent now, or queued for :meth:`flush` when batching."""
+        if not self.batch:
+            self._sendto(data)
+            return
+        if self._pending and len(self._pending) + len(data) > MAX_DATAGRAM_BYTES:
+            self.flush()
+        self._pending += data
+
+    def flush(self) -> None:
+        """Send what is queued as one datagram (nothing when nothing is queued)."""
+        if self._pending:
+            data = bytes(self._pending)
+            self._pending.clear()
+            self._sendto(data)
+
+    def _sendto(self, data: bytes) -> None:
+        self.datagrams_sent += 1
         try:
             self.sock.sendto(data, self.address)
         except OSError:
@@ -196,6 +224,7 @@ class Endpoint:
             self.rx.counts["replayed"] += 1
 
     def close(self) -> None:
+        self.flush()
         self.sock.close()
 
 
@@ -231,6 +260,11 @@ class Router:
                     e.send(data)
                 self.forwarded += 1
         return for_us
+
+    def flush(self) -> None:
+        """Every endpoint's queued messages out, one datagram each (batching endpoints)."""
+        for e in self.endpoints:
+            e.flush()
 
     def wait_readable(self, timeout_s: float) -> list[Endpoint]:
         """Endpoints with datagrams waiting, after at most ``timeout_s`` of wall time."""

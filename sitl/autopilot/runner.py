@@ -70,6 +70,12 @@ class SitlOptions:
     lockstep_timeout_s: float = 0.2
     free_run_speedup: float = 20.0
     signing: SitlSigning | None = None
+    #: One datagram per endpoint per poll (see :meth:`Sitl.poll`) instead of one per message.
+    batch_datagrams: bool = True
+    #: Lockstep with a one-period pipeline (docs/sitl.md): after sending LOCAL_POSITION_NED
+    #: stamped T the SITL waits for the answer to the previous one (T - 20 ms), applies it from
+    #: T on, and simulates T -> T + 20 ms while the companion computes its answer to T.
+    lockstep_pipeline: bool = False
 
 
 class UdpTransport:
@@ -137,7 +143,8 @@ class Sitl:
         signing = options.signing
         verifier = SignatureVerifier(signing.secret_key) if signing is not None else None
         endpoints = [
-            Endpoint.open(i, url, signing=signing, verifier=verifier, rx=self.rx)
+            Endpoint.open(i, url, signing=signing, verifier=verifier, rx=self.rx,
+                          batch=options.batch_datagrams)
             for i, url in enumerate(options.out_urls)
         ]
         self.router = Router(endpoints)
@@ -163,6 +170,7 @@ class Sitl:
             max_motor_rad_s=options.vehicle.airframe.motor_max_rad_s,
         )
         self.received = 0
+        self._previous_lpn_ms: int | None = None  # the pipeline's wait: the LPN before the last
         self._held: list[tuple[Endpoint, mavlink.MAVLink_message]] = []
         self._stop = False
         self._rx_status_wall_s = -math.inf
@@ -194,6 +202,10 @@ class Sitl:
         after its answer (a reply to something sent during the wait) then lands at the next
         LOCAL_POSITION_NED, whatever the wall clock did in between.
         """
+        # Batched sends leave here, before the wait and after the handling: what the steps
+        # since the last poll emitted (in lockstep: the whole period up to LOCAL_POSITION_NED)
+        # goes as one datagram per endpoint, replies and forwards at once.
+        self.router.flush()
         batch, self._held = self._held, []
         for endpoint in self.router.wait_readable(0.0 if batch else timeout_s):
             batch += [(endpoint, msg) for msg in endpoint.receive()]
@@ -207,6 +219,7 @@ class Sitl:
             if self.router.route(endpoint, msg):
                 ap.handle(msg, endpoint.index)
         self.received += count
+        self.router.flush()
         return count
 
     def stop(self) -> None:
@@ -251,6 +264,11 @@ class Sitl:
         anchor_sim = ap.t_s
         while not stopping():
             wait_stamp = ap.lockstep_wait_stamp_ms() if opts.lockstep else None
+            if opts.lockstep and opts.lockstep_pipeline:
+                if wait_stamp is not None:
+                    wait_stamp = self._pipeline_wait(wait_stamp)
+                elif ap.position_sent_now():
+                    self._previous_lpn_ms = None  # nothing waits here: the pipeline is empty
             if wait_stamp is not None:
                 deadline = time.monotonic() + opts.lockstep_timeout_s
                 self.poll(0.0, hold_after_ms=wait_stamp)
@@ -258,12 +276,14 @@ class Sitl:
                     left = deadline - time.monotonic()
                     if left <= 0.0:
                         ap.lockstep_timed_out()
+                        self._previous_lpn_ms = None
                         break
                     self.poll(left, hold_after_ms=wait_stamp)
                 anchor_wall, anchor_sim = time.monotonic(), ap.t_s
-            elif opts.lockstep and ap.lockstep_engaged():
+            elif opts.lockstep and (ap.lockstep_engaged() or self._previous_lpn_ms is not None):
                 # Between two LOCAL_POSITION_NED the companion has nothing to answer: no
-                # reading (what arrives is handled at the next wait), no pacing.
+                # reading (what arrives is handled at the next wait), no pacing. In the
+                # pipeline any client's answer arrives in between: it waits there too.
                 anchor_wall, anchor_sim = time.monotonic(), ap.t_s
             else:
                 target = anchor_wall + (ap.t_s - anchor_sim) / speedup
@@ -278,6 +298,19 @@ class Sitl:
                 break
             self.report_rx(time.monotonic())
             ap.step()
+
+    def _pipeline_wait(self, lpn_ms: int) -> int:
+        """The pipelined lockstep's wait at LOCAL_POSITION_NED stamped ``lpn_ms``: the answer
+        to the LOCAL_POSITION_NED before it (what the companion computed while the SITL
+        simulated the last period).
+
+        The new LOCAL_POSITION_NED leaves first (the poll flushes), so the companion works on
+        it while the SITL steps; what it sends in answer is handled at the next
+        LOCAL_POSITION_NED, one period later, whatever the wall clock did."""
+        previous, self._previous_lpn_ms = self._previous_lpn_ms, lpn_ms
+        # The first wait (and the first after a timeout) is a plain one, for its own answer:
+        # there is no answer in flight to apply yet.
+        return lpn_ms if previous is None else previous
 
     def close(self) -> None:
         print(f"geoavoid sitl: rx dropped {self.rx.line()}", file=sys.stderr, flush=True)
