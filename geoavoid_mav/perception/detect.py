@@ -133,7 +133,6 @@ class Detection:
     source_id: int
 
 
-
 # One detection as a plain tuple of :class:`Detection`'s fields, in their order: the tracker
 # reads these, since building the frozen dataclass costs more than a cluster's arithmetic.
 RawDetection = tuple[
@@ -184,9 +183,7 @@ def ring_of(scan: RangeScan) -> Ring:
         uniform = bool(np.all(np.abs(steps - scan.sector_width_rad) <= 1e-9))
         listed = tuple(order.tolist())
         in_order = listed == tuple(range(len(listed)))
-        ring = Ring(
-            None if in_order else listed, bool(full), uniform, None if in_order else order
-        )
+        ring = Ring(None if in_order else listed, bool(full), uniform, None if in_order else order)
         if len(_RINGS) >= _RINGS_KEPT:
             _RINGS.clear()
         _RINGS[key] = ring
@@ -209,17 +206,19 @@ def _split_runs(ranges: list[float], cfg: DetectionConfig) -> list[tuple[int, in
     return pieces
 
 
-def _split_peaks(
-    ranges: list[float], a: int, b: int, prominence_m: float
-) -> list[tuple[int, int]]:
+def _split_peaks(ranges: list[float], a: int, b: int, prominence_m: float) -> list[tuple[int, int]]:
     """Split [a, b) at its most prominent interior peak, recursively."""
     if b - a < 3:
         return [(a, b)]
     seg = ranges[a:b]
+    # The lowest reading on each side of j: running minima from the left and from the right.
+    low_left = list(itertools.accumulate(seg, min))
+    low_right = list(itertools.accumulate(reversed(seg), min))[::-1]
     best_j, best_p = -1, prominence_m
     for j in range(1, len(seg) - 1):
-        if seg[j] >= seg[j - 1] and seg[j] >= seg[j + 1]:
-            p = seg[j] - max(min(seg[:j]), min(seg[j + 1 :]))
+        v = seg[j]
+        if v >= seg[j - 1] and v >= seg[j + 1]:
+            p = v - max(low_left[j - 1], low_right[j + 1])
             if p > best_p:
                 best_j, best_p = j, p
     if best_j < 0:
@@ -334,9 +333,7 @@ def detect_raw(
                 for nb in (before, after)
             )
             detections.append(
-                _estimate(
-                    run_ranges[a:b], [dirs[k] for k in idx], scan, pose, cfg, truncated
-                )
+                _estimate(run_ranges[a:b], [dirs[k] for k in idx], scan, pose, cfg, truncated)
             )
     return detections
 
@@ -373,9 +370,7 @@ def _estimate(
     # sector then has its inner edge towards the gap, and r_min is unknown.
     gap_w = 1.5 * w
     gaps = [
-        g
-        for g in range(max(m_lo - 1, 0), min(m_hi, n_idx - 2) + 1)
-        if abs(a[g + 1] - a[g]) > gap_w
+        g for g in range(max(m_lo - 1, 0), min(m_hi, n_idx - 2) + 1) if abs(a[g + 1] - a[g]) > gap_w
     ]
     hidden_nearest = bool(gaps)
     if hidden_nearest:
@@ -438,7 +433,12 @@ def _estimate(
             theta_bounds,
             (radius_lo, radius_hi),
             cfg.fit_iterations,
-            seeded=not open_end,
+            seeded=not open_end or len(px) == 2,
+            seed_radius_hi=(
+                _radius_from_half_width(r_min, min(span / 2.0, math.pi / 2.0 - 1e-3))
+                if open_end
+                else math.inf
+            ),
         )
         if fitted is not None:
             theta, radius = fitted
@@ -613,8 +613,8 @@ def _constrained_seed(
     )
     if not math.isfinite(det) or abs(det) <= 1e-12 * (sxx + syy + m33) ** 3:
         return None
-    cx = (bx * (syy * m33 - m23 * m23) - sxy * (by * m33 - m23 * b3) + m13 * (by * m23 - syy * b3))
-    cy = (sxx * (by * m33 - b3 * m23) - bx * (sxy * m33 - m23 * m13) + m13 * (sxy * b3 - by * m13))
+    cx = bx * (syy * m33 - m23 * m23) - sxy * (by * m33 - m23 * b3) + m13 * (by * m23 - syy * b3)
+    cy = sxx * (by * m33 - b3 * m23) - bx * (sxy * m33 - m23 * m13) + m13 * (sxy * b3 - by * m13)
     theta = math.atan2(cy / det, cx / det)
     theta += 2.0 * math.pi * round((theta_bounds[0] - theta) / (2.0 * math.pi))
     theta = min(max(theta, theta_bounds[0]), theta_bounds[1])
@@ -642,17 +642,29 @@ def _fit(
     radius_bounds: tuple[float, float],
     iterations: int,
     seeded: bool = True,
+    seed_radius_hi: float = math.inf,
 ) -> tuple[float, float] | None:
     """Box-constrained Gauss-Newton (Levenberg-damped) for (theta, R); None if it diverges.
 
     The residual of boundary point p is e = |p - C| - R with C = S + (r_min + R) u(theta);
-    the normal equations of (theta, R) are summed over the points in floats. It starts from
-    :func:`_constrained_seed` (else from ``theta0``, ``radius0``, the ARC estimate), so it
-    usually only confirms the seed; it stops when the step it takes, after the bounds, is
-    below 1e-7 rad and 1e-6 m.
+    the normal equations of (theta, R) are summed over the points in floats. ``seeded``: start
+    from :func:`_constrained_seed` (its exact two-point circle is returned as it is), else from
+    ``theta0``, ``radius0`` (the ARC estimate; the detector asks for that when the cluster may
+    be cut short, where another circle through the same points is often the wrong one). It
+    stops once the step it took, after the bounds, is below 1e-5 (rad and m): converging
+    quadratically, what is left is far below a millimetre.
     """
     seed = (
-        _constrained_seed(sx, sy, r_min, px, py, radius0, theta_bounds, radius_bounds)
+        _constrained_seed(
+            sx,
+            sy,
+            r_min,
+            px,
+            py,
+            radius0,
+            theta_bounds,
+            (radius_bounds[0], min(radius_bounds[1], seed_radius_hi)),
+        )
         if seeded
         else None
     )
@@ -664,8 +676,11 @@ def _fit(
             return float(wrap_pi(theta)), radius
     damping = 1e-6
     points = list(zip(px, py, strict=True))
+    hypot, cos, sin = math.hypot, math.cos, math.sin
+    theta_lo, theta_hi = theta_bounds
+    radius_lo, radius_hi = radius_bounds
     for _ in range(iterations):
-        ux, uy = math.cos(theta), math.sin(theta)
+        ux, uy = cos(theta), sin(theta)
         reach = r_min + radius
         cx = sx + reach * ux
         cy = sy + reach * uy
@@ -673,11 +688,11 @@ def _fit(
         for x_k, y_k in points:
             vx = x_k - cx
             vy = y_k - cy
-            rho = max(math.hypot(vx, vy), 1e-9)
-            nx, ny = vx / rho, vy / rho
+            rho = hypot(vx, vy) or 1e-9  # a point at the centre: no normal, no division
             e = rho - radius
-            j_theta = -reach * (ny * ux - nx * uy)
-            j_radius = -(nx * ux + ny * uy) - 1.0
+            # d e / d theta and d e / d R, with n = v / rho the point's outward normal
+            j_theta = reach * (vx * uy - vy * ux) / rho
+            j_radius = -(vx * ux + vy * uy) / rho - 1.0
             a11 += j_theta * j_theta
             a12 += j_theta * j_radius
             a22 += j_radius * j_radius
@@ -686,15 +701,15 @@ def _fit(
         a11 += damping
         a22 += damping
         det = a11 * a22 - a12 * a12
-        if not math.isfinite(det) or det <= 0.0:
+        if not det > 0.0 or det == math.inf:
             return None
-        d_theta = (b1 * a22 - b2 * a12) / det
-        d_radius = (a11 * b2 - a12 * b1) / det
-        new_theta = min(max(theta + d_theta, theta_bounds[0]), theta_bounds[1])
-        new_radius = min(max(radius + d_radius, radius_bounds[0]), radius_bounds[1])
+        new_theta = theta + (b1 * a22 - b2 * a12) / det
+        new_theta = theta_lo if new_theta < theta_lo else min(new_theta, theta_hi)
+        new_radius = radius + (a11 * b2 - a12 * b1) / det
+        new_radius = radius_lo if new_radius < radius_lo else min(new_radius, radius_hi)
         step_theta, step_radius = new_theta - theta, new_radius - radius
         theta, radius = new_theta, new_radius
-        if abs(step_theta) < 1e-7 and abs(step_radius) < 1e-6:
+        if -1e-5 < step_theta < 1e-5 and -1e-5 < step_radius < 1e-5:
             break
     if not (math.isfinite(theta) and math.isfinite(radius)):
         return None

@@ -169,7 +169,10 @@ class RangeScan:
         if not _finite(t_s):
             raise ScanRejectedError(RejectReason.BAD_TIME, f"t_s: {t_s!r} is not a finite time")
         try:
-            raw = [distances_cm[i] for i in range(len(distances_cm))]
+            if isinstance(distances_cm, list | tuple):
+                raw = list(distances_cm)
+            else:
+                raw = [distances_cm[i] for i in range(len(distances_cm))]
         except TypeError:
             raise ScanRejectedError(
                 RejectReason.BAD_LENGTH, f"distances: {distances_cm!r} is not a sequence"
@@ -179,7 +182,7 @@ class RangeScan:
                 RejectReason.BAD_LENGTH,
                 f"distances: {len(raw)} elements, expected 1..{OBSTACLE_DISTANCE_SECTORS}",
             )
-        if all(type(v) is int for v in raw) and min(raw) >= 0 and max(raw) <= UINT16_MAX:
+        if set(map(type, raw)) == {int} and min(raw) >= 0 and max(raw) <= UINT16_MAX:
             # What pymavlink gives: plain ints in range (the per-element check cost ~1 us each).
             values = np.array(raw, dtype=np.int64)
         else:  # the per-element check, which names the first bad element
@@ -223,15 +226,16 @@ class RangeScan:
         scan_frame = _frame_from_mav(frame)
         # Elements past a full turn would overlap the first ones (ArduPilot drops them too).
         n_used = min(len(values), math.floor(360.0 / abs(step_deg) + 1e-9))
-        values = values[:n_used]
-        distances = values.astype(np.float64) / 100.0
-        distances[values > max_cm] = math.inf
-        distances[values < min_cm] = min_cm / 100.0
-        distances[values == UINT16_MAX] = math.nan
-        bearings_deg = float(angle_offset_deg) + step_deg * np.arange(n_used, dtype=np.float64)
+        if n_used < len(values):
+            values = values[:n_used]
+        distances = values / 100.0
+        distances[values > max_cm] = math.inf  # UINT16_MAX too, made nan below
+        np.maximum(distances, min_cm / 100.0, out=distances)
+        if UINT16_MAX in raw:
+            distances[values == UINT16_MAX] = math.nan
         return cls(
             t_s=float(t_s),
-            bearings_rad=_wrap(np.radians(bearings_deg)),
+            bearings_rad=_bearings_rad(float(angle_offset_deg), step_deg, n_used),
             distances_m=distances,
             frame=scan_frame,
             min_range_m=min_cm / 100.0,
@@ -357,6 +361,24 @@ def _frame_from_mav(frame: object) -> ScanFrame:
         RejectReason.BAD_FRAME,
         f"frame: {value} is not MAV_FRAME_BODY_FRD (12), MAV_FRAME_LOCAL_NED (1) or GLOBAL (0)",
     )
+
+
+_BEARINGS: dict[tuple[float, float, int], NDArray[np.float64]] = {}
+_BEARINGS_KEPT = 64  # distinct sensor layouts remembered
+
+
+def _bearings_rad(angle_offset_deg: float, step_deg: float, n: int) -> NDArray[np.float64]:
+    """Sector bearings ``angle_offset + i * step`` wrapped to (-pi, pi], radians; computed once
+    per layout (a sensor sends the same every scan) and shared read-only."""
+    key = (angle_offset_deg, step_deg, n)
+    bearings = _BEARINGS.get(key)
+    if bearings is None:
+        bearings = _wrap(np.radians(angle_offset_deg + step_deg * np.arange(n, dtype=np.float64)))
+        bearings.flags.writeable = False
+        if len(_BEARINGS) >= _BEARINGS_KEPT:
+            _BEARINGS.clear()
+        _BEARINGS[key] = bearings
+    return bearings
 
 
 def _wrap(angle_rad: NDArray[np.float64]) -> NDArray[np.float64]:

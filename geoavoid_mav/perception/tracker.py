@@ -443,10 +443,18 @@ class Perception:
                         if gap <= gate:
                             pairs.append((gap, i, j))
                 else:
+                    half_width = det[10] / 2.0 + _BEAM_MARGIN_RAD
                     for j, tr in enumerate(tracks):
+                        dx, dy = tr.x_m - sx, tr.y_m - sy
+                        d = math.hypot(dx, dy)
                         # The beam's expected range is at least the track's centre distance
-                        # less its radius: beyond range + gate the pair cannot associate.
-                        if math.hypot(tr.x_m - sx, tr.y_m - sy) - tr.radius_m > range_m + gate:
+                        # less its radius (beyond range + gate the pair cannot associate), and
+                        # it is inf unless the circle reaches into the beam's width.
+                        if d - tr.radius_m > range_m + gate:
+                            continue
+                        if d > tr.radius_m and abs(
+                            wrap_pi(det[9] - math.atan2(dy, dx))
+                        ) > half_width + math.asin(tr.radius_m / d):
                             continue
                         gap = _gap_m(det, tr)
                         if gap <= gate:
@@ -535,6 +543,7 @@ def _gap_m(det: RawDetection, track: _Track) -> float:
     delta_c = wrap_pi(direction - math.atan2(dy, dx))
     # The margin keeps a grazing beam on a track whose estimate is a little small or off.
     half_width = width / 2.0 + _BEAM_MARGIN_RAD
-    expected = nearest_return_m(math.hypot(dx, dy), delta_c, track.radius_m, half_width,
-                                ops=SCALAR_OPS)
+    expected = nearest_return_m(
+        math.hypot(dx, dy), delta_c, track.radius_m, half_width, ops=SCALAR_OPS
+    )
     return abs(expected - range_m)
