@@ -3,11 +3,13 @@
 What ``geoavoid sim --model full`` runs as three processes over UDP, here as numpy over N
 vehicles at once, on one simulated clock:
 
-- the SITL's vehicle: Eq. (1)-(2) physics at 1 kHz and the inner cascade at 500 Hz
-  (:class:`sitl.control.batch.BatchVehicles`, the same equations as ``SimVehicle``), steady
-  wind and gusts (:class:`sitl.dynamics.wind.BatchGustProcess`);
-- the SITL's range sensor: the batch ray-cast :func:`sitl.sensors.range.cast_nearest_ranges`
-  at the world's sensor rate, with the world's sectors and range;
+- the SITL's vehicle: Eq. (1)-(2) physics (RK4, fused over the batch, at 500 Hz by default:
+  held to the SITL's 1 kHz within 1e-7 m, see :func:`run_batch`) and the inner cascade at
+  500 Hz (:class:`sitl.control.batch.BatchVehicles`, the same equations as ``SimVehicle``),
+  steady wind and each scenario's own gusts (:class:`sitl.dynamics.wind.BatchGustProcess`);
+- the SITL's range sensor: the ray-cast's closed form (:mod:`sitl.batch_sensing`) at the
+  world's sensor rate, with the world's sectors and range, each scenario's range noise and
+  dropout, and the wire's centimetres;
 - the service's guidance tick at 50 Hz of simulated time (one per LOCAL_POSITION_NED, as the
   SITL streams them): the heading psi of Eq. (5) is the ground track once faster than
   ``HEADING_SPEED_MPS`` (else the last commanded heading), obstacles grown by the lag margin,
@@ -27,17 +29,25 @@ Simplifications against the full stack, and why they stay within the tolerances 
 
 - Flights start hovering at the flight altitude h over S, heading as the world's start: the
   take-off is not flown (summary times count from the start of tracking in both).
-- Perception, by default (``tracker=False``, vectorised): an obstacle is sensed, at its true
-  centre and radius, as of the newest scan in which at least one beam returns from it (the
-  ray-cast decides occlusion and range). Range noise and dropout are not modelled then.
-  With ``tracker=True`` each vehicle's scan goes, as OBSTACLE_DISTANCE's fields (centimetres),
-  through its own :class:`geoavoid_mav.perception.Perception` -- the service's tracker, with
-  its estimates of centre and radius from the returns -- at about 3 ms per vehicle-scan: the
-  faithful mode for small batches and for holding the fast mode to it.
+- Perception, by default (``tracker=False``, vectorised, :mod:`sitl.batch_sensing`): each
+  obstacle's returns in a scan (the ray-cast says which obstacle a return is from) give the
+  tracker's own FIT estimate of its centre and radius, from the noisy readings, and the
+  tracker's filter (smoothing, evidence rules, alpha-beta velocity, 2 s timeout) tracks it;
+  the tracker's clustering and association are not redone (a cluster is one obstacle's
+  returns: no merged or ghost tracks). With ``tracker=True`` each vehicle's scan goes, as
+  OBSTACLE_DISTANCE's fields (centimetres), through its own
+  :class:`geoavoid_mav.perception.Perception` -- the service's tracker -- at about 3 ms per
+  vehicle-scan: the faithful mode for small batches and for holding the fast mode to it.
+- Randomness: a scenario's gusts, range noise and dropout come from streams seeded by its own
+  seed (the world's ``seed``) and the run's, one generator per vehicle
+  (:class:`sitl.dynamics.wind.VehicleStreams`): a flight does not depend on its batch.
+- A flight whose record has ended leaves the batch (its rows are dropped), so a batch costs
+  the sum of its flights, not N x the longest.
 - The SITL's zero-climb altitude latch is the flight altitude h.
 
 Scenarios in one batch may differ in path, obstacles (padded to the largest count), start,
-altitude and wind; they share the guidance parameters, the vehicle and the sensor.
+altitude, wind, gusts, range noise, dropout and seed; they share the guidance parameters, the
+vehicle and the sensor's geometry and rate.
 """
 
 from __future__ import annotations
@@ -480,8 +490,9 @@ def run_batch(
     (tests/test_batch_physics.py) at half the cost.
 
     ``tracker``: sense through the service's perception tracker per vehicle (faithful, slow)
-    instead of the vectorised ray-cast visibility. ``scan_phase_ticks``: the first scan comes
-    this many guidance ticks after the start of tracking (the SITL scans on its own clock).
+    instead of its vectorised arithmetic (:mod:`sitl.batch_sensing`). ``scan_phase_ticks``:
+    the first scan comes this many guidance ticks after the start of tracking (the SITL scans
+    on its own clock).
 
     ``t_max_s`` caps the simulated time of the whole batch (None: the longest time limit).
     """

@@ -48,7 +48,7 @@ from geoavoid_mav.frames import (
     yaw_ned_from_psi_enu,
 )
 from geoavoid_mav.perception import DetectionConfig, PerceptionConfig
-from sitl.sensors.range import cast_nearest_ranges
+from geoavoid_mav.perception.geometry import nearest_return_m
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -69,20 +69,52 @@ def owned_returns(
     max_range_m: float,
 ) -> tuple[FloatArray, NDArray[np.int64]]:
     """True nearest return per sector (N, S) metres (``inf`` none) and the index of the
-    obstacle it came from (N, S) (-1 none). Vehicles (N,) ENU, obstacles (N, M) ENU."""
+    obstacle it came from (N, S) (-1 none). Vehicles (N,) ENU, obstacles (N, M) ENU, sectors
+    clockwise from the nose (BODY_FRD).
+
+    The ranges are :func:`sitl.sensors.range.cast_nearest_ranges`'s (the one closed form,
+    :func:`geoavoid_mav.perception.geometry.nearest_return_m`; tests/test_batch_sensing.py
+    holds them equal), evaluated only in the sectors an obstacle can return in: its angular
+    half-width asin(R / d) plus half a sector either side of its bearing (all sectors when
+    the sensor is inside one), a window the width of the widest obstacle in view instead of
+    all 72 sectors.
+    """
     n, m = ox_m.shape
-    full = np.full((n, bearings_rad.shape[0]), math.inf)
+    s_count = bearings_rad.shape[0]
+    full = np.full((n, s_count), math.inf)
     owner = np.full(full.shape, -1, dtype=np.int64)
-    for j in range(m):
-        one = np.zeros((n, m), dtype=bool)
-        one[:, j] = valid[:, j]
-        if not one[:, j].any():
+    dx = ox_m - x_m[:, None]
+    dy = oy_m - y_m[:, None]
+    d = np.hypot(dx, dy)
+    reach = valid & (d - radius_m <= max_range_m)
+    pv, pj = np.nonzero(reach)
+    if pv.size == 0:
+        return full, owner
+    dp, rp = d[pv, pj], radius_m[pv, pj]
+    theta = body_frd_from_bearing_ned(yaw_ned_from_psi_enu(np.arctan2(dy[pv, pj], dx[pv, pj])),
+                                      yaw_ned_from_psi_enu(psi_rad[pv]))
+    step = float(wrap_pi(bearings_rad[1] - bearings_rad[0])) if s_count > 1 else 2 * math.pi
+    inside = dp <= rp
+    half = np.where(inside, math.pi, np.arcsin(np.clip(rp / np.maximum(dp, 1e-12), 0.0, 1.0)))
+    h = int(np.ceil((float(half.max()) + half_width_rad) / abs(step))) + 1
+    if 2 * h + 1 >= s_count:
+        idx = np.broadcast_to(np.arange(s_count), (pv.size, s_count))
+    else:
+        k_c = np.round(wrap_pi(theta - bearings_rad[0]) / step).astype(np.int64)
+        idx = (k_c[:, None] + np.arange(-h, h + 1)[None, :]) % s_count
+    delta_c = wrap_pi(bearings_rad[idx] - theta[:, None])
+    ranges = nearest_return_m(dp[:, None], delta_c, rp[:, None], half_width_rad)
+    ranges[ranges > max_range_m] = math.inf
+    for j in range(m):  # one obstacle at a time: its pairs are of distinct vehicles
+        sel = pj == j
+        if not sel.any():
             continue
-        own = cast_nearest_ranges(x_m, y_m, psi_rad, ox_m, oy_m, radius_m, bearings_rad,
-                                  half_width_rad, max_range_m, obstacles_valid=one)
-        nearer = own < full  # ties: the lower index, as the ray-cast's min
-        full = np.where(nearer, own, full)
-        owner = np.where(nearer, j, owner)
+        v = pv[sel][:, None]
+        cols = idx[sel]
+        r = ranges[sel]
+        nearer = r < full[v, cols]  # ties: the lower index, as the ray-cast's min
+        full[v, cols] = np.where(nearer, r, full[v, cols])
+        owner[v, cols] = np.where(nearer, j, owner[v, cols])
     return full, owner
 
 
@@ -94,15 +126,13 @@ def noisy_returns(
     """The readings the service decodes: noise, limits and dropout as
     :func:`sitl.sensors.range.apply_sensor_effects` (``nan`` dropout, ``inf`` free), then the
     wire's centimetres (OBSTACLE_DISTANCE: hits rounded and clipped to [min, max])."""
-    out = true_m.copy()
-    finite = np.isfinite(out)
-    if normals is not None:
-        out = np.where(finite, out + noise_std_m[:, None] * normals, out)
+    # inf + noise stays inf: only hits move.
+    out = true_m + noise_std_m[:, None] * normals if normals is not None else true_m.copy()
     out[out > max_range_m] = math.inf
-    out[out < min_range_m] = min_range_m
-    hit = np.isfinite(out)
-    out[hit] = np.clip(np.round(out[hit] * 100.0), round(min_range_m * 100.0),
-                       round(max_range_m * 100.0)) / 100.0
+    np.maximum(out, min_range_m, out=out)
+    cm = np.round(out * 100.0)  # inf stays inf
+    out = np.where(np.isfinite(cm), np.clip(cm, round(min_range_m * 100.0),
+                                            round(max_range_m * 100.0)), cm) / 100.0
     if uniforms is not None:
         out[uniforms < dropout_prob[:, None]] = math.nan
     return out
@@ -251,36 +281,38 @@ def _fit(
     theta = theta0.copy()
     radius = np.clip(np.maximum(np.maximum(radius0, radius_lo), 1e-3), None, radius_hi)
     radius = np.where(use, radius, radius0)
-    active = use.copy()
     failed = np.zeros_like(use)
     damping = 1e-6
+    live = np.flatnonzero(use)  # the pairs still iterating (detect's loop has not broken)
     for _ in range(iterations):
-        if not active.any():
+        if live.size == 0:
             break
-        ux, uy = np.cos(theta), np.sin(theta)
-        reach = r_min + radius
-        vx = px - (reach * ux)[:, None]
-        vy = py - (reach * uy)[:, None]
+        th, rad, rm = theta[live], radius[live], r_min[live]
+        ed = edge[live]
+        ux, uy = np.cos(th), np.sin(th)
+        reach = rm + rad
+        vx = px[live] - (reach * ux)[:, None]
+        vy = py[live] - (reach * uy)[:, None]
         rho = np.maximum(np.hypot(vx, vy), 1e-9)
         nx, ny = vx / rho, vy / rho
-        e = np.where(edge, rho - radius[:, None], 0.0)
-        j_t = np.where(edge, -reach[:, None] * (ny * ux[:, None] - nx * uy[:, None]), 0.0)
-        j_r = np.where(edge, -(nx * ux[:, None] + ny * uy[:, None]) - 1.0, 0.0)
+        e = np.where(ed, rho - rad[:, None], 0.0)
+        j_t = np.where(ed, -reach[:, None] * (ny * ux[:, None] - nx * uy[:, None]), 0.0)
+        j_r = np.where(ed, -(nx * ux[:, None] + ny * uy[:, None]) - 1.0, 0.0)
         a11 = (j_t * j_t).sum(axis=1) + damping
         a12 = (j_t * j_r).sum(axis=1)
         a22 = (j_r * j_r).sum(axis=1) + damping
         b1 = -(j_t * e).sum(axis=1)
         b2 = -(j_r * e).sum(axis=1)
         det = a11 * a22 - a12 * a12
-        bad = active & ~(np.isfinite(det) & (det > 0.0))
-        failed |= bad
-        active &= ~bad
-        safe = np.where(active, det, 1.0)
-        d_t = np.where(active, (b1 * a22 - b2 * a12) / safe, 0.0)
-        d_r = np.where(active, (a11 * b2 - a12 * b1) / safe, 0.0)
-        theta = np.where(active, np.clip(theta + d_t, t_lo, t_hi), theta)
-        radius = np.where(active, np.clip(radius + d_r, lo_r, hi_r), radius)
-        active &= ~((np.abs(d_t) < 1e-7) & (np.abs(d_r) < 1e-6))
+        ok = np.isfinite(det) & (det > 0.0)
+        failed[live[~ok]] = True
+        safe = np.where(ok, det, 1.0)
+        d_t = (b1 * a22 - b2 * a12) / safe
+        d_r = (a11 * b2 - a12 * b1) / safe
+        go = live[ok]
+        theta[go] = np.clip(th[ok] + d_t[ok], t_lo[go], t_hi[go])
+        radius[go] = np.clip(rad[ok] + d_r[ok], lo_r[go], hi_r[go])
+        live = go[~((np.abs(d_t[ok]) < 1e-7) & (np.abs(d_r[ok]) < 1e-6))]
     failed |= use & ~(np.isfinite(theta) & np.isfinite(radius))
     return np.where(failed, theta0, theta), np.where(failed, radius0, radius)
 

@@ -20,7 +20,7 @@ from geoavoid_mav.perception.detect import DetectionConfig, detect
 from sitl.batch import BatchScenarios, run_batch
 from sitl.batch_sensing import BatchTracks, estimate_scan, noisy_returns, owned_returns
 from sitl.dynamics.wind import VehicleStreams
-from sitl.sensors.range import RangeSensorConfig
+from sitl.sensors.range import RangeSensorConfig, cast_nearest_ranges
 from tests.test_batch_sim import MISSION, WORLD
 
 SENSOR = RangeSensorConfig()
@@ -184,3 +184,31 @@ def test_gusts_push_the_vehicle_off_the_calm_track() -> None:
     b = run_batch(windy, t_max_s=1.5).records[0]
     off = np.hypot(a.x_m - b.x_m, a.y_m - b.y_m)
     assert 0.005 < off.max() < 0.5  # 1.5 m/s gusts move it centimetres, the loop holds it
+
+
+def test_owned_returns_are_the_ray_casts() -> None:
+    # Crowded scenes, vehicles inside and touching cylinders, padding: the windowed ranges
+    # equal the SITL's ray-cast everywhere, and each return's owner is the nearest cylinder.
+    rng = np.random.default_rng(9)
+    n, m = 300, 5
+    x, y = rng.uniform(-3, 3, n), rng.uniform(-3, 3, n)
+    psi = rng.uniform(-math.pi, math.pi, n)
+    ox, oy = rng.uniform(-5, 5, (n, m)), rng.uniform(-5, 5, (n, m))
+    rad = rng.uniform(0.2, 2.0, (n, m))
+    valid = rng.random((n, m)) < 0.8
+    ox[:5, 0], oy[:5, 0], rad[:5, 0], valid[:5, 0] = x[:5], y[:5], 1.0, True  # inside
+    full, owner = owned_returns(x, y, psi, ox, oy, rad, valid, BEARINGS, HALF_WIDTH,
+                                SENSOR.max_range_m)
+    want = cast_nearest_ranges(x, y, psi, ox, oy, rad, BEARINGS, HALF_WIDTH,
+                               SENSOR.max_range_m, obstacles_valid=valid)
+    np.testing.assert_array_equal(np.isfinite(full), np.isfinite(want))
+    hit = np.isfinite(want)
+    np.testing.assert_allclose(full[hit], want[hit], rtol=0, atol=1e-12)
+    assert np.all(full[:5] == 0.0)
+    assert np.all((owner >= 0) == hit)
+    for j in range(m):
+        one = np.zeros((n, m), dtype=bool)
+        one[:, j] = valid[:, j]
+        own = cast_nearest_ranges(x, y, psi, ox, oy, rad, BEARINGS, HALF_WIDTH,
+                                  SENSOR.max_range_m, obstacles_valid=one)
+        np.testing.assert_allclose(own[owner == j], full[owner == j], atol=1e-12)

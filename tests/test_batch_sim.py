@@ -5,9 +5,10 @@ service as subprocesses over UDP, lockstep) and the batch simulator, in one batc
 of the scenario that has no obstacles (so the padding of the obstacle arrays is exercised).
 Both are scored by the shared scorer; the summaries must agree: the same sides, both arrivals
 within 0.2 m, and for both obstacles the least centre distance within 3 cm and the start of
-each avoidance within 0.1 s for O1 and 0.2 s for O2 (measured on 2026-12-12: 3 mm and
-0.02 s for O1, 1 cm and 0.06 s for O2). O2's tolerance was 5 cm and 0.4 s while the batch
-sensed obstacles at their true centres: both flights graze O1's risk circle and ESCAPE for
+each avoidance within 0.1 s for O1 and 0.2 s for O2 (measured on 2026-12-12 with the
+guidance's safety layer: 7 mm and 0.00 s for O1, 12 mm and 0.00 s for O2; before it 3 mm /
+0.02 s and 10 mm / 0.06 s). O2's tolerance was 5 cm and 0.4 s while the batch sensed obstacles
+at their true centres: both flights graze O1's risk circle and ESCAPE for
 about 0.3 s (a discontinuity of the movement strategy), and the millimetres between the
 service tracker's estimate of O1's centre and the true centre then shifted the rest of the
 flight by tens of centimetres. The batch now estimates the centres from the returns with the
