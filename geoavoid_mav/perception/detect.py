@@ -211,14 +211,11 @@ def _split_peaks(ranges: list[float], a: int, b: int, prominence_m: float) -> li
     if b - a < 3:
         return [(a, b)]
     seg = ranges[a:b]
-    # The lowest reading on each side of j: running minima from the left and from the right.
-    low_left = list(itertools.accumulate(seg, min))
-    low_right = list(itertools.accumulate(reversed(seg), min))[::-1]
     best_j, best_p = -1, prominence_m
     for j in range(1, len(seg) - 1):
         v = seg[j]
         if v >= seg[j - 1] and v >= seg[j + 1]:
-            p = v - max(low_left[j - 1], low_right[j + 1])
+            p = v - max(min(seg[:j]), min(seg[j + 1 :]))
             if p > best_p:
                 best_j, best_p = j, p
     if best_j < 0:
@@ -286,6 +283,7 @@ def detect_raw(
     codes = view.codes
     if HIT not in codes:
         return []
+    inf = math.inf
     dist, dirs = view.ranges_m, view.directions_rad
     n = len(dist)
     full = view.ring.full
@@ -328,10 +326,12 @@ def detect_raw(
             first, last = idx[0], idx[-1]
             before = (first - 1) % n if (full or first > 0) else None
             after = (last + 1) % n if (full or last < n - 1) else None
-            truncated = crossed or any(
-                nb is None or math.isnan(dist[nb]) or (dist[nb] < math.inf and nb not in idx)
-                for nb in (before, after)
-            )
+            truncated = crossed
+            if not truncated:
+                for nb in (before, after):
+                    if nb is None or math.isnan(dist[nb]) or (dist[nb] < inf and nb not in idx):
+                        truncated = True
+                        break
             detections.append(
                 _estimate(run_ranges[a:b], [dirs[k] for k in idx], scan, pose, cfg, truncated)
             )
@@ -407,10 +407,12 @@ def _estimate(
     # The cluster's width bounds the true angular half-width phi: every hit sector touches the
     # circle, so over a span of n sectors 2 phi lies in [(n - 2) w, n w]; an end against an
     # unknown sector or near the maximum range may hide more of it, lifting the upper bound.
-    open_end = truncated or max(r[0], r[-1]) >= 0.9 * scan.max_range_m
-    phi = max((span - w) / 2.0, 0.0)
-    phi_lo = max((span - 2.0 * w) / 2.0, 0.0)
-    phi_hi = math.pi / 2.0 - 1e-3 if open_end else min(span / 2.0, math.pi / 2.0 - 1e-3)
+    far_m = 0.9 * scan.max_range_m
+    open_end = truncated or r[0] >= far_m or r[-1] >= far_m
+    # span >= w: (span - w) / 2 >= 0; (span - 2 w) / 2 may not be
+    phi = (span - w) / 2.0
+    phi_lo = (span - 2.0 * w) / 2.0 if span > 2.0 * w else 0.0
+    phi_hi = _PHI_MAX if open_end or span / 2.0 > _PHI_MAX else span / 2.0
     if n_idx == 1:
         # One sector says only "something within this width at r_min": take the largest
         # circle that fits it (a wide single beam becomes a wide obstacle, never a thin one).
@@ -418,7 +420,8 @@ def _estimate(
     else:
         radius = _radius_from_half_width(r_min, phi)
     # ARC's middle bearing from the ends; the true one lies within the nearest sector.
-    theta = min(max((a[0] + a[-1]) / 2.0, theta_bounds[0]), theta_bounds[1])
+    theta = (a[0] + a[-1]) / 2.0
+    theta = theta_bounds[0] if theta < theta_bounds[0] else min(theta, theta_bounds[1])
     if cfg.method is CentreMethod.FIT and len(px) >= 2:
         radius_lo = max(_radius_from_half_width(r_min, phi_lo), 1e-3)
         radius_hi = max(min(_radius_from_half_width(r_min, phi_hi), cfg.radius_max_m), 1e-3)
@@ -435,7 +438,7 @@ def _estimate(
             cfg.fit_iterations,
             seeded=not open_end or len(px) == 2,
             seed_radius_hi=(
-                _radius_from_half_width(r_min, min(span / 2.0, math.pi / 2.0 - 1e-3))
+                _radius_from_half_width(r_min, span / 2.0)
                 if open_end
                 else math.inf
             ),
@@ -493,9 +496,13 @@ def _kasa_circle(px: list[float], py: list[float]) -> tuple[float, float, float]
     return mx + half_a, my + half_b, math.sqrt(r2)
 
 
+_PHI_MAX = math.pi / 2.0 - 1e-3  # a half-width just short of a half-turn: R stays finite
+
+
 def _radius_from_half_width(r_min: float, phi: float) -> float:
-    """Circle radius seen at angular half-width phi with nearest range r_min: sin(phi) = R/(r+R)."""
-    sin_phi = math.sin(min(max(phi, 0.0), math.pi / 2.0 - 1e-3))
+    """Circle radius seen at angular half-width phi with nearest range r_min: sin(phi) = R/(r+R).
+    phi is taken within [0, _PHI_MAX]."""
+    sin_phi = math.sin(0.0 if phi < 0.0 else (_PHI_MAX if phi > _PHI_MAX else phi))
     return r_min * sin_phi / (1.0 - sin_phi)
 
 

@@ -293,6 +293,29 @@ class Perception:
             now.sort(key=lambda ob: math.hypot(ob.x_m - pose.x_m, ob.y_m - pose.y_m) - ob.radius_m)
         return ObstacleSet(t_s=float(t_s), obstacles=tuple(now))
 
+    def guidance_obstacles(
+        self, t_s: float, max_obstacles: int, pose: PoseEnu | None = None
+    ) -> Obstacles:
+        """``obstacles(t_s, pose).to_guidance(max_obstacles)``, the same arrays, without the
+        per-track :class:`TrackedObstacle` objects (for the once-per-setpoint caller)."""
+        self._forget(t_s)
+        t = float(t_s)
+        rows = []
+        for tr in self._tracks:
+            ahead_s = max(0.0, t - tr.last_seen_s)
+            rows.append((tr.x_m + tr.vx_mps * ahead_s, tr.y_m + tr.vy_mps * ahead_s, tr.radius_m))
+        if pose is not None:
+            px, py = pose.x_m, pose.y_m
+            rows.sort(key=lambda row: math.hypot(row[0] - px, row[1] - py) - row[2])
+        del rows[max_obstacles:]
+        n = len(rows)
+        table = np.zeros((3, max_obstacles))
+        if n:
+            table[:, :n] = np.array(rows).T
+        valid = np.zeros((1, max_obstacles), dtype=bool)
+        valid[0, :n] = True
+        return Obstacles(x_m=table[0:1], y_m=table[1:2], radius_m=table[2:3], valid=valid)
+
     def fused_ring(
         self, t_s: float, pose: PoseEnu
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -444,18 +467,21 @@ class Perception:
                             pairs.append((gap, i, j))
                 else:
                     half_width = det[10] / 2.0 + _BEAM_MARGIN_RAD
+                    beam_x, beam_y = math.cos(det[9]), math.sin(det[9])
                     for j, tr in enumerate(tracks):
                         dx, dy = tr.x_m - sx, tr.y_m - sy
                         d = math.hypot(dx, dy)
                         # The beam's expected range is at least the track's centre distance
                         # less its radius (beyond range + gate the pair cannot associate), and
-                        # it is inf unless the circle reaches into the beam's width.
+                        # it is inf unless the circle reaches into the beam's width: the angle
+                        # between beam and centre (its cosine, dot / d) above half_width +
+                        # asin(R / d), with a margin for rounding.
                         if d - tr.radius_m > range_m + gate:
                             continue
-                        if d > tr.radius_m and abs(
-                            wrap_pi(det[9] - math.atan2(dy, dx))
-                        ) > half_width + math.asin(tr.radius_m / d):
-                            continue
+                        if d > tr.radius_m:
+                            reach = half_width + math.asin(tr.radius_m / d) + 1e-9
+                            if reach < math.pi and dx * beam_x + dy * beam_y < d * math.cos(reach):
+                                continue
                         gap = _gap_m(det, tr)
                         if gap <= gate:
                             pairs.append((gap, i, j))
