@@ -504,9 +504,15 @@ class MavlinkLink:
             if not readable:
                 return []
 
+    #: datagrams (reads) the newest :meth:`recv` call took from the socket: fewer than its
+    #: ``max_datagrams`` means the socket was drained
+    last_recv_datagrams = 0
+
     def _drain(self, limit: int = _MAX_READS_PER_CALL) -> list[Message]:
         out: list[Message] = []
+        self.last_recv_datagrams = 0
         for data, address in self._read_chunks(limit):
+            self.last_recv_datagrams += 1
             self._counts["datagrams_received"] += 1
             self._counts["bytes_received"] += len(data)
             self._parse(data, address, out)

@@ -95,8 +95,6 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
               "ESCAPE until clearance > this"),
     ParamSpec("GA_MERGE_GAP", "merge_gap_m", "m", 0.0, 5.0, _G.merge_gap_m,
               "merge risk circles closer than this"),
-    ParamSpec("GA_LEAD_MAX", "lead_max_m", "m", 0.1, 50.0, _G.lead_max_m,
-              "largest lead of the reference"),
     # Pre-flight (docs/service.md): the autopilot's offboard-loss timeout (PX4 COM_OF_LOSS_T,
     # ArduPilot GUID_TIMEOUT) is how long a dead service's last setpoint is flown.
     ParamSpec("GA_LOSS_T_MAX", "offboard_loss_max_s", "s", 0.1, 5.0, 0.5,
@@ -131,7 +129,6 @@ GUIDANCE_FIELDS: frozenset[str] = frozenset(
         "escape_near_m",
         "escape_exit_m",
         "merge_gap_m",
-        "lead_max_m",
     }
 )
 

@@ -104,10 +104,17 @@ HEADING_SPEED_MPS = 0.5  # below this the ground track's direction is not a head
 #: a flood of other messages (2 000/s in the latency bench) never holds a setpoint back for
 #: more than this many parses (about 15 us each).
 RECV_CHUNK_DATAGRAMS = 16
-#: Scans received but not yet through perception (each waits at most for the next answer);
-#: beyond this the oldest is dropped and counted (``scans_dropped``): a backlog of older scans
-#: is worth less than the newest.
+#: wall: the timer tick waits for the socket to be drained (a LOCAL_POSITION_NED may be queued
+#: behind a burst, and judging freshness before reading it would stop a flight on data that
+#: has arrived), but never longer than this past its deadline.
+TICK_DEFER_MAX_S = 0.1
+#: Scans of one sender (system, component) received but not yet through perception (each
+#: waits at most for the next answer); beyond this that sender's oldest is dropped and counted
+#: (``scans_dropped``): a backlog of older scans is worth less than the newest, and a sender
+#: flooding scans (hostile input) only ever evicts its own, never the autopilot's.
 MAX_PENDING_SCANS = 8
+#: All senders together, the same way (the sender with the most waiting loses its oldest).
+MAX_PENDING_SCANS_TOTAL = 64
 
 
 class Notifier(Protocol):
@@ -469,10 +476,21 @@ class Service:
         x_m, y_m, _ = enu_from_ned(float(lpn.x), float(lpn.y), float(lpn.z))
         psi = float(psi_enu_from_yaw_ned(float(att.yaw)))
         t_s = self.dispatcher.autopilot_time_s
-        if len(self._pending_scans) >= MAX_PENDING_SCANS:
-            self._pending_scans.popleft()
+        pending = self._pending_scans
+        source = (msg.get_srcSystem(), msg.get_srcComponent())
+        counts = collections.Counter((m.get_srcSystem(), m.get_srcComponent()) for m, *_ in pending)
+        evict = None
+        if counts[source] >= MAX_PENDING_SCANS:
+            evict = source
+        elif len(pending) >= MAX_PENDING_SCANS_TOTAL:
+            evict = counts.most_common(1)[0][0]
+        if evict is not None:
+            for i, entry in enumerate(pending):
+                if (entry[0].get_srcSystem(), entry[0].get_srcComponent()) == evict:
+                    del pending[i]
+                    break
             self.counters.scans_dropped += 1
-        self._pending_scans.append((msg, t_s, x_m, y_m, psi, now_wall_s))
+        pending.append((msg, t_s, x_m, y_m, psi, now_wall_s))
 
     def _perceive_pending(self) -> None:
         """The deferred perception of the queued scans, oldest first (see :meth:`_on_scan`)."""
@@ -1102,7 +1120,8 @@ class Service:
                 for msg in msgs:
                     self.handle(msg, self._recv_wall_s)
                 now = self._wall()
-                if now >= next_tick:
+                drained = getattr(self.link, "last_recv_datagrams", 0) < RECV_CHUNK_DATAGRAMS
+                if now >= next_tick and (drained or now - next_tick >= TICK_DEFER_MAX_S):
                     self.timer_tick(now)
                     next_tick = now + period
                 self.commands.tick(now)
