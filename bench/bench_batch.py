@@ -12,8 +12,10 @@ vehicle-steps of 1 kHz physics (the issue's unit: N x simulated seconds x 1000, 
 the batch integrates at, ``physics_rate_hz``) per wall second of the flight loop (scoring
 excluded, reported apart as ``score_s``), and per CPU second of this process
 (``vehicle_steps_per_cpu_s``: the machine is shared). ``--campaign N`` flies N whole flights
-(to arrival plus 3 s of hold, or the time limit), in chunks of ``--chunk`` vehicles, and
-reports the wall and CPU time and the successes.
+(to arrival plus 3 s of hold, or the time limit), in chunks of ``--chunk`` vehicles over
+``--jobs`` processes (default 2, the machine's cores; chunk N / jobs), and reports the wall
+time, the CPU time of every process and the successes; its ``vehicle_steps_per_s`` is per
+wall second of the whole run.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import argparse
 import dataclasses
 import json
 import math
+import multiprocessing
 import sys
 import time
 from pathlib import Path
@@ -92,31 +95,46 @@ def speed(n: int, sim_s: float, noise_m: float, gust_mps: float) -> dict[str, fl
     }
 
 
-def campaign(n: int, chunk: int, noise_m: float, gust_mps: float) -> dict[str, float | int]:
+def _fly_chunk(job: tuple[int, int, int, float, float]) -> tuple[int, float, float, float, int]:
+    """One chunk of the campaign: (vehicle-steps, loop wall s, loop CPU s, process CPU s,
+    successes)."""
+    n, start, stop, noise_m, gust_mps = job
+    cpu0 = time.process_time()
     sc, winds = scenarios(n, seed=1)
+    result = run_batch(build(sc[start:stop], winds[start:stop], start, noise_m, gust_mps))
+    return (result.vehicle_steps, result.wall_time_s, result.cpu_time_s,
+            time.process_time() - cpu0, sum(s.success for s in result.summaries))
+
+
+def campaign(n: int, chunk: int, jobs: int, noise_m: float, gust_mps: float
+             ) -> dict[str, float | int]:
     t0 = time.perf_counter()
     cpu0 = time.process_time()
-    steps = 0
-    loop_s = 0.0
-    cpu_s = 0.0
-    successes = 0
-    for start in range(0, n, chunk):
-        part = slice(start, min(n, start + chunk))
-        result = run_batch(build(sc[part], winds[part], start, noise_m, gust_mps))
-        steps += result.vehicle_steps
-        loop_s += result.wall_time_s
-        cpu_s += result.cpu_time_s
-        successes += sum(s.success for s in result.summaries)
+    work = [(n, start, min(n, start + chunk), noise_m, gust_mps)
+            for start in range(0, n, chunk)]
+    if jobs > 1 and len(work) > 1:
+        with multiprocessing.get_context("fork").Pool(min(jobs, len(work))) as pool:
+            parts = pool.map(_fly_chunk, work)
+    else:
+        parts = [_fly_chunk(job) for job in work]
+    steps = sum(p[0] for p in parts)
+    loop_s = sum(p[1] for p in parts)
+    cpu_s = sum(p[2] for p in parts)
+    successes = sum(p[4] for p in parts)
     wall = time.perf_counter() - t0
+    own_cpu = time.process_time() - cpu0
     return {
         "scenarios": n,
         "chunk": chunk,
+        "jobs": jobs,
         "noise_std_m": noise_m,
         "gust_std_mps": gust_mps,
         "wall_s": round(wall, 1),
-        "cpu_s": round(time.process_time() - cpu0, 1),
-        "flight_loop_s": round(loop_s, 1),
-        "vehicle_steps_per_s": round(steps / loop_s),
+        # Every process's CPU: the workers' and, in one process, this one's.
+        "cpu_s": round(sum(p[3] for p in parts) if jobs > 1 and len(work) > 1 else own_cpu,
+                       1),
+        "flight_loop_s": round(loop_s, 1),  # summed over the chunks (in parallel with jobs)
+        "vehicle_steps_per_s": round(steps / wall),
         "flight_loop_cpu_s": round(cpu_s, 1),
         "vehicle_steps_per_cpu_s": round(steps / cpu_s),
         "successes": successes,
@@ -130,7 +148,9 @@ def main() -> int:
     parser.add_argument("--sizes", type=int, nargs="+", default=None, help="batch sizes N")
     parser.add_argument("--campaign", type=int, default=0, metavar="N",
                         help="also fly N whole paper-example flights")
-    parser.add_argument("--chunk", type=int, default=10_000, help="vehicles per batch")
+    parser.add_argument("--chunk", type=int, default=0,
+                        help="vehicles per batch (default: N / jobs)")
+    parser.add_argument("--jobs", type=int, default=2, help="processes for --campaign")
     parser.add_argument("--noise-std-m", type=float, default=0.0, help="range noise std [m]")
     parser.add_argument("--gust-std-mps", type=float, default=0.0, help="gust std [m/s]")
     args = parser.parse_args()
@@ -140,7 +160,8 @@ def main() -> int:
     out["by_vehicles"] = {str(n): speed(n, sim_s, args.noise_std_m, args.gust_std_mps)
                           for n in sizes}
     if args.campaign > 0:
-        out["campaign"] = campaign(args.campaign, args.chunk, args.noise_std_m,
+        chunk = args.chunk or -(-args.campaign // max(1, args.jobs))
+        out["campaign"] = campaign(args.campaign, chunk, max(1, args.jobs), args.noise_std_m,
                                    args.gust_std_mps)
     print(json.dumps(out))
     return 0
