@@ -1,9 +1,14 @@
-"""The one free-port helper (geoavoid_mav.util.net) that the full stack and the tests share."""
+"""The one free-port helper (geoavoid_mav.util.net) that the full stack and the tests share, and
+the per-process CPU clock the full-stack speed figures use."""
 
 from __future__ import annotations
 
+import math
+import os
 import socket
+import time
 
+from geoavoid_mav.sim.fullstack import process_cpu_s
 from geoavoid_mav.util import net
 from tests.tools import net as test_net
 
@@ -28,3 +33,14 @@ def test_tests_use_the_package_helper() -> None:
     port = net.free_udp_port()
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
         sock.bind((net.LOOPBACK, port))
+
+
+def test_process_cpu_seconds_follow_the_work_done() -> None:
+    before, own_before = process_cpu_s(os.getpid()), time.process_time()
+    total = 0
+    while time.process_time() - own_before < 0.3:
+        total += sum(range(1000))
+    after, own_after = process_cpu_s(os.getpid()), time.process_time()
+    # /proc counts in clock ticks (10 ms): the two clocks agree to a few ticks
+    assert abs((after - before) - (own_after - own_before)) < 0.05
+    assert math.isnan(process_cpu_s(2**22 + 12345))  # above pid_max: no such process

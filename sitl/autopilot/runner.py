@@ -171,6 +171,7 @@ class Sitl:
         )
         self.received = 0
         self._previous_lpn_ms: int | None = None  # the pipeline's wait: the LPN before the last
+        self._waited = False  # the last LOCAL_POSITION_NED waited for an answer (lockstep)
         self._held: list[tuple[Endpoint, mavlink.MAVLink_message]] = []
         self._stop = False
         self._rx_status_wall_s = -math.inf
@@ -264,6 +265,8 @@ class Sitl:
         anchor_sim = ap.t_s
         while not stopping():
             wait_stamp = ap.lockstep_wait_stamp_ms() if opts.lockstep else None
+            if opts.lockstep and ap.position_sent_now():
+                self._waited = wait_stamp is not None
             if opts.lockstep and opts.lockstep_pipeline:
                 if wait_stamp is not None:
                     wait_stamp = self._pipeline_wait(wait_stamp)
@@ -277,6 +280,7 @@ class Sitl:
                     if left <= 0.0:
                         ap.lockstep_timed_out()
                         self._previous_lpn_ms = None
+                        self._waited = False
                         break
                     self.poll(left, hold_after_ms=wait_stamp)
                 anchor_wall, anchor_sim = time.monotonic(), ap.t_s
@@ -284,6 +288,11 @@ class Sitl:
                 # Between two LOCAL_POSITION_NED the companion has nothing to answer: no
                 # reading (what arrives is handled at the next wait), no pacing. In the
                 # pipeline any client's answer arrives in between: it waits there too.
+                anchor_wall, anchor_sim = time.monotonic(), ap.t_s
+            elif opts.lockstep and self._waited:
+                # A setpoint client (not the companion) paces the clock at each position: in
+                # between, read what came (its commands) without pacing at free_run_speedup.
+                self.poll(0.0)
                 anchor_wall, anchor_sim = time.monotonic(), ap.t_s
             else:
                 target = anchor_wall + (ap.t_s - anchor_sim) / speedup
