@@ -508,7 +508,10 @@ def _radius_from_half_width(r_min: float, phi: float) -> float:
 
 def _unwrap(angles_rad: list[float]) -> list[float]:
     """np.unwrap (period 2 pi) of a short list, in floats: each step of pi or more is moved by
-    whole turns into [-pi, pi), a step of exactly +pi stays +pi."""
+    whole turns into [-pi, pi), a step of exactly +pi stays +pi. Angles spread over less than
+    pi have no such step: the input list itself is returned."""
+    if max(angles_rad) - min(angles_rad) < math.pi:
+        return angles_rad
     out = [angles_rad[0]]
     correction = 0.0
     for prev, cur in itertools.pairwise(angles_rad):
@@ -680,7 +683,7 @@ def _fit(
     else:
         theta, radius, exact = seed
         if exact:
-            return float(wrap_pi(theta)), radius
+            return theta, radius
     damping = 1e-6
     points = list(zip(px, py, strict=True))
     hypot, cos, sin = math.hypot, math.cos, math.sin
@@ -720,4 +723,4 @@ def _fit(
             break
     if not (math.isfinite(theta) and math.isfinite(radius)):
         return None
-    return float(wrap_pi(theta)), radius
+    return theta, radius  # theta only feeds cos / sin: any turn
