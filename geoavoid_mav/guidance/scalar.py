@@ -128,8 +128,6 @@ def step_one(
     DY: list[float] = []
     D: list[float] = []
     R: list[float] = []
-    ALPHA: list[float] = []
-    BETA: list[float] = []
     SENSED: list[bool] = []
     j_act, act_best = 0, _INF
     j_in, in_best = 0, _INF
@@ -141,6 +139,9 @@ def step_one(
     NEAR: list[int] = []
     # Once escaping, escape to escape_exit_m of clearance (re-entry hysteresis).
     exit_m = p.escape_exit_m if state_mode == _ESCAPE else 0.0
+    # R = R_ob + R_safe (Eq. 12): the same sum for every obstacle.
+    r_safe = laws.risk_radius(0.0, p.r_mc_m, p.r_safe_margin_m, ops=_S)
+    d_detect, d_active, d_clear = p.d_detect_m, p.d_active_m, p.d_active_clear_m
     for j in range(m):
         ob_x, ob_y, ob_r = ox_l[j], oy_l[j], rob_l[j]
         ok = valid_l[j] and _isfinite(ob_x) and _isfinite(ob_y) and _isfinite(ob_r) and ob_r >= 0.0
@@ -149,17 +150,16 @@ def step_one(
         dx = ob_x - x
         dy = ob_y - y
         d = _hypot(dx, dy)
-        sensed = ok and d <= p.d_detect_m
-        r = laws.risk_radius(ob_r, p.r_mc_m, p.r_safe_margin_m, ops=_S)
+        sensed = ok and d <= d_detect
+        r = ob_r + r_safe
         clearance = d - r
-        # The cone quantities are read only for sensed obstacles (the governing one is sensed).
-        alpha = beta = 0.0
         if sensed:
-            beta = laws.tangent_angle(r, d, ops=_S)
-            alpha = laws.detection_angle(psi, _atan2(dy, dx), ops=_S)
-            # argmin semantics: the first of equal clearances wins.
-            if clearance < act_best and laws.avoidance_active(
-                alpha, beta, d, max(p.d_active_m, r + p.d_active_clear_m), ops=_S
+            # argmin semantics: the first of equal clearances wins. The cone of Eq. (15)-(17)
+            # is needed only within D_active (Eq. 23), of a candidate for governing.
+            d_act = max(d_active, r + d_clear)
+            if clearance < act_best and d <= d_act and laws.avoidance_active(
+                laws.detection_angle(psi, _atan2(dy, dx), ops=_S),
+                laws.tangent_angle(r, d, ops=_S), d, d_act, ops=_S
             ):
                 j_act, act_best = j, clearance
             if clearance <= exit_m and clearance < in_best:
@@ -174,8 +174,6 @@ def step_one(
         DY.append(dy)
         D.append(d)
         R.append(r)
-        ALPHA.append(alpha)
-        BETA.append(beta)
         SENSED.append(sensed)
 
     def cluster(g: int) -> tuple[float, float, float]:
@@ -289,7 +287,9 @@ def step_one(
                 mode = _ESCAPE
                 squeezed = True
         else:
-            dx_g, dy_g, r_g, d_g, alpha_g, beta_g = DX[g], DY[g], R[g], D[g], ALPHA[g], BETA[g]
+            dx_g, dy_g, r_g, d_g = DX[g], DY[g], R[g], D[g]
+            alpha_g = laws.detection_angle(psi, _atan2(dy_g, dx_g), ops=_S)
+            beta_g = laws.tangent_angle(r_g, d_g, ops=_S)
     else:
         d_g = r_g = alpha_g = beta_g = dx_g = dy_g = 0.0
     e = laws.avoidance_error(side, beta_g, alpha_g, ops=_S)
@@ -366,52 +366,69 @@ def step_one(
     if NEAR and not stopped:
         # Of those, the ones this command's speed can violate (the bound is at least
         # rate (h - tau |v|) and no direction closes faster than the speed).
-        s_cmd = speed if mode <= _AVOID else _hypot(vx, vy)
+        uni = mode <= _AVOID
+        s_cmd = speed if uni else _hypot(vx, vy)
         h_cut = s_cmd / rate + p.barrier_lag_s * _hypot(vx_in, vy_in)
-        NEAR = [k for k in NEAR if D[k] - R[k] < h_cut]
+        NEAR = [k for k in NEAR if D[k] - R[k] < h_cut] if s_cmd > 0.0 else []
     if NEAR and not stopped:
         # The safety layer, last (docs/guidance.md): per near risk circle, the commanded speed
-        # toward it may not exceed laws.barrier_approach_limit, evaluated on the velocity the
-        # service will command (TRACK/AVOID: speed along psi + omega tau, its lead). First the
-        # lead is turned out of the circles it violates most (at most barrier_passes, so
-        # turning into a circle is limited to the rate its clearance allows: riding it at h = 0
-        # gives omega = v / ||D_t||), then the speed is cut for what is left.
+        # toward it may not exceed max(laws.barrier_approach_limit, 0), evaluated on the
+        # velocity the service will command (TRACK/AVOID: speed along psi + omega tau, its
+        # lead). Where it is exceeded, first the lead is turned out of the circle it exceeds
+        # most (at most barrier_passes: turning into a circle is limited to the rate its
+        # clearance allows, riding it at h = 0 gives omega = v / ||D_t||), then the speed is
+        # cut for what is left. The bound is computed only where the command closes.
         lag = p.barrier_lag_s
-        CAP = [laws.barrier_approach_limit(vx_in, vy_in, DX[k], DY[k], D[k], R[k], rate, lag,
-                                           ops=_S) for k in NEAR]
-        if mode <= _AVOID and lag > 0.0 and speed > 0.0:
-            BEAR = [wrap_pi(_atan2(DY[k], DX[k]) - psi) for k in NEAR]
-            theta = omega_sat * lag
-            theta_max = p.omega_max_rad_s * lag
-            rotated = False
-            for _ in range(barrier_passes):
-                worst, w = 0.0, -1
-                for i in range(len(NEAR)):
-                    violation = speed * math.cos(theta - BEAR[i]) - CAP[i]
-                    if violation > worst:  # the first of equal values, as np.argmax
-                        worst, w = violation, i
-                if w < 0:
-                    break
-                rho = laws.HALF_PI - math.asin(min(max(CAP[w] / speed, -1.0), 1.0))
-                b = BEAR[w]
-                edge = b + rho if wrap_pi(theta - b) >= 0.0 else b - rho
-                theta = min(max(wrap_pi(edge), -theta_max), theta_max)
-                rotated = True
-            if rotated:
-                omega_sat = theta / lag
-        if mode <= _AVOID:
+        if uni:
             direction = psi + omega_sat * lag
             ux, uy = math.cos(direction), math.sin(direction)
         else:
-            ux, uy = (vx / s_cmd, vy / s_cmd) if s_cmd > 0.0 else (0.0, 0.0)
-        if s_cmd > 0.0:
+            ux, uy = vx / s_cmd, vy / s_cmd
+        ALLOW: dict[int, float] = {}
+        violated = False
+        for k in NEAR:
+            a = (ux * DX[k] + uy * DY[k]) / D[k]
+            if a > 0.0:
+                allowed = max(laws.barrier_approach_limit(vx_in, vy_in, DX[k], DY[k], D[k],
+                                                          R[k], rate, lag, ops=_S), 0.0)
+                ALLOW[k] = allowed
+                if s_cmd * a > allowed:
+                    violated = True
+        if violated:
+            if uni and lag > 0.0:
+                for k in NEAR:
+                    if k not in ALLOW:
+                        ALLOW[k] = max(laws.barrier_approach_limit(
+                            vx_in, vy_in, DX[k], DY[k], D[k], R[k], rate, lag, ops=_S), 0.0)
+                BEAR = [wrap_pi(_atan2(DY[k], DX[k]) - psi) for k in NEAR]
+                theta = omega_sat * lag
+                theta_max = p.omega_max_rad_s * lag
+                rotated = False
+                for _ in range(barrier_passes):
+                    worst, w = 0.0, -1
+                    for i, k in enumerate(NEAR):
+                        excess = s_cmd * math.cos(theta - BEAR[i]) - ALLOW[k]
+                        if excess > worst:  # the first of equal values, as np.argmax
+                            worst, w = excess, i
+                    if w < 0:
+                        break
+                    rho = laws.HALF_PI - math.asin(min(ALLOW[NEAR[w]] / s_cmd, 1.0))
+                    b = BEAR[w]
+                    edge = b + rho if wrap_pi(theta - b) >= 0.0 else b - rho
+                    theta = min(max(wrap_pi(edge), -theta_max), theta_max)
+                    rotated = True
+                if rotated:
+                    omega_sat = theta / lag
+                    direction = psi + omega_sat * lag
+                    ux, uy = math.cos(direction), math.sin(direction)
             scale = 1.0
-            for i, k in enumerate(NEAR):
+            for k in NEAR:
                 a = (ux * DX[k] + uy * DY[k]) / D[k]
                 if a > 0.0:
                     closing = s_cmd * a
-                    if closing > CAP[i]:
-                        scale = min(scale, max(CAP[i], 0.0) / closing)
+                    allowed = ALLOW[k]
+                    if closing > allowed:
+                        scale = min(scale, allowed / closing)
             if scale < 1.0:
                 speed *= scale
                 vx *= scale

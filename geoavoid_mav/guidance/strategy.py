@@ -419,44 +419,42 @@ def guidance_step_batch(
     omega_sat = np.minimum(np.maximum(omega, -p.omega_max_rad_s), p.omega_max_rad_s)
     saturated = omega_sat != omega
     if m > 0 and p.barrier_rate_per_s > 0.0:
-        # The safety layer, last (docs/guidance.md; the scalar path says how): the lead turned
-        # out of the circles it violates most, then the speed cut for what is left.
+        # The safety layer, last (docs/guidance.md; the scalar path says how): where the
+        # command closes on a circle faster than max(bound, 0), the lead turned out of the
+        # circle it exceeds most, then the speed cut for what is left.
         lag = p.barrier_lag_s
         uni = mode <= _AVOID
         outside = sensed & (d > r)  # inside a circle the vehicle ESCAPEs; a cut only stops it
-        cap = laws.barrier_approach_limit(vx_in[:, None], vy_in[:, None], dx, dy, d, r,
-                                          p.barrier_rate_per_s, lag)
+        allowed = np.maximum(laws.barrier_approach_limit(
+            vx_in[:, None], vy_in[:, None], dx, dy, d, r, p.barrier_rate_per_s, lag), 0.0)
+        s_vec = np.hypot(vx, vy)
+        s_cmd = np.where(uni, speed, s_vec)
+        s_div = np.where(s_cmd > 0.0, s_cmd, 1.0)
+        dd = np.where(d > 0.0, d, 1.0)
         turn = uni & ~stopped & (speed > 0.0) & outside.any(axis=1)
         if lag > 0.0 and turn.any():
             bear = wrap_pi(np.arctan2(dy, dx) - psi[:, None])
             theta = omega_sat * lag
             theta_max = p.omega_max_rad_s * lag
             rotated = np.zeros(n, dtype=bool)
-            s_div = np.where(speed > 0.0, speed, 1.0)
             for _ in range(_BARRIER_PASSES):
-                violation = np.where(outside, speed[:, None] * np.cos(theta[:, None] - bear)
-                                     - cap, -np.inf)
-                k = np.argmax(violation, axis=1)
-                fix = turn & (take(violation, k) > 0.0)
+                excess = np.where(outside, s_cmd[:, None] * np.cos(theta[:, None] - bear)
+                                  - allowed, -np.inf)
+                k = np.argmax(excess, axis=1)
+                fix = turn & (take(excess, k) > 0.0)
                 if not fix.any():
                     break
-                rho = laws.HALF_PI - np.arcsin(np.clip(take(cap, k) / s_div, -1.0, 1.0))
+                rho = laws.HALF_PI - np.arcsin(np.minimum(take(allowed, k) / s_div, 1.0))
                 b = take(bear, k)
                 edge = np.where(wrap_pi(theta - b) >= 0.0, b + rho, b - rho)
-                theta = np.where(fix, np.clip(wrap_pi(edge), -theta_max, theta_max),
-                                 theta)
+                theta = np.where(fix, np.clip(wrap_pi(edge), -theta_max, theta_max), theta)
                 rotated |= fix
             omega_sat = np.where(rotated, theta / lag, omega_sat)
-        s_vec = np.hypot(vx, vy)
-        s_cmd = np.where(uni, speed, s_vec)
         direction = psi + omega_sat * lag
-        v_div = np.where(s_vec > 0.0, s_vec, 1.0)
-        ux = np.where(uni, np.cos(direction), vx / v_div)
-        uy = np.where(uni, np.sin(direction), vy / v_div)
-        dd = np.where(d > 0.0, d, 1.0)
+        ux = np.where(uni, np.cos(direction), vx / s_div)
+        uy = np.where(uni, np.sin(direction), vy / s_div)
         a = (ux[:, None] * dx + uy[:, None] * dy) / dd
         closing = s_cmd[:, None] * a
-        allowed = np.maximum(cap, 0.0)
         binds = outside & (closing > allowed)
         if binds.any():
             ratio = np.where(binds, allowed / np.where(binds, closing, 1.0), 1.0)
