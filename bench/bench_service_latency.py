@@ -17,8 +17,8 @@ autopilot's stream, docs/service.md), so the setpoint period can be no steadier 
 positions it answers. A wall-paced SITL on a shared machine sends them with several ms of
 jitter, so the relay is also the *feeder*: it holds each LOCAL_POSITION_NED (and whatever the
 SITL sent after it) and releases it on an absolute 20 ms schedule -- select() until
-``SPIN_S`` before the deadline, then spin on ``perf_counter`` -- one period behind the SITL
-(``FEED_DELAY_S``: the SITL's own jitter is absorbed), in SCHED_FIFO when the OS allows
+``SPIN_S`` before the deadline, then spin on ``perf_counter`` -- three periods behind the
+SITL (``FEED_DELAY_S``: the SITL's own jitter is absorbed), in SCHED_FIFO when the OS allows
 (``--feeder-priority``; a real autopilot's stream is clocked by its hardware). Messages
 between two positions pass at once, in the SITL's order.
 
@@ -57,7 +57,10 @@ MSG_LPN = 32
 MSG_SETPOINT = 84
 PERIOD_S = 0.02  # the service's default 50 Hz guidance rate
 START_TIMEOUT_S = 90.0
-FEED_DELAY_S = PERIOD_S  # the feeder's schedule runs one period behind the SITL's stream
+#: The feeder's schedule runs this far behind the SITL's stream: a wall-paced SITL on a loaded
+#: machine (normal priority) sends a position up to tens of ms late now and then; a position
+#: that comes later than this is released on arrival and shows in the feeder's own figure.
+FEED_DELAY_S = 3 * PERIOD_S
 SPIN_S = 0.0008  # the feeder spins this long before each release instead of sleeping
 FEEDER_RT_PRIORITY = 20  # SCHED_FIFO priority of the feeder thread (1..99)
 
@@ -144,7 +147,7 @@ class Relay(threading.Thread):
         self.resyncs = 0
         self.dropped = 0
 
-    MAX_QUEUED_LPN = 3
+    MAX_QUEUED_LPN = 6  # FEED_DELAY_S holds about 3
 
     def _release(self) -> None:
         """Forward the queue: other messages at once, each position at its deadline."""
