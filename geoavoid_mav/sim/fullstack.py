@@ -2,7 +2,8 @@
 
 What runs (all on 127.0.0.1, free UDP ports picked by the OS):
 
-- ``geoavoid sitl --lockstep`` (``--speedup 1`` with ``realtime``) with the world (its ``seed``
+- ``geoavoid sitl --lockstep --lockstep-pipeline`` (``--speedup 1`` with ``realtime``; see
+  sitl.netem.sitl_pace) with the world (its ``seed``
   replaced by ``seed`` when given), ``--out`` to the service's port and to the ground port,
   ``--truth DIR/truth.csv``; its output goes to DIR/sitl.log;
 - ``geoavoid serve --connect udpin:127.0.0.1:PORT`` with the default service config and
@@ -39,12 +40,17 @@ Where the summary's inputs come from:
   direction of the true velocity. An episode with no telemetry sample is attributed to the
   world obstacle nearest the vehicle and takes the side the truth shows. A change of the
   governing obstacle inside one AVOID stretch is not seen (one episode).
+- the tracking CPU line on stderr (``tracking CPU: sitl S s, service S s``, for
+  bench/bench_fullstack.py): each child's CPU seconds (:func:`process_cpu_s`) between the
+  ground hearing ``geoavoid: FLYING`` and ``guidance ARRIVED``/``BLOCKED``;
 - wall_time_s: wall time between the ground hearing ``geoavoid: FLYING`` and ``guidance
   ARRIVED``/``BLOCKED`` (or the end); total_wall_time_s: the whole command.
 
 Repeatability: the whole flight is lockstepped (the service answers every LOCAL_POSITION_NED,
 with GA_PHASE outside the setpoint stream; the SITL waits up to LOCKSTEP_TIMEOUT_S of wall time
-for each answer, so machine load does not change it) and the service begins the mission on a
+for each answer, so machine load does not change it; pipelined: it simulates each period while
+the service answers the position before it, and an answer takes effect one period after the
+position it answers, docs/sitl.md) and the service begins the mission on a
 whole second of autopilot time (``start_align_ms``), where every SITL schedule repeats. The
 truth is scored up to SETTLE_S after the service's terminal phase (:func:`settled_truth`, not up
 to the wall-clock moment the SITL is stopped). Two runs with the same seed give the same
