@@ -13,7 +13,7 @@ the batch integrates at, ``physics_rate_hz``) per wall second of the flight loop
 excluded, reported apart as ``score_s``), and per CPU second of this process
 (``vehicle_steps_per_cpu_s``: the machine is shared). ``--campaign N`` flies N whole flights
 (to arrival plus 3 s of hold, or the time limit), in chunks of ``--chunk`` vehicles over
-``--jobs`` processes (default 2, the machine's cores; chunk N / jobs), and reports the wall
+``--jobs`` processes (default 1; chunk N / jobs), and reports the wall
 time, the CPU time of every process and the successes; its ``vehicle_steps_per_s`` is per
 wall second of the whole run.
 """
@@ -150,7 +150,7 @@ def main() -> int:
                         help="also fly N whole paper-example flights")
     parser.add_argument("--chunk", type=int, default=0,
                         help="vehicles per batch (default: N / jobs)")
-    parser.add_argument("--jobs", type=int, default=2, help="processes for --campaign")
+    parser.add_argument("--jobs", type=int, default=1, help="processes for --campaign")
     parser.add_argument("--noise-std-m", type=float, default=0.0, help="range noise std [m]")
     parser.add_argument("--gust-std-mps", type=float, default=0.0, help="gust std [m/s]")
     args = parser.parse_args()
