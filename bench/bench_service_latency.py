@@ -409,6 +409,13 @@ def main() -> int:
                 raise RuntimeError("no setpoint from the service")
             result["startup_wall_s"] = round(time.monotonic() - t_start, 2)
             time.sleep(1.5)  # PX4: into OFFBOARD and FLYING (the guidance path) first
+            if args.feeder_priority == "fifo":
+                # This thread shares the GIL with the feeder: preempted while holding it (a
+                # loaded machine), it would hold the feeder back. It only sleeps from here on,
+                # and the processes it starts were started already (they keep normal priority).
+                with contextlib.suppress(AttributeError, OSError):
+                    os.sched_setscheduler(0, os.SCHED_FIFO,
+                                          os.sched_param(FEEDER_RT_PRIORITY - 2))
             for name, flood in (("alone", False), ("flooded", True)):
                 relay.reset()
                 relay.flood_sent = 0
