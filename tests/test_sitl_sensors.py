@@ -152,7 +152,10 @@ def test_cylinder_seen_before_and_after_the_vehicle_yaws(tmp_path: Path) -> None
         lpn, att = client.last["LOCAL_POSITION_NED"], client.last["ATTITUDE"]
         sector, distance_m = expected_sector(lpn, att)
         assert abs(att.yaw) > math.radians(170)  # facing south now
-        assert sector == 54  # the cylinder is now on the left
+        # the cylinder is now on the left (270 deg = sector 54); the client stops the yaw at
+        # 0.05 rad and its zero yaw rate lands a few 20 ms periods later on a loaded machine
+        # (10x real time), so the heading may overshoot into the next 5 deg sector
+        assert abs(sector - 54) <= 1
         assert od.distances[sector] == pytest.approx(distance_m * 100.0, abs=3)
         assert od.distances[0] == 501
         assert abs(lpn.x - at_alt.x) < 0.3  # yawed in place
