@@ -1,8 +1,10 @@
 """Perception and range-sensor figures: centre error against true cylinders, and timings.
 
-Prints one JSON object. Centre errors go through the real OBSTACLE_DISTANCE fields
-(centimetres); 72 sectors of 5 degrees, 5 m range, the nearest surface 3 m away, the vehicle
-and obstacle directions drawn at random (a yawed vehicle sees the obstacle in any sector).
+Prints one JSON object (timings: wall, time.perf_counter; the tracker's also as process CPU
+time, which waiting for a core on a shared machine does not inflate). Centre errors go
+through the real OBSTACLE_DISTANCE fields (centimetres); 72 sectors of 5 degrees, 5 m range,
+the nearest surface 3 m away, the vehicle and obstacle directions drawn at random (a yawed
+vehicle sees the obstacle in any sector).
 """
 
 from __future__ import annotations
@@ -85,17 +87,19 @@ def timings() -> dict[str, float]:
         t = 0.1 * k
         pose = PoseEnu(t, 0.2 * k, 0.1 * k, 0.46)
         scans.append((_wire(sensor.scan(t, pose.x_m, pose.y_m, pose.psi_rad, *obstacles)), pose))
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for scan, pose in scans:
         perception.add_scan(scan, pose)
         perception.obstacles(scan.t_s, pose)
         perception.blind_in_direction(pose.psi_rad, math.radians(20.0), scan.t_s)
     per_scan_us = (time.perf_counter() - t0) / len(scans) * 1e6
+    per_scan_cpu_us = (time.process_time() - c0) / len(scans) * 1e6
     return {
         "sensor_scan_us": round(scan_us, 1),
         "batch_1000x10_scan_ms": round(batch_s * 1e3, 2),
         "batch_vehicle_scans_per_s": round(b / batch_s),
         "perception_per_scan_us": round(per_scan_us, 1),
+        "perception_per_scan_cpu_us": round(per_scan_cpu_us, 1),
     }
 
 
