@@ -47,9 +47,11 @@ def test_bench_guidance_tiny() -> None:
         assert abs(figures["total_us"] - total) <= 0.11
     batch = out["batch_m10_by_vehicles"]
     # Vectorised over vehicles: 1000 vehicles in one call cost far less than 1000 calls (N = 1
-    # may take the core's scalar path, itself about 100 us on this machine).
-    assert batch["1000"]["per_vehicle_step_us"] < batch["1"]["per_vehicle_step_us"] / 3.0
-    assert batch["1000"]["vehicle_steps_per_s"] > 3.0 * batch["1"]["vehicle_steps_per_s"]
+    # may take the core's scalar path, itself about 100 us on this machine). Judged on process
+    # CPU time: on a loaded machine the wall figure of the long N = 1000 call includes the time
+    # the process waited for a core (seen: 80-97 us wall against 9-13 us CPU per vehicle-step).
+    assert batch["1000"]["per_vehicle_step_cpu_us"] < batch["1"]["per_vehicle_step_cpu_us"] / 3.0
+    assert batch["1000"]["vehicle_steps_per_cpu_s"] > 3.0 * batch["1"]["vehicle_steps_per_cpu_s"]
 
 
 def test_bench_batch_tiny() -> None:
