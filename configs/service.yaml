@@ -49,5 +49,6 @@ guidance:                        # defaults of the GA_* MAVLink parameters of co
   escape_near_m: 0.3             # GA_ESC_NEAR   m    escape away from every circle this near
   escape_exit_m: 0.1             # GA_ESC_EXIT   m    escape until the clearance exceeds this
   merge_gap_m: 0.3               # GA_MERGE_GAP  m    risk circles closer than this are one
+  barrier_rate_per_s: 2.0        # GA_BARR_RATE  1/s  safety layer's approach decay rate (0: off)
   offboard_loss_max_s: 0.5       # GA_LOSS_T_MAX s    largest autopilot offboard-loss timeout flown
   offboard_loss_set: 1           # GA_LOSS_T_SET -    1: set a larger one down to it; 0: refuse

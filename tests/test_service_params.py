@@ -98,3 +98,36 @@ def test_names_fit_param_id() -> None:
     assert all(len(s.name) <= 16 for s in PARAM_SPECS)
     assert len({s.name for s in PARAM_SPECS}) == len(PARAM_SPECS)
     assert all(s.min_value <= s.default <= s.max_value for s in PARAM_SPECS)
+
+
+def test_guidance_rules_default_to_the_core_and_reach_it() -> None:
+    from geoavoid_mav.guidance import GuidanceParams  # noqa: PLC0415
+    from geoavoid_mav.service.app import build_service  # noqa: PLC0415
+    from geoavoid_mav.service.config import ServiceConfig  # noqa: PLC0415
+    from geoavoid_mav.service.params import GUIDANCE_FIELDS  # noqa: PLC0415
+
+    core = GuidanceParams.defaults()
+    rules = ("no_progress_s", "progress_step_m", "approach_after_s", "avoid_exit_hysteresis_m",
+             "avoid_exit_angle_rad", "avoid_min_speed_mps", "d_active_clear_m",
+             "escape_speed_mps", "escape_near_m", "escape_exit_m", "merge_gap_m",
+             "barrier_rate_per_s")
+    by_field = {s.field: s for s in PARAM_SPECS}
+    for field in rules:
+        assert field in GUIDANCE_FIELDS
+        assert by_field[field].default == getattr(core, field), field
+    # A PARAM_SET of a rule reaches the guidance core; GA_LEAD_T is also the barrier's tau.
+    service = build_service(ServiceConfig(), url="udpin:127.0.0.1:0")
+    try:
+        for name, value in (("GA_NOPROG_T", 7.5), ("GA_BARR_RATE", 1.25), ("GA_LEAD_T", 0.4),
+                            ("GA_ESC_EXIT", 0.25)):
+            set_msg = mavlink.MAVLink_param_set_message(
+                1, 191, name.encode(), value, mavlink.MAV_PARAM_TYPE_REAL32)
+            service.handle(set_msg, 0.0)
+        gparams = service._gparams  # what the core is handed
+        assert gparams is not None
+        assert gparams.no_progress_s == pytest.approx(7.5)
+        assert gparams.barrier_rate_per_s == pytest.approx(1.25)
+        assert gparams.barrier_lag_s == pytest.approx(0.4)
+        assert gparams.escape_exit_m == pytest.approx(0.25)
+    finally:
+        service.link.close()

@@ -12,9 +12,10 @@ D_detect (Eq. 9), R_mc and the margin R_safe - R_mc (Eq. 12-13), K_pos of Eq. (3
 saturation limits the paper leaves implicit; then the guidance's answers to paper-notes.md and
 the campaign's failures an operator would tune (no-progress stop, approach after a stall,
 avoidance-exit hysteresis, AVOID speed floor, the D_active clearance of large obstacles, the
-escape and merge distances, the reference's lead bound: docs/guidance.md), their defaults those
-of :meth:`GuidanceParams.defaults`; and the pre-flight check of the autopilot's offboard-loss
-timeout (``GA_LOSS_T_MAX``, ``GA_LOSS_T_SET``; docs/service.md).
+escape and merge distances, the safety layer's rate, whose lag tau is ``GA_LEAD_T``:
+docs/guidance.md), their defaults those of :meth:`GuidanceParams.defaults`; and the pre-flight
+check of the autopilot's offboard-loss timeout (``GA_LOSS_T_MAX``, ``GA_LOSS_T_SET``;
+docs/service.md).
 
 The table is the single source of names, ranges and defaults; ``configs/service.yaml`` only
 overrides defaults (by the field name in ``field``).
@@ -95,6 +96,9 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
               "ESCAPE until clearance > this"),
     ParamSpec("GA_MERGE_GAP", "merge_gap_m", "m", 0.0, 5.0, _G.merge_gap_m,
               "merge risk circles closer than this"),
+    # The barrier's lag tau is GA_LEAD_T itself (the service passes lead_s as barrier_lag_s).
+    ParamSpec("GA_BARR_RATE", "barrier_rate_per_s", "1/s", 0.0, 20.0, _G.barrier_rate_per_s,
+              "safety layer: approach decay rate; 0 off"),
     # Pre-flight (docs/service.md): the autopilot's offboard-loss timeout (PX4 COM_OF_LOSS_T,
     # ArduPilot GUID_TIMEOUT) is how long a dead service's last setpoint is flown.
     ParamSpec("GA_LOSS_T_MAX", "offboard_loss_max_s", "s", 0.1, 5.0, 0.5,
@@ -129,6 +133,7 @@ GUIDANCE_FIELDS: frozenset[str] = frozenset(
         "escape_near_m",
         "escape_exit_m",
         "merge_gap_m",
+        "barrier_rate_per_s",
     }
 )
 

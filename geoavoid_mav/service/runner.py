@@ -344,6 +344,8 @@ class Service:
         if mission is not None:
             fields["v_ref_mps"] = mission.speed_mps
             fields["final_approach_m"] = mission.final_approach_m
+        # One tau: the safety layer allows for the same velocity-loop lag the service leads.
+        fields["barrier_lag_s"] = self.params.by_field()["lead_s"]
         try:
             self._gparams = GuidanceParams.defaults(**fields)
         except Exception as error:  # a GA_* combination the core refuses (d_active > d_detect)
