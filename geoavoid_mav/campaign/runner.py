@@ -2,8 +2,9 @@
 
 Each chunk is one :func:`sitl.batch.run_batch` over many vehicles (vectorisation is where the
 speed is); chunks go to ``jobs`` worker processes. A scenario's result does not depend on its
-chunk: its seed is its own, the wind is steady (no shared gust process), and the batch
-simulator ends each vehicle's record at its own stop or time limit.
+chunk: its seed is its own, the batch simulator draws its range noise, dropout and gusts from
+streams seeded by that seed alone (``sitl.dynamics.wind.VehicleStreams``), and it ends each
+vehicle's record at its own stop or time limit.
 
 Outcome rules (the summary is the shared scorer's, sitl.batch -> score_flight):
 

@@ -25,11 +25,12 @@ The distribution (docs/campaign.md repeats it; all positions ENU metres from hom
   phase) whose surface gaps are U[0.1, 0.6] m, narrower than the vehicle's 2 R_mc = 0.7 m;
   T itself is clear of every cylinder by more than R_mc + 0.1 m (so T is not a collision
   point; it may still lie inside a risk circle). No controller can reach T without contact.
-- Wind: steady, speed U[0, 3] m/s from U[0, 360) degrees, no gusts (the batch simulator has
-  one gust process per batch, so gusts would make a scenario's result depend on its chunk).
-- Sensor: 72 sectors, 5 m, 10 Hz (one sensor per batch), range noise std U[0, 0.05] m written
-  to the world file; the batch simulator does not model range noise (see the report's
-  ``simulator`` block), the full stack (``geoavoid sim``) does.
+- Wind: steady, speed U[0, 3] m/s from U[0, 360) degrees, no gusts (``gust_mps: 0``: the issue
+  asks for wind up to 3 m/s; the batch simulator would fly a world's gusts from the
+  scenario's own stream).
+- Sensor: 72 sectors, 5 m, 10 Hz (one sensor geometry per batch), range noise std
+  U[0, 0.05] m written to the world file; the batch simulator and the full stack
+  (``geoavoid sim``) both fly it, each from the scenario's seed.
 """
 
 from __future__ import annotations
