@@ -51,8 +51,10 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from geoavoid_mav.util.net import LOOPBACK, free_udp_ports
+from sitl.netem import frame_headers
+
 REPO = Path(__file__).resolve().parents[1]
-LOOPBACK = "127.0.0.1"
 MSG_LPN = 32
 MSG_SETPOINT = 84
 PERIOD_S = 0.02  # the service's default 50 Hz guidance rate
@@ -65,34 +67,15 @@ SPIN_S = 0.0008  # the feeder spins this long before each release instead of sle
 FEEDER_RT_PRIORITY = 20  # SCHED_FIFO priority of the feeder thread (1..99)
 
 
-def _free_ports(count: int) -> list[int]:
-    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(count)]
-    try:
-        for s in socks:
-            s.bind((LOOPBACK, 0))
-        return [int(s.getsockname()[1]) for s in socks]
-    finally:
-        for s in socks:
-            s.close()
-
-
 def frames(data: bytes) -> list[tuple[int, int]]:
-    """(msgid, time_boot_ms or -1) of each MAVLink 2 frame in a datagram (v1 frames skipped)."""
+    """(msgid, time_boot_ms or -1) of each MAVLink frame in a datagram (the relay's parser)."""
     out: list[tuple[int, int]] = []
-    i = 0
-    while i + 12 <= len(data):
-        if data[i] != 0xFD:
-            if data[i] == 0xFE and i + 8 <= len(data):
-                i += 8 + data[i + 1]
-                continue
-            break
-        length = data[i + 1]
-        signed = data[i + 2] & 0x01
-        msgid = data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16)
-        payload = data[i + 10 : i + 10 + length] + b"\x00" * 4  # v2 trims trailing zeros
-        stamp = struct.unpack_from("<I", payload)[0] if msgid in (MSG_LPN, MSG_SETPOINT) else -1
-        out.append((msgid, stamp))
-        i += 10 + length + 2 + (13 if signed else 0)
+    for _sys, _comp, msgid, payload in frame_headers(data):
+        if msgid in (MSG_LPN, MSG_SETPOINT):
+            # time_boot_ms is the first field of both; MAVLink 2 trims trailing zero bytes.
+            out.append((msgid, struct.unpack_from("<I", payload + b"\x00" * 4)[0]))
+        else:
+            out.append((msgid, -1))
     return out
 
 
@@ -360,7 +343,7 @@ def main() -> int:
     )
     from geoavoid_mav.mavlink.commands import run_command  # noqa: PLC0415
 
-    relay_port, service_port, ground_port = _free_ports(3)
+    relay_port, service_port, ground_port = free_udp_ports(3)
     py = [sys.executable, "-m", "geoavoid_mav"]
     result: dict[str, object] = {"bench": "service_latency", "duration_s": args.duration_s}
     with tempfile.TemporaryDirectory(prefix="geoavoid-bench-") as scratch:
