@@ -79,6 +79,7 @@ from geoavoid_mav.sim.kinematic import KinematicScenario, default_time_limit_s
 from geoavoid_mav.sim.record import EpisodeTracker, FlightRecord, StopCause
 from geoavoid_mav.sim.run import scenario_from_files
 from geoavoid_mav.sim.summary import ObstacleLike, Summary, score_flight
+from geoavoid_mav.util.rates import positive_rate_hz, steps_per
 from sitl.autopilot.core import SetpointLimits
 from sitl.autopilot.runner import (
     CONTROL_RATE_HZ,
@@ -502,20 +503,10 @@ def run_batch(
     lp = loop or ServiceLoop.from_service_config()
     params = batch.scenarios[0].params
     n = batch.n
-    steps_per_tick = CONTROL_RATE_HZ / lp.guidance_rate_hz
-    if abs(steps_per_tick - round(steps_per_tick)) > 1e-9:
-        raise ConfigError(
-            f"guidance_rate_hz: {lp.guidance_rate_hz:g} Hz does not divide the SITL's "
-            f"{CONTROL_RATE_HZ} Hz step"
-        )
+    steps_per("the SITL's step", CONTROL_RATE_HZ, "guidance_rate_hz", lp.guidance_rate_hz)
     tick_s = 1.0 / lp.guidance_rate_hz
-    scan_every = lp.guidance_rate_hz / batch.sensor.rate_hz
-    if abs(scan_every - round(scan_every)) > 1e-9 or scan_every < 1:
-        raise ConfigError(
-            f"sensor rate_hz: {batch.sensor.rate_hz:g} Hz must divide the guidance rate "
-            f"{lp.guidance_rate_hz:g} Hz in the batch simulator"
-        )
-    scan_every = round(scan_every)
+    scan_every = steps_per("guidance_rate_hz", lp.guidance_rate_hz, "sensor rate_hz",
+                           batch.sensor.rate_hz)
     limit_s = float(np.max(batch.time_limit_s)) if t_max_s is None else float(t_max_s)
     if not (math.isfinite(limit_s) and limit_s > 0.0):
         raise ConfigError(f"t_max_s: must be a positive number of seconds, got {t_max_s!r}")
@@ -548,11 +539,10 @@ def run_batch(
     zero = np.zeros(n)
     no_hold = np.zeros(n, dtype=bool)
     hover_target = _target(n, ctl, zero, zero, zero, zero, h, no_hold, (zero, zero, zero))
-    if isinstance(physics_rate_hz, bool) or not isinstance(physics_rate_hz, int) or (
-            physics_rate_hz <= 0 or physics_rate_hz % INNER_CONTROL_RATE_HZ
-            or round(tick_s * physics_rate_hz) * lp.guidance_rate_hz != physics_rate_hz):
-        raise ConfigError(f"physics_rate_hz: {physics_rate_hz!r} must be a positive multiple "
-                          f"of the cascade's {INNER_CONTROL_RATE_HZ} Hz")
+    # BatchVehicles checks that the cascade's 500 Hz divides the physics rate.
+    steps_per_tick = steps_per("physics_rate_hz", positive_rate_hz("physics_rate_hz",
+                                                                   physics_rate_hz),
+                               "guidance_rate_hz", lp.guidance_rate_hz)
     sim = BatchVehicles(air, ctl, states, hover_target, physics_rate_hz, INNER_CONTROL_RATE_HZ,
                         gusts=gusts)
     # Vehicles start hovering: the motors at the hover speed, as SimVehicle(start_z_m=h).
@@ -605,7 +595,6 @@ def run_batch(
     # core may take a scalar path for N = 1 that expects exactly that.
     reference: Any = batch.scenarios[0].reference if n == 1 else batch.reference
     physics_steps = 0
-    steps_per_tick = round(tick_s * physics_rate_hz)
     wall0 = time.perf_counter()
     cpu0 = time.process_time()
     k = 0

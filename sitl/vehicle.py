@@ -22,6 +22,7 @@ import msgspec
 
 from geoavoid_mav.errors import ConfigError, FlightError
 from geoavoid_mav.files.yaml_struct import load_yaml_struct
+from geoavoid_mav.util.rates import positive_rate_hz, steps_per
 from sitl.control.cascade import Cascade, target_from_setpoint
 from sitl.control.params import ControlParams, control_problems
 from sitl.control.setpoints import (
@@ -146,15 +147,8 @@ class SimVehicle:
         start_z_m: float = 0.0,
     ) -> None:
         validate_vehicle_params(params)
-        for name, rate in (("physics_rate_hz", physics_rate_hz),
-                           ("control_rate_hz", control_rate_hz)):
-            if isinstance(rate, bool) or not isinstance(rate, int) or rate <= 0:
-                raise ConfigError(f"{name}: must be a positive integer (Hz), got {rate!r}")
-        if physics_rate_hz % control_rate_hz != 0:
-            raise ConfigError(
-                f"control_rate_hz: {control_rate_hz} Hz does not divide physics_rate_hz "
-                f"{physics_rate_hz} Hz; rates must be integer ratios"
-            )
+        ratio = steps_per("physics_rate_hz", positive_rate_hz("physics_rate_hz", physics_rate_hz),
+                          "control_rate_hz", positive_rate_hz("control_rate_hz", control_rate_hz))
         if len(start_xy_m) != 2:
             raise ConfigError(f"start_xy_m: expected (x, y) in metres, got {start_xy_m!r}")
         x0, y0 = (float(v) for v in start_xy_m)
@@ -167,7 +161,7 @@ class SimVehicle:
         self.params = params
         self.physics_rate_hz = physics_rate_hz
         self.control_rate_hz = control_rate_hz
-        self._ratio = physics_rate_hz // control_rate_hz
+        self._ratio = ratio
         self._h_s = 1.0 / physics_rate_hz
         a, c = params.airframe, params.control
         self._rk4 = make_rk4_step(a, SCALAR_OPS, self._h_s)

@@ -32,6 +32,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from geoavoid_mav.errors import ConfigError
 from geoavoid_mav.mavlink.messages import AUTOPILOT_COMPONENT_ID, SYSTEM_ID, new_encoder
 from geoavoid_mav.mavlink.signing import SignatureVerifier, configure_encoder
+from geoavoid_mav.util.rates import steps_per
 from sitl.autopilot.clock import SimClock
 from sitl.autopilot.core import Autopilot
 from sitl.autopilot.endpoints import Endpoint, Router, RxCounters, SitlSigning
@@ -129,11 +130,7 @@ class Sitl:
         world = options.world
         personality = PERSONALITIES[options.autopilot]()
         clock = SimClock.at_rate(options.control_rate_hz)
-        if PHYSICS_RATE_HZ % options.control_rate_hz:
-            raise ConfigError(
-                f"control_rate_hz: {options.control_rate_hz} Hz does not divide the "
-                f"{PHYSICS_RATE_HZ} Hz physics rate"
-            )
+        steps_per("physics rate", PHYSICS_RATE_HZ, "control_rate_hz", options.control_rate_hz)
         vehicle = SimVehicle(
             options.vehicle, (world.start_x_m, world.start_y_m), world.start_psi_rad,
             physics_rate_hz=PHYSICS_RATE_HZ, control_rate_hz=INNER_CONTROL_RATE_HZ,

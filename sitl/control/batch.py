@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from geoavoid_mav.errors import ConfigError
+from geoavoid_mav.util.rates import positive_rate_hz, steps_per
 from sitl.control.cascade import Cascade, Target, target_from_setpoint
 from sitl.control.params import ControlParams, validate_control
 from sitl.control.setpoints import Setpoint
@@ -55,14 +56,8 @@ class FusedRk4Dynamics:
     def __init__(self, airframe: AirframeParams, states: FloatArray, physics_rate_hz: int = 1000
                  ) -> None:
         validate_airframe(airframe)
-        if isinstance(physics_rate_hz, bool) or not isinstance(physics_rate_hz, int) or (
-            physics_rate_hz <= 0
-        ):
-            raise ConfigError(
-                f"physics_rate_hz: must be a positive integer, got {physics_rate_hz!r}"
-            )
         self.airframe = airframe
-        self.h_s = 1.0 / physics_rate_hz
+        self.h_s = 1.0 / positive_rate_hz("physics_rate_hz", physics_rate_hz)
         self.s: FloatArray = np.ascontiguousarray(np.stack(columns(states, STATE_SIZE,
                                                                    "states")))
         self.n = self.s.shape[1]
@@ -222,14 +217,8 @@ class BatchVehicles:
         self.dynamics: BatchDynamics | FusedRk4Dynamics = (
             FusedRk4Dynamics(airframe, states, physics_rate_hz) if fused
             else BatchDynamics(airframe, states, physics_rate_hz))
-        if isinstance(control_rate_hz, bool) or not isinstance(control_rate_hz, int) or (
-            control_rate_hz <= 0 or physics_rate_hz % control_rate_hz != 0
-        ):
-            raise ConfigError(
-                f"control_rate_hz: {control_rate_hz!r} must be a positive integer dividing "
-                f"physics_rate_hz {physics_rate_hz}"
-            )
-        self._ratio = physics_rate_hz // control_rate_hz
+        self._ratio = steps_per("physics_rate_hz", physics_rate_hz, "control_rate_hz",
+                                positive_rate_hz("control_rate_hz", control_rate_hz))
         self.physics_rate_hz = physics_rate_hz
         n = self.dynamics.n
         self.cascade = Cascade(airframe, control, 1.0 / control_rate_hz, NUMPY_OPS, np.zeros(n))

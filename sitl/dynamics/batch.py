@@ -11,6 +11,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from geoavoid_mav.errors import ConfigError
+from geoavoid_mav.util.rates import positive_rate_hz
 from sitl.dynamics.model import Motors, State, make_ground_contact, make_rk4_step
 from sitl.dynamics.ops import NUMPY_OPS
 from sitl.dynamics.params import AirframeParams, validate_airframe
@@ -36,14 +37,8 @@ class BatchDynamics:
     def __init__(self, airframe: AirframeParams, states: FloatArray, physics_rate_hz: int = 1000
                  ) -> None:
         validate_airframe(airframe)
-        if isinstance(physics_rate_hz, bool) or not isinstance(physics_rate_hz, int) or (
-            physics_rate_hz <= 0
-        ):
-            raise ConfigError(
-                f"physics_rate_hz: must be a positive integer, got {physics_rate_hz!r}"
-            )
         self.airframe = airframe
-        self.h_s = 1.0 / physics_rate_hz
+        self.h_s = 1.0 / positive_rate_hz("physics_rate_hz", physics_rate_hz)
         self._rk4 = make_rk4_step(airframe, NUMPY_OPS, self.h_s)
         self._ground = make_ground_contact(NUMPY_OPS)
         self.s: State = columns(states, STATE_SIZE, "states")
