@@ -111,7 +111,12 @@ def test_a_3_s_cut_mid_flight_stops_the_vehicle(tmp_path: Path) -> None:
     assert faults["to_service"]["cut"] >= 150
     assert faults["to_vehicle"]["cut"] > 0
     events = {e["event"]: e["t_s"] for e in summary["events"]}
-    assert 4.5 <= events["STOPPED"] <= 8.0  # before the link came back
+    # In lockstep the service's clock is the autopilot's, which it reads from the messages: a cut
+    # of 3 s of autopilot time may pass in less wall time than its staleness limit, so it
+    # declares the feeds stale either during the cut or on the first message after it (8.00 or
+    # 8.02 s, by the lockstep's phase). What stopped the vehicle during the cut is the
+    # autopilot's own offboard-loss hold (asserted on the truth below).
+    assert 4.5 <= events["STOPPED"] <= 8.0 + 0.1
     assert "FLYING" in events
     # The truth: the autopilot went to its hold, and the vehicle came to rest near the cut.
     truth = read_truth(out / "truth.csv")
@@ -121,6 +126,10 @@ def test_a_3_s_cut_mid_flight_stops_the_vehicle(tmp_path: Path) -> None:
     modes = np.array(truth.text["mode"])
     last_offboard = int(np.flatnonzero(modes == "OFFBOARD")[-1])
     assert modes[-1] == "AUTO.LOITER"
+    # The autopilot left OFFBOARD within COM_OF_LOSS_T (0.5 s, set by the service's pre-flight
+    # check) of the last setpoint it got, i.e. during the cut, not when the link came back.
+    last_setpoint_s = float(truth.columns["sp_time_ms"][last_offboard]) / 1e3
+    assert float(truth.columns["t_s"][last_offboard]) - last_setpoint_s <= 0.5 + 0.1
     # From leaving offboard to the end it moved only its braking distance (from 2 m/s).
     drift = math.hypot(float(x[-1] - x[last_offboard]), float(y[-1] - y[last_offboard]))
     assert drift < 1.5, drift
