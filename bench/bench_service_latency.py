@@ -10,7 +10,9 @@ them this process as a UDP relay that timestamps every datagram where it leaves 
 a long straight mission (no obstacles) and starts it; the figures are taken once the service
 streams setpoints, first for ``--duration-s`` with nothing else arriving, then for as long
 again with ``--flood-hz`` other messages per second (VIBRATION and SCALED_PRESSURE from the
-autopilot's ids, so the service must parse and dispatch them) sent to the service's port.
+autopilot's ids, so the service must parse and dispatch them) sent to the service's port from
+the relay's socket by a child process (the autopilot's address, as a router forwards them; a
+flood sent from the relay's own thread would share its GIL and disturb the feeder).
 
 The service answers each LOCAL_POSITION_NED with its setpoint (the setpoint clock is the
 autopilot's stream, docs/service.md), so the setpoint period can be no steadier than the
@@ -36,6 +38,7 @@ import argparse
 import collections
 import contextlib
 import json
+import multiprocessing
 import os
 import select
 import signal
@@ -47,6 +50,7 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import yaml
@@ -79,6 +83,34 @@ def frames(data: bytes) -> list[tuple[int, int]]:
     return out
 
 
+def _flood_loop(sock: socket.socket, service: tuple[str, int], flood_hz: float,
+                on: Any, stop: Any, count: Any) -> None:
+    """The flood, in a child process: ``flood_hz`` VIBRATION / SCALED_PRESSURE a second to the
+    service while ``on`` is set, paced on perf_counter in bursts of at most 50 (never catching
+    up more than 0.1 s after a stall)."""
+    packets = Relay._make_flood()
+    k = 0
+    due = time.perf_counter()
+    while not stop.is_set():
+        if not on.is_set():
+            on.wait(0.05)
+            due = time.perf_counter()
+            continue
+        t = time.perf_counter()
+        owed = min(int((t - due) * flood_hz), 50)
+        for _ in range(max(0, owed)):
+            with contextlib.suppress(OSError):
+                sock.sendto(packets[k % 2], service)
+            k += 1
+        if owed > 0:
+            due += owed / flood_hz
+            with count.get_lock():
+                count.value += owed
+        if t - due > 0.1:
+            due = t
+        time.sleep(0.0005)
+
+
 class Relay(threading.Thread):
     """SITL <-> service relay that timestamps LOCAL_POSITION_NED out and setpoints back."""
 
@@ -100,16 +132,48 @@ class Relay(threading.Thread):
         self.service = (LOOPBACK, service_port)
         self.sitl_addr: tuple[str, int] | None = None
         self.flood_hz = flood_hz
-        self.flooding = False
         self.recording = False
         self.stop_flag = False
         self.sent_at: dict[int, int] = {}
         self.lpn_times: list[int] = []
         self.setpoint_times: list[int] = []
         self.latencies_ns: list[int] = []
-        self.flood_sent = 0
         self.first_setpoint = threading.Event()
-        self._flood_packets = self._make_flood()
+        # The flood comes from its own process, on this relay's socket (inherited by fork, so
+        # the service sees it from the autopilot's address, as a router would forward it): in
+        # this process it would share the GIL and the select loop with the paced feeder and
+        # the latency stamps, and the bench would measure itself (seen idle: the feeder's own
+        # period error 0.02 -> 1.0 ms p99 with the flood sent from here).
+        ctx = multiprocessing.get_context("fork")
+        self._flood_on = ctx.Event()
+        self._flood_stop = ctx.Event()
+        self._flood_count = ctx.Value("q", 0)
+        self._flood_proc = ctx.Process(
+            target=_flood_loop, daemon=True,
+            args=(self.b, self.service, flood_hz, self._flood_on, self._flood_stop,
+                  self._flood_count),
+        )
+        self._flood_proc.start()
+
+    @property
+    def flooding(self) -> bool:
+        return self._flood_on.is_set()
+
+    @flooding.setter
+    def flooding(self, on: bool) -> None:
+        if on:
+            self._flood_on.set()
+        else:
+            self._flood_on.clear()
+
+    @property
+    def flood_sent(self) -> int:
+        return int(self._flood_count.value)
+
+    @flood_sent.setter
+    def flood_sent(self, value: int) -> None:
+        with self._flood_count.get_lock():
+            self._flood_count.value = value
 
     @staticmethod
     def _make_flood() -> list[bytes]:
@@ -183,10 +247,8 @@ class Relay(threading.Thread):
                 self.priority = f"SCHED_FIFO {FEEDER_RT_PRIORITY}"
             except (AttributeError, OSError) as error:
                 self.priority = f"normal ({error.__class__.__name__})"
-        flood_due = time.perf_counter()
-        k = 0
         while not self.stop_flag:
-            timeout = self._wait_s(0.0005 if self.flooding else 0.05)
+            timeout = self._wait_s(0.05)
             ready, _, _ = select.select([self.a, self.b], [], [], timeout)
             for sock in ready:
                 try:
@@ -211,22 +273,14 @@ class Relay(threading.Thread):
             if len(self.sent_at) > 1000:
                 for stamp in sorted(self.sent_at)[:-100]:
                     del self.sent_at[stamp]
-            if self.flooding:
-                t = time.perf_counter()
-                owed = min(int((t - flood_due) * self.flood_hz), 50)
-                for _ in range(max(0, owed)):
-                    self.b.sendto(self._flood_packets[k % 2], self.service)
-                    k += 1
-                    self.flood_sent += 1
-                if owed > 0:
-                    flood_due += owed / self.flood_hz
-                if t - flood_due > 0.1:
-                    flood_due = t  # fell behind (a loaded machine): do not burst to catch up
-            else:
-                flood_due = time.perf_counter()
 
     def close(self) -> None:
         self.stop_flag = True
+        self._flood_stop.set()
+        self._flood_on.set()  # wake it to see the stop
+        self._flood_proc.join(timeout=2.0)
+        if self._flood_proc.is_alive():
+            self._flood_proc.kill()
         self.join(timeout=2.0)
         self.a.close()
         self.b.close()
