@@ -29,4 +29,4 @@ bench: $(STAMP)
 	@for script in bench/bench_*.py; do $(PY) $$script; done
 
 clean:
-	rm -rf $(VENV) geoavoid-demo .pytest_cache .ruff_cache
+	rm -rf $(VENV) geoavoid-demo geoavoid-campaign .pytest_cache .ruff_cache
