@@ -25,11 +25,11 @@ from collections.abc import Callable
 
 import numpy as np
 
+from geoavoid_mav.util.ops import NUMPY_OPS, SCALAR_OPS
 from sitl.control.batch import BatchVehicles, batch_target
 from sitl.control.cascade import Cascade, target_from_setpoint
 from sitl.control.setpoints import VelocityYawRate
 from sitl.dynamics.model import make_rk4_step
-from sitl.dynamics.ops import NUMPY_OPS, SCALAR_OPS
 from sitl.dynamics.state import hover_state
 from sitl.vehicle import SimVehicle, VehicleParams
 

@@ -22,6 +22,7 @@ import msgspec
 
 from geoavoid_mav.errors import ConfigError, FlightError
 from geoavoid_mav.files.yaml_struct import load_yaml_struct
+from geoavoid_mav.util.ops import SCALAR_OPS
 from geoavoid_mav.util.rates import positive_rate_hz, steps_per
 from sitl.control.cascade import Cascade, target_from_setpoint
 from sitl.control.params import ControlParams, control_problems
@@ -34,7 +35,6 @@ from sitl.control.setpoints import (
     VelocityYawRate,
 )
 from sitl.dynamics.model import make_derivative, make_ground_contact, make_rk4_step
-from sitl.dynamics.ops import SCALAR_OPS
 from sitl.dynamics.params import AirframeParams, FieldProblem, airframe_problems
 from sitl.dynamics.state import VehicleState, hover_state, resting_state
 from sitl.dynamics.wind import GustProcess, WindModel

@@ -10,13 +10,13 @@ import pytest
 
 from geoavoid_mav import frames
 from geoavoid_mav.errors import ConfigError
+from geoavoid_mav.util.ops import SCALAR_OPS
 from sitl.control.batch import BatchVehicles, batch_target
 from sitl.control.cascade import attitude_from_u, make_mixer, u_from_attitude
 from sitl.control.params import ControlParams, validate_control
 from sitl.control.pid import Pid, PidGains
 from sitl.control.setpoints import AttitudeHold, Land, PositionHold, VelocityYawRate
 from sitl.dynamics.model import make_rotor_forces
-from sitl.dynamics.ops import SCALAR_OPS
 from sitl.dynamics.params import AirframeParams
 from sitl.dynamics.wind import BatchGustProcess
 from sitl.vehicle import SimVehicle, VehicleParams

@@ -10,6 +10,7 @@ import pytest
 
 from geoavoid_mav import frames
 from geoavoid_mav.errors import ConfigError
+from geoavoid_mav.util.ops import NUMPY_OPS, SCALAR_OPS
 from sitl.dynamics.batch import BatchDynamics
 from sitl.dynamics.model import (
     make_derivative,
@@ -17,7 +18,6 @@ from sitl.dynamics.model import (
     make_rk4_step,
     make_rotor_forces,
 )
-from sitl.dynamics.ops import NUMPY_OPS, SCALAR_OPS
 from sitl.dynamics.params import AirframeParams, validate_airframe
 from sitl.dynamics.state import STATE_SIZE, VehicleState, hover_state
 from sitl.dynamics.wind import BatchGustProcess, GustProcess, WindModel

@@ -1,6 +1,7 @@
 """The paper's equations, one function each, in the paper's frame (ENU, psi CCW from east).
 
-Every function is written once against a :class:`LawOps` backend (the keyword ``ops``):
+Every function is written once against an :class:`~geoavoid_mav.util.ops.Ops` backend
+(the keyword ``ops``; the same backends as the SITL's equations):
 
 - :data:`NUMPY_OPS` (the default): the arguments are arrays (or anything ``np.asarray``
   takes) and broadcast: vehicle quantities have shape (N,), obstacle quantities (N, M); pass
@@ -17,106 +18,16 @@ paper takes a difference of headings. No function divides by a quantity that can
 from __future__ import annotations
 
 import math
-import operator
-from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from geoavoid_mav.frames import wrap_pi
+from geoavoid_mav.util.ops import NUMPY_OPS, SCALAR_OPS, Ops
 
 Array = NDArray[np.float64]
 
 HALF_PI = 0.5 * np.pi
-
-
-def _where_scalar(condition: Any, a: Any, b: Any) -> Any:
-    return a if condition else b
-
-
-def _clip_scalar(value: float, low: float, high: float) -> float:
-    # The comparisons let NaN through, as np.clip does.
-    if value < low:
-        return low
-    if value > high:
-        return high
-    return value
-
-
-def _asarray_numpy(value: ArrayLike) -> Array:
-    return np.asarray(value, dtype=np.float64)
-
-
-def _int8_numpy(value: ArrayLike) -> NDArray[np.int8]:
-    return np.asarray(value).astype(np.int8)
-
-
-@dataclass(frozen=True, slots=True)
-class LawOps:
-    """The functions the equations may call besides ``+ - * / < >`` (one backend each)."""
-
-    name: str
-    asarray: Callable[[Any], Any]
-    sub: Callable[[Any, Any], Any]
-    mul: Callable[[Any, Any], Any]
-    div: Callable[[Any, Any], Any]
-    sin: Callable[[Any], Any]
-    cos: Callable[[Any], Any]
-    sqrt: Callable[[Any], Any]
-    asin: Callable[[Any], Any]
-    atan2: Callable[[Any, Any], Any]
-    hypot: Callable[[Any, Any], Any]
-    abs: Callable[[Any], Any]
-    minimum: Callable[[Any, Any], Any]
-    maximum: Callable[[Any, Any], Any]
-    where: Callable[[Any, Any, Any], Any]
-    clip: Callable[[Any, Any, Any], Any]
-    int8: Callable[[Any], Any]
-
-
-NUMPY_OPS = LawOps(
-    name="numpy",
-    asarray=_asarray_numpy,
-    sub=np.subtract,
-    mul=np.multiply,
-    div=np.divide,
-    sin=np.sin,
-    cos=np.cos,
-    sqrt=np.sqrt,
-    asin=np.arcsin,
-    atan2=np.arctan2,
-    hypot=np.hypot,
-    abs=np.abs,
-    minimum=np.minimum,
-    maximum=np.maximum,
-    where=np.where,
-    clip=np.clip,
-    int8=_int8_numpy,
-)
-
-# Every argument is finite where the guidance core calls these (it zeroes non-finite inputs
-# first), so the builtins min/max behave as np.minimum/np.maximum there.
-SCALAR_OPS = LawOps(
-    name="scalar",
-    asarray=float,
-    sub=operator.sub,
-    mul=operator.mul,
-    div=operator.truediv,
-    sin=math.sin,
-    cos=math.cos,
-    sqrt=math.sqrt,
-    asin=math.asin,
-    atan2=math.atan2,
-    hypot=math.hypot,
-    abs=abs,
-    minimum=min,
-    maximum=max,
-    where=_where_scalar,
-    clip=_clip_scalar,
-    int8=int,
-)
 
 
 def tracking_errors(
@@ -127,7 +38,7 @@ def tracking_errors(
     y_r_m: ArrayLike,
     psi_r_rad: ArrayLike,
     *,
-    ops: LawOps = NUMPY_OPS,
+    ops: Ops = NUMPY_OPS,
 ) -> tuple[Array, Array, Array]:
     """Eq. (7): the reference point's position error rotated into the vehicle's heading frame.
 
@@ -152,7 +63,7 @@ def tracking_law(
     k2: float,
     k3: float,
     *,
-    ops: LawOps = NUMPY_OPS,
+    ops: Ops = NUMPY_OPS,
 ) -> tuple[Array, Array]:
     """Eq. (8) (Theorem 1): v_m = v_r cos e3 + k1 e1, omega = omega_r + v_r e2/k2 + k3 sin e3/k2.
 
@@ -172,7 +83,7 @@ def lyapunov_v0(e1: ArrayLike, e2: ArrayLike, e3: ArrayLike, k2: float) -> Array
 
 def obstacle_distance(
     x_m: ArrayLike, y_m: ArrayLike, x_o_m: ArrayLike, y_o_m: ArrayLike, *,
-    ops: LawOps = NUMPY_OPS,
+    ops: Ops = NUMPY_OPS,
 ) -> Array:
     """Eq. (10): ||D_t|| = ||MO||, vehicle centre to obstacle centre."""
     return ops.hypot(ops.sub(x_o_m, x_m), ops.sub(y_o_m, y_m))
@@ -180,7 +91,7 @@ def obstacle_distance(
 
 def obstacle_distance_rate(
     vx_mps: ArrayLike, vy_mps: ArrayLike, dx_m: ArrayLike, dy_m: ArrayLike, d_m: ArrayLike,
-    *, ops: LawOps = NUMPY_OPS,
+    *, ops: Ops = NUMPY_OPS,
 ) -> Array:
     """Eq. (11): d||D_t||/dt = -(x_m' (x_o - x_m) + y_m' (y_o - y_m)) / ||D_t||.
 
@@ -193,13 +104,13 @@ def obstacle_distance_rate(
 
 
 def risk_radius(
-    r_ob_m: ArrayLike, r_mc_m: float, margin_m: float, *, ops: LawOps = NUMPY_OPS
+    r_ob_m: ArrayLike, r_mc_m: float, margin_m: float, *, ops: Ops = NUMPY_OPS
 ) -> Array:
     """Eq. (12)-(13): R = R_safe + R_ob with R_safe = R_mc + margin >= R_mc."""
     return ops.asarray(r_ob_m) + (r_mc_m + max(margin_m, 0.0))
 
 
-def tangent_angle(r_m: ArrayLike, d_m: ArrayLike, *, ops: LawOps = NUMPY_OPS) -> Array:
+def tangent_angle(r_m: ArrayLike, d_m: ArrayLike, *, ops: Ops = NUMPY_OPS) -> Array:
     """Eq. (15): beta+ = asin(R / ||D_t||) in [0, pi/2]; beta- = -beta+.
 
     Inside the risk circle (||D_t|| <= R) the tangent does not exist; pi/2 is returned, so the
@@ -214,21 +125,21 @@ def tangent_angle(r_m: ArrayLike, d_m: ArrayLike, *, ops: LawOps = NUMPY_OPS) ->
 
 def los_angle(
     x_m: ArrayLike, y_m: ArrayLike, x_o_m: ArrayLike, y_o_m: ArrayLike, *,
-    ops: LawOps = NUMPY_OPS,
+    ops: Ops = NUMPY_OPS,
 ) -> Array:
     """Eq. (18): psi_mo, the direction of MO, with the quadrant-correct atan2, in (-pi, pi]."""
     return ops.atan2(ops.sub(y_o_m, y_m), ops.sub(x_o_m, x_m))
 
 
 def detection_angle(
-    psi_m_rad: ArrayLike, psi_mo_rad: ArrayLike, *, ops: LawOps = NUMPY_OPS
+    psi_m_rad: ArrayLike, psi_mo_rad: ArrayLike, *, ops: Ops = NUMPY_OPS
 ) -> Array:
     """Eq. (17): alpha = psi_m - psi_mo, the angle from D_t to v_m, wrapped to (-pi, pi]."""
     return wrap_pi(ops.sub(psi_m_rad, psi_mo_rad))
 
 
 def in_collision_cone(
-    alpha_rad: ArrayLike, beta_plus_rad: ArrayLike, *, ops: LawOps = NUMPY_OPS
+    alpha_rad: ArrayLike, beta_plus_rad: ArrayLike, *, ops: Ops = NUMPY_OPS
 ) -> NDArray[np.bool_]:
     """Eq. (16)/(22): 0 <= alpha < beta+ or beta- < alpha < 0, i.e. |alpha| < beta+ < pi/2."""
     beta = ops.asarray(beta_plus_rad)
@@ -237,7 +148,7 @@ def in_collision_cone(
 
 def avoidance_active(
     alpha_rad: ArrayLike, beta_plus_rad: ArrayLike, d_m: ArrayLike, d_active_m: float, *,
-    ops: LawOps = NUMPY_OPS,
+    ops: Ops = NUMPY_OPS,
 ) -> NDArray[np.bool_]:
     """Eq. (22) and (23): the heading is inside the collision cone and ||D_t|| <= D_active."""
     return in_collision_cone(alpha_rad, beta_plus_rad, ops=ops) & (
@@ -245,34 +156,34 @@ def avoidance_active(
     )
 
 
-def avoidance_completed(alpha_rad: ArrayLike, *, ops: LawOps = NUMPY_OPS) -> NDArray[np.bool_]:
+def avoidance_completed(alpha_rad: ArrayLike, *, ops: Ops = NUMPY_OPS) -> NDArray[np.bool_]:
     """Definition 5, Eq. (19)-(20): the projection of D_t on v_m is negative, cos(alpha) < 0."""
     return ops.cos(alpha_rad) < 0.0
 
 
 def outside_cone(
-    alpha_rad: ArrayLike, beta_plus_rad: ArrayLike, *, ops: LawOps = NUMPY_OPS
+    alpha_rad: ArrayLike, beta_plus_rad: ArrayLike, *, ops: Ops = NUMPY_OPS
 ) -> NDArray[np.bool_]:
     """Remark 1, Eq. (21): beta+ <= alpha < pi/2 or -pi/2 < alpha <= beta-."""
     a = ops.abs(alpha_rad)
     return (a >= beta_plus_rad) & (a < HALF_PI)
 
 
-def side_from_alpha(alpha_rad: ArrayLike, *, ops: LawOps = NUMPY_OPS) -> NDArray[np.int8]:
+def side_from_alpha(alpha_rad: ArrayLike, *, ops: Ops = NUMPY_OPS) -> NDArray[np.int8]:
     """Definition 4: alpha >= 0 -> LEFT (+1, alpha tracks beta+), alpha < 0 -> RIGHT (-1)."""
     return ops.int8(ops.where(ops.asarray(alpha_rad) >= 0.0, 1, -1))
 
 
 def avoidance_error(
     side: ArrayLike, beta_plus_rad: ArrayLike, alpha_rad: ArrayLike, *,
-    ops: LawOps = NUMPY_OPS,
+    ops: Ops = NUMPY_OPS,
 ) -> Array:
     """Eq. (24): e = beta(+/-) - alpha, with beta(side) = side * beta+ (side = +1 or -1)."""
     return ops.mul(side, beta_plus_rad) - ops.asarray(alpha_rad)
 
 
 def avoidance_denominator(
-    d_m: ArrayLike, r_m: ArrayLike, k_avoid: float, dt_s: float, *, ops: LawOps = NUMPY_OPS
+    d_m: ArrayLike, r_m: ArrayLike, k_avoid: float, dt_s: float, *, ops: Ops = NUMPY_OPS
 ) -> Array:
     """||D_t|| cos(beta) = sqrt(D^2 - R^2) of Eq. (30), bounded below by k dt.
 
@@ -294,7 +205,7 @@ def avoidance_law(
     k_avoid: float,
     dt_s: float,
     *,
-    ops: LawOps = NUMPY_OPS,
+    ops: Ops = NUMPY_OPS,
 ) -> Array:
     """Eq. (30) (Theorem 2): omega_avoid = (v_m sin e + k e) / (||D_t|| cos beta).
 
@@ -316,7 +227,7 @@ def circle_touches(
 
 
 def enclosing_circle(
-    d_k_m: ArrayLike, cr_m: ArrayLike, r_k_m: ArrayLike, *, ops: LawOps = NUMPY_OPS
+    d_k_m: ArrayLike, cr_m: ArrayLike, r_k_m: ArrayLike, *, ops: Ops = NUMPY_OPS
 ) -> tuple[Array, Array]:
     """The smallest circle holding the merged circle (radius cr) and a risk circle (r_k at
     distance d_k): radius (d_k + cr + r_k) / 2, or r_k when that one holds the other; and the
@@ -409,7 +320,7 @@ def segment_clear(
     y_o_m: ArrayLike,
     r_m: ArrayLike,
     *,
-    ops: LawOps = NUMPY_OPS,
+    ops: Ops = NUMPY_OPS,
 ) -> NDArray[np.bool_]:
     """True where the straight segment M -> T stays outside the risk circle (O, R).
 
@@ -435,7 +346,7 @@ def barrier_approach_limit(
     rate_per_s: float,
     lag_s: float,
     *,
-    ops: LawOps = NUMPY_OPS,
+    ops: Ops = NUMPY_OPS,
 ) -> Array:
     """The safety layer's bound: the largest commanded approach speed toward a risk circle.
 

@@ -15,7 +15,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from geoavoid_mav.guidance.laws import NUMPY_OPS, LawOps
+from geoavoid_mav.util.ops import NUMPY_OPS, Ops
 
 
 def nearest_return_m(
@@ -24,7 +24,7 @@ def nearest_return_m(
     radius_m: ArrayLike,
     half_width_rad: ArrayLike,
     *,
-    ops: LawOps = NUMPY_OPS,
+    ops: Ops = NUMPY_OPS,
 ) -> NDArray[np.float64]:
     """Nearest return of a circle within a sector, metres (``inf`` when none); broadcasts.
 

@@ -22,13 +22,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from geoavoid_mav.errors import ConfigError
+from geoavoid_mav.util.ops import NUMPY_OPS
 from geoavoid_mav.util.rates import positive_rate_hz, steps_per
 from sitl.control.cascade import Cascade, Target, target_from_setpoint
 from sitl.control.params import ControlParams, validate_control
 from sitl.control.setpoints import Setpoint
 from sitl.dynamics.batch import BatchDynamics, FloatArray, columns
 from sitl.dynamics.model import Motors, make_ground_contact
-from sitl.dynamics.ops import NUMPY_OPS
 from sitl.dynamics.params import AirframeParams, validate_airframe
 from sitl.dynamics.state import STATE_SIZE
 from sitl.dynamics.wind import BatchGustProcess

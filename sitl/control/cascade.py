@@ -21,7 +21,7 @@ On the ground (z <= 0) the attitude and yaw-rate references are zero and only th
 loop integrates: the contact holds the vehicle level and still, so nothing there is the loops'
 to correct, and a torque or integral built up there would kick the lift-off.
 
-Mode flags are floats 0/1 blended by multiplication (see ``sitl.dynamics.ops``).
+Mode flags are floats 0/1 blended by multiplication (see ``geoavoid_mav.util.ops``).
 """
 
 from __future__ import annotations
@@ -29,11 +29,11 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
+from geoavoid_mav.util.ops import Num, Ops
 from sitl.control.params import ControlParams
 from sitl.control.pid import Pid
 from sitl.control.setpoints import AttitudeHold, Idle, Land, PositionHold, Setpoint, VelocityYawRate
 from sitl.dynamics.model import Motors, State
-from sitl.dynamics.ops import Num, Ops
 from sitl.dynamics.params import AirframeParams
 
 

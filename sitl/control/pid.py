@@ -1,4 +1,4 @@
-"""A reusable PID for the inner loops, written once for both backends of ``sitl.dynamics.ops``.
+"""A reusable PID for the inner loops, written once for both backends of ``geoavoid_mav.util.ops``.
 
     u = kp e + I - kd d(measurement)/dt,   u_applied = clip(u, -out_limit, out_limit)
     dI/dt = ki e, except 0 while u is saturated and e pushes further into the limit;
@@ -25,7 +25,7 @@ import math
 import msgspec
 
 from geoavoid_mav.errors import ConfigError
-from sitl.dynamics.ops import Num, Ops
+from geoavoid_mav.util.ops import Num, Ops
 from sitl.dynamics.params import FieldProblem
 
 

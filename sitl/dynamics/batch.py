@@ -11,9 +11,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from geoavoid_mav.errors import ConfigError
+from geoavoid_mav.util.ops import NUMPY_OPS
 from geoavoid_mav.util.rates import positive_rate_hz
 from sitl.dynamics.model import Motors, State, make_ground_contact, make_rk4_step
-from sitl.dynamics.ops import NUMPY_OPS
 from sitl.dynamics.params import AirframeParams, validate_airframe
 from sitl.dynamics.state import STATE_SIZE
 

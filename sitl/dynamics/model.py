@@ -1,4 +1,4 @@
-"""The equations of motion, written once for both backends of ``sitl.dynamics.ops``.
+"""The equations of motion, written once for both backends of ``geoavoid_mav.util.ops``.
 
 - :func:`make_derivative`: Eq. (1) (rigid body in frame E, ENU) driven by the rotor forces and
   torques of Eq. (2) (with the arm length l in U2, U3; see ``sitl.dynamics.params``), plus a
@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 
-from sitl.dynamics.ops import Num, Ops
+from geoavoid_mav.util.ops import Num, Ops
 from sitl.dynamics.params import AirframeParams
 
 State = Sequence[Num]  # 16 components; a tuple or a list
