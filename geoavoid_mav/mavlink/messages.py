@@ -2,13 +2,16 @@
 
 - the project's ids and the one setpoint type mask of the contract;
 - a MAVLink 2 encoder without a transport (``new_encoder``) and ``pack`` to bytes;
-- time stamps from a simulation clock kept in integer microseconds.
+- time stamps from a simulation clock kept in integer microseconds;
+- STATUSTEXT, a PARAM_VALUE's param_id as text, and the float32 a parameter travels as.
 
 OBSTACLE_DISTANCE's fields are encoded and decoded in one place,
 ``geoavoid_mav.perception.scan.RangeScan``.
 """
 
 from __future__ import annotations
+
+import struct
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -56,3 +59,24 @@ def time_boot_ms(t_us: int) -> int:
 def target_of(msg: mavlink.MAVLink_message) -> tuple[int, int]:
     """(target_system, target_component) of a message; 0 (broadcast) for a missing field."""
     return int(getattr(msg, "target_system", 0)), int(getattr(msg, "target_component", 0))
+
+
+STATUSTEXT_MAX_LEN = 50  # STATUSTEXT.text is char[50]
+
+
+def statustext(text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> mavlink.MAVLink_message:
+    """STATUSTEXT, cut to the 50 characters the field holds (ASCII, unknowns as '?')."""
+    data = text.encode("ascii", errors="replace")[:STATUSTEXT_MAX_LEN]
+    return mavlink.MAVLink_statustext_message(severity=severity, text=data)
+
+
+def param_id_text(raw: str | bytes) -> str:
+    """A param_id field (char[16], NUL-padded unless 16 long) as text."""
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", errors="replace")
+    return raw.split("\x00", 1)[0]
+
+
+def float32(value: float) -> float:
+    """The float32 a PARAM_VALUE / PARAM_SET carries for ``value`` (OverflowError beyond it)."""
+    return float(struct.unpack("<f", struct.pack("<f", value))[0])

@@ -22,13 +22,12 @@ lands on the same simulated ticks in every run.
 from __future__ import annotations
 
 import math
-import struct
 import time
 from collections.abc import Callable
 from enum import Enum
 
 from geoavoid_mav.mavlink.link import MessageLink
-from geoavoid_mav.mavlink.messages import mavlink
+from geoavoid_mav.mavlink.messages import float32, mavlink, param_id_text
 
 Message = mavlink.MAVLink_message
 
@@ -47,17 +46,6 @@ class CheckState(Enum):
 #: PARAM_VALUE answers that still show a value above the ceiling after a PARAM_SET before the
 #: autopilot is taken to refuse the set.
 KEPT_LIMIT = 3
-
-
-def _f32(value: float) -> float:
-    """The float32 a PARAM_VALUE carries for ``value``."""
-    return float(struct.unpack("<f", struct.pack("<f", value))[0])
-
-
-def _param_id(raw: str | bytes) -> str:
-    if isinstance(raw, bytes):
-        raw = raw.decode("ascii", errors="replace")
-    return raw.split("\x00", 1)[0]
 
 
 class ParamCeilingCheck:
@@ -134,13 +122,13 @@ class ParamCeilingCheck:
             return False
         if self._target[1] not in (0, msg.get_srcComponent()):
             return False
-        if _param_id(msg.param_id) != self.name:
+        if param_id_text(msg.param_id) != self.name:
             return False
         value = float(msg.param_value)
         self.value = value
         if not math.isfinite(value):
             return self._refuse(f"{self.name} is {value}")
-        ceiling = _f32(self.ceiling)
+        ceiling = float32(self.ceiling)
         if self.state is CheckState.SETTING:
             if value <= ceiling:
                 self.was_set = True

@@ -31,6 +31,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from geoavoid_mav.errors import ConfigError
 from geoavoid_mav.guidance.params import GuidanceParams
+from geoavoid_mav.mavlink.messages import param_id_text
 
 PARAM_ID_MAX_LEN = 16  # PARAM_VALUE.param_id is char[16]
 
@@ -140,12 +141,6 @@ GUIDANCE_FIELDS: frozenset[str] = frozenset(
 assert all(len(spec.name) <= PARAM_ID_MAX_LEN for spec in PARAM_SPECS)  # table constant
 
 
-def _param_id(raw: str | bytes) -> str:
-    if isinstance(raw, bytes):
-        raw = raw.decode("ascii", errors="replace")
-    return raw.split("\x00", 1)[0]
-
-
 class ParamStore:
     """The values of component 191's parameters and the protocol that reads and sets them.
 
@@ -248,12 +243,12 @@ class ParamStore:
                 if index >= len(self._specs):
                     return [], f"PARAM_REQUEST_READ: index {index} out of range"
                 return [self._value_message(index)], ""
-            name = _param_id(msg.param_id)
+            name = param_id_text(msg.param_id)
             if name not in self._by_name:
                 return [], f"PARAM_REQUEST_READ: unknown parameter {name!r}"
             return [self._value_message(self._index(name))], ""
         if kind == "PARAM_SET":
-            name = _param_id(msg.param_id)
+            name = param_id_text(msg.param_id)
             if name not in self._by_name:
                 return [], f"PARAM_SET: unknown parameter {name!r}"
             if int(msg.param_type) != mavlink.MAV_PARAM_TYPE_REAL32:

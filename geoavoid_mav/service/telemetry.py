@@ -22,9 +22,9 @@ import math
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from geoavoid_mav.guidance import Diagnostics
+from geoavoid_mav.mavlink.messages import statustext
 from geoavoid_mav.service.machine import Phase, StopReason
 
-STATUSTEXT_MAX_LEN = 50
 NAMED_VALUE_MAX_LEN = 10
 
 #: NAMED_VALUE_FLOAT names, in the order they are sent, and the Diagnostics field of each.
@@ -46,13 +46,15 @@ PHASE_ANSWER_NAME = "GA_PHASE"
 PHASE_NUMBERS: dict[Phase, int] = {phase: i for i, phase in enumerate(Phase)}
 
 
+def _named_value(time_boot_ms: int, name: str, value: float) -> mavlink.MAVLink_message:
+    return mavlink.MAVLink_named_value_float_message(
+        time_boot_ms=int(time_boot_ms) & 0xFFFFFFFF, name=name.encode("ascii"), value=value
+    )
+
+
 def phase_answer(time_boot_ms: int, phase: Phase) -> mavlink.MAVLink_message:
     """GA_PHASE stamped with the answered LOCAL_POSITION_NED's time_boot_ms (autopilot ms)."""
-    return mavlink.MAVLink_named_value_float_message(
-        time_boot_ms=int(time_boot_ms) & 0xFFFFFFFF,
-        name=PHASE_ANSWER_NAME.encode("ascii"),
-        value=float(PHASE_NUMBERS[phase]),
-    )
+    return _named_value(time_boot_ms, PHASE_ANSWER_NAME, float(PHASE_NUMBERS[phase]))
 
 
 #: NAMED_VALUE_FLOAT.name of the stop reason sent with each phase change.
@@ -63,17 +65,7 @@ STOP_NUMBERS: dict[StopReason, int] = {reason: i for i, reason in enumerate(Stop
 
 def stop_answer(time_boot_ms: int, reason: StopReason) -> mavlink.MAVLink_message:
     """GA_STOP = the number of ``reason`` (autopilot ms of the phase change)."""
-    return mavlink.MAVLink_named_value_float_message(
-        time_boot_ms=int(time_boot_ms) & 0xFFFFFFFF,
-        name=STOP_ANSWER_NAME.encode("ascii"),
-        value=float(STOP_NUMBERS[reason]),
-    )
-
-
-def statustext(text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> mavlink.MAVLink_message:
-    """STATUSTEXT, cut to the 50 characters the field holds (ASCII, unknowns as '?')."""
-    data = text.encode("ascii", errors="replace")[:STATUSTEXT_MAX_LEN]
-    return mavlink.MAVLink_statustext_message(severity=severity, text=data)
+    return _named_value(time_boot_ms, STOP_ANSWER_NAME, float(STOP_NUMBERS[reason]))
 
 
 def named_values(time_boot_ms: int, diagnostics: Diagnostics) -> list[mavlink.MAVLink_message]:
@@ -83,13 +75,7 @@ def named_values(time_boot_ms: int, diagnostics: Diagnostics) -> list[mavlink.MA
         value = float(getattr(diagnostics, field)[0])
         if not math.isfinite(value):
             value = 0.0
-        out.append(
-            mavlink.MAVLink_named_value_float_message(
-                time_boot_ms=int(time_boot_ms) & 0xFFFFFFFF,
-                name=name.encode("ascii"),
-                value=value,
-            )
-        )
+        out.append(_named_value(time_boot_ms, name, value))
     return out
 
 
@@ -105,3 +91,9 @@ def altitude_hold_vz_up(
     if not math.isfinite(error_up_m) or not math.isfinite(kp_per_s):
         return 0.0
     return max(-vz_max_mps, min(vz_max_mps, kp_per_s * error_up_m))
+
+
+__all__ = [
+    "NAMED_VALUES", "PHASE_ANSWER_NAME", "PHASE_NUMBERS", "STOP_ANSWER_NAME", "STOP_NUMBERS",
+    "altitude_hold_vz_up", "named_values", "phase_answer", "statustext", "stop_answer",
+]

@@ -39,6 +39,7 @@ from geoavoid_mav.mavlink.messages import (
     SYSTEM_ID,
     TYPE_MASK_VELOCITY_YAW_RATE,
     VELOCITY_SETPOINT_FRAMES,
+    statustext,
     time_boot_ms,
 )
 from geoavoid_mav.mavlink.modes import FlightMode
@@ -194,11 +195,6 @@ class RangeSensor(Protocol):
 
 #: NAMED_VALUE_FLOAT.name of the companion's lockstep answer outside the setpoint stream.
 LOCKSTEP_NAME = "GA_PHASE"
-
-
-def statustext(text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> mavlink.MAVLink_message:
-    """STATUSTEXT (text cut to the 50 bytes the field holds)."""
-    return mavlink.MAVLink_statustext_message(severity, text.encode("ascii", "replace")[:50])
 
 
 class Autopilot:

@@ -55,6 +55,7 @@ from enum import Enum
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from geoavoid_mav.mavlink.messages import statustext
 from geoavoid_mav.mavlink.mission_items import MissionItem, legacy_xy_int, legacy_xy_scale
 from sitl.autopilot.handlers import SendFn
 
@@ -409,7 +410,7 @@ class MissionServer:
             # The specification answers a bad MISSION_SET_CURRENT with a broadcast STATUSTEXT.
             text = f"MISSION_SET_CURRENT: no item {seq} (mission has {len(self._records)})"
             self._broadcast.append(
-                mavlink.MAVLink_statustext_message(mavlink.MAV_SEVERITY_WARNING, text.encode()[:50])
+                statustext(text, mavlink.MAV_SEVERITY_WARNING)
             )
 
     def _on_partial(self, msg: mavlink.MAVLink_message, reply: SendFn, now_s: float) -> None:  # noqa: ARG002

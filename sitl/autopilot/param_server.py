@@ -46,6 +46,7 @@ from dataclasses import dataclass, replace
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from geoavoid_mav.mavlink.messages import float32, statustext
 from sitl.autopilot.handlers import ParamChangeFn, SendFn
 
 PARAM_ID_LEN = 16
@@ -121,11 +122,6 @@ def decode_value(wire: float, param_type: int, *, bytewise: bool) -> float:
 
 def _param_id_bytes(name: str) -> bytes:
     return name.encode("ascii")
-
-
-def _statustext(text: str, severity: int = mavlink.MAV_SEVERITY_WARNING) -> mavlink.MAVLink_message:
-    # STATUSTEXT.text is char[50]; longer text would be cut by the encoder anyway.
-    return mavlink.MAVLink_statustext_message(severity, text[:50].encode("ascii", "replace"))
 
 
 @dataclass(frozen=True)
@@ -289,12 +285,13 @@ class ParamServer:
         if index == -1:
             param = self._params.get(str(msg.param_id))
             if param is None:
-                reply(_statustext(f"unknown parameter {str(msg.param_id)[:PARAM_ID_LEN]}"))
+                reply(statustext(f"unknown parameter {str(msg.param_id)[:PARAM_ID_LEN]}",
+                                 mavlink.MAV_SEVERITY_WARNING))
                 return
         elif 0 <= index < len(self._order):
             param = self._params[self._order[index]]
         else:
-            reply(_statustext(f"no parameter with index {index}"))
+            reply(statustext(f"no parameter with index {index}", mavlink.MAV_SEVERITY_WARNING))
             return
         reply(self._value_message(param))
 
@@ -302,7 +299,8 @@ class ParamServer:
         name = str(msg.param_id)
         param = self._params.get(name)
         if param is None:
-            reply(_statustext(f"PARAM_SET: unknown parameter {name[:PARAM_ID_LEN]}"))
+            reply(statustext(f"PARAM_SET: unknown parameter {name[:PARAM_ID_LEN]}",
+                             mavlink.MAV_SEVERITY_WARNING))
             return
         try:
             wire_value = decode_value(
@@ -310,7 +308,7 @@ class ParamServer:
             )
             new_value = self._checked(param, wire_value)
         except ParamValueError as error:
-            reply(_statustext(f"{name} refused: {error}"))
+            reply(statustext(f"{name} refused: {error}", mavlink.MAV_SEVERITY_WARNING))
             self._queue_broadcast(name)
             return
         self._store(param, new_value)
@@ -322,7 +320,7 @@ class ParamServer:
         if param.param_type == mavlink.MAV_PARAM_TYPE_REAL32:
             if not math.isfinite(value):
                 raise ParamValueError(f"{value!r} is not finite")
-            stored: float = struct.unpack("<f", struct.pack("<f", float(value)))[0]
+            stored: float = float32(float(value))
         else:
             if isinstance(value, float) and (not math.isfinite(value) or not value.is_integer()):
                 raise ParamValueError(f"{value!r} is not an integer")
