@@ -74,7 +74,13 @@ from geoavoid_mav.guidance import (
     guidance_step,
 )
 from geoavoid_mav.path.reference import PathPoint, ReferencePath, _evaluate
-from geoavoid_mav.perception import Perception, PoseEnu, RangeScan, ScanFrame
+from geoavoid_mav.perception import (
+    GUIDANCE_MAX_OBSTACLES,
+    Perception,
+    PoseEnu,
+    RangeScan,
+    ScanFrame,
+)
 from geoavoid_mav.sim.kinematic import KinematicScenario, default_time_limit_s
 from geoavoid_mav.sim.record import EpisodeTracker, FlightRecord, StopCause
 from geoavoid_mav.sim.run import scenario_from_files
@@ -451,9 +457,9 @@ def _track(
 def _tracked(
     perceptions: Sequence[Perception], t_s: float, margin_m: float
 ) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.bool_]]:
-    """The trackers' obstacles as padded (N, 16) arrays, radii grown by the lag margin (the
-    service's feed: ``obstacles(t).to_guidance(16)``)."""
-    rows = [p.obstacles(t_s).to_guidance(16) for p in perceptions]
+    """The trackers' obstacles as padded (N, GUIDANCE_MAX_OBSTACLES) arrays, radii grown by the
+    lag margin (what the service's feed hands its guidance)."""
+    rows = [p.guidance_obstacles(t_s, GUIDANCE_MAX_OBSTACLES) for p in perceptions]
     width = max(1, *(r.x_m.shape[1] for r in rows))
     n = len(rows)
     ox, oy, rad = np.zeros((n, width)), np.zeros((n, width)), np.zeros((n, width))

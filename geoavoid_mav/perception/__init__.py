@@ -14,6 +14,7 @@ from geoavoid_mav.perception.scan import (
     ScanRejectedError,
 )
 from geoavoid_mav.perception.tracker import (
+    GUIDANCE_MAX_OBSTACLES,
     ObstacleSet,
     Perception,
     PerceptionConfig,
@@ -21,6 +22,7 @@ from geoavoid_mav.perception.tracker import (
 )
 
 __all__ = [
+    "GUIDANCE_MAX_OBSTACLES",
     "CentreMethod",
     "Detection",
     "DetectionConfig",

@@ -58,6 +58,9 @@ from geoavoid_mav.perception.scan import RangeScan, RejectReason, ScanRejectedEr
 _SEEN_RUNS = re.compile(b"[\\x01\\x02]+")  # hit or free sectors (SectorView.codes)
 _FREE_RUNS = re.compile(b"\\x02+")
 
+#: How many of the nearest tracks the guidance gets (its obstacle columns M), in the service
+#: and in the batch simulator alike.
+GUIDANCE_MAX_OBSTACLES = 16
 CLOCK_JUMP_S = 1.0  # a scan this much older than the newest one means the clock went back
 
 

@@ -25,13 +25,17 @@ from geoavoid_mav.mavlink.link import MessageLink
 from geoavoid_mav.mavlink.messages import mavlink
 from geoavoid_mav.mavlink.mission_client import MissionDownload, TransferState
 from geoavoid_mav.mavlink.mission_items import mission_from_items
-from geoavoid_mav.perception import Perception, PerceptionConfig, PoseEnu
+from geoavoid_mav.perception import (
+    GUIDANCE_MAX_OBSTACLES,
+    Perception,
+    PerceptionConfig,
+    PoseEnu,
+)
 from geoavoid_mav.service.machine import MissionStatus, OnArrival
 from geoavoid_mav.service.runner import LoadedMission
 
 Message = mavlink.MAVLink_message
 
-MAX_OBSTACLES = 16
 PATH_SAMPLE_STEP_M = 0.25  # the drawn path's resolution
 
 
@@ -86,7 +90,7 @@ class PerceptionFeed:
         return True
 
     def obstacles(self, t_s: float) -> Obstacles:
-        return self._perception.obstacles(t_s).to_guidance(MAX_OBSTACLES)
+        return self._perception.guidance_obstacles(t_s, GUIDANCE_MAX_OBSTACLES)
 
     def last_scan_wall_s(self) -> float:
         return self._last_scan_wall_s
