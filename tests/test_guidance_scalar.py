@@ -153,7 +153,7 @@ def test_scalar_and_batch_paths_agree_on_random_geometries(m: int) -> None:
     modes_seen: set[int] = set()
     for params in PARAMS:
         cases = [_case(rng, m) for _ in range(n)]
-        scalar = [step_one(*c, PATH, TARGET, params, DT_S, 4) for c in cases]
+        scalar = [step_one(*c, PATH, TARGET, params, DT_S) for c in cases]
         # The batch path, once per case at N = 1 and once for all cases as one N-row call.
         single = [guidance_step_batch(*c, PATH, TARGET, params, DT_S) for c in cases]
         states, vehicles, obstacles = (_stack([c[k] for c in cases]) for k in range(3))

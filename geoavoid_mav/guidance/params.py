@@ -20,6 +20,11 @@ from typing import Any
 
 from geoavoid_mav.errors import ConfigError
 
+# Fixed iteration counts of the guidance step, the same in its scalar and batch paths.
+MERGE_PASSES = 4  # enough for the clusters a 5 m sensor sees; each pass encloses one more
+ESCAPE_PASSES = 2  # projections of the escape direction off neighbouring circles
+BARRIER_PASSES = 2  # turns of the safety layer's lead out of the circle it violates most
+
 
 @dataclass(frozen=True)
 class GuidanceParams:

@@ -19,7 +19,12 @@ from numpy.typing import ArrayLike
 
 from geoavoid_mav.frames import wrap_pi
 from geoavoid_mav.guidance import laws
-from geoavoid_mav.guidance.params import GuidanceParams
+from geoavoid_mav.guidance.params import (
+    BARRIER_PASSES,
+    ESCAPE_PASSES,
+    MERGE_PASSES,
+    GuidanceParams,
+)
 from geoavoid_mav.guidance.types import (
     Command,
     Diagnostics,
@@ -63,9 +68,6 @@ def step_one(
     target_xy_m: ArrayLike,
     params: GuidanceParams,
     dt_s: float,
-    merge_passes: int,
-    escape_passes: int = 2,
-    barrier_passes: int = 2,
 ) -> tuple[GuidanceState, Command, Diagnostics]:
     """guidance_step for N = 1 (the caller has checked dt_s and N); same arguments/returns."""
     p = params
@@ -183,7 +185,7 @@ def step_one(
         cr = R[g]
         if m > 1:
             others = [SENSED[k] and k != g for k in range(m)]
-            passes = min(m - 1, merge_passes)
+            passes = min(m - 1, MERGE_PASSES)
             cx, cy, cr = laws.merge_circles_one(cx, cy, cr, OX, OY, R, others, p.merge_gap_m,
                                                 passes)
         return cx, cy, cr
@@ -321,7 +323,7 @@ def step_one(
                 w = p.escape_near_m - (D[k] - R[k])
                 ux += w * out[k][0]
                 uy += w * out[k][1]
-            for _ in range(min(m, escape_passes)):
+            for _ in range(min(m, ESCAPE_PASSES)):
                 best, best_k = -_INF, -1
                 for k in near:
                     toward = -(ux * out[k][0] + uy * out[k][1])
@@ -375,7 +377,7 @@ def step_one(
         # toward it may not exceed max(laws.barrier_approach_limit, 0), evaluated on the
         # velocity the service will command (TRACK/AVOID: speed along psi + omega tau, its
         # lead). Where it is exceeded, first the lead is turned out of the circle it exceeds
-        # most (at most barrier_passes: turning into a circle is limited to the rate its
+        # most (at most BARRIER_PASSES: turning into a circle is limited to the rate its
         # clearance allows, riding it at h = 0 gives omega = v / ||D_t||), then the speed is
         # cut for what is left. The bound is computed only where the command closes.
         lag = p.barrier_lag_s
@@ -404,7 +406,7 @@ def step_one(
                 theta = omega_sat * lag
                 theta_max = p.omega_max_rad_s * lag
                 rotated = False
-                for _ in range(barrier_passes):
+                for _ in range(BARRIER_PASSES):
                     worst, w = 0.0, -1
                     for i, k in enumerate(NEAR):
                         excess = s_cmd * math.cos(theta - BEAR[i]) - ALLOW[k]

@@ -69,7 +69,12 @@ from numpy.typing import ArrayLike
 from geoavoid_mav.errors import ConfigError
 from geoavoid_mav.frames import wrap_pi
 from geoavoid_mav.guidance import laws
-from geoavoid_mav.guidance.params import GuidanceParams
+from geoavoid_mav.guidance.params import (
+    BARRIER_PASSES,
+    ESCAPE_PASSES,
+    MERGE_PASSES,
+    GuidanceParams,
+)
 from geoavoid_mav.guidance.scalar import step_one
 from geoavoid_mav.guidance.types import (
     Command,
@@ -92,9 +97,6 @@ _BLOCKED = int(Mode.BLOCKED)
 # The scalar path costs a few microseconds per obstacle, the batch path's cost is nearly flat
 # in M up to ~100 at N = 1: measured crossover near M = 80 (bench/bench_guidance.py).
 _SCALAR_MAX_OBSTACLES = 64
-_MERGE_PASSES = 4  # enough for the clusters a 5 m sensor sees; each pass encloses one more
-_ESCAPE_PASSES = 2  # projections of the escape direction off neighbouring circles
-_BARRIER_PASSES = 2  # turns of the safety layer's lead out of the circle it violates most
 
 
 def guidance_step(
@@ -127,8 +129,7 @@ def guidance_step(
     if not 0.0 < dt_s < math.inf:
         raise ConfigError(f"dt_s: the control period must be a positive number, got {dt_s!r}")
     if state.s_m.shape[0] == 1 and obstacles.x_m.shape[-1] <= _SCALAR_MAX_OBSTACLES:
-        return step_one(state, vehicle, obstacles, reference, target_xy_m, params, dt_s,
-                        _MERGE_PASSES, _ESCAPE_PASSES, _BARRIER_PASSES)
+        return step_one(state, vehicle, obstacles, reference, target_xy_m, params, dt_s)
     return guidance_step_batch(state, vehicle, obstacles, reference, target_xy_m, params, dt_s)
 
 
@@ -229,7 +230,7 @@ def guidance_step_batch(
         cr = take(r, g_index)
         if m > 1 and use.any():
             others = sensed & (columns != g_index[:, None]) & use[:, None]
-            passes = min(m - 1, _MERGE_PASSES)
+            passes = min(m - 1, MERGE_PASSES)
             cx, cy, cr = laws.merge_circles(cx, cy, cr, ox, oy, r, others, p.merge_gap_m, passes)
         return cx, cy, cr
 
@@ -364,7 +365,7 @@ def guidance_step_batch(
         away_y = np.where(d_g > 0.0, -dy_g, -np.sin(psi))
         if m > 0:
             # Inside a risk circle: away from every circle within escape_near_m, weighted by
-            # how near, then with the part toward any of them removed (_ESCAPE_PASSES
+            # how near, then with the part toward any of them removed (ESCAPE_PASSES
             # projections), so escaping one circle does not fly into its neighbour.
             dd = np.where(d > 0.0, d, 1.0)
             out_x = -dx / dd
@@ -373,7 +374,7 @@ def guidance_step_batch(
             w = np.where(near, p.escape_near_m - clearance, 0.0)
             ux = (w * out_x).sum(axis=1)
             uy = (w * out_y).sum(axis=1)
-            for _ in range(min(m, _ESCAPE_PASSES)):
+            for _ in range(min(m, ESCAPE_PASSES)):
                 toward = np.where(near, -(ux[:, None] * out_x + uy[:, None] * out_y), -np.inf)
                 k = np.argmax(toward, axis=1)
                 best = np.maximum(take(toward, k), 0.0)  # -inf where none is near
@@ -437,7 +438,7 @@ def guidance_step_batch(
             theta = omega_sat * lag
             theta_max = p.omega_max_rad_s * lag
             rotated = np.zeros(n, dtype=bool)
-            for _ in range(_BARRIER_PASSES):
+            for _ in range(BARRIER_PASSES):
                 excess = np.where(outside, s_cmd[:, None] * np.cos(theta[:, None] - bear)
                                   - allowed, -np.inf)
                 k = np.argmax(excess, axis=1)
