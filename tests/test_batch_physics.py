@@ -14,7 +14,8 @@ from sitl.control.setpoints import PositionHold, VelocityYawRate
 from sitl.dynamics.batch import BatchDynamics
 from sitl.dynamics.params import AirframeParams
 from sitl.vehicle import VehicleParams
-from tests.test_batch_sim import MISSION, WORLD
+from tests.tools.configs import MISSION1 as MISSION
+from tests.tools.configs import WORLD1 as WORLD
 
 AIR = AirframeParams()
 

@@ -21,7 +21,8 @@ from sitl.batch import BatchScenarios, run_batch
 from sitl.batch_sensing import BatchTracks, estimate_scan, noisy_returns, owned_returns
 from sitl.dynamics.wind import VehicleStreams
 from sitl.sensors.range import RangeSensorConfig, cast_nearest_ranges
-from tests.test_batch_sim import MISSION, WORLD
+from tests.tools.configs import MISSION1 as MISSION
+from tests.tools.configs import WORLD1 as WORLD
 
 SENSOR = RangeSensorConfig()
 BEARINGS = SENSOR.bearings_rad()

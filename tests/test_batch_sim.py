@@ -35,10 +35,10 @@ from geoavoid_mav.files import load_mission, load_world
 from geoavoid_mav.path import ReferencePath
 from geoavoid_mav.sim.summary import Summary
 from sitl.batch import BatchReference, BatchScenarios, run_batch
+from tests.tools.configs import MISSION1 as MISSION
+from tests.tools.configs import WORLD1 as WORLD
 
 REPO = Path(__file__).resolve().parents[1]
-MISSION = REPO / "configs" / "missions" / "paper_example1.yaml"
-WORLD = REPO / "configs" / "worlds" / "paper_example1.yaml"
 
 
 def _first_episodes(summary: dict) -> dict[str, tuple[float, str]]:

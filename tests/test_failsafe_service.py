@@ -29,39 +29,16 @@ import pytest
 import yaml
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from tests.test_service_harness import CONFIGS, FlightTruth, Rig, rig_factory  # noqa: F401
+from tests.tools.configs import MISSION1, WORLD1
 from tests.tools.processes import geoavoid
-
-WORLD1 = CONFIGS / "worlds" / "paper_example1.yaml"
-MISSION1 = CONFIGS / "missions" / "paper_example1.yaml"
-HOLD_TIMEOUT_S = 20.0
-
-
-def fly_until_tracking(rig: Rig, mission: Path = MISSION1) -> None:
-    rig.start_up()
-    rig.upload(mission)
-    rig.start()
-    rig.wait_text(r"geoavoid: FLYING", 60.0)
-    # Let it track for a moment (lockstep runs a few times faster than real time).
-    deadline = time.monotonic() + 0.3
-    while time.monotonic() < deadline:
-        rig.pump(0.05)
-
-
-def is_hold(autopilot: str, heartbeat: mavlink.MAVLink_heartbeat_message) -> bool:
-    mode = int(heartbeat.custom_mode)
-    if autopilot == "px4":
-        return (mode >> 16) & 0xFF == 4 and mode >> 24 == 3  # AUTO.LOITER
-    return mode in (5, 17)  # LOITER, BRAKE
-
-
-def wait_hold(rig: Rig) -> mavlink.MAVLink_heartbeat_message:
-    deadline = time.monotonic() + HOLD_TIMEOUT_S
-    while time.monotonic() < deadline:
-        heartbeat = rig.mode_heartbeat()
-        if is_hold(rig.autopilot, heartbeat):
-            return heartbeat
-    raise AssertionError("the autopilot never showed its hold mode")
+from tests.tools.rig import (
+    HOLD_TIMEOUT_S,
+    FlightTruth,
+    Rig,
+    fly_until_tracking,
+    is_hold,
+    wait_hold,
+)
 
 
 def stop_time(rig: Rig) -> float:
@@ -96,7 +73,7 @@ def assert_zero_then_hold(flight: FlightTruth, t_s: float) -> None:
     ids=["position", "attitude", "obstacles"],
 )
 def test_stale_stream_gives_zero_velocity_then_hold(
-    rig_factory,  # noqa: F811
+    rig_factory,
     message_id: int,
     reason: str,
 ) -> None:
@@ -125,7 +102,7 @@ def test_stale_stream_gives_zero_velocity_then_hold(
     assert rig.stats["phase"] == "STOPPED"
 
 
-def test_blind_sectors_ahead_stop_the_vehicle(rig_factory, tmp_path: Path) -> None:  # noqa: F811
+def test_blind_sectors_ahead_stop_the_vehicle(rig_factory, tmp_path: Path) -> None:
     world = yaml.safe_load(WORLD1.read_text())
     world["sensor"]["dropout"] = 1.0  # every sector unknown: unknown is not free
     blind_world = tmp_path / "blind.yaml"
@@ -145,7 +122,7 @@ def test_blind_sectors_ahead_stop_the_vehicle(rig_factory, tmp_path: Path) -> No
     assert float(travelled.max()) < 0.3
 
 
-def test_nan_and_out_of_range_inputs_are_ignored_and_counted(rig_factory) -> None:  # noqa: F811
+def test_nan_and_out_of_range_inputs_are_ignored_and_counted(rig_factory) -> None:
     rig = rig_factory("px4", WORLD1)
     fly_until_tracking(rig)
     # A stranger sends poisoned messages straight to the service's port: obstacle scans as a
@@ -209,7 +186,7 @@ def test_nan_and_out_of_range_inputs_are_ignored_and_counted(rig_factory) -> Non
     assert float(d1.min()) >= 1.55
 
 
-def test_heartbeat_loss_stops_setpoints_and_reconnects(rig_factory) -> None:  # noqa: F811
+def test_heartbeat_loss_stops_setpoints_and_reconnects(rig_factory) -> None:
     rig = rig_factory("px4", WORLD1)
     fly_until_tracking(rig)
     sitl_pid = rig.sitl.proc.pid
@@ -238,7 +215,7 @@ def test_heartbeat_loss_stops_setpoints_and_reconnects(rig_factory) -> None:  # 
 
 
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
-def test_pilot_takeover_stands_the_service_down(rig_factory, autopilot: str) -> None:  # noqa: F811
+def test_pilot_takeover_stands_the_service_down(rig_factory, autopilot: str) -> None:
     rig = rig_factory(autopilot, WORLD1)
     fly_until_tracking(rig)
     # The pilot flips the mode switch to position hold (PX4 AUTO.LOITER, ArduPilot LOITER).
@@ -258,7 +235,7 @@ def test_pilot_takeover_stands_the_service_down(rig_factory, autopilot: str) -> 
     assert stats["phase"] == "STOOD_DOWN"
 
 
-def test_sigterm_holds_then_exits_within_two_seconds(rig_factory) -> None:  # noqa: F811
+def test_sigterm_holds_then_exits_within_two_seconds(rig_factory) -> None:
     rig = rig_factory("ardupilot", WORLD1)
     fly_until_tracking(rig)
     began = time.monotonic()
@@ -274,7 +251,7 @@ def test_sigterm_holds_then_exits_within_two_seconds(rig_factory) -> None:  # no
     assert rig.stats["phase"] == "STOPPED"
 
 
-def test_mission_abort_from_the_cli_holds(rig_factory) -> None:  # noqa: F811
+def test_mission_abort_from_the_cli_holds(rig_factory) -> None:
     rig = rig_factory("px4", WORLD1, extra_ground=True)
     fly_until_tracking(rig)
     cli = geoavoid("mission", "abort", "--connect", f"udpin:127.0.0.1:{rig.cli_port}")
@@ -290,7 +267,7 @@ def test_mission_abort_from_the_cli_holds(rig_factory) -> None:  # noqa: F811
     assert_zero_then_hold(flight, stop_time(rig))
 
 
-def test_slow_positions_guidance_still_runs_at_its_rate(rig_factory) -> None:  # noqa: F811
+def test_slow_positions_guidance_still_runs_at_its_rate(rig_factory) -> None:
     """LOCAL_POSITION_NED at 10 Hz: between positions, guidance runs on the newest one
     dead-reckoned to the autopilot's clock (ATTITUDE still at 50 Hz), at 50 Hz."""
     rig = rig_factory("px4", WORLD1)

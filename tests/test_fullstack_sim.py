@@ -26,11 +26,11 @@ import pytest
 
 from geoavoid_mav.sim.fullstack import settled_truth
 from sitl.autopilot.truth import read_truth
-from tests.test_service_visual import entity_rows
-from tests.test_summary_cli import finish, geoavoid
-from tests.tools.processes import REPO_ROOT
+from tests.tools.configs import CONFIGS
+from tests.tools.processes import finish
+from tests.tools.processes import popen_geoavoid as geoavoid
+from tests.tools.rrd import entity_rows
 
-CONFIGS = REPO_ROOT / "configs"
 R_OB_M = 1.0
 R_MC_M = 0.35
 MARGIN_M = 0.2  # the service's default GA_R_SAFE

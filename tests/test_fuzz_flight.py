@@ -37,7 +37,7 @@ import numpy as np
 import yaml
 
 from geoavoid_mav.mavlink.messages import mavlink, new_encoder
-from tests.test_service_harness import CONFIGS, rig_factory  # noqa: F401 - fixture
+from tests.tools.configs import CONFIGS
 from tests.tools.net import LOOPBACK
 
 FRAMES_TOTAL = 110_000
@@ -224,7 +224,7 @@ def _counter(lines: list[str], pattern: str) -> dict[str, int]:
     return {k: int(v) for k, v in re.findall(r"(\w+)=(\d+)", found[-1])}
 
 
-def test_flight_survives_100k_hostile_frames(rig_factory, tmp_path: Path) -> None:  # noqa: F811
+def test_flight_survives_100k_hostile_frames(rig_factory, tmp_path: Path) -> None:
     world = CONFIGS / "worlds" / "paper_example1.yaml"
     plan = yaml.safe_load((CONFIGS / "missions" / "paper_example1.yaml").read_text())
     plan["waypoints"] = [[0.0, 0.0], [21.0, 15.0], list(TARGET)]

@@ -22,7 +22,7 @@ from geoavoid_mav.mavlink.commands import (
     run_command,
 )
 from geoavoid_mav.mavlink.link import MavlinkLink
-from tests.test_mavlink_link import StandInAutopilot
+from tests.tools.standin import StandInAutopilot
 
 Message = mavlink.MAVLink_message
 

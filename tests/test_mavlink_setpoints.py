@@ -10,7 +10,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from geoavoid_mav.errors import ConfigError
 from geoavoid_mav.mavlink.link import MavlinkLink
 from geoavoid_mav.mavlink.setpoints import SetpointLimits, SetpointWriter
-from tests.test_mavlink_link import StandInAutopilot
+from tests.tools.standin import StandInAutopilot
 
 Message = mavlink.MAVLink_message
 

@@ -33,12 +33,12 @@ from geoavoid_mav.cli.mission_transfer import compare_items
 from geoavoid_mav.files import Mission, dump_mission_yaml, load_mission, load_world
 from geoavoid_mav.mavlink.mission_client import download_mission
 from geoavoid_mav.mavlink.mission_items import items_from_mission
-from tests.test_service_harness import SERVICE, rig_factory  # noqa: F401 - fixture
+from tests.tools.configs import CONFIGS
 from tests.tools.net import LOOPBACK, free_udp_port
 from tests.tools.processes import REPO_ROOT
+from tests.tools.rig import SERVICE
 from tests.tools.sitl import running_sitl
 
-CONFIGS = REPO_ROOT / "configs"
 CLI_TIMEOUT_S = 120.0
 FLIGHT_TIMEOUT_S = 180.0
 #: Items carry positions on the 1e-7 degree grid (1.1 cm north, 0.75 cm east here), so metres
@@ -116,7 +116,7 @@ def without_guidance(mission: Mission, path: Path) -> Path:
     return path
 
 
-def test_operator_uploads_checks_and_flies_a_mission(rig_factory, tmp_path: Path) -> None:  # noqa: F811
+def test_operator_uploads_checks_and_flies_a_mission(rig_factory, tmp_path: Path) -> None:
     world_path = CONFIGS / "worlds" / "paper_example2.yaml"
     mission_path = CONFIGS / "missions" / "paper_example2.yaml"
     rig = rig_factory("px4", world_path, extra_ground=True)
@@ -165,7 +165,7 @@ def test_operator_uploads_checks_and_flies_a_mission(rig_factory, tmp_path: Path
     print(f"\noperator flight: arrived {math.hypot(x - 17.6, y - 14.6):.3f} m from T")
 
 
-def test_abort_mid_flight_holds_where_it_was_sent(rig_factory, tmp_path: Path) -> None:  # noqa: F811
+def test_abort_mid_flight_holds_where_it_was_sent(rig_factory, tmp_path: Path) -> None:
     # A long straight line at 1.5 m/s with nothing in the way: wherever the abort lands (the
     # CLI's start-up puts it a few seconds into the flight), the vehicle is cruising.
     world_path = tmp_path / "open.yaml"

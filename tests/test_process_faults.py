@@ -23,9 +23,9 @@ import time
 import numpy as np
 import pytest
 
-from tests.test_failsafe_service import MISSION1, WORLD1, fly_until_tracking, is_hold, wait_hold
-from tests.test_service_harness import FlightTruth, Rig, rig_factory  # noqa: F401
+from tests.tools.configs import MISSION1, WORLD1
 from tests.tools.processes import geoavoid
+from tests.tools.rig import FlightTruth, Rig, fly_until_tracking, is_hold, wait_hold
 
 R_OB_M = 1.0
 R_MC_M = 0.35
@@ -63,7 +63,7 @@ def _restart_service(rig: Rig) -> None:
 
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 def test_sigkill_mid_flight_the_autopilot_stops_and_a_restart_stays_idle(
-    rig_factory, autopilot: str  # noqa: F811
+    rig_factory, autopilot: str
 ) -> None:
     rig = rig_factory(autopilot, WORLD1)
     fly_until_tracking(rig, MISSION1)
@@ -118,7 +118,7 @@ def test_sigkill_mid_flight_the_autopilot_stops_and_a_restart_stays_idle(
     assert float(t[-1]) - t_kill > 3.0
 
 
-def test_sigterm_mid_flight_holds_and_exits_within_2_s(rig_factory) -> None:  # noqa: F811
+def test_sigterm_mid_flight_holds_and_exits_within_2_s(rig_factory) -> None:
     rig = rig_factory("px4", WORLD1)
     fly_until_tracking(rig, MISSION1)
     began = time.monotonic()

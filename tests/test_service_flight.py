@@ -19,9 +19,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.test_service_harness import CONFIGS, FlightTruth, rig_factory  # noqa: F401 - fixture
-from tests.test_service_visual import entity_rows
+from tests.tools.configs import CONFIGS
 from tests.tools.processes import geoavoid
+from tests.tools.rig import FlightTruth
+from tests.tools.rrd import entity_rows
 
 EXAMPLES = {
     1: {"target": (21.0, 15.0), "activation_s": 2.4},
@@ -51,7 +52,7 @@ def side_of(flight: FlightTruth, ox: float, oy: float) -> tuple[str, float]:
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 @pytest.mark.parametrize("example", [1, 2])
 def test_paper_example_flown_by_the_service(
-    rig_factory,  # noqa: F811
+    rig_factory,
     tmp_path: Path,
     autopilot: str,
     example: int,
@@ -130,7 +131,7 @@ def obstacle_xy(flight: FlightTruth, obstacle_id: str) -> tuple[float, float]:
 
 
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
-def test_short_mission_ending_in_land(rig_factory, tmp_path: Path, autopilot: str) -> None:  # noqa: F811
+def test_short_mission_ending_in_land(rig_factory, tmp_path: Path, autopilot: str) -> None:
     """on_arrival: land -> the autopilot's land mode at T, DONE once it has disarmed."""
     mission = tmp_path / "hop.yaml"
     mission.write_text(

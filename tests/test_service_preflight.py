@@ -23,8 +23,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from geoavoid_mav.service.machine import StopReason
 from geoavoid_mav.service.telemetry import STOP_NUMBERS
-from tests.test_failsafe_service import MISSION1, WORLD1, fly_until_tracking
-from tests.test_service_harness import Rig, rig_factory  # noqa: F401
+from tests.tools.configs import MISSION1, WORLD1
+from tests.tools.rig import Rig, fly_until_tracking
 
 LOSS_PARAM = {"px4": "COM_OF_LOSS_T", "ardupilot": "GUID_TIMEOUT"}
 LOSS_DEFAULT_S = {"px4": 1.0, "ardupilot": 3.0}
@@ -72,7 +72,7 @@ def _abort(rig: Rig) -> dict[str, Any]:
 
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 def test_a_long_offboard_loss_timeout_is_set_to_the_bound_before_arming(
-    rig_factory, autopilot: str  # noqa: F811
+    rig_factory, autopilot: str
 ) -> None:
     rig = rig_factory(autopilot, WORLD1)
     name = LOSS_PARAM[autopilot]
@@ -94,7 +94,7 @@ def test_a_long_offboard_loss_timeout_is_set_to_the_bound_before_arming(
 
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 def test_without_leave_to_set_it_the_start_is_refused_naming_the_parameter(
-    rig_factory, autopilot: str  # noqa: F811
+    rig_factory, autopilot: str
 ) -> None:
     rig = rig_factory(autopilot, WORLD1, config={"guidance": {"offboard_loss_set": 0}})
     name = LOSS_PARAM[autopilot]
@@ -125,7 +125,7 @@ def test_without_leave_to_set_it_the_start_is_refused_naming_the_parameter(
     assert events.index("ARMING") > events.index("preflight " + name + " 0.4")
 
 
-def test_no_progress_stops_with_its_own_reason(rig_factory) -> None:  # noqa: F811
+def test_no_progress_stops_with_its_own_reason(rig_factory) -> None:
     rig = rig_factory("px4", WORLD1, config={
         "guidance": {"progress_step_m": 5.0, "no_progress_s": 1.0}})
     fly_until_tracking(rig, MISSION1)

@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import math
-import re
 from pathlib import Path
 
 import pytest
-import rerun_bindings
 
 from geoavoid_mav.errors import ConfigError
 from geoavoid_mav.service.visual import FrameLog, RerunSink
+from tests.tools.rrd import entity_rows
 
 
 def frame(t_s: float, governed: bool) -> FrameLog:
@@ -34,16 +33,6 @@ def frame(t_s: float, governed: bool) -> FrameLog:
         e2_m=-0.02,
         e3_rad=0.003,
     )
-
-
-def entity_rows(path: Path) -> dict[str, int]:
-    reader = rerun_bindings.RrdReaderInternal(str(path))
-    (entry,) = reader.store_entries()
-    summary = reader.store(entry).summary()
-    rows: dict[str, int] = {}
-    for entity, count in re.findall(r"^(/\S+) rows=(\d+)", summary, re.M):
-        rows[entity] = rows.get(entity, 0) + int(count)  # one summary line per chunk
-    return rows
 
 
 def test_save_file_is_read_back_with_every_series(tmp_path: Path) -> None:

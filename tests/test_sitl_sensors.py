@@ -19,7 +19,7 @@ from sitl.dynamics.state import VehicleState
 from sitl.sensors import nav
 from sitl.sensors.obstacle import ObstacleSensor
 from sitl.world import Cylinder, RangeSensorSpec, SimWorld
-from tests.test_sitl_udp import running_sitl, takeoff
+from tests.tools.ground_client import running_sitl, takeoff
 
 WORLD = SimWorld(obstacles=(Cylinder("C1", 3.0, 0.0, 0.5),))
 

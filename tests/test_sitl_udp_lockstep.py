@@ -22,7 +22,7 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl.autopilot.truth import read_truth
-from tests.test_sitl_udp import GroundClient
+from tests.tools.ground_client import GroundClient
 from tests.tools.net import free_udp_port
 from tests.tools.processes import geoavoid
 

@@ -15,7 +15,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from geoavoid_mav.errors import ConfigError
 from sitl.autopilot.endpoints import parse_out_url
 from sitl.autopilot.truth import read_truth
-from tests.test_sitl_udp import GroundClient, running_sitl
+from tests.tools.ground_client import GroundClient, running_sitl
 from tests.tools.net import free_udp_ports
 from tests.tools.processes import REPO_ROOT, geoavoid
 

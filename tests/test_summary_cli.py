@@ -3,32 +3,13 @@
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
-from tests.test_summary_score import SPEC_KEYS
-
-TIMEOUT_S = 600.0  # generous: the machine is shared
-
-
-def geoavoid(*args: str, cwd: Path) -> subprocess.Popen[str]:
-    return subprocess.Popen(
-        [sys.executable, "-m", "geoavoid_mav", *args],
-        cwd=cwd,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])},
-    )
-
-
-def finish(process: subprocess.Popen[str]) -> tuple[int, str, str]:
-    out, err = process.communicate(timeout=TIMEOUT_S)
-    return process.returncode, out, err
+from tests.tools.contract import SPEC_KEYS
+from tests.tools.processes import finish
+from tests.tools.processes import popen_geoavoid as geoavoid
 
 
 def write_files(tmp_path: Path, obstacle: str) -> tuple[Path, Path]:

@@ -12,12 +12,7 @@ from geoavoid_mav.guidance import Mode, Side
 from geoavoid_mav.sim.kinematic import WorldObstacle
 from geoavoid_mav.sim.record import EpisodeRecord, EpisodeTracker, FlightRecord, StopCause
 from geoavoid_mav.sim.summary import score_flight
-
-SPEC_KEYS = [
-    "mission", "autopilot", "success", "collided", "reached_target", "arrival_error_m",
-    "flight_time_s", "path_length_m", "vehicle_radius_m", "obstacles", "avoidance_episodes",
-    "wall_time_s", "total_wall_time_s",
-]
+from tests.tools.contract import SPEC_KEYS
 
 
 def straight_record(

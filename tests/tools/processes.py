@@ -130,3 +130,25 @@ def geoavoid(*args: str, cwd: Path | None = None, stdin: bool = False) -> Proces
     env["PYTHONPATH"] = str(REPO_ROOT) + os.pathsep + env.get("PYTHONPATH", "")
     env["PYTHONUNBUFFERED"] = "1"
     return Process([sys.executable, "-m", "geoavoid_mav", *args], cwd=cwd, env=env, stdin=stdin)
+
+
+FINISH_TIMEOUT_S = 600.0  # generous: a whole flight on a shared, loaded machine
+
+
+def popen_geoavoid(*args: str, cwd: Path) -> subprocess.Popen[str]:
+    """``geoavoid ARGS...`` with stdout and stderr piped apart, for a test that reads them
+    whole after the exit (:func:`finish`) rather than line by line (:func:`geoavoid`)."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "geoavoid_mav", *args],
+        cwd=cwd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONPATH": str(REPO_ROOT)},
+    )
+
+
+def finish(process: subprocess.Popen[str]) -> tuple[int, str, str]:
+    """Wait for ``process`` (at most :data:`FINISH_TIMEOUT_S`): its code, stdout and stderr."""
+    out, err = process.communicate(timeout=FINISH_TIMEOUT_S)
+    return process.returncode, out, err
