@@ -6,8 +6,9 @@
 **One vehicle, M obstacles** (``single_by_obstacles``), what the issue names "the full guidance
 step": the perception of one 72-sector OBSTACLE_DISTANCE scan of a world of M cylinders, from
 its wire fields (``Perception.add_obstacle_distance``: decode, detection, coverage ring, tracks,
-then ``guidance_obstacles(t, 16)``, the guidance core's arrays of the 16 slots the service
-gives it; the same arrays as ``obstacles(t).to_guidance(16)``, cheaper), plus one
+then ``guidance_obstacles(t, pose)``, the guidance core's arrays of the 16 nearest tracks (the
+default ``max_obstacles``) the service gives it; the same arrays as
+``obstacles(t).to_guidance(16)`` while no more than 16 are tracked, cheaper), plus one
 :func:`geoavoid_mav.guidance.guidance_step` (movement strategy, Eq. 31-33, and the laws,
 Eq. 7-30) over the M obstacles. ``perception_us``, ``guidance_us`` and their sum ``total_us``
 (median of repeats, time.perf_counter: wall), the same as process CPU time (``*_cpu_us``,
@@ -94,7 +95,7 @@ def single(m: int, repeats: int) -> dict[str, float]:
     for pose, fields in scans:
         c0, t0 = time.process_time(), time.perf_counter()
         perception.add_obstacle_distance(pose, *fields)
-        sensed = perception.guidance_obstacles(pose.t_s, 16)
+        sensed = perception.guidance_obstacles(pose.t_s, pose)
         c1, t1 = time.process_time(), time.perf_counter()
         vehicle = VehicleState.of(pose.x_m, pose.y_m, pose.psi_rad, 2.0, 0.0)
         guidance_step(state, vehicle, obstacles, path, target, params, DT_S)

@@ -19,6 +19,15 @@ mission_timeout_s: 10.0
 start_align_ms: 0                # > 0: a start waits for the next whole multiple (ms, autopilot time); geoavoid sim uses 1000
 require_obstacle_data: true
 rerun: ""                        # spawn | connect | save:FILE
+perception:                      # the obstacle tracker (docs/perception.md)
+  gate_m: 1.0                    # a detection this near a track's centre updates it
+  smoothing: 0.3                 # weight of a new detection in a track, (0, 1]
+  timeout_s: 2.0                 # a track unseen this long is forgotten
+  coverage_hold_s: 0.25          # a reading counts as coverage of its sector this long
+  ring_bin_deg: 1.0              # resolution of the coverage ring
+  max_obstacles: 16              # guidance slots, filled by the tracks nearest to the vehicle
+  velocity_gain: 0.2             # beta of the centre's alpha-beta filter (0: obstacles still)
+  max_speed_mps: 5.0             # bound on an obstacle's estimated speed
 guidance:                        # defaults of the GA_* MAVLink parameters of component 191
   k1: 0.8                        # GA_K1       1/s   Eq. (8)
   k2: 1.2                        # GA_K2       m     Eq. (8)

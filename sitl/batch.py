@@ -75,8 +75,8 @@ from geoavoid_mav.guidance import (
 )
 from geoavoid_mav.path.reference import PathPoint, ReferencePath, _evaluate
 from geoavoid_mav.perception import (
-    GUIDANCE_MAX_OBSTACLES,
     Perception,
+    PerceptionConfig,
     PoseEnu,
     RangeScan,
     ScanFrame,
@@ -130,7 +130,8 @@ class ServiceLoop:
     yaw_kp_per_s: nose-to-heading P gain [1/s]. lead_s: velocity-loop lag led along omega [s].
     lag_margin_m: obstacles grown by this for the laws [m]. alt_kp_per_s: altitude hold P gain
     [1/s]. vz_max_mps: vertical speed limit [m/s]. v_max_mps: horizontal speed limit [m/s].
-    omega_max_rad_s: yaw-rate limit of the setpoint [rad/s].
+    omega_max_rad_s: yaw-rate limit of the setpoint [rad/s]. perception: the tracker's settings
+    (service.yaml's ``perception:``; its ``max_obstacles`` cuts the tracker mode's arrays).
     """
 
     guidance_rate_hz: float = 50.0
@@ -141,6 +142,7 @@ class ServiceLoop:
     vz_max_mps: float = 1.0
     v_max_mps: float = 4.0
     omega_max_rad_s: float = 3.0
+    perception: PerceptionConfig = field(default_factory=PerceptionConfig)
 
     @classmethod
     def from_service_config(cls) -> ServiceLoop:
@@ -158,7 +160,8 @@ class ServiceLoop:
         names = ("yaw_kp_per_s", "lead_s", "lag_margin_m", "alt_kp_per_s", "vz_max_mps",
                  "v_max_mps", "omega_max_rad_s")
         values: dict[str, float] = {n: float(g[n]) for n in names if n in g}
-        return cls(guidance_rate_hz=float(config.guidance_rate_hz), **values)
+        return cls(guidance_rate_hz=float(config.guidance_rate_hz),
+                   perception=config.perception.to_config(), **values)
 
 
 class BatchReference:
@@ -455,11 +458,15 @@ def _track(
 
 
 def _tracked(
-    perceptions: Sequence[Perception], t_s: float, margin_m: float
+    perceptions: Sequence[Perception], t_s: float, x: FloatArray, y: FloatArray, margin_m: float
 ) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.bool_]]:
-    """The trackers' obstacles as padded (N, GUIDANCE_MAX_OBSTACLES) arrays, radii grown by the
-    lag margin (what the service's feed hands its guidance)."""
-    rows = [p.guidance_obstacles(t_s, GUIDANCE_MAX_OBSTACLES) for p in perceptions]
+    """The trackers' obstacles nearest to each vehicle (ENU ``x``, ``y``) as padded
+    (N, max_obstacles) arrays, radii grown by the lag margin (what the service's feed hands its
+    guidance)."""
+    rows = [
+        p.guidance_obstacles(t_s, PoseEnu(t_s, float(x[i]), float(y[i]), math.nan))
+        for i, p in enumerate(perceptions)
+    ]
     width = max(1, *(r.x_m.shape[1] for r in rows))
     n = len(rows)
     ox, oy, rad = np.zeros((n, width)), np.zeros((n, width)), np.zeros((n, width))
@@ -567,8 +574,8 @@ def run_batch(
     ovx, ovy = batch.obstacle_vx_mps, batch.obstacle_vy_mps
     orad, ovalid = batch.obstacle_radius_m, batch.obstacle_valid
     m = ox0.shape[1]
-    tracks = BatchTracks(n, m)
-    perceptions = [Perception() for _ in range(n)] if tracker else []
+    tracks = BatchTracks(n, m, lp.perception)
+    perceptions = [Perception(lp.perception) for _ in range(n)] if tracker else []
 
     gstate = GuidanceState.initial(n)
     psi_cmd = np.full(n, np.nan)
@@ -668,7 +675,7 @@ def run_batch(
                     math.radians(batch.sensor.angle_offset_deg),
                     math.radians(batch.sensor.increment_deg), max_range))
         if tracker:
-            sensed_x, sensed_y, grown, sensed = _tracked(perceptions, t, lp.lag_margin_m)
+            sensed_x, sensed_y, grown, sensed = _tracked(perceptions, t, x, y, lp.lag_margin_m)
         else:
             sensed_x, sensed_y, sensed_r, sensed = tracks.obstacles(t)
             grown = sensed_r + lp.lag_margin_m

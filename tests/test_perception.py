@@ -11,6 +11,7 @@ from geoavoid_mav.guidance import Obstacles
 from geoavoid_mav.perception import (
     CentreMethod,
     DetectionConfig,
+    ObstacleSet,
     Perception,
     PerceptionConfig,
     PoseEnu,
@@ -323,28 +324,33 @@ def test_converts_to_the_guidance_core_obstacles() -> None:
 
 
 def test_guidance_obstacles_equal_the_obstacle_set_arrays() -> None:
-    """The array fast path gives what obstacles(t, pose).to_guidance(M) gives, moving tracks
-    included, with and without a pose, truncated and padded."""
+    """The array fast path gives the nearest ``max_obstacles`` of obstacles(t, pose), in
+    creation (id) order, as to_guidance(M) gives them: moving tracks included, truncated and
+    padded, from the scan's pose and from a pose far from it."""
     rng = np.random.default_rng(5)
     truths = [(float(x), float(y), 0.4) for x, y in rng.uniform(-4.5, 4.5, (12, 2))]
     truths = [t for t in truths if math.hypot(t[0], t[1]) > 1.0]
-    perception = Perception()
+    perceptions = {m: Perception(PerceptionConfig(max_obstacles=m)) for m in (3, 16)}
     checked = 0
     for k in range(25):
         t = 0.1 * k
         pose = PoseEnu(t, 0.05 * k, 0.02 * k, 0.1 * k)
+        elsewhere = PoseEnu(t, 4.0, -4.0, 0.0)
         moved = [(x + 0.3 * t, y, r) for x, y, r in truths]  # moving: velocity estimates
-        perception.add_scan(_look(pose, moved), pose)
-        for when, at in ((t, pose), (t + 0.05, None), (t + 0.05, pose)):
-            for m in (3, 16):
-                fast = perception.guidance_obstacles(when, m, at)
-                slow = perception.obstacles(when, at).to_guidance(m)
+        for m, perception in perceptions.items():
+            perception.add_scan(_look(pose, moved), pose)
+            for when, at in ((t, pose), (t + 0.05, pose), (t + 0.05, elsewhere)):
+                fast = perception.guidance_obstacles(when, at)
+                ranked = perception.obstacles(when, at)
+                kept = tuple(sorted(ranked.obstacles[:m], key=lambda ob: ob.id))
+                slow = ObstacleSet(ranked.t_s, kept).to_guidance(m)
                 for name in ("x_m", "y_m", "radius_m", "valid"):
                     np.testing.assert_array_equal(getattr(fast, name), getattr(slow, name))
                 checked += int(slow.valid.sum())
     assert checked > 300
-    assert perception.guidance_obstacles(10.0, 4).valid.sum() == 0  # all timed out
-    assert perception.guidance_obstacles(10.0, 4).x_m.shape == (1, 4)
+    far = PoseEnu(10.0, 0.0, 0.0, 0.0)
+    assert perceptions[3].guidance_obstacles(10.0, far).valid.sum() == 0  # all timed out
+    assert perceptions[3].guidance_obstacles(10.0, far).x_m.shape == (1, 3)
 
 
 def test_wide_single_beams_confirm_the_lidar_track_without_phantoms() -> None:

@@ -58,8 +58,8 @@ from geoavoid_mav.perception.scan import RangeScan, RejectReason, ScanRejectedEr
 _SEEN_RUNS = re.compile(b"[\\x01\\x02]+")  # hit or free sectors (SectorView.codes)
 _FREE_RUNS = re.compile(b"\\x02+")
 
-#: How many of the nearest tracks the guidance gets (its obstacle columns M), in the service
-#: and in the batch simulator alike.
+#: How many of the nearest tracks the guidance gets (its obstacle columns M) by default
+#: (:attr:`PerceptionConfig.max_obstacles`), in the service and in the batch simulator alike.
 GUIDANCE_MAX_OBSTACLES = 16
 CLOCK_JUMP_S = 1.0  # a scan this much older than the newest one means the clock went back
 
@@ -71,7 +71,8 @@ class PerceptionConfig:
     ``gate_m``: association gate between centres; ``smoothing``: exponential weight of a new
     detection, 0..1; ``timeout_s``: a track unseen this long is forgotten; ``coverage_hold_s``:
     how long a reading counts as coverage; ``ring_bin_rad``: resolution of the coverage ring;
-    ``max_obstacles``: slots in the guidance arrays (nearest first); ``velocity_gain``: the
+    ``max_obstacles``: slots in the guidance arrays (the nearest tracks fill them, see
+    :meth:`Perception.guidance_obstacles`); ``velocity_gain``: the
     beta of the alpha-beta filter on the centre (0 keeps every obstacle still);
     ``max_speed_mps``: bound on an obstacle's estimated speed.
     """
@@ -82,7 +83,7 @@ class PerceptionConfig:
     timeout_s: float = 2.0
     coverage_hold_s: float = 0.25
     ring_bin_rad: float = math.radians(1.0)
-    max_obstacles: int = 16
+    max_obstacles: int = GUIDANCE_MAX_OBSTACLES
     velocity_gain: float = 0.2
     max_speed_mps: float = 5.0
 
@@ -296,26 +297,39 @@ class Perception:
             now.sort(key=lambda ob: math.hypot(ob.x_m - pose.x_m, ob.y_m - pose.y_m) - ob.radius_m)
         return ObstacleSet(t_s=float(t_s), obstacles=tuple(now))
 
-    def guidance_obstacles(
-        self, t_s: float, max_obstacles: int, pose: PoseEnu | None = None
-    ) -> Obstacles:
-        """``obstacles(t_s, pose).to_guidance(max_obstacles)``, the same arrays, without the
-        per-track :class:`TrackedObstacle` objects (for the once-per-setpoint caller)."""
+    def guidance_obstacles(self, t_s: float, pose: PoseEnu) -> Obstacles:
+        """The guidance core's arrays (shape (1, ``config.max_obstacles``)) of the tracks alive
+        at ``t_s`` whose surface is nearest to ``pose``, in creation order; unused slots are
+        invalid zeros. Built straight from the tracks, without the per-track
+        :class:`TrackedObstacle` objects of :meth:`obstacles` (for the once-per-setpoint
+        caller).
+
+        The pose is required: cut in creation order, the slots would keep old far tracks and
+        drop the new near one that matters once more tracks are alive than there are slots.
+        The slots keep creation order (not nearest first) because the laws take them as a
+        set, and so a flight with no more tracks than slots sees what it saw before the cut
+        existed, bit for bit.
+        """
         self._forget(t_s)
         t = float(t_s)
+        slots = self.config.max_obstacles
         rows = []
         for tr in self._tracks:
             ahead_s = max(0.0, t - tr.last_seen_s)
             rows.append((tr.x_m + tr.vx_mps * ahead_s, tr.y_m + tr.vy_mps * ahead_s, tr.radius_m))
-        if pose is not None:
+        if len(rows) > slots:
             px, py = pose.x_m, pose.y_m
-            rows.sort(key=lambda row: math.hypot(row[0] - px, row[1] - py) - row[2])
-        del rows[max_obstacles:]
+            # A stable sort: at equal distances the older track wins, as in obstacles().
+            nearest = sorted(
+                range(len(rows)),
+                key=lambda i: math.hypot(rows[i][0] - px, rows[i][1] - py) - rows[i][2],
+            )
+            rows = [rows[i] for i in sorted(nearest[:slots])]
         n = len(rows)
-        table = np.zeros((3, max_obstacles))
+        table = np.zeros((3, slots))
         if n:
             table[:, :n] = np.array(rows).T
-        valid = np.zeros((1, max_obstacles), dtype=bool)
+        valid = np.zeros((1, slots), dtype=bool)
         valid[0, :n] = True
         return Obstacles(x_m=table[0:1], y_m=table[1:2], radius_m=table[2:3], valid=valid)
 

@@ -53,7 +53,7 @@ def build_service(
         config,
         link,
         params=params,
-        obstacles=PerceptionFeed(),
+        obstacles=PerceptionFeed(config.perception.to_config()),
         mission_source=source,
         notifier=notifier,
         sink=sink,

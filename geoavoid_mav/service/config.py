@@ -17,7 +17,10 @@ import msgspec
 
 from geoavoid_mav.errors import ConfigError
 from geoavoid_mav.files import load_yaml_struct
+from geoavoid_mav.perception import PerceptionConfig
 from geoavoid_mav.service.params import ParamStore
+
+_PERCEPTION = PerceptionConfig()  # the defaults of the perception section
 
 
 class SigningSection(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
@@ -34,6 +37,47 @@ class SigningSection(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     key_file: str
     link_id: int = 0
     accept_unsigned: bool = False
+
+
+class PerceptionSection(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """``perception:`` of the service config: the obstacle tracker's settings
+    (:class:`geoavoid_mav.perception.PerceptionConfig`; docs/perception.md). The detection
+    settings (clustering, centre fit) keep their defaults.
+
+    Fields:
+        gate_m: association gate between a detection's and a track's centre (> 0).
+        smoothing: weight of a new detection in a track's centre and radius, (0, 1].
+        timeout_s: a track unseen this long (autopilot time) is forgotten (> 0).
+        coverage_hold_s: how long a reading counts as coverage of its sector (> 0).
+        ring_bin_deg: resolution of the coverage ring, 0.1..10 degrees.
+        max_obstacles: slots of the guidance's obstacle arrays, 1..64: the tracks nearest to
+            the vehicle fill them.
+        velocity_gain: beta of the alpha-beta filter on a track's centre, [0, 1] (0 keeps
+            every obstacle still).
+        max_speed_mps: bound on an obstacle's estimated speed (>= 0).
+    """
+
+    gate_m: float = _PERCEPTION.gate_m
+    smoothing: float = _PERCEPTION.smoothing
+    timeout_s: float = _PERCEPTION.timeout_s
+    coverage_hold_s: float = _PERCEPTION.coverage_hold_s
+    ring_bin_deg: float = math.degrees(_PERCEPTION.ring_bin_rad)
+    max_obstacles: int = _PERCEPTION.max_obstacles
+    velocity_gain: float = _PERCEPTION.velocity_gain
+    max_speed_mps: float = _PERCEPTION.max_speed_mps
+
+    def to_config(self) -> PerceptionConfig:
+        """The tracker's settings (degrees to radians)."""
+        return PerceptionConfig(
+            gate_m=self.gate_m,
+            smoothing=self.smoothing,
+            timeout_s=self.timeout_s,
+            coverage_hold_s=self.coverage_hold_s,
+            ring_bin_rad=math.radians(self.ring_bin_deg),
+            max_obstacles=self.max_obstacles,
+            velocity_gain=self.velocity_gain,
+            max_speed_mps=self.max_speed_mps,
+        )
 
 
 class ServiceConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
@@ -68,6 +112,7 @@ class ServiceConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
         guidance: defaults of the GA_* parameters by field name (k1, k2, ..., vz_max_mps).
         rerun: ``spawn``, ``connect`` or ``save:FILE``; empty for no visualisation.
         signing: MAVLink 2 signing (:class:`SigningSection`); absent: off.
+        perception: the obstacle tracker's settings (:class:`PerceptionSection`).
         state_dir: directory where GA_* parameters set at run time are persisted
             (``params.json``, written atomically; see :mod:`geoavoid_mav.state`) and read back
             at start; empty (the default): nothing is persisted. The deployment uses
@@ -95,6 +140,7 @@ class ServiceConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     guidance: dict[str, float] = msgspec.field(default_factory=dict)
     rerun: str = ""
     signing: SigningSection | None = None
+    perception: PerceptionSection = msgspec.field(default_factory=PerceptionSection)
     state_dir: str = ""
 
     def field_problems(self) -> Iterable[tuple[tuple[str, ...], str]]:
@@ -142,12 +188,32 @@ def _field_problems(config: ServiceConfig) -> Iterable[tuple[tuple[str, ...], st
             yield ("signing", "link_id"), f"expected 0..255, got {config.signing.link_id}"
         if not config.signing.key_file.strip():
             yield ("signing", "key_file"), "expected the path of a key file, got ''"
+    yield from _perception_problems(config.perception)
     try:
         ParamStore(config.guidance)
     except ConfigError as error:
         for problem in error.problems:
             key, _, message = problem.partition(": ")
             yield ("guidance", key), message
+
+
+def _perception_problems(section: PerceptionSection) -> Iterable[tuple[tuple[str, ...], str]]:
+    def bad(name: str, expected: str) -> tuple[tuple[str, ...], str]:
+        return ("perception", name), f"expected {expected}, got {getattr(section, name)!r}"
+
+    for name in ("gate_m", "timeout_s", "coverage_hold_s"):
+        if not (math.isfinite(getattr(section, name)) and getattr(section, name) > 0.0):
+            yield bad(name, "a positive number")
+    if not 0.0 < section.smoothing <= 1.0:
+        yield bad("smoothing", "(0, 1]")
+    if not 0.1 <= section.ring_bin_deg <= 10.0:
+        yield bad("ring_bin_deg", "0.1..10 degrees")
+    if not 1 <= section.max_obstacles <= 64:
+        yield bad("max_obstacles", "1..64")
+    if not 0.0 <= section.velocity_gain <= 1.0:
+        yield bad("velocity_gain", "[0, 1]")
+    if not (math.isfinite(section.max_speed_mps) and section.max_speed_mps >= 0.0):
+        yield bad("max_speed_mps", "a number >= 0")
 
 
 def check_config(config: ServiceConfig, source: str = "service config") -> ServiceConfig:

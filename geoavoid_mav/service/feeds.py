@@ -26,7 +26,6 @@ from geoavoid_mav.mavlink.messages import mavlink
 from geoavoid_mav.mavlink.mission_client import MissionDownload, TransferState
 from geoavoid_mav.mavlink.mission_items import mission_from_items
 from geoavoid_mav.perception import (
-    GUIDANCE_MAX_OBSTACLES,
     Perception,
     PerceptionConfig,
     PoseEnu,
@@ -89,8 +88,10 @@ class PerceptionFeed:
         self._t_s = t_s
         return True
 
-    def obstacles(self, t_s: float) -> Obstacles:
-        return self._perception.guidance_obstacles(t_s, GUIDANCE_MAX_OBSTACLES)
+    def obstacles(self, t_s: float, x_m: float, y_m: float) -> Obstacles:
+        """The tracks nearest to the vehicle at (``x_m``, ``y_m``) ENU, as guidance arrays."""
+        pose = PoseEnu(t_s=t_s, x_m=x_m, y_m=y_m, psi_rad=math.nan)  # the cut needs no heading
+        return self._perception.guidance_obstacles(t_s, pose)
 
     def last_scan_wall_s(self) -> float:
         return self._last_scan_wall_s

@@ -131,7 +131,8 @@ class ObstacleFeed(Protocol):
 
     ``on_scan`` takes OBSTACLE_DISTANCE / DISTANCE_SENSOR with the pose at the scan's time and
     returns False (counted by the feed) for a scan it rejected; ``obstacles`` gives the tracked
-    obstacles as the guidance core's arrays (N = 1); ``last_scan_wall_s`` / ``last_scan_t_s``
+    obstacles nearest to the vehicle at (``x_m``, ``y_m``) as the guidance core's arrays
+    (N = 1); ``last_scan_wall_s`` / ``last_scan_t_s``
     the wall / autopilot time of the newest accepted scan (-inf before any);
     ``blind_in_direction`` whether unknown sectors cover the cone of half-width
     ``half_width_rad`` around ENU direction ``direction_rad``.
@@ -140,7 +141,7 @@ class ObstacleFeed(Protocol):
     def on_scan(
         self, msg: Message, t_s: float, x_m: float, y_m: float, psi_rad: float, wall_s: float
     ) -> bool: ...
-    def obstacles(self, t_s: float) -> Obstacles: ...
+    def obstacles(self, t_s: float, x_m: float, y_m: float) -> Obstacles: ...
     def last_scan_wall_s(self) -> float: ...
     def last_scan_t_s(self) -> float: ...
     def blind_in_direction(self, direction_rad: float, half_width_rad: float) -> bool: ...
@@ -662,7 +663,7 @@ class Service:
         # the track is noise, so the heading the laws last commanded stands in.
         psi = math.atan2(vy, vx) if math.hypot(vx, vy) >= HEADING_SPEED_MPS else self._psi_cmd
         vehicle = VehicleState.of(x, y, psi, vx, vy)
-        obstacles = self.feed.obstacles(t_s)
+        obstacles = self.feed.obstacles(t_s, x, y)
         if self._lag_margin_m > 0.0:
             # The laws ride the risk circle of Eq. (12) exactly (alpha -> beta); the autopilot's
             # velocity loop lags the command, so the real track sags inside it. Serving the laws
