@@ -28,8 +28,6 @@ from sitl.batch import ServiceLoop
 from sitl.sensors.range import RangeSensor, RangeSensorConfig
 from tests.tools.net import free_udp_port
 
-pytestmark = [pytest.mark.unit]
-
 RADIUS_M = 0.3
 # Six cylinders on a line east of the origin, 1.5 m apart; the vehicle sees them all at once.
 LINE = [(1.5 * (k + 1), 0.0, RADIUS_M) for k in range(6)]
@@ -53,6 +51,7 @@ def _centres(obstacles) -> list[float]:
     return sorted(round(float(x), 1) for x in obstacles.x_m[0, obstacles.valid[0]])
 
 
+@pytest.mark.unit
 def test_the_nearest_tracks_fill_the_slots_not_the_oldest() -> None:
     """Three slots, six tracks made far to near: the three nearest to the vehicle's pose are
     kept (in creation order), and the set follows the vehicle when it moves."""
@@ -72,6 +71,7 @@ def test_the_nearest_tracks_fill_the_slots_not_the_oldest() -> None:
     assert _centres(at_far_end) == pytest.approx([6.0, 7.5, 9.0], abs=0.1)
 
 
+@pytest.mark.unit
 def test_nearest_is_by_surface_not_by_centre() -> None:
     """One slot: a wide cylinder whose centre is farther but whose surface is nearer wins."""
     perception = Perception(PerceptionConfig(max_obstacles=1))
@@ -81,6 +81,7 @@ def test_nearest_is_by_surface_not_by_centre() -> None:
     assert kept == pytest.approx(4.0, abs=0.15)
 
 
+@pytest.mark.unit
 def test_fewer_tracks_than_slots_are_all_kept_in_creation_order() -> None:
     perception = Perception(PerceptionConfig(max_obstacles=8))
     _tracked_in_order(perception, LINE)
@@ -91,6 +92,7 @@ def test_fewer_tracks_than_slots_are_all_kept_in_creation_order() -> None:
     assert (got.x_m[0, 6:] == 0.0).all()
 
 
+@pytest.mark.unit
 def test_the_service_feed_cuts_at_the_vehicle_position_from_real_messages() -> None:
     """PerceptionFeed: OBSTACLE_DISTANCE messages in, the slots nearest to where the vehicle
     is now out (the service passes its position with every setpoint)."""
@@ -110,6 +112,7 @@ def test_the_service_feed_cuts_at_the_vehicle_position_from_real_messages() -> N
     assert _centres(feed.obstacles(0.3, 8.0, 0.0)) == pytest.approx([7.5, 9.0], abs=0.1)
 
 
+@pytest.mark.unit
 def test_perception_section_reaches_the_tracker(tmp_path: Path) -> None:
     path = tmp_path / "service.yaml"
     path.write_text(
@@ -124,6 +127,7 @@ def test_perception_section_reaches_the_tracker(tmp_path: Path) -> None:
     assert config.gate_m == PerceptionConfig().gate_m  # the rest at the defaults
 
 
+@pytest.mark.unit
 def test_shipped_and_empty_configs_give_the_tracker_defaults(tmp_path: Path) -> None:
     assert load_service_config(default_config_path()).perception.to_config() == PerceptionConfig()
     path = tmp_path / "service.yaml"
@@ -131,6 +135,7 @@ def test_shipped_and_empty_configs_give_the_tracker_defaults(tmp_path: Path) -> 
     assert load_service_config(path).perception.to_config() == PerceptionConfig()
 
 
+@pytest.mark.unit
 def test_perception_problems_name_the_field_and_line(tmp_path: Path) -> None:
     path = tmp_path / "service.yaml"
     path.write_text(
@@ -148,6 +153,7 @@ def test_perception_problems_name_the_field_and_line(tmp_path: Path) -> None:
     assert f"{path}:7: perception.velocity_gain: expected [0, 1], got 2.0" in text
 
 
+@pytest.mark.unit
 def test_unknown_perception_key_is_an_error_naming_it(tmp_path: Path) -> None:
     path = tmp_path / "service.yaml"
     path.write_text("perception:\n  max_obstacle: 4\n")
@@ -157,6 +163,7 @@ def test_unknown_perception_key_is_an_error_naming_it(tmp_path: Path) -> None:
     assert ":2:" in info.value.problems[0]
 
 
+@pytest.mark.unit
 def test_the_batch_loop_reads_the_same_section() -> None:
     loop = ServiceLoop.from_service_config()
     shipped = load_service_config(default_config_path()).perception.to_config()
