@@ -4,8 +4,6 @@ sd_notify, a bad configuration and the telemetry rate it asks for.
 
 from __future__ import annotations
 
-import contextlib
-import socket
 import time
 from pathlib import Path
 
@@ -14,6 +12,7 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from tests.tools.configs import CONFIGS
+from tests.tools.notify import NotifyListener
 from tests.tools.processes import geoavoid
 from tests.tools.rig import SERVICE
 
@@ -24,8 +23,7 @@ def test_service_comes_up_idle_and_serves_its_parameters(
     """IDLE at start, never flies by itself; GA_* over the parameter protocol; commands ACKed;
     sd_notify READY=1 / WATCHDOG=1 / STOPPING=1 on a real unix datagram socket."""
     notify_path = tmp_path / "notify.sock"
-    notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-    notify.bind(str(notify_path))
+    notify = NotifyListener(notify_path)  # read all along, as systemd does
     monkeypatch.setenv("NOTIFY_SOCKET", str(notify_path))
     monkeypatch.setenv("WATCHDOG_USEC", "1000000")  # ping every 0.5 s
     rig = rig_factory("px4", CONFIGS / "worlds" / "paper_example1.yaml")
@@ -59,19 +57,16 @@ def test_service_comes_up_idle_and_serves_its_parameters(
     time.sleep(0.5)
     heartbeat = rig.mode_heartbeat()
     assert not heartbeat.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    # The loop pings every 0.5 s of wall time: wait for three (however slow the machine is)
+    # rather than count what the test's own duration happened to allow.
+    notify.wait_count("WATCHDOG=1", 3, timeout_s=30.0)
     rig.stop_service()
     assert rig.service_rc == 0
     assert rig.stats["phase"] == "IDLE"
     assert rig.stats["setpoints"] == 0
-    datagrams: list[str] = []
-    notify.settimeout(0.2)
-    with contextlib.suppress(TimeoutError):
-        while True:
-            datagrams.append(notify.recv(4096).decode())
-    notify.close()
-    lines = [line for d in datagrams for line in d.split("\n")]
+    lines = notify.close()
     assert "READY=1" in lines
-    assert lines.count("WATCHDOG=1") >= 3  # several seconds up, a ping every 0.5 s
+    assert lines.count("WATCHDOG=1") >= 3
     assert lines[-1] == "STOPPING=1"
     assert any(line.startswith("STATUS=geoavoid: autopilot link up") for line in lines)
 

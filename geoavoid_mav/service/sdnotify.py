@@ -11,8 +11,12 @@ two ``WATCHDOG=1``; sd_watchdog_enabled(3) recommends pinging at half of it, whi
 on the injected clock. ``$WATCHDOG_PID``, when set, names the process the watchdog is for.
 
 A failed send never raises (the flight must not stop because the notify socket went away):
-it is counted in :attr:`SdNotifier.send_errors` with the last error kept. Malformed environment
-values raise :class:`~geoavoid_mav.errors.ConfigError` naming the variable.
+it is counted in :attr:`SdNotifier.send_errors` with the last error kept. Nor does a send
+wait: the kernel queues few datagrams per unix socket (``net.unix.max_dgram_qlen``, often
+10), and a blocking send to a reader that fell behind would stall the guidance loop it is
+called from until the reader caught up; a datagram the full queue refuses is counted instead.
+Malformed environment values raise :class:`~geoavoid_mav.errors.ConfigError` naming the
+variable.
 """
 
 from __future__ import annotations
@@ -102,7 +106,7 @@ class SdNotifier:
                 self._socket = socket.socket(
                     socket.AF_UNIX, socket.SOCK_DGRAM | socket.SOCK_CLOEXEC
                 )
-            self._socket.sendto(payload, self._address)
+            self._socket.sendto(payload, socket.MSG_DONTWAIT, self._address)
         except OSError as error:
             self.send_errors += 1
             self.last_error = f"{type(error).__name__}: {error}"
