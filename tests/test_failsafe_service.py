@@ -33,6 +33,7 @@ from tests.tools.configs import MISSION1, WORLD1
 from tests.tools.processes import geoavoid
 from tests.tools.rig import (
     HOLD_TIMEOUT_S,
+    STALL_TOLERANT,
     FlightTruth,
     Rig,
     fly_until_tracking,
@@ -270,7 +271,10 @@ def test_mission_abort_from_the_cli_holds(rig_factory) -> None:
 def test_slow_positions_guidance_still_runs_at_its_rate(rig_factory) -> None:
     """LOCAL_POSITION_NED at 10 Hz: between positions, guidance runs on the newest one
     dead-reckoned to the autopilot's clock (ATTITUDE still at 50 Hz), at 50 Hz."""
-    rig = rig_factory("px4", WORLD1)
+    # Between two positions the SITL free-runs (it waits only at a position): a machine that
+    # held the service past the shipped 0.5 s wall-clock limit between positions made it stop
+    # (position stale), which is the failsafe tests' subject, not this one's.
+    rig = rig_factory("px4", WORLD1, **STALL_TOLERANT)
     fly_until_tracking(rig)
     slow = rig.autopilot_command(
         mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 1e5)

@@ -14,6 +14,7 @@ import json
 import math
 import re
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -37,6 +38,19 @@ SERVICE = (1, 191)
 HOLD_TIMEOUT_S = 20.0
 
 GA_NAMES = {"k1": "GA_K1", "k2": "GA_K2", "k3": "GA_K3", "k_avoid": "GA_K_AVOID"}
+
+#: For a flight test that is not about timing under load (``Rig(..., **STALL_TOLERANT)``): the
+#: SITL waits up to 5 s of wall time for each lockstep answer, not 0.2 s after which it
+#: free-runs at 20x (a machine that holds the service for 0.3 s would throw the flight 2
+#: simulated seconds ahead without guidance), and the service calls a stream stale after 5 s
+#: instead of 0.5 s (1 s for obstacles), which a loaded machine can take between two
+#: datagrams. Each limit counts on both clocks, but in lockstep the autopilot's clock waits for
+#: the service, so in practice only the wall-clock half is loosened. The failsafe tests keep
+#: the shipped limits.
+STALL_TOLERANT: dict[str, Any] = {
+    "config": {"position_timeout_s": 5.0, "attitude_timeout_s": 5.0, "obstacle_timeout_s": 5.0},
+    "sitl_args": ("--lockstep-timeout", "5"),
+}
 
 
 @dataclass
@@ -64,6 +78,7 @@ class Rig:
         *,
         config: dict[str, Any] | None = None,
         extra_ground: bool = False,
+        sitl_args: Sequence[str] = (),
     ) -> None:
         self.tmp_path = tmp_path
         self.autopilot = autopilot
@@ -101,6 +116,7 @@ class Rig:
             *outs,
             "--truth",
             str(self.truth_path),
+            *sitl_args,
         )
         self.stats: dict[str, Any] = {}
         self.service_rc: int | None = None
