@@ -19,11 +19,13 @@ from __future__ import annotations
 import math
 import signal
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from tests.tools.configs import MISSION1, WORLD1
+from tests.tools.notify import NotifyListener
 from tests.tools.processes import geoavoid
 from tests.tools.rig import FlightTruth, Rig, fly_until_tracking, is_hold, wait_hold
 
@@ -63,15 +65,23 @@ def _restart_service(rig: Rig) -> None:
 
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 def test_sigkill_mid_flight_the_autopilot_stops_and_a_restart_stays_idle(
-    rig_factory, autopilot: str
+    rig_factory, autopilot: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
+    # The service's own word that it avoids, straight from it (its sd_notify STATUS, read by a
+    # thread): heard over the ground link it came behind a queue of the SITL's telemetry, which
+    # a loaded test process reads late while lockstep runs the flight several times faster
+    # than real time, so the kill landed seconds further on, past O1.
+    notify = NotifyListener(tmp_path / "notify.sock")
+    monkeypatch.setenv("NOTIFY_SOCKET", str(notify.path))
     rig = rig_factory(autopilot, WORLD1)
+    monkeypatch.delenv("NOTIFY_SOCKET")  # not for the restarted service
     fly_until_tracking(rig, MISSION1)
     # The killed service set the timeout before arming (it was 1 s / 3 s).
     rig.wait_text(rf"geoavoid: {LOSS_PARAM[autopilot]} set to 0.5 s", 1.0)
     # Killed while avoiding O1 (about 2.4 s into tracking): the worst moment to coast.
-    rig.wait_text(r"guidance AVOID", 60.0)
+    notify.wait_count("STATUS=geoavoid: guidance AVOID", 1, timeout_s=60.0)
     rig.service.proc.send_signal(signal.SIGKILL)
+    notify.close()
     assert rig.service.proc.wait(timeout=10.0) == -signal.SIGKILL
     rig.service.stop()
     heartbeat = wait_hold(rig) if autopilot == "px4" else rig.mode_heartbeat()
@@ -96,8 +106,9 @@ def test_sigkill_mid_flight_the_autopilot_stops_and_a_restart_stays_idle(
     assert float(speed[(t > t_kill - 2.0) & (t <= t_kill)].max()) > 1.0
     moving = np.flatnonzero((t >= t_kill) & (speed >= 0.2))
     at_rest_s = (float(t[moving[-1]]) if moving.size else t_kill) - t_kill
-    print(f"\n{autopilot}: SIGKILL at t={t_kill:.2f} s; at rest (< 0.2 m/s) {at_rest_s:.2f} s "
-          f"later; min clearance {_min_clearance_m(flight):.2f} m; after restart "
+    x_kill = float(np.interp(t_kill, t, cols["x_m"]))
+    print(f"\n{autopilot}: SIGKILL at t={t_kill:.2f} s, x={x_kill:.2f} m; at rest (< 0.2 m/s) "
+          f"{at_rest_s:.2f} s later; min clearance {_min_clearance_m(flight):.2f} m; after restart "
           f"{stats['setpoints']} setpoints, phase {stats['phase']}")
     assert at_rest_s < STOP_WITHIN_S[autopilot]
     assert float(speed[-1]) < 0.2
