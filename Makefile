@@ -18,10 +18,11 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/geoavoid demo
 
-# Every tier (unit, integration, flight; tests/conftest.py): what CI runs.
+# Every tier (unit, integration, flight; tests/conftest.py): what CI runs. Two workers
+# (pytest-xdist), tests dealt one by one, a module with a module-scoped fixture kept together.
 test: $(STAMP)
 	$(PY) -m ruff check .
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n 2 --dist loadgroup
 
 # The unit tier alone: pure, no sockets or processes; under a minute on 2 cores.
 test-fast: $(STAMP)

@@ -145,10 +145,29 @@ def _tiers_of(item: pytest.Item) -> set[str]:
     return {listed} if listed else set()
 
 
+def _has_module_fixture(item: pytest.Item) -> bool:
+    """The test uses a module- (or session-) scoped fixture (an expensive set-up, such as a
+    campaign flown once for all the module's tests)."""
+    info = getattr(item, "_fixtureinfo", None)
+    if info is None:
+        return False
+    return any(
+        defs and defs[-1].scope in ("module", "session")
+        for name, defs in info.name2fixturedefs.items()
+        if not name.startswith(("_", "tmp_path", "worker_id", "testrun_uid"))
+    )
+
+
 @pytest.hookimpl(tryfirst=True)  # before -m deselects by marker
-def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    # Under pytest-xdist (``make test``: ``-n 2 --dist loadgroup``) tests go to the workers one
+    # by one, except a module with a module-scoped fixture: its tests form one group on one
+    # worker, so the fixture is set up once, not once per worker.
+    xdist = config.pluginmanager.hasplugin("xdist")
     untiered = []
     for item in items:
+        if xdist and _has_module_fixture(item):
+            item.add_marker(pytest.mark.xdist_group(item.path.name))
         tiers = _tiers_of(item)
         if len(tiers) != 1:
             # None, or two (a module's pytestmark and a test's own): -m would select it twice

@@ -89,7 +89,9 @@ def test_mavproxy_params_arm_mode_takeoff_and_wp_load(tmp_path: Path) -> None:
         n_params = int(received.group(1))
         client.wait("HEARTBEAT", STEP_TIMEOUT_S)
         client.send(mavlink.MAVLink_param_request_list_message(1, 1))
-        values = client.collect("PARAM_VALUE", 1.0)
+        # The first answer may take a loaded machine a while; the rest follow it at once.
+        values = [client.wait("PARAM_VALUE", STEP_TIMEOUT_S)]
+        values += client.collect("PARAM_VALUE", 1.0)
         assert n_params == values[0].param_count
         assert sorted({v.param_index for v in values}) == list(range(n_params))
         gcs.write("param fetch")

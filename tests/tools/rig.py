@@ -23,6 +23,7 @@ import numpy as np
 import yaml
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from geoavoid_mav.errors import ProtocolError
 from geoavoid_mav.files import load_mission, load_world
 from geoavoid_mav.mavlink.commands import PendingCommand, run_command
 from geoavoid_mav.mavlink.link import MavlinkLink
@@ -36,6 +37,7 @@ from tests.tools.processes import Process, geoavoid
 START_TIMEOUT_S = 40.0  # interpreter start and imports on a loaded 2-core machine
 SERVICE = (1, 191)
 HOLD_TIMEOUT_S = 20.0
+UPLOAD_ATTEMPTS = 4
 
 GA_NAMES = {"k1": "GA_K1", "k2": "GA_K2", "k3": "GA_K3", "k_avoid": "GA_K_AVOID"}
 
@@ -182,7 +184,16 @@ class Rig:
         items = items_from_mission(
             mission, world.home, with_home_item=self.autopilot == "ardupilot"
         )
-        upload_mission(self.ground, items, on_message=self._record)
+        # The SITL times a mission transfer out on its own clock, which lockstep runs several
+        # times faster than real time: a ground tool held up by a loaded machine can see the
+        # upload cancelled (MAV_MISSION_OPERATION_CANCELLED). An operator uploads again.
+        for attempt in range(1, UPLOAD_ATTEMPTS + 1):
+            try:
+                upload_mission(self.ground, items, on_message=self._record)
+                break
+            except ProtocolError as error:
+                if "OPERATION_CANCELLED" not in str(error) or attempt == UPLOAD_ATTEMPTS:
+                    raise
         for field, value in (mission.guidance.as_dict() if mission.guidance else {}).items():
             if field in GA_NAMES:
                 self.set_param(GA_NAMES[field], value)
