@@ -89,9 +89,13 @@ def test_mavproxy_params_arm_mode_takeoff_and_wp_load(tmp_path: Path) -> None:
         n_params = int(received.group(1))
         client.wait("HEARTBEAT", STEP_TIMEOUT_S)
         client.send(mavlink.MAVLink_param_request_list_message(1, 1))
-        # The first answer may take a loaded machine a while; the rest follow it at once.
-        values = [client.wait("PARAM_VALUE", STEP_TIMEOUT_S)]
-        values += client.collect("PARAM_VALUE", 1.0)
+        # The whole list, however long a loaded machine takes to send it (collect, not wait:
+        # one datagram of the SITL carries several PARAM_VALUEs).
+        values: list = []
+        deadline = time.monotonic() + STEP_TIMEOUT_S
+        while len({v.param_index for v in values}) < n_params and time.monotonic() < deadline:
+            values += client.collect("PARAM_VALUE", 0.5)
+        assert values, "no PARAM_VALUE"
         assert n_params == values[0].param_count
         assert sorted({v.param_index for v in values}) == list(range(n_params))
         gcs.write("param fetch")

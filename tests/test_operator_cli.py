@@ -231,6 +231,10 @@ class CuttingRelay(threading.Thread):
         self.items_passed = 0
         self.cut = False
         self.running = True
+        self.sitl_parser = mavlink.MAVLink(None)
+        self.sitl_parser.robust_parsing = True
+        # Set when the SITL, cut off, gives the upload up itself (MISSION_ACK CANCELLED).
+        self.sitl_gave_up = threading.Event()
 
     def arm(self, cut_after: int | None) -> None:
         self.cut_after = cut_after
@@ -249,6 +253,12 @@ class CuttingRelay(threading.Thread):
             if address == self.sitl:
                 if not self.cut:
                     self.sock.sendto(data, self.cli)
+                elif any(
+                    m.get_type() == "MISSION_ACK"
+                    and m.type == mavlink.MAV_MISSION_OPERATION_CANCELLED
+                    for m in self.sitl_parser.parse_buffer(data) or []
+                ):
+                    self.sitl_gave_up.set()
                 continue
             items = sum(
                 m.get_type() == "MISSION_ITEM_INT" for m in self.parser.parse_buffer(data) or []
@@ -289,6 +299,10 @@ def test_upload_cut_off_midway_keeps_the_previous_mission(tmp_path: Path) -> Non
             assert "stalled" in err or "no MISSION_REQUEST" in err, err
             assert relay.cut
             assert relay.items_passed == 2
+            # The client's cancel was cut off too, so the SITL ends the upload on its own
+            # timeout, a few seconds on; its MISSION_ACK CANCELLED must not reach the next
+            # upload (on a loaded machine it did, and that upload read it as its refusal).
+            assert relay.sitl_gave_up.wait(60.0), "the SITL never gave the cut upload up"
             relay.arm(cut_after=None)
             # More items than the vehicle holds (2000): refused with NO_SPACE, nothing replaced.
             too_long = tmp_path / "too_long.yaml"
