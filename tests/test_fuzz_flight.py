@@ -39,7 +39,6 @@ import yaml
 from geoavoid_mav.mavlink.messages import mavlink, new_encoder
 from tests.tools.configs import CONFIGS
 from tests.tools.net import LOOPBACK
-from tests.tools.rig import STALL_TOLERANT
 
 FRAMES_TOTAL = 110_000
 FLOOD_FRAMES = 20_000
@@ -231,11 +230,7 @@ def test_flight_survives_100k_hostile_frames(rig_factory, tmp_path: Path) -> Non
     plan["waypoints"] = [[0.0, 0.0], [21.0, 15.0], list(TARGET)]
     mission = tmp_path / "long.yaml"
     mission.write_text(yaml.safe_dump(plan))
-    # A burst parsed while the machine is loaded can hold the service for a second: the rig's
-    # SITL waits for it and its service does not call that stale (STALL_TOLERANT); with the
-    # shipped 0.2 s lockstep wait and 0.5 s / 1 s limits it stopped the flight ("position
-    # stale", "obstacle data stale"), a failure of the machine, not of the hostile input.
-    rig = rig_factory("px4", world, extra_ground=True, **STALL_TOLERANT)
+    rig = rig_factory("px4", world, extra_ground=True)
     # the fuzzer takes the third --out's port (the rig's CLI port, free until now)
     fuzzer = Fuzzer(seed=6)
     fuzzer.sock.close()
@@ -325,9 +320,8 @@ def test_flight_survives_100k_hostile_frames(rig_factory, tmp_path: Path) -> Non
     stamps = np.unique(sp_ms[flying])
     gaps_ms = np.diff(stamps)
     assert len(stamps) > 500
-    # With the shipped 0.2 s lockstep wait a burst parsed on a loaded machine could hold the
-    # service past it: then one gap of a few hundred simulated ms. The rig waits 5 s now
-    # (STALL_TOLERANT); the margin stays for a stall beyond that.
+    # A burst parsed while the machine is loaded can hold the service past the SITL's 0.2 s
+    # lockstep wait: then one gap of a few hundred simulated ms (seen once under load).
     late = int(np.count_nonzero(gaps_ms > 40.0))
     assert float(np.median(gaps_ms)) == 20.0
     assert float(np.percentile(gaps_ms, 99)) <= 40.0
