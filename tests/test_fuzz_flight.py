@@ -12,7 +12,7 @@ a ground tool, UDP on 127.0.0.1) flies the paper's example 1 while a fuzzer thre
 
 Frames (seeded): random garbage, truncated frames, frames with a broken CRC, valid frames with
 NaN / inf / absurd fields (LOCAL_POSITION_NED, ATTITUDE, OBSTACLE_DISTANCE, COMMAND_LONG,
-PARAM_SET, MISSION_*), and a flood of valid messages at about 5 kHz. None of the valid frames
+PARAM_SET, MISSION_*), and a flood of valid messages at 5 kHz. None of the valid frames
 is a command a ground station could legitimately give (no arm, mode, start, abort, clear): an
 unauthenticated link cannot tell those from the operator's (that is what signing is for).
 
@@ -39,13 +39,19 @@ import yaml
 from geoavoid_mav.mavlink.messages import mavlink, new_encoder
 from tests.tools.configs import CONFIGS
 from tests.tools.net import LOOPBACK
+from tests.tools.rig import STALL_TOLERANT
 
 FRAMES_TOTAL = 110_000
 FLOOD_FRAMES = 20_000
-BURST = 200  # mixed frames are sent in bursts of this many with a pause between: ~20-40 kHz
-BURST_PAUSE_S = 0.005
+# The fuzz is paced on the SITL's simulated clock (the time_boot_ms it sends the fuzzer's
+# endpoint), not the wall clock: in lockstep the flight runs as fast as the machine lets both
+# processes work, so a wall-paced fuzz was a heavier load per simulated second the busier the
+# machine, and held them long enough for their wall-clock staleness checks to stop the flight.
+# Per simulated second: 10 000 mixed frames, or the flood's 5 000.
+STEP_MS = 20  # one burst per step of the lockstep (a LOCAL_POSITION_NED period)
+BURST = 200  # mixed frames per step: 10 kHz of simulated time
+FLOOD_BURST = 100  # flood frames per step: 5 kHz of simulated time
 SEND_ATTEMPTS = 200
-FLOOD_RATE_HZ = 5_000.0
 # The paper's example 1, then on to the east: a longer flight (lockstep runs faster than real
 # time) so that the fuzz falls inside it.
 TARGET = (81.0, 15.0)
@@ -72,6 +78,9 @@ class Fuzzer:
             ids: new_encoder(*ids) for ids in ((1, 1), (1, 50), (42, 1), (255, 77), (7, 158))
         }
         self.sent = {"sitl": 0, "service": 0}
+        self.parser = mavlink.MAVLink(None)
+        self.parser.robust_parsing = True
+        self._sim_ms = -1
         self.kinds: dict[str, int] = {}
         self.errors = 0
 
@@ -85,6 +94,29 @@ class Fuzzer:
         _data, address = self.sock.recvfrom(65535)
         self.sock.setblocking(False)
         return address[0], int(address[1])
+
+    def sim_ms(self) -> int:
+        """The SITL's newest time_boot_ms, from the telemetry it sends the fuzzer's endpoint
+        (read without waiting; the fuzzer is one of its ground stations)."""
+        while True:
+            try:
+                data = self.sock.recv(65535)
+            except (BlockingIOError, InterruptedError):
+                return self._sim_ms
+            for msg in self.parser.parse_buffer(data) or []:
+                if (
+                    msg.get_type() in ("LOCAL_POSITION_NED", "ATTITUDE")
+                    and (msg.get_srcSystem(), msg.get_srcComponent()) == (1, 1)
+                ):
+                    self._sim_ms = max(self._sim_ms, int(msg.time_boot_ms))
+
+    def _wait_sim(self, t_ms: int, stop: threading.Event) -> bool:
+        """Wait until the simulated clock reaches ``t_ms``; False if told to stop."""
+        while self.sim_ms() < t_ms:
+            if stop.is_set():
+                return False
+            time.sleep(0.001)
+        return not stop.is_set()
 
     # --- frames
 
@@ -189,29 +221,22 @@ class Fuzzer:
         self.flood = [self.flood_frame() for _ in range(FLOOD_FRAMES)]
 
     def run(self, sitl: tuple[str, int], service: tuple[str, int], stop: threading.Event) -> None:
-        """Half the mixed frames in bursts, the 5 kHz flood, then the other half."""
+        """Half the mixed frames, the flood, then the other half: one burst per simulated
+        step, alternately to the SITL and to the service."""
         first = len(self.mixed) // 2
-        for i, data in enumerate(self.mixed[:first]):
-            if stop.is_set():
-                return
-            self._send(data, "sitl" if i % 2 else "service", sitl, service)
-            if i % BURST == BURST - 1:
-                time.sleep(BURST_PAUSE_S)
-        period = 1.0 / FLOOD_RATE_HZ
-        start = time.monotonic()
-        for i, data in enumerate(self.flood):
-            if stop.is_set():
-                return
-            self._send(data, "sitl" if i % 2 else "service", sitl, service)
-            ahead = start + (i + 1) * period - time.monotonic()
-            if ahead > 0.002:
-                time.sleep(ahead)
-        for i, data in enumerate(self.mixed[first:]):
-            if stop.is_set():
-                return
-            self._send(data, "sitl" if i % 2 else "service", sitl, service)
-            if i % BURST == BURST - 1:
-                time.sleep(BURST_PAUSE_S)
+        phases = (
+            (self.mixed[:first], BURST),
+            (self.flood, FLOOD_BURST),
+            (self.mixed[first:], BURST),
+        )
+        next_ms = self.sim_ms()
+        for frames, burst in phases:
+            for start in range(0, len(frames), burst):
+                if not self._wait_sim(next_ms, stop):
+                    return
+                next_ms = max(next_ms, self._sim_ms) + STEP_MS
+                for i, data in enumerate(frames[start : start + burst], start):
+                    self._send(data, "sitl" if i % 2 else "service", sitl, service)
 
     def close(self) -> None:
         self.sock.close()
@@ -230,7 +255,7 @@ def test_flight_survives_100k_hostile_frames(rig_factory, tmp_path: Path) -> Non
     plan["waypoints"] = [[0.0, 0.0], [21.0, 15.0], list(TARGET)]
     mission = tmp_path / "long.yaml"
     mission.write_text(yaml.safe_dump(plan))
-    rig = rig_factory("px4", world, extra_ground=True)
+    rig = rig_factory("px4", world, extra_ground=True, **STALL_TOLERANT)
     # the fuzzer takes the third --out's port (the rig's CLI port, free until now)
     fuzzer = Fuzzer(seed=6)
     fuzzer.sock.close()
@@ -320,8 +345,9 @@ def test_flight_survives_100k_hostile_frames(rig_factory, tmp_path: Path) -> Non
     stamps = np.unique(sp_ms[flying])
     gaps_ms = np.diff(stamps)
     assert len(stamps) > 500
-    # A burst parsed while the machine is loaded can hold the service past the SITL's 0.2 s
-    # lockstep wait: then one gap of a few hundred simulated ms (seen once under load).
+    # With the shipped 0.2 s lockstep wait a burst parsed on a loaded machine could hold the
+    # service past it: then one gap of a few hundred simulated ms. The rig waits 5 s now
+    # (STALL_TOLERANT); the margin stays for a stall beyond that.
     late = int(np.count_nonzero(gaps_ms > 40.0))
     assert float(np.median(gaps_ms)) == 20.0
     assert float(np.percentile(gaps_ms, 99)) <= 40.0
