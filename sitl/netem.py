@@ -11,8 +11,14 @@ Per datagram, in this order (all draws from the direction's ``random.Random``, s
 ``seed`` and the direction, so a run is deterministic given the seed and the order datagrams
 arrive in):
 
-1. cut: while the cut is on, the datagram is dropped (counted in ``cut``);
-2. loss: dropped with probability ``loss`` (``dropped``);
+1. cut: while the cut is on, the datagram is dropped (counted in ``cut``); ``cut_direction``
+   ``both`` (default), ``to_service`` or ``to_vehicle`` (a one-way cut: the radio's uplink
+   or downlink alone);
+2. loss: dropped with probability ``loss`` (``dropped``); with ``burst`` > 1 the losses come
+   in bursts, a Gilbert-Elliott channel: a good state that loses nothing and a bad state that
+   loses everything, left with probability 1 / ``burst`` per datagram (so bursts last
+   ``burst`` datagrams on average) and entered with the probability that makes ``loss`` the
+   long-run fraction, loss / (1 - loss) / burst;
 3. delay: held for ``delay_ms + U(-jitter_ms, +jitter_ms)`` ms (at least 0; uniform, so
    "50 +/- 30 ms" is bounded in [20, 80] ms); jitter alone reorders datagrams whose spacing
    is below the jitter, as netem does;
@@ -59,6 +65,9 @@ IDLE_TIMEOUT_S = 30.0
 RECV_BYTES = 65535
 FLYING_TEXT = b"geoavoid: FLYING"
 
+#: ``LinkFaults.cut_direction`` values: both ways, or one (the Direction's value)
+CUT_DIRECTIONS = ("both", "to_service", "to_vehicle")
+
 MSG_ID_LOCAL_POSITION_NED = 32
 MSG_ID_STATUSTEXT = 253
 AUTOPILOT_IDS = (1, 1)
@@ -75,10 +84,12 @@ class Direction(enum.Enum):
 class LinkFaults:
     """The faults of one relay (the same for both directions, drawn independently).
 
-    loss / duplicate / reorder: probabilities in [0, 1]. delay_ms / jitter_ms: wall
-    milliseconds, jitter <= delay (a delay never goes below 0). cut_at_s / cut_s: the cut, in
-    seconds of autopilot time from the start of tracking (module docstring); cut_s 0: no cut.
-    seed: the random streams' seed.
+    loss / duplicate / reorder: probabilities in [0, 1]. burst: mean length of a loss
+    burst in datagrams (1: independent losses; > 1: Gilbert-Elliott, module docstring).
+    delay_ms / jitter_ms: wall milliseconds, jitter <= delay (a delay never goes below 0).
+    cut_at_s / cut_s: the cut, in seconds of autopilot time from the start of tracking (module
+    docstring); cut_s 0: no cut. cut_direction: one of CUT_DIRECTIONS. seed: the random
+    streams' seed.
     """
 
     loss: float = 0.0
@@ -89,6 +100,8 @@ class LinkFaults:
     cut_at_s: float = 0.0
     cut_s: float = 0.0
     seed: int = 0
+    burst: float = 1.0
+    cut_direction: str = "both"
 
     def __post_init__(self) -> None:
         problems = list(self._problems())
@@ -106,6 +119,17 @@ class LinkFaults:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 out.append(f"--link-{flag} {value!r}: expected a number >= 0")
+        if not (math.isfinite(self.burst) and 1.0 <= self.burst <= 1000.0):
+            out.append(f"--link-burst {self.burst!r}: expected a mean burst of 1 to 1000 "
+                       "datagrams")
+        elif self.burst > 1.0 and self.loss >= 1.0:
+            out.append(f"--link-burst {self.burst!r}: needs --link-loss below 1")
+        elif self.burst > 1.0 and self.loss > 0.0 and self._enter_bad() > 1.0:
+            out.append(f"--link-burst {self.burst!r}: too short for --link-loss {self.loss!r} "
+                       "(the bad state would have to be entered more often than always)")
+        if self.cut_direction not in CUT_DIRECTIONS:
+            out.append(f"--link-cut-dir {self.cut_direction!r}: expected one of "
+                       f"{', '.join(CUT_DIRECTIONS)}")
         if math.isfinite(self.delay_ms) and self.delay_ms > 10_000.0:
             out.append(f"--link-delay-ms {self.delay_ms!r}: above 10000 ms")
         if (math.isfinite(self.jitter_ms) and math.isfinite(self.delay_ms)
@@ -115,6 +139,15 @@ class LinkFaults:
                 f"{self.delay_ms!r} (a delay cannot go below 0)"
             )
         return out
+
+    def _enter_bad(self) -> float:
+        """Gilbert-Elliott: P(good -> bad) per datagram that makes ``loss`` the long-run
+        loss with bursts of mean ``burst`` (stationary bad fraction p / (p + r), r = 1/burst)."""
+        return self.loss / (1.0 - self.loss) / self.burst
+
+    def cuts(self, direction: Direction) -> bool:
+        """Whether the cut applies to datagrams going ``direction``."""
+        return self.cut_direction in ("both", direction.value)
 
     @property
     def active(self) -> bool:
@@ -131,7 +164,8 @@ class LinkFaults:
         return {
             "loss": self.loss, "delay_ms": self.delay_ms, "jitter_ms": self.jitter_ms,
             "duplicate": self.duplicate, "reorder": self.reorder, "cut_at_s": self.cut_at_s,
-            "cut_s": self.cut_s, "seed": self.seed,
+            "cut_s": self.cut_s, "seed": self.seed, "burst": self.burst,
+            "cut_direction": self.cut_direction,
         }
 
 
@@ -202,6 +236,7 @@ class _Lane:
         self.max_sent_seq = -1
         self.held: _Pending | None = None
         self.held_due_s = 0.0  # when the held datagram was due before it was held back
+        self.bad = False  # Gilbert-Elliott: in the bad (losing) state
 
 
 class Relay:
@@ -299,11 +334,11 @@ class Relay:
         f = self.faults
         seq = lane.next_seq
         lane.next_seq += 1
-        if self.cut_active():
+        if self.cut_active() and f.cuts(direction):
             c.cut += 1
             return
         rng = lane.rng
-        if f.loss > 0.0 and rng.random() < f.loss:
+        if f.loss > 0.0 and self._lost(lane):
             c.dropped += 1
             return
         delay_s = f.delay_ms / 1e3
@@ -332,6 +367,17 @@ class Relay:
             self._push(item)
         if dup:
             self._push(self._new(lane, data, at_s, seq, delay_s > 0.0, False))
+
+    def _lost(self, lane: _Lane) -> bool:
+        """One loss draw: independent, or the Gilbert-Elliott channel's step (burst > 1)."""
+        f = self.faults
+        if f.burst <= 1.0:
+            return lane.rng.random() < f.loss
+        if lane.bad:
+            lane.bad = lane.rng.random() >= 1.0 / f.burst
+        else:
+            lane.bad = lane.rng.random() < f._enter_bad()
+        return lane.bad
 
     def _release_held(self, now_s: float) -> None:
         for lane in self.lanes.values():

@@ -4,9 +4,11 @@ loopback UDP, and scores the SITL's truth.
 
 - 20 % loss each way with 50 +/- 30 ms of delay: both paper examples still reach T with no
   collision (the SITL runs real-time, so the delay is a real latency the guidance flies with);
-- the link cut for 3 s of simulated time, 5 s into tracking: the vehicle stops (the service's
-  staleness failsafe and the autopilot's offboard-loss hold), nothing collides, and the summary
-  says so (``stop_reason``, ``link_faults.cut_events``).
+- the link cut for 6 s of simulated time, 5 s into tracking (longer than GA_RESUME_T, 3 s):
+  the vehicle stops (the service's staleness failsafe holds it, the autopilot's offboard-loss
+  hold stops it), nothing collides, the flight stays STOPPED when the link returns, and the
+  summary says so (``stop_reason``, ``link_faults.cut_events``);
+- a 2 s cut: held, then resumed from where the vehicle is, and T reached.
 """
 
 from __future__ import annotations
@@ -88,10 +90,37 @@ def test_both_paper_examples_succeed_with_20_percent_loss_and_50_ms_delay(tmp_pa
         ]
 
 
-def test_a_3_s_cut_mid_flight_stops_the_vehicle(tmp_path: Path) -> None:
+def test_a_2_s_cut_mid_flight_is_held_then_resumed_to_t(tmp_path: Path) -> None:
+    out = tmp_path / "cut2"
+    rc, summary = _finish(
+        _sim(out, 1, "--link-cut-at-s", "5", "--link-cut-s", "2", "--autopilot", "px4"), out
+    )
+    print("\ncut 2 s: " + json.dumps({k: summary[k] for k in (
+        "success", "flight_time_s", "stop_reason", "final_phase")} | {"events": [
+            e for e in summary["events"] if e["t_s"] is not None and e["t_s"] >= 0]}))
+    assert rc == 0, summary
+    assert summary["success"] is True
+    assert summary["stop_reason"] == "arrived"
+    for obstacle in summary["obstacles"]:
+        assert obstacle["min_distance_m"] >= CLEARANCE_M, obstacle
+    events = [(e["event"], e["t_s"]) for e in summary["events"]]
+    names = [name for name, _ in events]
+    held = names.index("HELD")
+    assert names[held:held + 3] == ["HELD", "RESUMING", "FLYING"]
+    assert any(name.startswith("resumed s ") for name in names)
+    # Held from the pose last known before the cut (5 s), back within GA_RESUME_T of it.
+    t_held, t_flying = events[held][1], events[held + 2][1]
+    assert 4.4 <= t_held <= 7.1
+    assert 7.0 <= t_flying <= 5.0 + 3.0 + 1.5  # the cut's end, plus the re-entry
+    assert [(e["event"], e["t_s"]) for e in summary["link_faults"]["cut_events"]] == [
+        ("cut on", 5.0), ("cut off", 7.0)
+    ]
+
+
+def test_a_6_s_cut_mid_flight_stops_the_vehicle(tmp_path: Path) -> None:
     out = tmp_path / "cut"
     rc, summary = _finish(
-        _sim(out, 1, "--link-cut-at-s", "5", "--link-cut-s", "3", "--autopilot", "px4"), out
+        _sim(out, 1, "--link-cut-at-s", "5", "--link-cut-s", "6", "--autopilot", "px4"), out
     )
     print("\ncut: " + json.dumps({k: summary[k] for k in (
         "success", "collided", "reached_target", "flight_time_s", "wall_time_s",
@@ -102,21 +131,24 @@ def test_a_3_s_cut_mid_flight_stops_the_vehicle(tmp_path: Path) -> None:
     assert summary["collided"] is False
     assert summary["final_phase"] == "STOPPED"
     # Which stream the service misses first is a race of wall time: both are the cut.
-    assert summary["stop_reason"] in {"position stale", "attitude stale"}
+    assert summary["stop_reason"] in {"position stale", "attitude stale", "autopilot link lost"}
     faults = summary["link_faults"]
     assert [(e["event"], e["t_s"]) for e in faults["cut_events"]] == [
-        ("cut on", 5.0), ("cut off", 8.0)
+        ("cut on", 5.0), ("cut off", 11.0)
     ]
-    # Both directions were cut: 3 s of the 50 Hz position stream at least, and setpoints.
-    assert faults["to_service"]["cut"] >= 150
+    # Both directions were cut: 6 s of the 50 Hz position stream at least, and setpoints.
+    assert faults["to_service"]["cut"] >= 300
     assert faults["to_vehicle"]["cut"] > 0
     events = {e["event"]: e["t_s"] for e in summary["events"]}
     # In lockstep the service's clock is the autopilot's, which it reads from the messages: a cut
-    # of 3 s of autopilot time may pass in less wall time than its staleness limit, so it
-    # declares the feeds stale either during the cut or on the first message after it (8.00 or
-    # 8.02 s, by the lockstep's phase). What stopped the vehicle during the cut is the
-    # autopilot's own offboard-loss hold (asserted on the truth below).
-    assert 4.5 <= events["STOPPED"] <= 8.0 + 0.1
+    # of autopilot time may pass in less wall time than its staleness limit, so it declares
+    # the feeds stale either during the cut or on the first message after it; either way HELD
+    # counts from the pose last known, and the first data back (11 s) is past GA_RESUME_T: the
+    # flight stays STOPPED. What stopped the vehicle during the cut is the autopilot's own
+    # offboard-loss hold (asserted on the truth below).
+    assert 4.5 <= events["HELD"] <= 11.0 + 0.1
+    assert events["HELD"] <= events["STOPPED"] <= 11.0 + 0.1
+    assert "RESUMING" not in events
     assert "FLYING" in events
     # The truth: the autopilot went to its hold, and the vehicle came to rest near the cut.
     truth = read_truth(out / "truth.csv")

@@ -46,7 +46,9 @@ def test_autopilot_clock_is_the_newest_position_or_attitude(autopilot: Sender) -
     assert math.isnan(d.autopilot_time_s)
     d.handle(autopilot.position(1000), now_wall_s=50.0)
     d.handle(autopilot.attitude(1020), now_wall_s=50.001)
-    d.handle(autopilot.position(1010), now_wall_s=50.002)  # reordered: the clock stays
+    d.handle(autopilot.position(1010), now_wall_s=50.002)  # another stream: the clock stays
+    d.handle(autopilot.position(1005), now_wall_s=50.0025)  # reordered: dropped and counted
+    assert d.out_of_order_counts == {"LOCAL_POSITION_NED": 1}
     assert d.autopilot_time_s == pytest.approx(1.020)
     # HEARTBEAT carries no time: it is stamped with the clock when it came.
     d.handle(autopilot.wire(autopilot.mav.heartbeat_encode(2, 12, 1, 0, 3)), now_wall_s=50.003)
@@ -63,9 +65,14 @@ def test_autopilot_clock_is_the_newest_position_or_attitude(autopilot: Sender) -
 def test_autopilot_reboot_restarts_the_clock(autopilot: Sender) -> None:
     d = Dispatcher()
     d.handle(autopilot.position(600_000), 1.0)
-    d.handle(autopilot.position(500), 2.0)
-    assert d.autopilot_time_s == pytest.approx(0.5)
+    # Far behind: a reboot candidate, taken once three clock messages continue the new clock.
+    assert not d.handle(autopilot.position(500), 2.0)
+    assert not d.handle(autopilot.attitude(510), 2.01)
+    assert d.autopilot_time_s == pytest.approx(600.0)
+    assert d.handle(autopilot.position(520), 2.02)
+    assert d.autopilot_time_s == pytest.approx(0.52)
     assert d.clock_resets == 1
+    assert d.handle(autopilot.attitude(530), 2.03)  # the streams start again from the reboot
 
 
 def test_rates_on_both_clocks(autopilot: Sender) -> None:

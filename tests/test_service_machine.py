@@ -21,8 +21,14 @@ from geoavoid_mav.service.machine import (
     step,
 )
 
-PX4 = MachineConfig(mode_before_arm=False, stream_before_offboard_s=1.0, takeoff_alt_m=5.0)
-ARDU = MachineConfig(mode_before_arm=True, stream_before_offboard_s=0.0, takeoff_alt_m=5.0)
+# GA_RESUME_T 0 (never resume): every stale-data stop is final, as these tests check; the
+# resume after a blip (GA_RESUME_T > 0) is tests/test_links_resume.py's.
+PX4 = MachineConfig(
+    mode_before_arm=False, stream_before_offboard_s=1.0, takeoff_alt_m=5.0, resume_s=0.0
+)
+ARDU = MachineConfig(
+    mode_before_arm=True, stream_before_offboard_s=0.0, takeoff_alt_m=5.0, resume_s=0.0
+)
 
 
 def run_to(phase: Phase, config: MachineConfig) -> tuple[MachineState, Inputs]:

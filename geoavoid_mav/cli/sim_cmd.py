@@ -15,7 +15,7 @@ from pathlib import Path
 
 from geoavoid_mav.errors import ConfigError, ExitCode
 from geoavoid_mav.sim.run import run_kinematic
-from sitl.netem import LinkFaults
+from sitl.netem import CUT_DIRECTIONS, LinkFaults
 
 MODELS = ("full", "kinematic")
 DEFAULT_MODEL = "full"
@@ -100,6 +100,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 LINK_FLAGS = (
     ("loss", "P", "probability a datagram is lost (each direction independently)"),
+    ("burst", "B", "losses in bursts of B datagrams on average (Gilbert-Elliott; 1: "
+     "independent, the default)"),
     ("delay_ms", "D", "wall-clock delay of every datagram, ms (the SITL then runs real-time)"),
     ("jitter_ms", "J", "delay varies uniformly in [D - J, D + J] ms"),
     ("duplicate", "P", "probability a datagram is sent twice"),
@@ -107,6 +109,8 @@ LINK_FLAGS = (
     ("cut_at_s", "T", "cut the link T s of simulated time after tracking starts"),
     ("cut_s", "S", "for S s of simulated time (0: no cut)"),
 )
+#: flags whose default is not 0 (a mean burst of one datagram: independent losses)
+LINK_DEFAULTS = {"burst": 1.0}
 
 
 def add_link_fault_arguments(parser: argparse.ArgumentParser) -> None:
@@ -114,15 +118,24 @@ def add_link_fault_arguments(parser: argparse.ArgumentParser) -> None:
     group = parser.add_argument_group("link faults (full model; sitl/netem.py)")
     for name, metavar, text in LINK_FLAGS:
         group.add_argument(
-            f"--link-{name.replace('_', '-')}", dest=f"link_{name}", type=float, default=0.0,
-            metavar=metavar, help=text,
+            f"--link-{name.replace('_', '-')}", dest=f"link_{name}", type=float,
+            default=LINK_DEFAULTS.get(name, 0.0), metavar=metavar, help=text,
         )
+    group.add_argument(
+        "--link-cut-dir", dest="link_cut_direction", choices=CUT_DIRECTIONS, default="both",
+        help="which way the cut drops datagrams (default both; to_service: the autopilot's "
+        "stream, to_vehicle: the service's setpoints and answers)",
+    )
 
 
 def link_faults_from_args(args: argparse.Namespace) -> LinkFaults | None:
     """The relay's LinkFaults, or None when no ``--link-*`` flag asks for a fault."""
-    values = {name: float(getattr(args, f"link_{name}", 0.0)) for name, _, _ in LINK_FLAGS}
-    faults = LinkFaults(**values, seed=int(args.seed or 0))
+    values = {
+        name: float(getattr(args, f"link_{name}", LINK_DEFAULTS.get(name, 0.0)))
+        for name, _, _ in LINK_FLAGS
+    }
+    direction = str(getattr(args, "link_cut_direction", "both"))
+    faults = LinkFaults(**values, cut_direction=direction, seed=int(args.seed or 0))
     return faults if faults.active else None
 
 

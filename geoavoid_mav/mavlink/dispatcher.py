@@ -18,6 +18,22 @@ routing with the ground's system id.
 
 Validity: position and attitude messages with NaN/inf fields or values out of range are
 dropped before any subscriber sees them and counted per (type, reason) in ``invalid_counts``.
+
+Liveness: every valid message from the pinned autopilot (the vehicle's system, the autopilot
+component) refreshes :meth:`Dispatcher.link_age_s`, whatever its type, out-of-order ones
+included: on a lossy radio two lost HEARTBEATs in a row are common while positions still
+arrive at 50 Hz, so the link is judged by its traffic, not by one message.
+
+Order: a message of :data:`ORDERED_TYPES` whose own stamp (``time_boot_ms`` / ``time_usec``)
+is older than the newest of its kind from the same sender is dropped and counted in
+``out_of_order_counts`` (a radio or a busy network reorders datagrams: feeding it on would run
+guidance and perception backwards); a LOCAL_POSITION_NED or ATTITUDE with the same stamp is a
+duplicate and dropped too. An autopilot reboot restarts its clock: a clock message more than
+``_REBOOT_BACKSTEP_S`` behind is held as a *candidate* epoch, and only when
+``_REBOOT_CONFIRM`` clock messages in a row continue that new clock, with no message of the
+old clock between them, is the reset taken (``clock_resets``; every kind's newest stamp is
+forgotten). A single stale datagram delayed by seconds is therefore dropped, never taken for
+a reboot.
 """
 
 from __future__ import annotations
@@ -48,8 +64,18 @@ CLOCK_TYPES: frozenset[str] = frozenset({"LOCAL_POSITION_NED", "ATTITUDE"})
 #: Wildcard for :meth:`Dispatcher.subscribe`.
 ALL = "*"
 
-# A time_boot_ms this much older than the clock is an autopilot reboot, not reordering.
+#: Stamped messages that are dropped when older than the newest of their kind (module
+#: docstring), with the field of their stamp.
+ORDERED_TYPES: frozenset[str] = frozenset(
+    {"LOCAL_POSITION_NED", "ATTITUDE", "GLOBAL_POSITION_INT", "OBSTACLE_DISTANCE",
+     "DISTANCE_SENSOR"}
+)
+
+# A time_boot_ms this much older than the clock may be an autopilot reboot, not reordering
+# (reordering moves datagrams by a jitter, tens to hundreds of milliseconds) ...
 _REBOOT_BACKSTEP_S = 2.0
+# ... and is one once this many clock messages in a row continue the new clock.
+_REBOOT_CONFIRM = 3
 
 # Bounds of plausible values: beyond them a field is corrupt, whatever the vehicle does.
 _MAX_LOCAL_POSITION_M = 1.0e6
@@ -179,6 +205,11 @@ class Dispatcher:
         self._accepted: collections.Counter[str] = collections.Counter()
         self._autopilot_time_s = math.nan
         self._clock_resets = 0
+        self._autopilot_wall_s = -math.inf
+        #: newest stamp (s) per ordered stream: (type, system, component, sensor id)
+        self._newest_stamp: dict[tuple[str, int, int, int], float] = {}
+        self._out_of_order: collections.Counter[str] = collections.Counter()
+        self._reboot_candidate: list[float] = []
 
     # ------------------------------------------------------------------ wiring
 
@@ -198,9 +229,15 @@ class Dispatcher:
             if reason is not None:
                 self._invalid[(kind, reason)] += 1
                 return False
+        if (msg.get_srcSystem() == self.vehicle_system
+                and msg.get_srcComponent() == self.autopilot_component):
+            self._autopilot_wall_s = now_wall_s  # liveness: any valid message of the autopilot
         stamp_s = message_stamp_s(msg)
-        if kind in CLOCK_TYPES and stamp_s is not None:
-            self._advance_clock(stamp_s)
+        if stamp_s is not None and kind in ORDERED_TYPES and not self._in_order(msg, kind, stamp_s):
+            return False
+        clock = self._autopilot_time_s
+        if kind in CLOCK_TYPES and stamp_s is not None and (math.isnan(clock) or stamp_s > clock):
+            self._autopilot_time_s = stamp_s
         autopilot_s = stamp_s if stamp_s is not None else self._autopilot_time_s
         self._latest[kind] = Received(msg, now_wall_s, autopilot_s)
         arrivals = self._arrivals.get(kind)
@@ -233,16 +270,43 @@ class Dispatcher:
             return True
         return msg.get_srcComponent() == self.autopilot_component
 
-    def _advance_clock(self, stamp_s: float) -> None:
-        now = self._autopilot_time_s
-        if math.isnan(now) or stamp_s >= now:
-            self._autopilot_time_s = stamp_s
-        elif now - stamp_s > _REBOOT_BACKSTEP_S:
-            # The autopilot rebooted (or time_boot_ms wrapped): its clock starts again.
-            self._autopilot_time_s = stamp_s
-            self._clock_resets += 1
-            for arrivals in self._arrivals.values():
-                arrivals.clear()
+    def _in_order(self, msg: Message, kind: str, stamp_s: float) -> bool:
+        """Whether a stamped message is newer than the newest of its stream (module docstring:
+        older ones and clock duplicates are counted and dropped; a confirmed reboot resets)."""
+        sensor = int(getattr(msg, "id", 0)) if kind == "DISTANCE_SENSOR" else 0
+        key = (kind, msg.get_srcSystem(), msg.get_srcComponent(), sensor)
+        newest = self._newest_stamp.get(key)
+        clock = kind in CLOCK_TYPES and msg.get_srcSystem() == self.vehicle_system
+        if clock and not math.isnan(self._autopilot_time_s):
+            if self._autopilot_time_s - stamp_s > _REBOOT_BACKSTEP_S:
+                if not self._reboot_step(stamp_s):
+                    return False
+                self._newest_stamp[key] = stamp_s
+                return True
+            self._reboot_candidate.clear()  # the old clock goes on: no reboot
+        if newest is not None and (stamp_s < newest or (clock and stamp_s == newest)):
+            self._out_of_order[kind] += 1
+            return False
+        self._newest_stamp[key] = stamp_s
+        return True
+
+    def _reboot_step(self, stamp_s: float) -> bool:
+        """A clock message far behind the clock: a reboot once it is confirmed, else dropped."""
+        candidate = self._reboot_candidate
+        if candidate and not candidate[-1] < stamp_s <= candidate[-1] + _REBOOT_BACKSTEP_S:
+            candidate.clear()  # not a continuing clock: a stale datagram, start again
+        candidate.append(stamp_s)
+        if len(candidate) < _REBOOT_CONFIRM:
+            self._out_of_order["clock jump"] += 1
+            return False
+        # The autopilot rebooted (or time_boot_ms wrapped): its clock starts again.
+        candidate.clear()
+        self._autopilot_time_s = math.nan
+        self._clock_resets += 1
+        self._newest_stamp.clear()
+        for arrivals in self._arrivals.values():
+            arrivals.clear()
+        return True
 
     # ------------------------------------------------------------------ reading
 
@@ -255,6 +319,20 @@ class Dispatcher:
     def clock_resets(self) -> int:
         """How often the autopilot clock jumped back (autopilot reboots)."""
         return self._clock_resets
+
+    def link_age_s(self, now_wall_s: float) -> float:
+        """Wall seconds since the newest valid message of the pinned autopilot (inf if none)."""
+        return now_wall_s - self._autopilot_wall_s
+
+    @property
+    def out_of_order_counts(self) -> dict[str, int]:
+        """Messages dropped per type for arriving older than the newest of their stream
+        (``clock jump``: clock messages far behind, held as a reboot candidate and dropped)."""
+        return dict(self._out_of_order)
+
+    @property
+    def out_of_order_total(self) -> int:
+        return sum(self._out_of_order.values())
 
     def latest(self, msg_type: str) -> Message | None:
         """The newest accepted message of a type, or None."""

@@ -18,6 +18,21 @@ Phases::
       -> FLYING --arrived--> HOLDING | LANDING --> DONE
     any phase --abort / failsafe--> STOPPED (zero velocity, then hold)
     FLYING --pilot changed mode--> STOOD_DOWN (no setpoints, no commands)
+    FLYING --link / position / attitude stale--> HELD (held as a stop is; GA_RESUME_T > 0)
+      HELD --all fresh again within resume_s--> RESUMING --offboard, a fresh scan--> FLYING
+      HELD --resume_s passed (autopilot clock), disarmed, clock reset--> STOPPED
+      HELD / RESUMING --a mode that is neither offboard nor hold--> STOOD_DOWN
+
+Resume after a blip (docs/reliability.md): HELD holds the vehicle exactly as STOPPED does
+(zero velocity and the hold request with the link up; nothing, so the autopilot's own
+offboard-loss failsafe acts, with it down). Its clock is the autopilot's: during a cut the
+shell sees no new time, and the first data that returns says how long the vehicle was held, so
+a lockstepped SITL and a real vehicle judge the same blip alike. RESUMING streams zero velocity,
+re-enters offboard only from the profile's hold mode (the service's own hold, or the one the
+autopilot fell back to when the stream stopped: PX4's offboard-loss fallback, never a mode a
+pilot chose) and waits for a scan newer than the hold (avoidance rebuilt from fresh data), then
+FLYING again with ``Action.RESUME_GUIDANCE`` (the reference re-joined at the nearest point
+ahead of where it was).
 
 The service never leaves IDLE, DONE, STOPPED or STOOD_DOWN by itself: only a new mission start
 does (:func:`can_start`).
@@ -45,6 +60,9 @@ class Phase(Enum):
     DONE = "DONE"
     STOPPED = "STOPPED"
     STOOD_DOWN = "STOOD_DOWN"
+    # Resume after a blip (appended: GA_PHASE numbers are the declaration order).
+    HELD = "HELD"
+    RESUMING = "RESUMING"
 
 
 #: Phases from which a mission start is accepted (the service never resumes by itself).
@@ -52,7 +70,7 @@ RESTING_PHASES = frozenset({Phase.IDLE, Phase.DONE, Phase.STOPPED, Phase.STOOD_D
 
 #: Phases in which the service streams setpoints to a vehicle in offboard/guided.
 AIRBORNE_CONTROL_PHASES = frozenset(
-    {Phase.ENTERING_OFFBOARD, Phase.FLYING, Phase.HOLDING, Phase.LANDING}
+    {Phase.ENTERING_OFFBOARD, Phase.FLYING, Phase.RESUMING, Phase.HOLDING, Phase.LANDING}
 )
 
 
@@ -68,7 +86,7 @@ class StopReason(Enum):
     OBSTACLES_STALE = "obstacle data stale"
     BLIND_AHEAD = "blind sector ahead"
     BLOCKED = "blocked"
-    HEARTBEAT_LOST = "autopilot heartbeat lost"
+    HEARTBEAT_LOST = "autopilot link lost"  # no valid autopilot message (any type)
     PILOT_TAKEOVER = "pilot took over"
     MISSION_FAILED = "mission download failed"
     COMMAND_REFUSED = "command refused"
@@ -85,6 +103,8 @@ class Action(Enum):
     """One-shot requests to the I/O shell (each maps to a profile's command sequence)."""
 
     LOAD_MISSION = "load_mission"
+    #: RESUMING -> FLYING: guidance state rebuilt, the reference re-joined ahead (the shell)
+    RESUME_GUIDANCE = "resume_guidance"
     ENTER_OFFBOARD = "enter_offboard"
     ARM = "arm"
     TAKEOFF = "takeoff"
@@ -140,6 +160,10 @@ class MachineConfig:
         phase_timeout_s: autopilot-time seconds a transitional phase may last before the
             mission is stopped with ``StopReason.TIMEOUT``.
         on_arrival: hold or land at T.
+        resume_s: GA_RESUME_T, autopilot-time seconds a flight HELD for stale data may wait
+            for it to come back and resume; 0: never resume (straight to STOPPED, as before).
+        require_fresh_scan: RESUMING waits for an obstacle scan newer than the hold (the
+            service's ``require_obstacle_data``; without a sensor there is none to wait for).
     """
 
     mode_before_arm: bool = False
@@ -148,6 +172,15 @@ class MachineConfig:
     takeoff_tolerance_m: float = 0.3
     phase_timeout_s: float = 60.0
     on_arrival: OnArrival = OnArrival.HOLD
+    resume_s: float = 3.0
+    require_fresh_scan: bool = True
+
+
+#: Stops a short blip may undo (HELD, then resumed): the link and the pose. Obstacle data, a
+#: blind sector, blocked, an abort stay final.
+RESUMABLE_REASONS = frozenset(
+    {StopReason.HEARTBEAT_LOST, StopReason.POSITION_STALE, StopReason.ATTITUDE_STALE}
+)
 
 
 @dataclass(frozen=True)
@@ -160,8 +193,10 @@ class MachineState:
             NaN before the first input.
         reason: why the last mission ended (``StopReason.NONE`` while one runs).
         offboard_requested: ENTERING_OFFBOARD has sent its mode request.
-        hold_pending: STOPPED still owes the autopilot a hold request (the link was down when
-            the stop happened, or the vehicle was still in offboard).
+        hold_pending: STOPPED / HELD still owes the autopilot a hold request (the link was
+            down when the stop happened, or the vehicle was still in offboard).
+        held_t_s: autopilot time the flight was HELD (RESUMING keeps it: a scan must be
+            newer than it); NaN otherwise.
     """
 
     phase: Phase = Phase.IDLE
@@ -169,6 +204,7 @@ class MachineState:
     reason: StopReason = StopReason.NONE
     offboard_requested: bool = False
     hold_pending: bool = False
+    held_t_s: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -196,6 +232,13 @@ class Inputs:
             blocked target).
         preflight: the pre-flight parameter check started with the mission download
             (ACCEPTED once done and passed; LOADING waits for it as for the mission).
+        scan_t_s: autopilot time of the newest accepted obstacle scan (-inf before any):
+            RESUMING waits for one newer than the hold.
+        pose_t_s: autopilot time of the pose as last known (the older of the newest
+            LOCAL_POSITION_NED and ATTITUDE stamps; NaN: ``t_s``): HELD counts from it, so a
+            stop seen only when data returns after a cut still counts the whole cut.
+        mode_t_s: autopilot time the newest HEARTBEAT arrived (-inf before any): the mode
+            is known as of then; RESUMING waits for one that came after it began.
     """
 
     t_s: float
@@ -218,6 +261,9 @@ class Inputs:
     blocked: bool = False
     no_progress: bool = False
     preflight: CommandStatus = CommandStatus.ACCEPTED
+    scan_t_s: float = -math.inf
+    pose_t_s: float = math.nan
+    mode_t_s: float = -math.inf
 
 
 @dataclass(frozen=True)
@@ -238,9 +284,13 @@ def _enter(phase: Phase, t_s: float, reason: StopReason = StopReason.NONE) -> Ma
     return MachineState(phase=phase, entered_t_s=t_s, reason=reason)
 
 
-def _stop(inputs: Inputs, reason: StopReason) -> Step:
-    """Zero velocity, then hold: the common end of aborts and failsafes."""
-    new = _enter(Phase.STOPPED, inputs.t_s, reason)
+def _stop(inputs: Inputs, reason: StopReason, phase: Phase = Phase.STOPPED) -> Step:
+    """Zero velocity, then hold: the common end of aborts and failsafes (and of HELD's start:
+    a held flight is held exactly as a stopped one)."""
+    new = _enter(phase, inputs.t_s, reason)
+    if phase is Phase.HELD:
+        since = inputs.t_s if math.isnan(inputs.pose_t_s) else min(inputs.t_s, inputs.pose_t_s)
+        new = replace(new, held_t_s=since)
     if reason is StopReason.HEARTBEAT_LOST or not inputs.link_up:
         # Stop streaming so the autopilot's own offboard-loss failsafe acts; ask for hold
         # once the link is back if the vehicle is still in offboard.
@@ -297,8 +347,15 @@ def step(state: MachineState, inputs: Inputs, config: MachineConfig) -> Step:
             return _stop(inputs, StopReason.MISSION_FAILED)
         return _hold_or_timeout(state, inputs, config, SetpointKind.NONE)
 
+    if phase is Phase.HELD:
+        return _held(state, inputs, config)
+    if phase is Phase.RESUMING:
+        return _resuming(state, inputs, config)
+
     reason = _failsafe(inputs)
     if reason is not StopReason.NONE:
+        if phase is Phase.FLYING and config.resume_s > 0.0 and reason in RESUMABLE_REASONS:
+            return _stop(inputs, reason, Phase.HELD)
         return _stop(inputs, reason)
 
     if phase is Phase.ENTERING_MODE:
@@ -389,6 +446,72 @@ def _hold_or_timeout(
     if _timed_out(state, inputs, config):
         return _stop(inputs, StopReason.TIMEOUT)
     return Step(state, setpoint)
+
+
+def _mode_ours(inputs: Inputs) -> bool:
+    """The vehicle is in offboard or in the profile's hold: the service's own modes (its hold
+    request, or the autopilot's fallback when the stream stopped), not a pilot's choice."""
+    return inputs.in_offboard or inputs.in_hold
+
+
+def _held(state: MachineState, inputs: Inputs, config: MachineConfig) -> Step:
+    """HELD (module docstring): resume when all is fresh again within resume_s, else STOPPED."""
+    reason = state.reason
+    held_s = inputs.t_s - state.held_t_s
+    if held_s < 0.0 or held_s > config.resume_s:
+        # Too long (the first data back says so), or the autopilot's clock restarted (reboot).
+        return _stop(inputs, reason)
+    # The mode and arming are known only while the link is up.
+    if inputs.link_up and not inputs.armed:
+        return _stop(inputs, reason)
+    if inputs.link_up and not _mode_ours(inputs):
+        return Step(
+            _enter(Phase.STOOD_DOWN, inputs.t_s, StopReason.PILOT_TAKEOVER), SetpointKind.NONE
+        )
+    if _failsafe(inputs) is StopReason.NONE:
+        resuming = replace(state, phase=Phase.RESUMING, entered_t_s=inputs.t_s,
+                           offboard_requested=False, hold_pending=False)
+        return Step(resuming, SetpointKind.HOVER)
+    if state.hold_pending and inputs.link_up:
+        state = replace(state, hold_pending=False)
+        if inputs.armed and inputs.in_offboard:
+            return Step(state, SetpointKind.HOVER, (Action.HOLD,))
+    keep_streaming = inputs.link_up and inputs.armed and inputs.in_offboard
+    return Step(state, SetpointKind.HOVER if keep_streaming else SetpointKind.NONE)
+
+
+def _resuming(state: MachineState, inputs: Inputs, config: MachineConfig) -> Step:
+    """RESUMING (module docstring): back to offboard from the hold, a fresh scan, FLYING."""
+    reason = _failsafe(inputs)
+    if reason is not StopReason.NONE:
+        return _stop(inputs, reason)  # a second blip while resuming: no second chance
+    if inputs.t_s - state.entered_t_s > config.resume_s + config.stream_before_offboard_s:
+        return _stop(inputs, state.reason)
+    if not inputs.mode_t_s > state.entered_t_s:
+        # The mode shown is from before the blip (HEARTBEAT is 1 Hz): the autopilot may have
+        # left offboard since. Stream zero velocity and wait for a heartbeat of now.
+        return Step(state, SetpointKind.HOVER)
+    if not inputs.armed:
+        return _stop(inputs, state.reason)
+    if not _mode_ours(inputs):
+        return Step(
+            _enter(Phase.STOOD_DOWN, inputs.t_s, StopReason.PILOT_TAKEOVER), SetpointKind.NONE
+        )
+    if inputs.in_offboard:
+        if config.require_fresh_scan and not inputs.scan_t_s > state.held_t_s:
+            return Step(state, SetpointKind.HOVER)
+        if not inputs.obstacles_fresh:
+            return Step(state, SetpointKind.HOVER)
+        return Step(
+            _enter(Phase.FLYING, inputs.t_s), SetpointKind.GUIDANCE, (Action.RESUME_GUIDANCE,)
+        )
+    if state.offboard_requested and inputs.command is CommandStatus.FAILED:
+        return _stop(inputs, StopReason.COMMAND_REFUSED)
+    if not state.offboard_requested and inputs.streaming_s >= config.stream_before_offboard_s:
+        return Step(
+            replace(state, offboard_requested=True), SetpointKind.HOVER, (Action.ENTER_OFFBOARD,)
+        )
+    return Step(state, SetpointKind.HOVER)
 
 
 def _resting(state: MachineState, inputs: Inputs) -> Step:

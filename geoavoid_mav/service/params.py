@@ -106,6 +106,10 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
               "largest autopilot offboard-loss timeout"),
     ParamSpec("GA_LOSS_T_SET", "offboard_loss_set", "-", 0.0, 1.0, 1.0,
               "1: set a larger timeout to the bound; 0: refuse", (0.0, 1.0)),
+    # Resume after a blip (docs/reliability.md): a flight held for stale link or pose data
+    # resumes when fresh data returns within this many seconds (autopilot clock); 0: never.
+    ParamSpec("GA_RESUME_T", "resume_s", "s", 0.0, 60.0, 3.0,
+              "resume a held flight within this; 0 never"),
 )
 
 GUIDANCE_FIELDS: frozenset[str] = frozenset(

@@ -255,6 +255,7 @@ class Counters:
     frames_logged: int = 0
     setpoints_link_down: int = 0  # must stay 0: no setpoint while the heartbeat is lost
     scans_dropped: int = 0  # pending scans dropped unprocessed (MAX_PENDING_SCANS)
+    resumes: int = 0  # flights resumed after a blip (HELD -> RESUMING -> FLYING)
     latency_s: list[float] = field(default_factory=list)
     #: CPU seconds (this thread) from the receive call's return to the setpoint's send, per
     #: answered LOCAL_POSITION_NED: what the service itself spends, whatever the machine's load
@@ -373,6 +374,8 @@ class Service:
             takeoff_tolerance_m=self.config.takeoff_tolerance_m,
             phase_timeout_s=self.config.phase_timeout_s,
             on_arrival=mission.on_arrival if mission else OnArrival.HOLD,
+            resume_s=self.params.by_field()["resume_s"],
+            require_fresh_scan=self.config.require_obstacle_data,
         )
 
     # ------------------------------------------------------------------ messages
@@ -420,7 +423,11 @@ class Service:
             return  # broadcast commands are the autopilot's to answer
         result = mavlink.MAV_RESULT_UNSUPPORTED
         if command == mavlink.MAV_CMD_MISSION_START:
-            if self.rate_problems:
+            if self._start_requested or self.state.phase not in RESTING_PHASES:
+                # A retried START (its ACK lost on the way back) or a duplicate: the flight it
+                # asked for is under way, so the same answer again and no second flight.
+                result = mavlink.MAV_RESULT_ACCEPTED
+            elif self.rate_problems:
                 result = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
                 self._say("start refused: telemetry rate low", mavlink.MAV_SEVERITY_WARNING)
             elif can_start(self.state, self._inputs(self._t_now(), self._wall())):
@@ -524,9 +531,9 @@ class Service:
         cfg = self.config
         heartbeat = d.latest("HEARTBEAT")
         profile = self.profile
-        link_up = (
-            heartbeat is not None and d.age_s("HEARTBEAT", now_wall_s) < cfg.heartbeat_timeout_s
-        )
+        # Liveness from traffic: any valid autopilot message, not the HEARTBEAT alone (on a
+        # lossy radio two lost beats are common while positions arrive at 50 Hz).
+        link_up = heartbeat is not None and d.link_age_s(now_wall_s) < cfg.heartbeat_timeout_s
         armed = in_offboard = in_hold = False
         if heartbeat is not None and profile is not None:
             armed = profile.is_armed(heartbeat)
@@ -564,7 +571,19 @@ class Service:
             blocked=blocked,
             no_progress=no_progress,
             preflight=self._preflight_status(),
+            scan_t_s=self.feed.last_scan_t_s(),
+            pose_t_s=self._pose_t_s(),
+            mode_t_s=d.received("HEARTBEAT").autopilot_s if heartbeat is not None else -math.inf,
         )
+
+    def _pose_t_s(self) -> float:
+        """Autopilot time of the pose as last known: the older of the newest position and
+        attitude stamps (NaN before both)."""
+        d = self.dispatcher
+        stamps = [d.received(kind) for kind in ("LOCAL_POSITION_NED", "ATTITUDE")]
+        if any(r is None for r in stamps):
+            return math.nan
+        return min(r.autopilot_s for r in stamps if r is not None)
 
     def _start_due(self, t_s: float) -> bool:
         """The aligned start time has come (``start_align_ms``; autopilot time)."""
@@ -821,7 +840,10 @@ class Service:
             self._ready_sent = True
             self._request_rates()
         elif self._link_was_up and not inputs.link_up:
-            self._say("autopilot heartbeat lost", mavlink.MAV_SEVERITY_CRITICAL)
+            self._say(
+                f"autopilot link lost (silent {self.config.heartbeat_timeout_s:g} s)",
+                mavlink.MAV_SEVERITY_CRITICAL,
+            )
             self.events.append((inputs.t_s, "link lost"))
             self.commands.cancel_all()
         self._link_was_up = inputs.link_up
@@ -879,6 +901,9 @@ class Service:
             return
         if action is Action.START_GUIDANCE:
             self._start_guidance(t_s)
+            return
+        if action is Action.RESUME_GUIDANCE:
+            self._resume_guidance(t_s)
             return
         if profile is None:
             return
@@ -966,6 +991,26 @@ class Service:
         if self.sink is not None and self._gparams is not None:
             self.sink.log_mission(mission.path_xy_m, mission.target_xy_m, self._gparams.r_mc_m)
 
+    def _resume_guidance(self, t_s: float) -> None:
+        """RESUMING -> FLYING: from where the vehicle is, the reference re-joined at the
+        nearest point ahead of where it was, the avoidance state (mode, side, episode, the
+        progress watch) rebuilt from the scans since the hold, not carried over."""
+        mission = self._mission
+        lpn = self.dispatcher.latest("LOCAL_POSITION_NED")
+        if mission is None or lpn is None:  # pragma: no cover - RESUMING implies both
+            return
+        x, y, _ = enu_from_ned(float(lpn.x), float(lpn.y), float(lpn.z))
+        s_was = float(self._guidance.s_m[0])
+        s_m = float(mission.reference.closest_s(x, y, s_min_m=s_was))
+        self._guidance = GuidanceState.initial(1, s_m=s_m)
+        self._psi_cmd = math.nan
+        self._last_mode = Mode.TRACK
+        self._last_t_s = math.nan
+        self._update_blind()
+        self.counters.resumes += 1
+        self._say(f"resumed at s {s_m:.1f} m (was {s_was:.1f})")
+        self.events.append((t_s, f"resumed s {s_m:.2f}"))
+
     # ------------------------------------------------------------------ output
 
     def _send_setpoint(
@@ -996,7 +1041,7 @@ class Service:
             self.setpoints.send(0.0, 0.0, 0.0, time_boot_ms=t_ms, vz_enu_mps=vz_up)
         self.counters.setpoints += 1
         now = self._wall()
-        if self.dispatcher.age_s("HEARTBEAT", now) >= self.config.heartbeat_timeout_s:
+        if self.dispatcher.link_age_s(now) >= self.config.heartbeat_timeout_s:
             self.counters.setpoints_link_down += 1
         self._last_sent_wall_s = now
         self._last_sent_t_s = t_s
@@ -1088,6 +1133,9 @@ class Service:
                 f"{k[0]}: {k[1]}": v for k, v in self.dispatcher.invalid_counts.items()
             },
             "scans_rejected": self.counters.scans_rejected,
+            "resumes": self.counters.resumes,
+            # Older than the newest of their stream (reordered, duplicated): dropped, counted.
+            "out_of_order": self.dispatcher.out_of_order_counts,
             # Packets claiming the autopilot's ids from another address (link layer, if any).
             "link_spoofed": int(getattr(self.link.stats, "spoofed", 0)),
             "rx_dropped": self.rx_dropped(),

@@ -110,7 +110,10 @@ LOCKSTEP_TIMEOUT_S = 2.0
 SIM_START_ALIGN_MS = 1000
 SETTLE_S = 3.0  # autopilot time the hold gets to stop the vehicle after DONE / STOPPED
 SETTLE_WALL_S = 10.0
-HOLD_GRACE_S = 5.0  # autopilot time in hold after FLYING with no terminal STATUSTEXT heard
+#: autopilot time in hold after FLYING with no terminal STATUSTEXT heard; above a HELD
+#: flight's GA_RESUME_T (3 s) plus a cut's length, so a service that says STOPPED when the link
+#: returns is heard (docs/reliability.md)
+HOLD_GRACE_S = 10.0
 SERVICE_READY_TEXT = "geoavoid: autopilot link up"
 TERMINAL_RE = re.compile(r"^geoavoid: (DONE|STOPPED|STOOD_DOWN)\b")
 FLYING_TEXT = "geoavoid: FLYING"
