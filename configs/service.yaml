@@ -9,7 +9,7 @@ rate_min_fraction: 0.7
 position_timeout_s: 0.5          # older LOCAL_POSITION_NED: zero velocity, then hold
 attitude_timeout_s: 0.5          # older ATTITUDE: zero velocity, then hold
 obstacle_timeout_s: 1.0          # obstacle data older than this while flying: stop
-heartbeat_timeout_s: 2.5         # autopilot HEARTBEAT older: stop streaming, autopilot failsafe acts
+heartbeat_timeout_s: 2.5         # no valid autopilot message (any type) this long: link lost, stop streaming
 blind_half_width_deg: 20.0       # unknown sectors within this of the direction of travel: stop
 takeoff_tolerance_m: 0.3
 phase_timeout_s: 60.0
@@ -52,3 +52,4 @@ guidance:                        # defaults of the GA_* MAVLink parameters of co
   barrier_rate_per_s: 2.0        # GA_BARR_RATE  1/s  safety layer's approach decay rate (0: off)
   offboard_loss_max_s: 0.5       # GA_LOSS_T_MAX s    largest autopilot offboard-loss timeout flown
   offboard_loss_set: 1           # GA_LOSS_T_SET -    1: set a larger one down to it; 0: refuse
+  resume_s: 3.0                  # GA_RESUME_T   s    a flight held for stale link/pose resumes within this (0: never)

@@ -210,7 +210,8 @@ def test_nan_and_out_of_range_inputs_are_ignored_and_counted(rig_factory) -> Non
 
 
 def test_heartbeat_loss_stops_setpoints_and_reconnects(rig_factory) -> None:  # noqa: F811
-    rig = rig_factory("px4", WORLD1)
+    # GA_RESUME_T 0: never resume (the resume after a blip is tests/test_link_faults.py's).
+    rig = rig_factory("px4", WORLD1, config={"guidance": {"resume_s": 0.0}})
     fly_until_tracking(rig)
     sitl_pid = rig.sitl.proc.pid
     os.kill(sitl_pid, signal.SIGSTOP)
@@ -218,7 +219,7 @@ def test_heartbeat_loss_stops_setpoints_and_reconnects(rig_factory) -> None:  # 
         time.sleep(4.0)  # > heartbeat_timeout_s 2.5: the service must see the link as lost
     finally:
         os.kill(sitl_pid, signal.SIGCONT)
-    rig.wait_text(r"autopilot heartbeat lost", 15.0)
+    rig.wait_text(r"autopilot link lost", 15.0)
     rig.wait_text(r"autopilot link up", 15.0)  # the second "link up": reconnected
     # The autopilot's own offboard-loss failsafe puts it in hold; the service never resumes.
     wait_hold(rig)
@@ -230,11 +231,14 @@ def test_heartbeat_loss_stops_setpoints_and_reconnects(rig_factory) -> None:  # 
     assert events.count("link up") == 2
     assert stats["setpoints_link_down"] == 0
     assert stats["phase"] == "STOPPED"
-    # No setpoint after the freeze: the newest stamp the autopilot saw never moved past the
-    # last LOCAL_POSITION_NED before the freeze.
+    # No guidance after the freeze: the link is live again on the first message back (any
+    # type), and while the autopilot still shows offboard the stopped service streams zero
+    # velocity until its hold shows; every setpoint stamped after the freeze is that.
     lost = next(t for t, e in stats["events"] if e == "link lost")
     sp_ms = flight.column("sp_time_ms")
-    assert float(sp_ms.max()) <= lost * 1000.0
+    after = sp_ms > lost * 1000.0
+    for name in ("sp_vx_mps", "sp_vy_mps", "sp_omega_rad_s"):
+        assert np.abs(flight.column(name)[after]).max(initial=0.0) < 1e-6, name
 
 
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])

@@ -282,7 +282,8 @@ def test_upload_cut_off_midway_keeps_the_previous_mission(tmp_path: Path) -> Non
             assert "uploading: 8/8 items" in progress
             relay.arm(cut_after=2)
             started = time.monotonic()
-            code, _, err = cli("mission", "upload", new, "--connect", url)
+            # --retries 5: the vehicle's re-requests wait 0.5 s x 6 for the stalled item.
+            code, _, err = cli("mission", "upload", new, "--connect", url, "--retries", "5")
             took = time.monotonic() - started
             assert code == 1, err
             assert "uploading:" not in err  # stderr is a pipe here: no progress

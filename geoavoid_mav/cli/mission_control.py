@@ -9,13 +9,20 @@ Registered into the ``mission`` subcommand group by :mod:`geoavoid_mav.cli.missi
 
 Exit codes: 0 accepted; 1 refused (the service names why in a STATUSTEXT); 3 no autopilot
 heartbeat or no answer in time.
+
+Over a lossy link the command is resent with backoff until its ACK or ``--timeout``
+(``--retries`` resends at most; defaults: :data:`~geoavoid_mav.mavlink.commands.OPERATOR_POLICY`,
+a 57600-baud radio losing 30 %). The service answers a repeated START or abort as it answered
+the first, and starts one flight: a resend whose first copy arrived but whose ACK was lost
+is harmless.
 """
 
 from __future__ import annotations
 
 import argparse
 
-from geoavoid_mav.mavlink.commands import run_command
+from geoavoid_mav.errors import ConfigError
+from geoavoid_mav.mavlink.commands import OPERATOR_POLICY, RetryPolicy, run_command
 from geoavoid_mav.mavlink.link import MavlinkLink, SigningConfig
 from geoavoid_mav.mavlink.messages import SERVICE_COMPONENT_ID, SYSTEM_ID, mavlink
 from geoavoid_mav.mavlink.signing import add_signing_arguments, load_signing_key
@@ -37,10 +44,40 @@ def ground_signing(key_file: str | None) -> SigningConfig | None:
     return SigningConfig(load_signing_key(key_file, what="--signing-key").secret)
 
 
+def add_retry_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--timeout S`` and ``--retries N`` of an operator command (OPERATOR_POLICY's default)."""
+    parser.add_argument(
+        "--timeout", type=float, default=OPERATOR_POLICY.timeout_s, metavar="S",
+        help=f"give up on a request after S s of wall time (default {OPERATOR_POLICY.timeout_s:g}"
+        ": a 57600-baud radio losing 30 %%)",
+    )
+    parser.add_argument(
+        "--retries", type=int, default=OPERATOR_POLICY.retries, metavar="N",
+        help=f"resend an unanswered request at most N times, with backoff (default "
+        f"{OPERATOR_POLICY.retries})",
+    )
+
+
+def policy_from_args(args: argparse.Namespace) -> RetryPolicy:
+    """OPERATOR_POLICY with ``--timeout`` / ``--retries``; ConfigError (exit 2) naming the
+    flag for a value that is not one."""
+    timeout_s = float(getattr(args, "timeout", OPERATOR_POLICY.timeout_s))
+    retries = int(getattr(args, "retries", OPERATOR_POLICY.retries))
+    if not 0.0 < timeout_s < 1e6:
+        raise ConfigError(f"--timeout {timeout_s!r}: expected seconds > 0")
+    if not 0 <= retries <= 1000:
+        raise ConfigError(f"--retries {retries!r}: expected 0 to 1000")
+    return OPERATOR_POLICY.operator(timeout_s=timeout_s, retries=retries)
+
+
 def send_service_command(
-    url: str, command: tuple[int, tuple[float, ...]], signing_key: str | None = None
+    url: str,
+    command: tuple[int, tuple[float, ...]],
+    signing_key: str | None = None,
+    policy: RetryPolicy = OPERATOR_POLICY,
 ) -> int:
-    """Send one command to component 191 and wait for the ACK; raises the project's errors."""
+    """Send one command to component 191 and wait for the ACK (resent by ``policy``); raises
+    the project's errors."""
     command_id, params = command
     signing = ground_signing(signing_key)
     with MavlinkLink.open(
@@ -48,18 +85,20 @@ def send_service_command(
         signing=signing,
     ) as link:
         link.wait_heartbeat(HEARTBEAT_TIMEOUT_S)
-        run_command(link, command_id, params, target=(SYSTEM_ID, SERVICE_COMPONENT_ID))
+        run_command(
+            link, command_id, params, target=(SYSTEM_ID, SERVICE_COMPONENT_ID), policy=policy
+        )
     return 0
 
 
 def _start(args: argparse.Namespace) -> int:
-    send_service_command(args.connect, START, args.signing_key)
+    send_service_command(args.connect, START, args.signing_key, policy_from_args(args))
     print("mission start accepted by the service")
     return 0
 
 
 def _abort(args: argparse.Namespace) -> int:
-    send_service_command(args.connect, ABORT, args.signing_key)
+    send_service_command(args.connect, ABORT, args.signing_key, policy_from_args(args))
     print("mission abort accepted: the service holds")
     return 0
 
@@ -78,4 +117,5 @@ def register_control(mission_subparsers: argparse._SubParsersAction) -> None:
             help=f"MAVLink URL of the ground link (default {DEFAULT_GROUND_URL})",
         )
         add_signing_arguments(parser)
+        add_retry_arguments(parser)
         parser.set_defaults(func=func)

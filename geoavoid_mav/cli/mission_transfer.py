@@ -20,6 +20,14 @@ Upload, in this order, so nothing is sent for a bad file and a failure names its
 6. set each ``guidance:`` value as the service's GA_* parameter (PARAM_SET to component 191)
    and check the PARAM_VALUE it answers: exit 1 when it is not confirmed.
 
+Over a lossy link (docs/reliability.md): the mission protocol's timeouts and retries are per
+request, so per item (each MISSION_REQUEST_INT / MISSION_ITEM_INT exchange waits
+MISSION_TIMEOUT_S and is retried ``--retries`` times, the count starting again at every item
+that arrives); each PARAM_SET is resent with backoff until it is confirmed or its own
+``--timeout`` runs out (:data:`~geoavoid_mav.mavlink.commands.OPERATOR_POLICY`, sized for a
+57600-baud radio losing 30 %). Setting a parameter to the value it has is harmless, so a
+resend whose first copy did arrive changes nothing.
+
 Progress (``items sent/total``) goes to stderr only when stderr is a terminal.
 
 Download writes the mission as a mission file (:func:`~geoavoid_mav.files.dump_mission_yaml`,
@@ -31,6 +39,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import re
 import sys
 import time
@@ -44,10 +53,13 @@ from geoavoid_mav.cli.mission_control import (
     GROUND_COMPONENT_ID,
     GROUND_SYSTEM_ID,
     HEARTBEAT_TIMEOUT_S,
+    add_retry_arguments,
     ground_signing,
+    policy_from_args,
 )
 from geoavoid_mav.errors import ConfigError, LinkError, ProtocolError
 from geoavoid_mav.files import Home, Mission, dump_mission_yaml, load_mission
+from geoavoid_mav.mavlink.commands import OPERATOR_POLICY, RetryPolicy
 from geoavoid_mav.mavlink.link import MavlinkLink
 from geoavoid_mav.mavlink.messages import (
     AUTOPILOT_COMPONENT_ID,
@@ -71,10 +83,7 @@ Progress = Callable[[int, int], None]
 
 HOME_TIMEOUT_S = 5.0  # HOME_POSITION comes at 1 Hz from PX4, ArduPilot and the SITL
 HOME_REQUEST_PERIOD_S = 1.0
-MISSION_TIMEOUT_S = 0.5  # per-request wait of the mission protocol (retried)
-MISSION_RETRIES = 5
-PARAM_TIMEOUT_S = 1.0  # wait for the PARAM_VALUE after each PARAM_SET
-PARAM_ATTEMPTS = 3
+MISSION_TIMEOUT_S = 0.5  # per-request wait of the mission protocol (retried per item)
 SERVICE = (SYSTEM_ID, SERVICE_COMPONENT_ID)
 AUTOPILOT = (SYSTEM_ID, AUTOPILOT_COMPONENT_ID)
 
@@ -173,19 +182,27 @@ def set_service_param(
     name: str,
     value: float,
     on_message: Callable[[Message], None] | None = None,
+    policy: RetryPolicy = OPERATOR_POLICY,
 ) -> float:
     """PARAM_SET ``name`` on component 191 and return the value its PARAM_VALUE confirms.
 
-    ProtocolError when the service answers with another value (it refused the set), or does
-    not answer after PARAM_ATTEMPTS tries.
+    Resent by ``policy`` (backoff, a deadline). ProtocolError when the service answers with
+    another value (it refused the set), or does not answer in time.
     """
     msg = mavlink.MAVLink_param_set_message(
         *SERVICE, name.encode("ascii"), float(value), mavlink.MAV_PARAM_TYPE_REAL32
     )
     wanted = f32(value)
-    for _attempt in range(PARAM_ATTEMPTS):
+    started = time.monotonic()
+    give_up = started + policy.timeout_s
+    attempts = 0
+    while attempts <= policy.retries and time.monotonic() < give_up:
         link.send(msg)
-        deadline = time.monotonic() + PARAM_TIMEOUT_S
+        attempts += 1
+        wait_s = policy.wait_s(attempts)
+        if attempts > policy.retries and math.isfinite(give_up):
+            wait_s = give_up - time.monotonic()  # the last send: its answer until the deadline
+        deadline = min(give_up, time.monotonic() + wait_s)
         while (remaining := deadline - time.monotonic()) > 0.0:
             for reply in _pump(link, min(remaining, 0.1)):
                 if (
@@ -204,7 +221,8 @@ def set_service_param(
                     on_message(reply)
     raise ProtocolError(
         f"PARAM_SET {name} = {value:g}: no PARAM_VALUE from the service (component "
-        f"{SERVICE_COMPONENT_ID}) after {PARAM_ATTEMPTS} tries; is geoavoid serve running?"
+        f"{SERVICE_COMPONENT_ID}) after {attempts} tries in {time.monotonic() - started:.1f} s; "
+        "is geoavoid serve running?"
     )
 
 
@@ -232,26 +250,29 @@ def upload_to_vehicle(
     heartbeat_timeout_s: float = HEARTBEAT_TIMEOUT_S,
     progress: Progress | None = None,
     on_message: Callable[[Message], None] | None = None,
+    policy: RetryPolicy = OPERATOR_POLICY,
 ) -> UploadReport:
     """Steps 2-6 of the module docstring on an open ground link (the CLI and ``geoavoid sim``).
 
     ``on_message`` sees every message received that the steps do not consume (the sim records
-    the service's STATUSTEXTs with it).
+    the service's STATUSTEXTs with it); ``policy`` gives each PARAM_SET's resends and deadline
+    and, its ``retries``, each mission request's.
     """
     info = link.wait_heartbeat(heartbeat_timeout_s)
     with_home_item = info.profile.home_item_at_seq0
     home = read_home(link, on_message=on_message)
     items = items_from_mission(mission, home, with_home_item=with_home_item)
     upload_mission(
-        link, items, timeout_s=MISSION_TIMEOUT_S, retries=MISSION_RETRIES, progress=progress,
+        link, items, timeout_s=MISSION_TIMEOUT_S, retries=policy.retries, progress=progress,
         on_message=on_message,
     )
     read = download_mission(
-        link, timeout_s=MISSION_TIMEOUT_S, retries=MISSION_RETRIES, on_message=on_message
+        link, timeout_s=MISSION_TIMEOUT_S, retries=policy.retries, on_message=on_message
     )
     compare_items(items, read)
     confirmed = tuple(
-        (name, set_service_param(link, name, value, on_message)) for name, value in params
+        (name, set_service_param(link, name, value, on_message, policy))
+        for name, value in params
     )
     return UploadReport(tuple(items), home, confirmed)
 
@@ -265,13 +286,17 @@ def mission_name_for(path: Path | None) -> str:
 
 
 def download_from_vehicle(
-    link: MavlinkLink, name: str, *, heartbeat_timeout_s: float = HEARTBEAT_TIMEOUT_S
+    link: MavlinkLink,
+    name: str,
+    *,
+    heartbeat_timeout_s: float = HEARTBEAT_TIMEOUT_S,
+    policy: RetryPolicy = OPERATOR_POLICY,
 ) -> Mission:
     """The vehicle's mission as a Mission (frame ``enu`` from its home)."""
     info = link.wait_heartbeat(heartbeat_timeout_s)
     with_home_item = info.profile.home_item_at_seq0
     home = read_home(link)
-    items = download_mission(link, timeout_s=MISSION_TIMEOUT_S, retries=MISSION_RETRIES)
+    items = download_mission(link, timeout_s=MISSION_TIMEOUT_S, retries=policy.retries)
     if not items:
         raise ProtocolError("the vehicle has no mission (MISSION_COUNT 0)")
     return mission_from_items(items, home, name, with_home_item=with_home_item)
@@ -291,7 +316,9 @@ def _tty_progress() -> Progress | None:
 def _upload(args: argparse.Namespace) -> int:
     mission, params = load_for_upload(Path(args.file))
     with open_ground_link(args.connect, args.signing_key) as link:
-        report = upload_to_vehicle(link, mission, params, progress=_tty_progress())
+        report = upload_to_vehicle(
+            link, mission, params, progress=_tty_progress(), policy=policy_from_args(args)
+        )
     applied = ", ".join(f"{name}={value:g}" for name, value in report.params) or "none"
     print(
         f"{args.file}: {len(report.items)} items uploaded and read back identical "
@@ -303,7 +330,9 @@ def _upload(args: argparse.Namespace) -> int:
 def _download(args: argparse.Namespace) -> int:
     out = Path(args.output) if args.output is not None else None
     with open_ground_link(args.connect, args.signing_key) as link:
-        mission = download_from_vehicle(link, mission_name_for(out))
+        mission = download_from_vehicle(
+            link, mission_name_for(out), policy=policy_from_args(args)
+        )
     text = dump_mission_yaml(mission)
     if out is None:
         sys.stdout.write(text)
@@ -344,6 +373,7 @@ def register_transfer(mission_subparsers: argparse._SubParsersAction) -> None:
             help=f"MAVLink URL of the ground link (default {DEFAULT_GROUND_URL})",
         )
         add_signing_arguments(parser)
+        add_retry_arguments(parser)
         parser.set_defaults(func=func)
 
 

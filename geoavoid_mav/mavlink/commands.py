@@ -7,10 +7,11 @@ MAV_RESULT_IN_PROGRESS means the command runs: no more resends, wait for the fin
 
 :class:`CommandSender` is non-blocking so the service loop keeps streaming setpoints while a
 command is pending: ``start`` sends, ``on_message`` takes COMMAND_ACKs, ``tick`` resends on the
-wall clock (0.5 s apart, 3 retries by default). :func:`run_command` is the blocking form for the
-CLI. Retry timeouts are the one place this layer uses wall time (the autopilot's clock may be
-frozen or running faster than real time, and the retry exists because of the wire, not the
-simulation).
+wall clock by a :class:`RetryPolicy` (the service's: 0.5 s apart, 3 retries). :func:`run_command`
+is the blocking form for the CLI, whose operator commands use :data:`OPERATOR_POLICY`: resends
+with backoff until a deadline that fits a lossy telemetry radio. Retry timeouts are the one
+place this layer uses wall time (the autopilot's clock may be frozen or running faster than
+real time, and the retry exists because of the wire, not the simulation).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import IntEnum
 from typing import TYPE_CHECKING
 
@@ -33,6 +34,63 @@ Message = mavlink.MAVLink_message
 DEFAULT_RESEND_S = 0.5
 DEFAULT_RETRIES = 3
 DEFAULT_IN_PROGRESS_TIMEOUT_S = 10.0
+
+
+@dataclass(frozen=True)
+class RetryPolicy:
+    """When to resend a request that got no answer, and when to give up.
+
+    Fields:
+        first_wait_s: wait after the first send (a round trip of the link, with margin).
+        backoff: each further wait is this many times the one before (1: fixed period); a
+            congested radio that loses because it is full is not flooded by resends.
+        max_wait_s: the longest wait between two sends.
+        retries: resends at most (attempts = retries + 1).
+        timeout_s: the deadline from the first send, whatever the retries (inf: none).
+    """
+
+    first_wait_s: float
+    backoff: float = 1.0
+    max_wait_s: float = math.inf
+    retries: int = DEFAULT_RETRIES
+    timeout_s: float = math.inf
+
+    def __post_init__(self) -> None:
+        if not (self.first_wait_s > 0.0 and self.backoff >= 1.0 and self.retries >= 0
+                and self.max_wait_s >= self.first_wait_s and self.timeout_s > 0.0):
+            raise ValueError(f"RetryPolicy: not a policy: {self}")
+
+    @classmethod
+    def fixed(cls, resend_s: float, retries: int) -> RetryPolicy:
+        """Resend every ``resend_s``, ``retries`` times (the service's commands)."""
+        if not resend_s > 0.0 or retries < 0:
+            raise ValueError("resend_s must be > 0, retries >= 0")
+        return cls(first_wait_s=resend_s, backoff=1.0, max_wait_s=resend_s, retries=retries)
+
+    def operator(self, timeout_s: float | None = None, retries: int | None = None) -> RetryPolicy:
+        """This policy with the CLI's ``--timeout`` / ``--retries`` (None: keep)."""
+        return replace(
+            self,
+            timeout_s=self.timeout_s if timeout_s is None else float(timeout_s),
+            retries=self.retries if retries is None else int(retries),
+        )
+
+    def wait_s(self, attempts: int) -> float:
+        """The wait after the ``attempts``-th send (1 = the first)."""
+        return min(self.max_wait_s, self.first_wait_s * self.backoff ** max(0, attempts - 1))
+
+
+#: The operator's commands (``geoavoid mission start|abort``, the upload's PARAM_SETs) over a
+#: 57600-baud telemetry radio losing 30 % each way. A request and its answer are a few dozen
+#: bytes (under 10 ms of air time at 5.7 kB/s), but the radio's time slots and the telemetry
+#: queued ahead make a round trip 100-300 ms: the first resend after 0.3 s, then 1.5 times
+#: longer each, at most 1 s apart. A round trip survives with 0.7^2 = 0.49, so a request
+#: fails every time with 0.51^k: 16 sends (15 retries, the last at 13.4 s, its answer
+#: awaited until the 15 s deadline) make that 2e-5, so an upload's few PARAM_SETs and the
+#: START fail together below 1e-4 (``--timeout``, ``--retries`` change it).
+OPERATOR_POLICY = RetryPolicy(
+    first_wait_s=0.3, backoff=1.5, max_wait_s=1.0, retries=15, timeout_s=15.0
+)
 
 
 class CommandResult(IntEnum):
@@ -129,6 +187,7 @@ class PendingCommand:
     def __init__(self, spec: CommandSpec, now_s: float) -> None:
         self._spec = spec
         self._attempts = 1
+        self._started_s = now_s
         self._last_sent_s = now_s
         self._in_progress_s: float | None = None
         self._progress_pct: int | None = None
@@ -177,7 +236,8 @@ class CommandSender:
 
     One command per (command id, target) is in flight at a time: starting the same command to
     the same target again finishes the older one as CANCELLED (it would be impossible to tell
-    their ACKs apart).
+    their ACKs apart). Resends follow ``policy`` when given, else a fixed ``resend_s`` period
+    with ``retries`` (:meth:`RetryPolicy.fixed`).
     """
 
     def __init__(
@@ -188,12 +248,12 @@ class CommandSender:
         retries: int = DEFAULT_RETRIES,
         in_progress_timeout_s: float = DEFAULT_IN_PROGRESS_TIMEOUT_S,
         clock: Callable[[], float] = time.monotonic,
+        policy: RetryPolicy | None = None,
     ) -> None:
         if not resend_s > 0.0 or retries < 0 or not in_progress_timeout_s > 0.0:
             raise ValueError("resend_s and in_progress_timeout_s must be > 0, retries >= 0")
         self._link = link
-        self._resend_s = resend_s
-        self._retries = retries
+        self._policy = policy if policy is not None else RetryPolicy.fixed(resend_s, retries)
         self._in_progress_timeout_s = in_progress_timeout_s
         self._clock = clock
         self._pending: dict[tuple[int, int, int], PendingCommand] = {}
@@ -272,10 +332,13 @@ class CommandSender:
             if pending._in_progress_s is not None:
                 if now - pending._in_progress_s >= self._in_progress_timeout_s:
                     pending._result = CommandResult.TIMEOUT
-            elif now - pending._last_sent_s >= self._resend_s:
-                if pending._attempts > self._retries:
+            else:
+                policy = self._policy
+                due = now - pending._last_sent_s >= policy.wait_s(pending._attempts)
+                expired = now - pending._started_s >= policy.timeout_s
+                if expired or (due and pending._attempts > policy.retries):
                     pending._result = CommandResult.TIMEOUT
-                else:
+                elif due:
                     self._send(pending.spec, confirmation=pending._attempts)
                     pending._attempts += 1
                     pending._last_sent_s = now
@@ -302,14 +365,17 @@ def run_command(
     in_progress_timeout_s: float = DEFAULT_IN_PROGRESS_TIMEOUT_S,
     check: bool = True,
     on_message: Callable[[Message], None] | None = None,
+    policy: RetryPolicy | None = None,
 ) -> PendingCommand:
     """Send a command and block until its final answer (the CLI's form).
 
     ``on_message`` sees every other message received meanwhile. With ``check`` a refusal
     raises ProtocolError naming the command and the MAV_RESULT, and no answer raises LinkError.
+    ``policy`` (e.g. :data:`OPERATOR_POLICY`) replaces ``resend_s`` / ``retries``.
     """
     sender = CommandSender(
-        link, resend_s=resend_s, retries=retries, in_progress_timeout_s=in_progress_timeout_s
+        link, resend_s=resend_s, retries=retries, in_progress_timeout_s=in_progress_timeout_s,
+        policy=policy,
     )
     pending = sender.start(command_id, params, target)
     while not pending.done:
@@ -323,7 +389,7 @@ def run_command(
     if check and pending.result is CommandResult.TIMEOUT:
         raise LinkError(
             f"{pending.spec.name}: no COMMAND_ACK from {pending.spec.target} after "
-            f"{pending.attempts} attempts"
+            f"{pending.attempts} attempts in {time.monotonic() - pending._started_s:.1f} s"
         )
     if check and not pending.accepted:
         assert pending.result is not None  # done above

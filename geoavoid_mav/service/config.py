@@ -50,7 +50,8 @@ class ServiceConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
             ATTITUDE count as stale (zero velocity, then hold).
         obstacle_timeout_s: age after which obstacle data counts as stale while flying (stop,
             like PX4's CP_GO_NO_DATA = 0).
-        heartbeat_timeout_s: age of the autopilot's HEARTBEAT after which the link is lost
+        heartbeat_timeout_s: wall seconds without any valid message of the autopilot (not
+            the HEARTBEAT alone: liveness from traffic) after which the link is lost
             (setpoints stop so the autopilot's own failsafe acts).
         blind_half_width_deg: half-width of the cone around the direction of travel in which
             an unknown sensor sector stops the vehicle.
