@@ -244,6 +244,64 @@ def test_the_cut_runs_on_autopilot_time_from_tracking_start(pair_factory) -> Non
     assert [e["t_s"] for e in report["cut_events"]] == [0.5, 1.5]
 
 
+def test_burst_loss_is_gilbert_elliott_with_the_asked_rate_and_burst(pair_factory) -> None:
+    """30 % loss in bursts of 2 on average: the long-run rate is 30 %, runs of lost datagrams
+    average 2 (independent loss at 30 % gives 1 / 0.7 = 1.43), and a lost datagram is
+    followed by another loss half the time (independent: 30 %)."""
+    pair = pair_factory(LinkFaults(loss=0.3, burst=2.0, seed=5))
+    pair.send_numbered(3000)
+    got = {seq for seq, _, _ in pair.collect(pair.service)}
+    lost = [seq not in got for seq in range(3000)]
+    rate = sum(lost) / len(lost)
+    # Bursts correlate the draws: the rate's spread is wider than the binomial's; 0.05 is
+    # over 4 of its sigma at 3000 datagrams (sigma ~ sqrt(p (1-p) / n (1 + 2 r)) ~ 0.012).
+    assert abs(rate - 0.3) < 0.05, rate
+    runs = [len(list(g)) for lost_, g in itertools.groupby(lost) if lost_]
+    assert 1.7 < sum(runs) / len(runs) < 2.4, sum(runs) / len(runs)
+    pairs_lost = sum(a and b for a, b in itertools.pairwise(lost))
+    assert 0.4 < pairs_lost / sum(lost) < 0.6
+    assert pair.relay.report()["burst"] == 2.0
+
+
+def test_a_one_way_cut_drops_one_direction_only(pair_factory) -> None:
+    """--link-cut-dir to_vehicle: the autopilot's stream goes on, the service's answers are
+    cut for the span (and the other way round)."""
+    for direction in ("to_vehicle", "to_service"):
+        pair = pair_factory(LinkFaults(cut_at_s=0.2, cut_s=0.4, cut_direction=direction))
+        autopilot = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        service = mavlink.MAVLink(None, srcSystem=1, srcComponent=191)
+        pair.vehicle.sendto(_position(autopilot, 900), pair.to)
+        _, relay_side = pair.service.recvfrom(2048)
+        flying = mavlink.MAVLink_statustext_message(6, b"geoavoid: FLYING").pack(service)
+        pair.service.sendto(flying, relay_side)
+        pair.vehicle.recvfrom(2048)
+        up = down = 0
+        for t_ms in range(1000, 1800, 20):
+            pair.vehicle.sendto(_position(autopilot, t_ms), pair.to)
+            try:
+                pair.service.recvfrom(2048)
+                up += 1
+            except TimeoutError:
+                pass
+            pair.service.sendto(flying, relay_side)
+            try:
+                pair.vehicle.recvfrom(2048)
+                down += 1
+            except TimeoutError:
+                pass
+        report = pair.relay.report()
+        assert report["cut_direction"] == direction
+        # [1.1, 1.5) s of autopilot time: 20 datagrams of the 40 cut one way, none the other
+        # (the relay's counts: what a socket read in time depends on the machine's load).
+        other = "to_service" if direction == "to_vehicle" else "to_vehicle"
+        # +/- 1 at the edges: which of the two sockets the relay reads first when both hold
+        # a datagram decides on which side of the boundary an answer falls.
+        assert 19 <= report[direction]["cut"] <= 21, (direction, up, down)
+        assert report[other]["cut"] == 0
+        assert report[other]["forwarded"] == report[other]["received"]
+        assert (down if direction == "to_vehicle" else up) <= 40 - 19
+
+
 def test_the_relay_stops_by_itself_when_idle(pair_factory) -> None:
     pair = pair_factory(LinkFaults(), idle_timeout_s=0.3)
     deadline = time.monotonic() + 5.0
@@ -262,6 +320,9 @@ def test_the_relay_stops_by_itself_when_idle(pair_factory) -> None:
         ({"delay_ms": -1.0}, "--link-delay-ms"),
         ({"delay_ms": 10.0, "jitter_ms": 20.0}, "--link-jitter-ms"),
         ({"cut_s": math.inf}, "--link-cut-s"),
+        ({"burst": 0.5}, "--link-burst"),
+        ({"loss": 0.8, "burst": 2.0}, "--link-burst"),  # bursts of 2 cannot lose 80 %
+        ({"cut_direction": "sideways"}, "--link-cut-dir"),
     ],
 )
 def test_bad_faults_name_the_flag(kwargs: dict[str, float], flag: str) -> None:
