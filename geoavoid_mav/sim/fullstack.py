@@ -87,7 +87,7 @@ from geoavoid_mav.cli.mission_transfer import (
 from geoavoid_mav.errors import ConfigError, FlightError, LinkError, ProtocolError
 from geoavoid_mav.files import load_world
 from geoavoid_mav.guidance import GuidanceParams, Mode, Side
-from geoavoid_mav.mavlink.commands import run_command
+from geoavoid_mav.mavlink.commands import OPERATOR_POLICY, run_command
 from geoavoid_mav.mavlink.link import MavlinkLink
 from geoavoid_mav.mavlink.messages import SERVICE_COMPONENT_ID, mavlink
 from geoavoid_mav.mavlink.profiles import AutopilotProfile
@@ -407,7 +407,7 @@ class _Flight:
         for _attempt in range(START_ATTEMPTS):
             pending = run_command(
                 self.link, command_id, params, target=SERVICE, check=False,
-                on_message=self.log.take,
+                on_message=self.log.take, policy=OPERATOR_POLICY,  # the operator CLI's resends
             )
             if pending.accepted or self.log.first_text(_STARTED_RE) is not None:
                 return  # over a lossy link the ACCEPTED may be lost and a retry refused
