@@ -542,28 +542,3 @@ def faults_report(relay: Relay, stats: dict[str, Any]) -> dict[str, Any]:
         "final_phase": str(stats.get("phase", "")),
         "events": events,
     }
-
-
-#: The chance, per flight of about a hundred autopilot heartbeats, that the service's
-#: heartbeat timeout trips on loss alone.
-FALSE_LINK_LOSS_P = 1e-2
-HEARTBEAT_PERIOD_S = 1.0  # the autopilot's HEARTBEAT rate (PX4 and ArduPilot: 1 Hz)
-
-
-def service_overrides(faults: LinkFaults | None, heartbeat_timeout_s: float) -> dict[str, float]:
-    """Service config fields to change for a flight over this relay ({} for none).
-
-    The service declares the link lost after ``heartbeat_timeout_s`` without an autopilot
-    HEARTBEAT (default 2.5 s: two missed 1 Hz beats). With loss p, k beats in a row are lost
-    with probability p^k: at 20 % loss two in a row come about once a minute, so the default
-    would stop a lossy flight for a link that works. The timeout is raised to the k beats
-    (plus half a period) that make a false trip rarer than FALSE_LINK_LOSS_P per hundred
-    beats; 20 % loss gives 6.5 s (PX4's own data-link loss time COM_DL_LOSS_T is 10 s).
-    """
-    if faults is None or faults.loss <= 0.0:
-        return {}
-    if faults.loss >= 1.0:
-        return {}  # nothing gets through: any timeout trips
-    beats = math.ceil(math.log(FALSE_LINK_LOSS_P / 100.0) / math.log(faults.loss))
-    timeout_s = beats * HEARTBEAT_PERIOD_S + 0.5 * HEARTBEAT_PERIOD_S
-    return {"heartbeat_timeout_s": timeout_s} if timeout_s > heartbeat_timeout_s else {}

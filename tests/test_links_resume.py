@@ -253,3 +253,24 @@ def test_a_stale_datagram_seconds_late_is_not_a_reboot() -> None:
     assert not d.handle(ap.position(5_020), 1.3)  # another stale one: no three in a row
     assert d.clock_resets == 0
     assert d.autopilot_time_s == pytest.approx(10.28)
+
+
+def test_the_rate_check_judges_the_sending_rate_not_the_loss() -> None:
+    """30 % of a 50 Hz stream lost in bursts, the rest reordered: still 50 Hz sent (the median
+    stamp spacing); a stream slowed to 5 Hz is 5 Hz however little is lost."""
+    ap = Autopilot()
+    d = Dispatcher(rate_window_s=2.0)
+    stamps = [t for i, t in enumerate(range(0, 4000, 20)) if i % 10 not in (3, 4, 7)]
+    for i in range(0, len(stamps) - 1, 2):
+        stamps[i], stamps[i + 1] = stamps[i + 1], stamps[i]
+    for t in stamps:
+        d.handle(ap.position(1000 + t), 1.0)
+    assert d.sent_rate_hz("LOCAL_POSITION_NED") == pytest.approx(50.0)
+    assert d.rate_problems({"LOCAL_POSITION_NED": 50.0}, tolerance=0.3) == ()
+    slow = Dispatcher()
+    for t in range(0, 4000, 200):
+        slow.handle(ap.position(1000 + t), 1.0)
+    assert slow.sent_rate_hz("LOCAL_POSITION_NED") == pytest.approx(5.0)
+    assert slow.rate_problems({"LOCAL_POSITION_NED": 50.0}, tolerance=0.3) == (
+        "LOCAL_POSITION_NED: 5.0 Hz, expected 50 Hz",
+    )

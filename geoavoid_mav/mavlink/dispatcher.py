@@ -39,7 +39,9 @@ a reboot.
 from __future__ import annotations
 
 import collections
+import itertools
 import math
+import statistics
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from enum import Enum
@@ -234,23 +236,29 @@ class Dispatcher:
             self._autopilot_wall_s = now_wall_s  # liveness: any valid message of the autopilot
         stamp_s = message_stamp_s(msg)
         if stamp_s is not None and kind in ORDERED_TYPES and not self._in_order(msg, kind, stamp_s):
+            if not self._reboot_candidate:
+                # Late, but it came: it counts for the rates (its stamp says when it was sent).
+                self._arrival(kind, now_wall_s, stamp_s)
             return False
         clock = self._autopilot_time_s
         if kind in CLOCK_TYPES and stamp_s is not None and (math.isnan(clock) or stamp_s > clock):
             self._autopilot_time_s = stamp_s
         autopilot_s = stamp_s if stamp_s is not None else self._autopilot_time_s
         self._latest[kind] = Received(msg, now_wall_s, autopilot_s)
-        arrivals = self._arrivals.get(kind)
-        if arrivals is None:
-            arrivals = collections.deque(maxlen=512)
-            self._arrivals[kind] = arrivals
-        arrivals.append((now_wall_s, autopilot_s))
+        self._arrival(kind, now_wall_s, autopilot_s)
         self._accepted[kind] += 1
         for callback in self._subscribers.get(kind, ()):
             callback(msg)
         for callback in self._subscribers.get(ALL, ()):
             callback(msg)
         return True
+
+    def _arrival(self, kind: str, wall_s: float, autopilot_s: float) -> None:
+        arrivals = self._arrivals.get(kind)
+        if arrivals is None:
+            arrivals = collections.deque(maxlen=512)
+            self._arrivals[kind] = arrivals
+        arrivals.append((wall_s, autopilot_s))
 
     def handle_all(self, msgs: list[Message], now_wall_s: float) -> int:
         """:meth:`handle` each; returns how many were accepted."""
@@ -382,18 +390,41 @@ class Dispatcher:
         span = newest - oldest
         return (count - 1) / span if count >= 2 and span > 0.0 else 0.0
 
+    def sent_rate_hz(self, msg_type: str) -> float:
+        """The rate the autopilot sends a stamped type at: 1 / the median spacing of the stamps
+        received over the last ``rate_window_s`` of its clock (0 if fewer than 2). A lossy
+        link leaves gaps of two or three periods but the median stays one period while under
+        half the messages are lost, so loss on the link is not taken for a slow stream (the
+        freshness limits judge the link)."""
+        arrivals = self._arrivals.get(msg_type)
+        if not arrivals or len(arrivals) < 2:
+            return 0.0
+        newest = arrivals[-1][1]
+        if math.isnan(newest):
+            return 0.0
+        stamps = sorted({t for _, t in arrivals if newest - t <= self._rate_window_s})
+        if len(stamps) < 2:
+            return 0.0
+        median = statistics.median(b - a for a, b in itertools.pairwise(stamps))
+        return 1.0 / median if median > 0.0 else 0.0
+
     def rate_problems(
         self, expected_hz: Mapping[str, float], *, tolerance: float = 0.2,
         clock: Clock = Clock.AUTOPILOT,
     ) -> tuple[str, ...]:
-        """Check that each type arrives at its rate within ``tolerance`` (fraction, below only).
+        """Check that each type comes at its rate within ``tolerance`` (fraction, below only):
+        on the autopilot clock the rate it is sent at (:meth:`sent_rate_hz`), on the wall clock
+        the arrival rate (:meth:`rate_hz`).
 
         Returns one line per shortfall (``LOCAL_POSITION_NED: 12.0 Hz, expected 50 Hz``);
         empty when all is well. Faster than asked is fine.
         """
         problems: list[str] = []
         for msg_type, want_hz in expected_hz.items():
-            have_hz = self.rate_hz(msg_type, clock)
+            if clock is Clock.AUTOPILOT:
+                have_hz = self.sent_rate_hz(msg_type)
+            else:
+                have_hz = self.rate_hz(msg_type, clock)
             if have_hz < want_hz * (1.0 - tolerance):
                 problems.append(f"{msg_type}: {have_hz:.1f} Hz, expected {want_hz:g} Hz")
         return tuple(problems)

@@ -42,7 +42,8 @@ assert all(len(name) <= NAMED_VALUE_MAX_LEN for name, _ in NAMED_VALUES)  # tabl
 
 #: NAMED_VALUE_FLOAT.name of the per-LOCAL_POSITION_NED answer outside the setpoint stream.
 PHASE_ANSWER_NAME = "GA_PHASE"
-#: GA_PHASE values: the phases in their declaration order (IDLE 0, LOADING 1 ... STOOD_DOWN 11).
+#: GA_PHASE values: the phases in their declaration order (IDLE 0, LOADING 1 ... STOOD_DOWN 11,
+#: HELD 12, RESUMING 13).
 PHASE_NUMBERS: dict[Phase, int] = {phase: i for i, phase in enumerate(Phase)}
 
 

@@ -98,7 +98,7 @@ from geoavoid_mav.sim.run import scenario_from_files
 from geoavoid_mav.sim.summary import Summary, score_flight, write_summary
 from geoavoid_mav.util.atomic import write_text_atomic
 from geoavoid_mav.util.net import LOOPBACK, free_udp_ports
-from sitl.netem import LinkFaults, Relay, faults_report, service_overrides, sitl_pace
+from sitl.netem import LinkFaults, Relay, faults_report, sitl_pace
 
 AUTOPILOTS = ("px4", "ardupilot")
 START_TIMEOUT_S = 60.0  # wall: two interpreters starting on a loaded 2-core machine
@@ -259,12 +259,12 @@ class _Child:
         return int(self.proc.returncode)
 
 
-def _service_config_for(faults: LinkFaults | None, out: Path) -> list[str]:
+def _service_config_for(out: Path) -> list[str]:
     """``--config DIR/service.yaml``: the default config with ``start_align_ms`` =
-    SIM_START_ALIGN_MS and, for a lossy link, sitl.netem.service_overrides."""
+    SIM_START_ALIGN_MS (a lossy link needs nothing else: the service judges the link by all
+    its traffic, not by the 1 Hz HEARTBEAT alone, docs/reliability.md)."""
     base = default_config_path()
-    timeout_s = load_service_config(base).heartbeat_timeout_s if base.is_file() else 2.5
-    overrides = {"start_align_ms": SIM_START_ALIGN_MS, **service_overrides(faults, timeout_s)}
+    overrides = {"start_align_ms": SIM_START_ALIGN_MS}
     data = yaml.safe_load(base.read_text(encoding="utf-8")) if base.is_file() else {}
     path = out / "service.yaml"
     write_text_atomic(path, yaml.safe_dump({**(data or {}), **overrides}, sort_keys=False))
@@ -327,7 +327,7 @@ class _Flight:
             else f"udpout:{LOOPBACK}:{service_port}"
         )
         serve = ["serve", "--connect", f"udpin:{LOOPBACK}:{service_port}"]
-        serve += _service_config_for(faults, out)
+        serve += _service_config_for(out)
         if self.rrd_path is not None:
             serve += ["--rerun", f"save:{self.rrd_path}"]
         self.service = _Child(_geoavoid_argv(*serve), out / "serve.log")
