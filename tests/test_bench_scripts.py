@@ -94,3 +94,21 @@ def test_bench_service_latency_two_seconds() -> None:
         assert 15.0 < window["setpoint_period_median_ms"] < 25.0
     assert out["alone"]["flood_msgs_per_s"] == 0.0
     assert out["flooded"]["flood_msgs_per_s"] > 1000.0
+
+
+def test_bench_links_tiny() -> None:
+    # One lockstep flight over 30 % loss in bursts of 2 (about 25 s idle): the bench's
+    # machinery (flags, summary, counts, the verdict) end to end.
+    out = run_bench("bench_links.py", "--tiny")
+    assert out["bench"] == "links"
+    burst = out["scenarios"]["loss30_burst2"]
+    assert burst["flags"] == "--link-loss 0.3 --link-burst 2"
+    assert burst["flights"] == 1
+    assert burst["collisions"] == 0
+    (flight,) = out["flights"]
+    assert flight["seed"] == 1
+    assert flight["collided"] is False
+    # Reached T, or stopped with its reason named: never a flight without an outcome.
+    assert flight["success"] or (flight["final_phase"] == "STOPPED" and flight["stop_reason"])
+    assert burst["reached_T"] == int(flight["success"])
+    assert burst["target_met"] is (burst["reached_T"] >= 0.95)  # one flight: it must arrive
