@@ -448,6 +448,22 @@ def _hold_or_timeout(
     return Step(state, setpoint)
 
 
+def _keep_holding(state: MachineState, inputs: Inputs) -> Step:
+    """STOPPED / HELD: the hold request owed once the link is back and the vehicle still in
+    offboard; zero velocity while it shows offboard, nothing once it holds by itself."""
+    if state.hold_pending and inputs.link_up:
+        state = replace(state, hold_pending=False)
+        if inputs.armed and inputs.in_offboard:
+            return Step(state, SetpointKind.HOVER, (Action.HOLD,))
+    keep_streaming = inputs.link_up and inputs.armed and inputs.in_offboard
+    return Step(state, SetpointKind.HOVER if keep_streaming else SetpointKind.NONE)
+
+
+def _stand_down(inputs: Inputs) -> Step:
+    """The pilot (or anything but the service's own modes) changed mode: never fight it."""
+    return Step(_enter(Phase.STOOD_DOWN, inputs.t_s, StopReason.PILOT_TAKEOVER), SetpointKind.NONE)
+
+
 def _mode_ours(inputs: Inputs) -> bool:
     """The vehicle is in offboard or in the profile's hold: the service's own modes (its hold
     request, or the autopilot's fallback when the stream stopped), not a pilot's choice."""
@@ -465,19 +481,12 @@ def _held(state: MachineState, inputs: Inputs, config: MachineConfig) -> Step:
     if inputs.link_up and not inputs.armed:
         return _stop(inputs, reason)
     if inputs.link_up and not _mode_ours(inputs):
-        return Step(
-            _enter(Phase.STOOD_DOWN, inputs.t_s, StopReason.PILOT_TAKEOVER), SetpointKind.NONE
-        )
+        return _stand_down(inputs)
     if _failsafe(inputs) is StopReason.NONE:
         resuming = replace(state, phase=Phase.RESUMING, entered_t_s=inputs.t_s,
                            offboard_requested=False, hold_pending=False)
         return Step(resuming, SetpointKind.HOVER)
-    if state.hold_pending and inputs.link_up:
-        state = replace(state, hold_pending=False)
-        if inputs.armed and inputs.in_offboard:
-            return Step(state, SetpointKind.HOVER, (Action.HOLD,))
-    keep_streaming = inputs.link_up and inputs.armed and inputs.in_offboard
-    return Step(state, SetpointKind.HOVER if keep_streaming else SetpointKind.NONE)
+    return _keep_holding(state, inputs)
 
 
 def _resuming(state: MachineState, inputs: Inputs, config: MachineConfig) -> Step:
@@ -494,9 +503,7 @@ def _resuming(state: MachineState, inputs: Inputs, config: MachineConfig) -> Ste
     if not inputs.armed:
         return _stop(inputs, state.reason)
     if not _mode_ours(inputs):
-        return Step(
-            _enter(Phase.STOOD_DOWN, inputs.t_s, StopReason.PILOT_TAKEOVER), SetpointKind.NONE
-        )
+        return _stand_down(inputs)
     if inputs.in_offboard:
         if config.require_fresh_scan and not inputs.scan_t_s > state.held_t_s:
             return Step(state, SetpointKind.HOVER)
@@ -520,9 +527,4 @@ def _resting(state: MachineState, inputs: Inputs) -> Step:
         return Step(_enter(Phase.LOADING, inputs.t_s), SetpointKind.NONE, (Action.LOAD_MISSION,))
     if state.phase is not Phase.STOPPED:
         return Step(state, SetpointKind.NONE)
-    if state.hold_pending and inputs.link_up:
-        state = replace(state, hold_pending=False)
-        if inputs.armed and inputs.in_offboard:
-            return Step(state, SetpointKind.HOVER, (Action.HOLD,))
-    keep_streaming = inputs.link_up and inputs.armed and inputs.in_offboard
-    return Step(state, SetpointKind.HOVER if keep_streaming else SetpointKind.NONE)
+    return _keep_holding(state, inputs)
