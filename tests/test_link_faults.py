@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
 
 from sitl.autopilot.truth import read_truth
 from tests.tools.processes import REPO_ROOT, Process, geoavoid
@@ -90,10 +91,13 @@ def test_both_paper_examples_succeed_with_20_percent_loss_and_50_ms_delay(tmp_pa
         ]
 
 
-def test_a_2_s_cut_mid_flight_is_held_then_resumed_to_t(tmp_path: Path) -> None:
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+def test_a_2_s_cut_mid_flight_is_held_then_resumed_to_t(tmp_path: Path, autopilot: str) -> None:
+    # ArduPilot stays in GUIDED through the cut (GUID_TIMEOUT zeroes the velocity); the hold
+    # request the service made as the cut began must not land after the resume.
     out = tmp_path / "cut2"
     rc, summary = _finish(
-        _sim(out, 1, "--link-cut-at-s", "5", "--link-cut-s", "2", "--autopilot", "px4"), out
+        _sim(out, 1, "--link-cut-at-s", "5", "--link-cut-s", "2", "--autopilot", autopilot), out
     )
     print("\ncut 2 s: " + json.dumps({k: summary[k] for k in (
         "success", "flight_time_s", "stop_reason", "final_phase")} | {"events": [

@@ -347,6 +347,13 @@ class CommandSender:
                 finished.append(pending)
         return finished
 
+    def cancel(self, pending: PendingCommand) -> None:
+        """Stop resending one command (CANCELLED); nothing is sent."""
+        key = (pending.spec.command_id, *pending.spec.target)
+        if self._pending.get(key) is pending:
+            del self._pending[key]
+            pending._result = CommandResult.CANCELLED
+
     def cancel_all(self) -> None:
         """Forget every pending command (CANCELLED); nothing is sent."""
         for pending in self._pending.values():

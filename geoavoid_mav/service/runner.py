@@ -226,6 +226,13 @@ class _Sequence:
         if self._pending is None:
             self.status = CommandStatus.ACCEPTED
 
+    def cancel(self) -> None:
+        """Stop it: the command in flight is no longer resent, the rest never sent."""
+        if self._pending is not None:
+            self._sender.cancel(self._pending)
+            self._pending = None
+        self._specs.clear()
+
     def update(self, now_wall_s: float) -> None:
         pending = self._pending
         if pending is None or not pending.done:
@@ -817,6 +824,8 @@ class Service:
         before = self.state
         out = step(self.state, inputs, self._machine_config())
         self.state = out.state
+        if out.state.phase is Phase.RESUMING and before.phase is Phase.HELD:
+            self._cancel_sequence()
         self._setpoint_kind = out.setpoint
         # Carried out before this tick's answer (setpoint or GA_PHASE) goes out.
         self._actions = (t_s, out.actions)
@@ -830,6 +839,13 @@ class Service:
             self._say(text, severity)
             self.link.send(stop_answer(round(t_s * 1000.0), out.state.reason))
             self.events.append((t_s, out.state.phase.value))
+
+    def _cancel_sequence(self) -> None:
+        """Resuming: the hold request of HELD may still be resent (its first copies lost in
+        the cut); arriving after the resume it would take the vehicle out of offboard."""
+        if self._sequence is not None:
+            self._sequence.cancel()
+            self._sequence = None
 
     def _link_events(self, inputs: Inputs) -> None:
         if inputs.link_up and not self._link_was_up:
