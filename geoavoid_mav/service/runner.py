@@ -1116,6 +1116,9 @@ class Service:
         self.link.send(statustext(full, severity))
         if self.notifier is not None:
             self.notifier.status(full)
+        # The log (stderr, the journal under systemd): a STATUSTEXT may be lost on the link.
+        # One line per state change, never per setpoint.
+        print(f"geoavoid serve: {text}", file=sys.stderr, flush=True)
 
     # ------------------------------------------------------------------ the outer loop
 
