@@ -14,7 +14,7 @@ blind_half_width_deg: 20.0       # unknown sectors within this of the direction 
 takeoff_tolerance_m: 0.3
 phase_timeout_s: 60.0
 command_timeout_s: 0.5
-command_retries: 3
+command_retries: 10               # a lossy link: 11 tries (docs/reliability.md)
 mission_timeout_s: 10.0
 start_align_ms: 0                # > 0: a start waits for the next whole multiple (ms, autopilot time); geoavoid sim uses 1000
 require_obstacle_data: true

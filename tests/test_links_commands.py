@@ -163,3 +163,35 @@ def test_a_retried_start_or_abort_is_one_flight_and_one_stop() -> None:
         service.link.close()
         autopilot.close()
         ground.close()
+
+
+def test_a_refused_resend_is_left_to_the_vehicle_state_a_refused_first_send_fails(
+    pair: tuple[MavlinkLink, StandInAutopilot],  # noqa: F811
+) -> None:
+    """The service's command sequences: the first copy's ACK lost, the resend refused (the
+    first copy did it: a second NAV_TAKEOFF in the climb): not a failure. A refusal of the
+    first copy is one."""
+    from geoavoid_mav.mavlink.commands import CommandSpec  # noqa: PLC0415
+    from geoavoid_mav.service.machine import CommandStatus  # noqa: PLC0415
+    from geoavoid_mav.service.runner import _Sequence  # noqa: PLC0415
+
+    link, peer = pair
+
+    def refuse(msg: Message) -> list[Message]:
+        if msg.get_type() != "COMMAND_LONG" or (msg.param1 == 1.0 and msg.confirmation == 0):
+            return []  # param1 1: the first copy's ACK is lost
+        return [peer.mav.command_ack_encode(msg.command, mavlink.MAV_RESULT_FAILED, 0, 0,
+                                            msg.get_srcSystem(), msg.get_srcComponent())]
+
+    peer.serve(refuse)
+    sender = CommandSender(link, resend_s=0.2, retries=5)
+    for param1, status in ((1.0, CommandStatus.ACCEPTED), (2.0, CommandStatus.FAILED)):
+        spec = CommandSpec.of(mavlink.MAV_CMD_NAV_TAKEOFF, (param1,))
+        sequence = _Sequence(sender, (spec,), "takeoff", time.monotonic())
+        deadline = time.monotonic() + 10.0
+        while sequence.status is CommandStatus.PENDING and time.monotonic() < deadline:
+            for msg in link.recv(0.02):
+                sender.on_message(msg)
+            sender.tick()
+            sequence.update(time.monotonic())
+        assert sequence.status is status, (param1, sequence.error)

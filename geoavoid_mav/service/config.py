@@ -57,7 +57,9 @@ class ServiceConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
             an unknown sensor sector stops the vehicle.
         takeoff_tolerance_m: take-off counts as done this close below the mission altitude.
         phase_timeout_s: autopilot-time limit of each transitional phase (arming, take-off...).
-        command_timeout_s / command_retries: wall-clock retry interval and count of commands.
+        command_timeout_s / command_retries: wall-clock retry interval and count of commands
+            (10: a round trip lost 36 % of the time at 20 % loss each way fails 11 times
+            in a row with 1e-5; docs/reliability.md).
         mission_timeout_s: wall-clock limit of the mission download.
         start_align_ms: a mission start begins at the first LOCAL_POSITION_NED at or after the
             next whole multiple of this (autopilot time_boot_ms) after the request, so every
@@ -89,7 +91,7 @@ class ServiceConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     takeoff_tolerance_m: float = 0.3
     phase_timeout_s: float = 60.0
     command_timeout_s: float = 0.5
-    command_retries: int = 3
+    command_retries: int = 10
     mission_timeout_s: float = 10.0
     start_align_ms: int = 0
     require_obstacle_data: bool = True

@@ -214,7 +214,13 @@ class PositionSample:
 
 
 class _Sequence:
-    """Runs a profile's command sequence one command after another (each must be ACCEPTED)."""
+    """Runs a profile's command sequence one command after another (each must be ACCEPTED).
+
+    A refusal of a *resent* command is not taken as a failure: over a lossy link the first
+    copy may have been carried out and its ACK lost, and the copy is then refused (a second
+    NAV_TAKEOFF in the climb: ArduCopter's ``do_user_takeoff`` refuses once airborne). The
+    machine judges by the vehicle's state instead (the HEARTBEAT's arming and mode, the
+    altitude), bounded by the phase timeout."""
 
     def __init__(self, sender: CommandSender, specs: tuple, label: str, now_wall_s: float) -> None:
         self._sender = sender
@@ -237,7 +243,10 @@ class _Sequence:
         pending = self._pending
         if pending is None or not pending.done:
             return
-        if pending.result is not CommandResult.ACCEPTED:
+        refused_resend = pending.attempts > 1 and pending.result not in (
+            CommandResult.ACCEPTED, CommandResult.TIMEOUT, CommandResult.CANCELLED
+        )
+        if pending.result is not CommandResult.ACCEPTED and not refused_resend:
             self.status = CommandStatus.FAILED
             result = pending.result.name if pending.result is not None else "?"
             self.error = f"{pending.spec.name}: {result}"
