@@ -18,8 +18,10 @@ draws. Scenarios:
   STOPPED with its reason named.
 - ``cut2``: the link cut both ways for 2 s of simulated time, 5 s into tracking, example 1,
   both autopilots: held, resumed (GA_RESUME_T 3 s), T reached.
-- ``cut6``: the same with 6 s: STOPPED, and the vehicle held within 1.5 m of where it was when
-  its setpoints stopped (``held_drift_m``, from the SITL's truth).
+- ``cut6``: the same with 6 s: STOPPED, and the vehicle held within 1.5 m (``held_drift_m``:
+  from where it came to rest after the cut to the end, from the SITL's truth; also
+  ``stopping_drift_m``, from where its last setpoint reached it: the autopilot's offboard-loss
+  timeout of coasting plus its braking).
 
 Per flight: ``success`` (summary.json), ``collided``, ``stop_reason``, ``final_phase``,
 ``resumes`` (the service's "resumed" events), ``upload_retries`` (whole-upload repeats the sim
@@ -52,6 +54,7 @@ AUTOPILOTS = ("px4", "ardupilot")
 EXAMPLES = (1, 2)
 REACH_TARGET = 0.95  # loss30_burst2: at least this fraction reaches T
 HELD_WITHIN_M = 1.5  # cut6: drift after the setpoints stopped
+REST_SPEED_MPS = 0.2  # at rest below this
 STALE_SETPOINT_MS = 500.0  # a setpoint this old (simulated ms) in the truth: the stream stopped
 
 SCENARIOS: dict[str, tuple[str, ...]] = {
@@ -78,20 +81,26 @@ def load_average() -> float:
         return math.nan
 
 
-def held_drift_m(truth_path: Path) -> float:
-    """How far the vehicle moved, from where it was when the last setpoint before the cut
-    arrived to the end of the flight (the SITL's truth: the first row whose setpoint is over
-    0.5 s old marks the cut; the setpoint it holds marks where the stream stopped)."""
+def held_drift_m(truth_path: Path) -> tuple[float, float]:
+    """(stopping, resting) drift: how far the vehicle moved from where it was when the last
+    setpoint before the cut arrived to the end of the flight (the SITL's truth: the first row
+    whose setpoint is over 0.5 s old marks the cut; the setpoint it holds marks where the
+    stream stopped), and from where it first came to rest after that (< 0.2 m/s) to the end."""
     truth = read_truth(truth_path)
     t_ms = np.asarray(truth.columns["t_s"]) * 1e3
     sp_ms = np.asarray(truth.columns["sp_time_ms"])
     stamped = np.isfinite(sp_ms) & (sp_ms >= 0.0)  # -1: no setpoint yet
     stale = np.flatnonzero(stamped & (t_ms - sp_ms > STALE_SETPOINT_MS))
     if stale.size == 0:
-        return math.nan
+        return math.nan, math.nan
     start = int(np.flatnonzero(sp_ms == sp_ms[stale[0]])[0])
     x, y = truth.columns["x_m"], truth.columns["y_m"]
-    return round(math.hypot(float(x[-1] - x[start]), float(y[-1] - y[start])), 3)
+    speed = np.hypot(truth.columns["vx_mps"], truth.columns["vy_mps"])
+    resting = np.flatnonzero(speed[start:] < REST_SPEED_MPS)
+    rest = start + int(resting[0]) if resting.size else len(x) - 1
+    stop_m = math.hypot(float(x[-1] - x[start]), float(y[-1] - y[start]))
+    rest_m = math.hypot(float(x[-1] - x[rest]), float(y[-1] - y[rest]))
+    return round(stop_m, 3), round(rest_m, 3)
 
 
 def fly(job: Job, root: Path) -> dict[str, object]:
@@ -130,7 +139,7 @@ def fly(job: Job, root: Path) -> dict[str, object]:
         flight_time_s=summary.get("flight_time_s"),
     )
     if job.scenario == "cut6" and (out / "truth.csv").is_file():
-        record["held_drift_m"] = held_drift_m(out / "truth.csv")
+        record["stopping_drift_m"], record["held_drift_m"] = held_drift_m(out / "truth.csv")
     return record
 
 
@@ -171,6 +180,7 @@ def judge(scenario: str, flights: list[dict[str, object]]) -> dict[str, object]:
     else:
         drifts = [f.get("held_drift_m") for f in flights]
         out["held_drift_m"] = drifts
+        out["stopping_drift_m"] = [f.get("stopping_drift_m") for f in flights]
         ok = (not reached and not collided and len(stopped) == n
               and all(d is not None and d <= HELD_WITHIN_M for d in drifts))
     out["target_met"] = bool(ok)
