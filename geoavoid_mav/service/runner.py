@@ -846,6 +846,9 @@ class Service:
             if out.state.phase in (Phase.STOPPED, Phase.STOOD_DOWN):
                 severity = mavlink.MAV_SEVERITY_WARNING
             self._say(text, severity)
+            if out.state.reason is StopReason.MISSION_FAILED and self.mission_source.error:
+                # Why (a STATUSTEXT is 50 characters: the whole text goes to the log line).
+                self._say(self.mission_source.error, mavlink.MAV_SEVERITY_WARNING)
             self.link.send(stop_answer(round(t_s * 1000.0), out.state.reason))
             self.events.append((t_s, out.state.phase.value))
 
