@@ -274,3 +274,21 @@ def test_the_rate_check_judges_the_sending_rate_not_the_loss() -> None:
     assert slow.rate_problems({"LOCAL_POSITION_NED": 50.0}, tolerance=0.3) == (
         "LOCAL_POSITION_NED: 5.0 Hz, expected 50 Hz",
     )
+
+
+def test_one_message_stamped_far_ahead_does_not_block_the_stream() -> None:
+    """A corrupt or forged position stamped hours ahead (a fuzzer's, through the autopilot's
+    routing) is held as a jump and dropped; the true stream goes on. A real jump (the stream
+    back after a 6 s cut) is taken on its third message."""
+    ap = Autopilot()
+    d = Dispatcher()
+    for t in range(10_000, 10_200, 20):
+        assert d.handle(ap.position(t), 1.0)
+    assert not d.handle(ap.position(4_000_000_000), 1.0)
+    assert d.handle(ap.position(10_200), 1.0)  # the true stream, not "older"
+    assert d.autopilot_time_s == pytest.approx(10.2)
+    back = [d.handle(ap.position(t), 2.0) for t in (16_200, 16_220, 16_240, 16_260)]
+    assert back == [False, False, True, True]
+    assert d.autopilot_time_s == pytest.approx(16.26)
+    assert d.clock_resets == 0
+    assert d.out_of_order_counts["LOCAL_POSITION_NED jump"] == 3

@@ -65,14 +65,16 @@ def test_autopilot_clock_is_the_newest_position_or_attitude(autopilot: Sender) -
 def test_autopilot_reboot_restarts_the_clock(autopilot: Sender) -> None:
     d = Dispatcher()
     d.handle(autopilot.position(600_000), 1.0)
-    # Far behind: a reboot candidate, taken once three clock messages continue the new clock.
+    d.handle(autopilot.attitude(600_000), 1.0)
+    # Far behind: a reboot candidate, taken once three positions continue the new clock.
     assert not d.handle(autopilot.position(500), 2.0)
-    assert not d.handle(autopilot.attitude(510), 2.01)
+    assert not d.handle(autopilot.attitude(500), 2.0)  # its own stream: a candidate too
+    assert not d.handle(autopilot.position(520), 2.02)
     assert d.autopilot_time_s == pytest.approx(600.0)
-    assert d.handle(autopilot.position(520), 2.02)
-    assert d.autopilot_time_s == pytest.approx(0.52)
+    assert d.handle(autopilot.position(540), 2.04)
+    assert d.autopilot_time_s == pytest.approx(0.54)
     assert d.clock_resets == 1
-    assert d.handle(autopilot.attitude(530), 2.03)  # the streams start again from the reboot
+    assert d.handle(autopilot.attitude(540), 2.04)  # every stream starts again from the reboot
 
 
 def test_rates_on_both_clocks(autopilot: Sender) -> None:

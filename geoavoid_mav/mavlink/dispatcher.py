@@ -28,12 +28,13 @@ Order: a message of :data:`ORDERED_TYPES` whose own stamp (``time_boot_ms`` / ``
 is older than the newest of its kind from the same sender is dropped and counted in
 ``out_of_order_counts`` (a radio or a busy network reorders datagrams: feeding it on would run
 guidance and perception backwards); a LOCAL_POSITION_NED or ATTITUDE with the same stamp is a
-duplicate and dropped too. An autopilot reboot restarts its clock: a clock message more than
-``_REBOOT_BACKSTEP_S`` behind is held as a *candidate* epoch, and only when
-``_REBOOT_CONFIRM`` clock messages in a row continue that new clock, with no message of the
-old clock between them, is the reset taken (``clock_resets``; every kind's newest stamp is
-forgotten). A single stale datagram delayed by seconds is therefore dropped, never taken for
-a reboot.
+duplicate and dropped too. A stamp more than ``_JUMP_S`` away from its stream's newest, either
+way, is held as a *candidate*: only when ``_JUMP_CONFIRM`` messages of that stream in a row
+continue it, with none of the old run between them, is the jump taken. Forward, that is the
+stream back after a cut; backward on a position or attitude stream, an autopilot reboot (its
+clock restarts: ``clock_resets``, every stream's newest stamp forgotten). So one datagram
+delayed by seconds is dropped, never taken for a reboot, and one corrupt or forged message
+stamped far ahead cannot make every true one after it look old.
 """
 
 from __future__ import annotations
@@ -73,11 +74,11 @@ ORDERED_TYPES: frozenset[str] = frozenset(
      "DISTANCE_SENSOR"}
 )
 
-# A time_boot_ms this much older than the clock may be an autopilot reboot, not reordering
-# (reordering moves datagrams by a jitter, tens to hundreds of milliseconds) ...
-_REBOOT_BACKSTEP_S = 2.0
-# ... and is one once this many clock messages in a row continue the new clock.
-_REBOOT_CONFIRM = 3
+# A stamp this far from its stream's newest is a jump (a cut, a reboot, a corrupt field), not
+# reordering (which moves datagrams by a jitter, tens to hundreds of milliseconds) ...
+_JUMP_S = 2.0
+# ... taken once this many messages of the stream in a row continue it.
+_JUMP_CONFIRM = 3
 
 # Bounds of plausible values: beyond them a field is corrupt, whatever the vehicle does.
 _MAX_LOCAL_POSITION_M = 1.0e6
@@ -211,7 +212,9 @@ class Dispatcher:
         #: newest stamp (s) per ordered stream: (type, system, component, sensor id)
         self._newest_stamp: dict[tuple[str, int, int, int], float] = {}
         self._out_of_order: collections.Counter[str] = collections.Counter()
-        self._reboot_candidate: list[float] = []
+        #: per stream, the stamps of a jump not yet confirmed
+        self._jump_candidates: dict[tuple[str, int, int, int], list[float]] = {}
+        self._jumping = False  # the last message dropped was held as a jump candidate
 
     # ------------------------------------------------------------------ wiring
 
@@ -236,7 +239,7 @@ class Dispatcher:
             self._autopilot_wall_s = now_wall_s  # liveness: any valid message of the autopilot
         stamp_s = message_stamp_s(msg)
         if stamp_s is not None and kind in ORDERED_TYPES and not self._in_order(msg, kind, stamp_s):
-            if not self._reboot_candidate:
+            if not self._jumping:
                 # Late, but it came: it counts for the rates (its stamp says when it was sent).
                 self._arrival(kind, now_wall_s, stamp_s)
             return False
@@ -280,40 +283,47 @@ class Dispatcher:
 
     def _in_order(self, msg: Message, kind: str, stamp_s: float) -> bool:
         """Whether a stamped message is newer than the newest of its stream (module docstring:
-        older ones and clock duplicates are counted and dropped; a confirmed reboot resets)."""
+        older ones and clock duplicates are counted and dropped; jumps wait for confirmation)."""
+        self._jumping = False
         sensor = int(getattr(msg, "id", 0)) if kind == "DISTANCE_SENSOR" else 0
         key = (kind, msg.get_srcSystem(), msg.get_srcComponent(), sensor)
         newest = self._newest_stamp.get(key)
-        clock = kind in CLOCK_TYPES and msg.get_srcSystem() == self.vehicle_system
-        if clock and not math.isnan(self._autopilot_time_s):
-            if self._autopilot_time_s - stamp_s > _REBOOT_BACKSTEP_S:
-                if not self._reboot_step(stamp_s):
-                    return False
-                self._newest_stamp[key] = stamp_s
-                return True
-            self._reboot_candidate.clear()  # the old clock goes on: no reboot
-        if newest is not None and (stamp_s < newest or (clock and stamp_s == newest)):
+        if newest is None:
+            self._newest_stamp[key] = stamp_s
+            return True
+        if abs(stamp_s - newest) > _JUMP_S:
+            return self._jump(key, kind, msg, stamp_s, backwards=stamp_s < newest)
+        self._jump_candidates.pop(key, None)  # the stream goes on: no jump
+        clock = kind in CLOCK_TYPES
+        if stamp_s < newest or (clock and stamp_s == newest):
             self._out_of_order[kind] += 1
             return False
         self._newest_stamp[key] = stamp_s
         return True
 
-    def _reboot_step(self, stamp_s: float) -> bool:
-        """A clock message far behind the clock: a reboot once it is confirmed, else dropped."""
-        candidate = self._reboot_candidate
-        if candidate and not candidate[-1] < stamp_s <= candidate[-1] + _REBOOT_BACKSTEP_S:
-            candidate.clear()  # not a continuing clock: a stale datagram, start again
+    def _jump(
+        self, key: tuple[str, int, int, int], kind: str, msg: Message, stamp_s: float,
+        *, backwards: bool,
+    ) -> bool:
+        """A stamp far from its stream's newest: taken once confirmed, else dropped."""
+        candidate = self._jump_candidates.setdefault(key, [])
+        if candidate and not candidate[-1] <= stamp_s <= candidate[-1] + _JUMP_S:
+            candidate.clear()  # not a continuing run: a stray datagram, start again
         candidate.append(stamp_s)
-        if len(candidate) < _REBOOT_CONFIRM:
-            self._out_of_order["clock jump"] += 1
+        if len(candidate) < _JUMP_CONFIRM:
+            self._jumping = True
+            self._out_of_order[f"{kind} jump"] += 1
             return False
-        # The autopilot rebooted (or time_boot_ms wrapped): its clock starts again.
-        candidate.clear()
-        self._autopilot_time_s = math.nan
-        self._clock_resets += 1
-        self._newest_stamp.clear()
-        for arrivals in self._arrivals.values():
-            arrivals.clear()
+        self._jump_candidates.pop(key, None)
+        if backwards and kind in CLOCK_TYPES and msg.get_srcSystem() == self.vehicle_system:
+            # The autopilot rebooted (or time_boot_ms wrapped): its clock starts again.
+            self._autopilot_time_s = math.nan
+            self._clock_resets += 1
+            self._newest_stamp.clear()
+            self._jump_candidates.clear()
+            for arrivals in self._arrivals.values():
+                arrivals.clear()
+        self._newest_stamp[key] = stamp_s
         return True
 
     # ------------------------------------------------------------------ reading
@@ -335,7 +345,7 @@ class Dispatcher:
     @property
     def out_of_order_counts(self) -> dict[str, int]:
         """Messages dropped per type for arriving older than the newest of their stream
-        (``clock jump``: clock messages far behind, held as a reboot candidate and dropped)."""
+        (``<type> jump``: far from it, held as a jump candidate and dropped)."""
         return dict(self._out_of_order)
 
     @property
