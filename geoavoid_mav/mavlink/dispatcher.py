@@ -18,12 +18,31 @@ routing with the ground's system id.
 
 Validity: position and attitude messages with NaN/inf fields or values out of range are
 dropped before any subscriber sees them and counted per (type, reason) in ``invalid_counts``.
+
+Liveness: every valid message from the pinned autopilot (the vehicle's system, the autopilot
+component) refreshes :meth:`Dispatcher.link_age_s`, whatever its type, out-of-order ones
+included: on a lossy radio two lost HEARTBEATs in a row are common while positions still
+arrive at 50 Hz, so the link is judged by its traffic, not by one message.
+
+Order: a message of :data:`ORDERED_TYPES` whose own stamp (``time_boot_ms`` / ``time_usec``)
+is older than the newest of its kind from the same sender is dropped and counted in
+``out_of_order_counts`` (a radio or a busy network reorders datagrams: feeding it on would run
+guidance and perception backwards); a LOCAL_POSITION_NED or ATTITUDE with the same stamp is a
+duplicate and dropped too. A stamp more than ``_JUMP_S`` away from its stream's newest, either
+way, is held as a *candidate*: only when ``_JUMP_CONFIRM`` messages of that stream in a row
+continue it, with none of the old run between them, is the jump taken. Forward, that is the
+stream back after a cut; backward on a position or attitude stream, an autopilot reboot (its
+clock restarts: ``clock_resets``, every stream's newest stamp forgotten). So one datagram
+delayed by seconds is dropped, never taken for a reboot, and one corrupt or forged message
+stamped far ahead cannot make every true one after it look old.
 """
 
 from __future__ import annotations
 
 import collections
+import itertools
 import math
+import statistics
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from enum import Enum
@@ -48,8 +67,18 @@ CLOCK_TYPES: frozenset[str] = frozenset({"LOCAL_POSITION_NED", "ATTITUDE"})
 #: Wildcard for :meth:`Dispatcher.subscribe`.
 ALL = "*"
 
-# A time_boot_ms this much older than the clock is an autopilot reboot, not reordering.
-_REBOOT_BACKSTEP_S = 2.0
+#: Stamped messages that are dropped when older than the newest of their kind (module
+#: docstring), with the field of their stamp.
+ORDERED_TYPES: frozenset[str] = frozenset(
+    {"LOCAL_POSITION_NED", "ATTITUDE", "GLOBAL_POSITION_INT", "OBSTACLE_DISTANCE",
+     "DISTANCE_SENSOR"}
+)
+
+# A stamp this far from its stream's newest is a jump (a cut, a reboot, a corrupt field), not
+# reordering (which moves datagrams by a jitter, tens to hundreds of milliseconds) ...
+_JUMP_S = 2.0
+# ... taken once this many messages of the stream in a row continue it.
+_JUMP_CONFIRM = 3
 
 # Bounds of plausible values: beyond them a field is corrupt, whatever the vehicle does.
 _MAX_LOCAL_POSITION_M = 1.0e6
@@ -179,6 +208,13 @@ class Dispatcher:
         self._accepted: collections.Counter[str] = collections.Counter()
         self._autopilot_time_s = math.nan
         self._clock_resets = 0
+        self._autopilot_wall_s = -math.inf
+        #: newest stamp (s) per ordered stream: (type, system, component, sensor id)
+        self._newest_stamp: dict[tuple[str, int, int, int], float] = {}
+        self._out_of_order: collections.Counter[str] = collections.Counter()
+        #: per stream, the stamps of a jump not yet confirmed
+        self._jump_candidates: dict[tuple[str, int, int, int], list[float]] = {}
+        self._jumping = False  # the last message dropped was held as a jump candidate
 
     # ------------------------------------------------------------------ wiring
 
@@ -198,22 +234,34 @@ class Dispatcher:
             if reason is not None:
                 self._invalid[(kind, reason)] += 1
                 return False
+        if (msg.get_srcSystem() == self.vehicle_system
+                and msg.get_srcComponent() == self.autopilot_component):
+            self._autopilot_wall_s = now_wall_s  # liveness: any valid message of the autopilot
         stamp_s = message_stamp_s(msg)
-        if kind in CLOCK_TYPES and stamp_s is not None:
-            self._advance_clock(stamp_s)
+        if stamp_s is not None and kind in ORDERED_TYPES and not self._in_order(msg, kind, stamp_s):
+            if not self._jumping:
+                # Late, but it came: it counts for the rates (its stamp says when it was sent).
+                self._arrival(kind, now_wall_s, stamp_s)
+            return False
+        clock = self._autopilot_time_s
+        if kind in CLOCK_TYPES and stamp_s is not None and (math.isnan(clock) or stamp_s > clock):
+            self._autopilot_time_s = stamp_s
         autopilot_s = stamp_s if stamp_s is not None else self._autopilot_time_s
         self._latest[kind] = Received(msg, now_wall_s, autopilot_s)
-        arrivals = self._arrivals.get(kind)
-        if arrivals is None:
-            arrivals = collections.deque(maxlen=512)
-            self._arrivals[kind] = arrivals
-        arrivals.append((now_wall_s, autopilot_s))
+        self._arrival(kind, now_wall_s, autopilot_s)
         self._accepted[kind] += 1
         for callback in self._subscribers.get(kind, ()):
             callback(msg)
         for callback in self._subscribers.get(ALL, ()):
             callback(msg)
         return True
+
+    def _arrival(self, kind: str, wall_s: float, autopilot_s: float) -> None:
+        arrivals = self._arrivals.get(kind)
+        if arrivals is None:
+            arrivals = collections.deque(maxlen=512)
+            self._arrivals[kind] = arrivals
+        arrivals.append((wall_s, autopilot_s))
 
     def handle_all(self, msgs: list[Message], now_wall_s: float) -> int:
         """:meth:`handle` each; returns how many were accepted."""
@@ -233,16 +281,50 @@ class Dispatcher:
             return True
         return msg.get_srcComponent() == self.autopilot_component
 
-    def _advance_clock(self, stamp_s: float) -> None:
-        now = self._autopilot_time_s
-        if math.isnan(now) or stamp_s >= now:
-            self._autopilot_time_s = stamp_s
-        elif now - stamp_s > _REBOOT_BACKSTEP_S:
+    def _in_order(self, msg: Message, kind: str, stamp_s: float) -> bool:
+        """Whether a stamped message is newer than the newest of its stream (module docstring:
+        older ones and clock duplicates are counted and dropped; jumps wait for confirmation)."""
+        self._jumping = False
+        sensor = int(getattr(msg, "id", 0)) if kind == "DISTANCE_SENSOR" else 0
+        key = (kind, msg.get_srcSystem(), msg.get_srcComponent(), sensor)
+        newest = self._newest_stamp.get(key)
+        if newest is None:
+            self._newest_stamp[key] = stamp_s
+            return True
+        if abs(stamp_s - newest) > _JUMP_S:
+            return self._jump(key, kind, msg, stamp_s, backwards=stamp_s < newest)
+        self._jump_candidates.pop(key, None)  # the stream goes on: no jump
+        clock = kind in CLOCK_TYPES
+        if stamp_s < newest or (clock and stamp_s == newest):
+            self._out_of_order[kind] += 1
+            return False
+        self._newest_stamp[key] = stamp_s
+        return True
+
+    def _jump(
+        self, key: tuple[str, int, int, int], kind: str, msg: Message, stamp_s: float,
+        *, backwards: bool,
+    ) -> bool:
+        """A stamp far from its stream's newest: taken once confirmed, else dropped."""
+        candidate = self._jump_candidates.setdefault(key, [])
+        if candidate and not candidate[-1] <= stamp_s <= candidate[-1] + _JUMP_S:
+            candidate.clear()  # not a continuing run: a stray datagram, start again
+        candidate.append(stamp_s)
+        if len(candidate) < _JUMP_CONFIRM:
+            self._jumping = True
+            self._out_of_order[f"{kind} jump"] += 1
+            return False
+        self._jump_candidates.pop(key, None)
+        if backwards and kind in CLOCK_TYPES and msg.get_srcSystem() == self.vehicle_system:
             # The autopilot rebooted (or time_boot_ms wrapped): its clock starts again.
-            self._autopilot_time_s = stamp_s
+            self._autopilot_time_s = math.nan
             self._clock_resets += 1
+            self._newest_stamp.clear()
+            self._jump_candidates.clear()
             for arrivals in self._arrivals.values():
                 arrivals.clear()
+        self._newest_stamp[key] = stamp_s
+        return True
 
     # ------------------------------------------------------------------ reading
 
@@ -255,6 +337,20 @@ class Dispatcher:
     def clock_resets(self) -> int:
         """How often the autopilot clock jumped back (autopilot reboots)."""
         return self._clock_resets
+
+    def link_age_s(self, now_wall_s: float) -> float:
+        """Wall seconds since the newest valid message of the pinned autopilot (inf if none)."""
+        return now_wall_s - self._autopilot_wall_s
+
+    @property
+    def out_of_order_counts(self) -> dict[str, int]:
+        """Messages dropped per type for arriving older than the newest of their stream
+        (``<type> jump``: far from it, held as a jump candidate and dropped)."""
+        return dict(self._out_of_order)
+
+    @property
+    def out_of_order_total(self) -> int:
+        return sum(self._out_of_order.values())
 
     def latest(self, msg_type: str) -> Message | None:
         """The newest accepted message of a type, or None."""
@@ -304,18 +400,41 @@ class Dispatcher:
         span = newest - oldest
         return (count - 1) / span if count >= 2 and span > 0.0 else 0.0
 
+    def sent_rate_hz(self, msg_type: str) -> float:
+        """The rate the autopilot sends a stamped type at: 1 / the median spacing of the stamps
+        received over the last ``rate_window_s`` of its clock (0 if fewer than 2). A lossy
+        link leaves gaps of two or three periods but the median stays one period while under
+        half the messages are lost, so loss on the link is not taken for a slow stream (the
+        freshness limits judge the link)."""
+        arrivals = self._arrivals.get(msg_type)
+        if not arrivals or len(arrivals) < 2:
+            return 0.0
+        newest = arrivals[-1][1]
+        if math.isnan(newest):
+            return 0.0
+        stamps = sorted({t for _, t in arrivals if newest - t <= self._rate_window_s})
+        if len(stamps) < 2:
+            return 0.0
+        median = statistics.median(b - a for a, b in itertools.pairwise(stamps))
+        return 1.0 / median if median > 0.0 else 0.0
+
     def rate_problems(
         self, expected_hz: Mapping[str, float], *, tolerance: float = 0.2,
         clock: Clock = Clock.AUTOPILOT,
     ) -> tuple[str, ...]:
-        """Check that each type arrives at its rate within ``tolerance`` (fraction, below only).
+        """Check that each type comes at its rate within ``tolerance`` (fraction, below only):
+        on the autopilot clock the rate it is sent at (:meth:`sent_rate_hz`), on the wall clock
+        the arrival rate (:meth:`rate_hz`).
 
         Returns one line per shortfall (``LOCAL_POSITION_NED: 12.0 Hz, expected 50 Hz``);
         empty when all is well. Faster than asked is fine.
         """
         problems: list[str] = []
         for msg_type, want_hz in expected_hz.items():
-            have_hz = self.rate_hz(msg_type, clock)
+            if clock is Clock.AUTOPILOT:
+                have_hz = self.sent_rate_hz(msg_type)
+            else:
+                have_hz = self.rate_hz(msg_type, clock)
             if have_hz < want_hz * (1.0 - tolerance):
                 problems.append(f"{msg_type}: {have_hz:.1f} Hz, expected {want_hz:g} Hz")
         return tuple(problems)

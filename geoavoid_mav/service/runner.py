@@ -215,7 +215,13 @@ class PositionSample:
 
 
 class _Sequence:
-    """Runs a profile's command sequence one command after another (each must be ACCEPTED)."""
+    """Runs a profile's command sequence one command after another (each must be ACCEPTED).
+
+    A refusal of a *resent* command is not taken as a failure: over a lossy link the first
+    copy may have been carried out and its ACK lost, and the copy is then refused (a second
+    NAV_TAKEOFF in the climb: ArduCopter's ``do_user_takeoff`` refuses once airborne). The
+    machine judges by the vehicle's state instead (the HEARTBEAT's arming and mode, the
+    altitude), bounded by the phase timeout."""
 
     def __init__(self, sender: CommandSender, specs: tuple, label: str, now_wall_s: float) -> None:
         self._sender = sender
@@ -227,11 +233,21 @@ class _Sequence:
         if self._pending is None:
             self.status = CommandStatus.ACCEPTED
 
+    def cancel(self) -> None:
+        """Stop it: the command in flight is no longer resent, the rest never sent."""
+        if self._pending is not None:
+            self._sender.cancel(self._pending)
+            self._pending = None
+        self._specs.clear()
+
     def update(self, now_wall_s: float) -> None:
         pending = self._pending
         if pending is None or not pending.done:
             return
-        if pending.result is not CommandResult.ACCEPTED:
+        refused_resend = pending.attempts > 1 and pending.result not in (
+            CommandResult.ACCEPTED, CommandResult.TIMEOUT, CommandResult.CANCELLED
+        )
+        if pending.result is not CommandResult.ACCEPTED and not refused_resend:
             self.status = CommandStatus.FAILED
             result = pending.result.name if pending.result is not None else "?"
             self.error = f"{pending.spec.name}: {result}"
@@ -256,6 +272,7 @@ class Counters:
     frames_logged: int = 0
     setpoints_link_down: int = 0  # must stay 0: no setpoint while the heartbeat is lost
     scans_dropped: int = 0  # pending scans dropped unprocessed (MAX_PENDING_SCANS)
+    resumes: int = 0  # flights resumed after a blip (HELD -> RESUMING -> FLYING)
     latency_s: list[float] = field(default_factory=list)
     #: CPU seconds (this thread) from the receive call's return to the setpoint's send, per
     #: answered LOCAL_POSITION_NED: what the service itself spends, whatever the machine's load
@@ -374,6 +391,8 @@ class Service:
             takeoff_tolerance_m=self.config.takeoff_tolerance_m,
             phase_timeout_s=self.config.phase_timeout_s,
             on_arrival=mission.on_arrival if mission else OnArrival.HOLD,
+            resume_s=self.params.by_field()["resume_s"],
+            require_fresh_scan=self.config.require_obstacle_data,
         )
 
     # ------------------------------------------------------------------ messages
@@ -421,7 +440,11 @@ class Service:
             return  # broadcast commands are the autopilot's to answer
         result = mavlink.MAV_RESULT_UNSUPPORTED
         if command == mavlink.MAV_CMD_MISSION_START:
-            if self.rate_problems:
+            if self._start_requested or self.state.phase not in RESTING_PHASES:
+                # A retried START (its ACK lost on the way back) or a duplicate: the flight it
+                # asked for is under way, so the same answer again and no second flight.
+                result = mavlink.MAV_RESULT_ACCEPTED
+            elif self.rate_problems:
                 result = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
                 self._say("start refused: telemetry rate low", mavlink.MAV_SEVERITY_WARNING)
             elif can_start(self.state, self._inputs(self._t_now(), self._wall())):
@@ -525,9 +548,9 @@ class Service:
         cfg = self.config
         heartbeat = d.latest("HEARTBEAT")
         profile = self.profile
-        link_up = (
-            heartbeat is not None and d.age_s("HEARTBEAT", now_wall_s) < cfg.heartbeat_timeout_s
-        )
+        # Liveness from traffic: any valid autopilot message, not the HEARTBEAT alone (on a
+        # lossy radio two lost beats are common while positions arrive at 50 Hz).
+        link_up = heartbeat is not None and d.link_age_s(now_wall_s) < cfg.heartbeat_timeout_s
         armed = in_offboard = in_hold = False
         if heartbeat is not None and profile is not None:
             armed = profile.is_armed(heartbeat)
@@ -565,7 +588,19 @@ class Service:
             blocked=blocked,
             no_progress=no_progress,
             preflight=self._preflight_status(),
+            scan_t_s=self.feed.last_scan_t_s(),
+            pose_t_s=self._pose_t_s(),
+            mode_t_s=d.received("HEARTBEAT").autopilot_s if heartbeat is not None else -math.inf,
         )
+
+    def _pose_t_s(self) -> float:
+        """Autopilot time of the pose as last known: the older of the newest position and
+        attitude stamps (NaN before both)."""
+        d = self.dispatcher
+        stamps = [d.received(kind) for kind in ("LOCAL_POSITION_NED", "ATTITUDE")]
+        if any(r is None for r in stamps):
+            return math.nan
+        return min(r.autopilot_s for r in stamps if r is not None)
 
     def _start_due(self, t_s: float) -> bool:
         """The aligned start time has come (``start_align_ms``; autopilot time)."""
@@ -799,6 +834,8 @@ class Service:
         before = self.state
         out = step(self.state, inputs, self._machine_config())
         self.state = out.state
+        if out.state.phase is Phase.RESUMING and before.phase is Phase.HELD:
+            self._cancel_sequence()
         self._setpoint_kind = out.setpoint
         # Carried out before this tick's answer (setpoint or GA_PHASE) goes out.
         self._actions = (t_s, out.actions)
@@ -810,8 +847,18 @@ class Service:
             if out.state.phase in (Phase.STOPPED, Phase.STOOD_DOWN):
                 severity = mavlink.MAV_SEVERITY_WARNING
             self._say(text, severity)
+            if out.state.reason is StopReason.MISSION_FAILED and self.mission_source.error:
+                # Why (a STATUSTEXT is 50 characters: the whole text goes to the log line).
+                self._say(self.mission_source.error, mavlink.MAV_SEVERITY_WARNING)
             self.link.send(stop_answer(round(t_s * 1000.0), out.state.reason))
             self.events.append((t_s, out.state.phase.value))
+
+    def _cancel_sequence(self) -> None:
+        """Resuming: the hold request of HELD may still be resent (its first copies lost in
+        the cut); arriving after the resume it would take the vehicle out of offboard."""
+        if self._sequence is not None:
+            self._sequence.cancel()
+            self._sequence = None
 
     def _link_events(self, inputs: Inputs) -> None:
         if inputs.link_up and not self._link_was_up:
@@ -822,7 +869,10 @@ class Service:
             self._ready_sent = True
             self._request_rates()
         elif self._link_was_up and not inputs.link_up:
-            self._say("autopilot heartbeat lost", mavlink.MAV_SEVERITY_CRITICAL)
+            self._say(
+                f"autopilot link lost (silent {self.config.heartbeat_timeout_s:g} s)",
+                mavlink.MAV_SEVERITY_CRITICAL,
+            )
             self.events.append((inputs.t_s, "link lost"))
             self.commands.cancel_all()
         self._link_was_up = inputs.link_up
@@ -880,6 +930,9 @@ class Service:
             return
         if action is Action.START_GUIDANCE:
             self._start_guidance(t_s)
+            return
+        if action is Action.RESUME_GUIDANCE:
+            self._resume_guidance(t_s)
             return
         if profile is None:
             return
@@ -967,6 +1020,26 @@ class Service:
         if self.sink is not None and self._gparams is not None:
             self.sink.log_mission(mission.path_xy_m, mission.target_xy_m, self._gparams.r_mc_m)
 
+    def _resume_guidance(self, t_s: float) -> None:
+        """RESUMING -> FLYING: from where the vehicle is, the reference re-joined at the
+        nearest point ahead of where it was, the avoidance state (mode, side, episode, the
+        progress watch) rebuilt from the scans since the hold, not carried over."""
+        mission = self._mission
+        lpn = self.dispatcher.latest("LOCAL_POSITION_NED")
+        if mission is None or lpn is None:  # pragma: no cover - RESUMING implies both
+            return
+        x, y, _ = enu_from_ned(float(lpn.x), float(lpn.y), float(lpn.z))
+        s_was = float(self._guidance.s_m[0])
+        s_m = float(mission.reference.closest_s(x, y, s_min_m=s_was))
+        self._guidance = GuidanceState.initial(1, s_m=s_m)
+        self._psi_cmd = math.nan
+        self._last_mode = Mode.TRACK
+        self._last_t_s = math.nan
+        self._update_blind()
+        self.counters.resumes += 1
+        self._say(f"resumed at s {s_m:.1f} m (was {s_was:.1f})")
+        self.events.append((t_s, f"resumed s {s_m:.2f}"))
+
     # ------------------------------------------------------------------ output
 
     def _send_setpoint(
@@ -997,7 +1070,7 @@ class Service:
             self.setpoints.send(0.0, 0.0, 0.0, time_boot_ms=t_ms, vz_enu_mps=vz_up)
         self.counters.setpoints += 1
         now = self._wall()
-        if self.dispatcher.age_s("HEARTBEAT", now) >= self.config.heartbeat_timeout_s:
+        if self.dispatcher.link_age_s(now) >= self.config.heartbeat_timeout_s:
             self.counters.setpoints_link_down += 1
         self._last_sent_wall_s = now
         self._last_sent_t_s = t_s
@@ -1056,6 +1129,9 @@ class Service:
         self.link.send(statustext(full, severity))
         if self.notifier is not None:
             self.notifier.status(full)
+        # The log (stderr, the journal under systemd): a STATUSTEXT may be lost on the link.
+        # One line per state change, never per setpoint.
+        print(f"geoavoid serve: {text}", file=sys.stderr, flush=True)
 
     # ------------------------------------------------------------------ the outer loop
 
@@ -1089,6 +1165,9 @@ class Service:
                 f"{k[0]}: {k[1]}": v for k, v in self.dispatcher.invalid_counts.items()
             },
             "scans_rejected": self.counters.scans_rejected,
+            "resumes": self.counters.resumes,
+            # Older than the newest of their stream (reordered, duplicated): dropped, counted.
+            "out_of_order": self.dispatcher.out_of_order_counts,
             # Packets claiming the autopilot's ids from another address (link layer, if any).
             "link_spoofed": int(getattr(self.link.stats, "spoofed", 0)),
             "rx_dropped": self.rx_dropped(),

@@ -87,7 +87,7 @@ from geoavoid_mav.cli.mission_transfer import (
 from geoavoid_mav.errors import ConfigError, FlightError, LinkError, ProtocolError
 from geoavoid_mav.files import load_world
 from geoavoid_mav.guidance import GuidanceParams, Mode, Side
-from geoavoid_mav.mavlink.commands import run_command
+from geoavoid_mav.mavlink.commands import OPERATOR_POLICY, run_command
 from geoavoid_mav.mavlink.link import MavlinkLink
 from geoavoid_mav.mavlink.messages import SERVICE_COMPONENT_ID, mavlink
 from geoavoid_mav.mavlink.profiles import AutopilotProfile
@@ -98,7 +98,7 @@ from geoavoid_mav.sim.run import scenario_from_files
 from geoavoid_mav.sim.summary import Summary, score_flight, write_summary
 from geoavoid_mav.util.atomic import write_text_atomic
 from geoavoid_mav.util.net import LOOPBACK, free_udp_ports
-from sitl.netem import LinkFaults, Relay, faults_report, service_overrides, sitl_pace
+from sitl.netem import LinkFaults, Relay, faults_report, sitl_pace
 
 AUTOPILOTS = ("px4", "ardupilot")
 START_TIMEOUT_S = 60.0  # wall: two interpreters starting on a loaded 2-core machine
@@ -110,7 +110,10 @@ LOCKSTEP_TIMEOUT_S = 2.0
 SIM_START_ALIGN_MS = 1000
 SETTLE_S = 3.0  # autopilot time the hold gets to stop the vehicle after DONE / STOPPED
 SETTLE_WALL_S = 10.0
-HOLD_GRACE_S = 5.0  # autopilot time in hold after FLYING with no terminal STATUSTEXT heard
+#: autopilot time in hold after FLYING with no terminal STATUSTEXT heard; above a HELD
+#: flight's GA_RESUME_T (3 s) plus a cut's length, so a service that says STOPPED when the link
+#: returns is heard (docs/reliability.md)
+HOLD_GRACE_S = 10.0
 SERVICE_READY_TEXT = "geoavoid: autopilot link up"
 TERMINAL_RE = re.compile(r"^geoavoid: (DONE|STOPPED|STOOD_DOWN)\b")
 FLYING_TEXT = "geoavoid: FLYING"
@@ -256,12 +259,12 @@ class _Child:
         return int(self.proc.returncode)
 
 
-def _service_config_for(faults: LinkFaults | None, out: Path) -> list[str]:
+def _service_config_for(out: Path) -> list[str]:
     """``--config DIR/service.yaml``: the default config with ``start_align_ms`` =
-    SIM_START_ALIGN_MS and, for a lossy link, sitl.netem.service_overrides."""
+    SIM_START_ALIGN_MS (a lossy link needs nothing else: the service judges the link by all
+    its traffic, not by the 1 Hz HEARTBEAT alone, docs/reliability.md)."""
     base = default_config_path()
-    timeout_s = load_service_config(base).heartbeat_timeout_s if base.is_file() else 2.5
-    overrides = {"start_align_ms": SIM_START_ALIGN_MS, **service_overrides(faults, timeout_s)}
+    overrides = {"start_align_ms": SIM_START_ALIGN_MS}
     data = yaml.safe_load(base.read_text(encoding="utf-8")) if base.is_file() else {}
     path = out / "service.yaml"
     write_text_atomic(path, yaml.safe_dump({**(data or {}), **overrides}, sort_keys=False))
@@ -324,7 +327,7 @@ class _Flight:
             else f"udpout:{LOOPBACK}:{service_port}"
         )
         serve = ["serve", "--connect", f"udpin:{LOOPBACK}:{service_port}"]
-        serve += _service_config_for(faults, out)
+        serve += _service_config_for(out)
         if self.rrd_path is not None:
             serve += ["--rerun", f"save:{self.rrd_path}"]
         self.service = _Child(_geoavoid_argv(*serve), out / "serve.log")
@@ -404,7 +407,7 @@ class _Flight:
         for _attempt in range(START_ATTEMPTS):
             pending = run_command(
                 self.link, command_id, params, target=SERVICE, check=False,
-                on_message=self.log.take,
+                on_message=self.log.take, policy=OPERATOR_POLICY,  # the operator CLI's resends
             )
             if pending.accepted or self.log.first_text(_STARTED_RE) is not None:
                 return  # over a lossy link the ACCEPTED may be lost and a retry refused
