@@ -19,6 +19,10 @@ mission_timeout_s: 10.0
 start_align_ms: 0                # > 0: a start waits for the next whole multiple (ms, autopilot time); geoavoid sim uses 1000
 require_obstacle_data: true
 rerun: ""                        # spawn | connect | save:FILE
+lockstep_answer: true            # answer every LOCAL_POSITION_NED (lockstep SITL); install.sh sets false
+log_dir: ""                      # flight record DIR/service.tlog; the unit passes --log-dir
+log_max_bytes: 67108864          # one .tlog at most this big, then rotated (service.1.tlog ...)
+log_backups: 4                   # rotated .tlog files kept
 guidance:                        # defaults of the GA_* MAVLink parameters of component 191
   k1: 0.8                        # GA_K1       1/s   Eq. (8)
   k2: 1.2                        # GA_K2       m     Eq. (8)
@@ -52,3 +56,4 @@ guidance:                        # defaults of the GA_* MAVLink parameters of co
   barrier_rate_per_s: 2.0        # GA_BARR_RATE  1/s  safety layer's approach decay rate (0: off)
   offboard_loss_max_s: 0.5       # GA_LOSS_T_MAX s    largest autopilot offboard-loss timeout flown
   offboard_loss_set: 1           # GA_LOSS_T_SET -    1: set a larger one down to it; 0: refuse
+  tlm_hz: 2.0                    # GA_TLM_HZ     Hz   status NAMED_VALUE_FLOAT to the ground

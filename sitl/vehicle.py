@@ -22,6 +22,7 @@ import msgspec
 
 from geoavoid_mav.errors import ConfigError, FlightError
 from geoavoid_mav.files.yaml_struct import load_yaml_struct
+from geoavoid_mav.resources import config_file
 from geoavoid_mav.util.ops import SCALAR_OPS
 from geoavoid_mav.util.rates import positive_rate_hz, steps_per
 from sitl.control.cascade import Cascade, target_from_setpoint
@@ -56,9 +57,7 @@ __all__ = [
     "takeoff_setpoint",
 ]
 
-DEFAULT_VEHICLE_FILE = Path(__file__).resolve().parents[1] / "configs" / "vehicles" / (
-    "quad_table1.yaml"
-)
+DEFAULT_VEHICLE_FILE = config_file("vehicles/quad_table1.yaml")  # checkout or installed wheel
 
 
 class VehicleParams(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):

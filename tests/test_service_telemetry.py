@@ -29,7 +29,8 @@ def diagnostics(**values: float) -> Diagnostics:
 
 def test_named_values_carry_the_paper_quantities() -> None:
     diag = diagnostics(
-        d_m=2.9, alpha_rad=0.12, beta_rad=0.56, e_rad=0.44, e1_m=0.05, e2_m=-0.3, e3_rad=math.nan
+        d_m=2.9, alpha_rad=0.12, beta_rad=0.56, e_rad=0.44, e1_m=0.05, e2_m=-0.3, e3_rad=math.nan,
+        obstacle_valid=True,
     )
     msgs = [roundtrip(m) for m in named_values(123456, diag)]
     got = {m.name: m.value for m in msgs}
@@ -39,6 +40,13 @@ def test_named_values_carry_the_paper_quantities() -> None:
     assert got["e2"] == pytest.approx(-0.3)
     assert got["e3"] == 0.0  # a NaN never goes on the wire
     assert {m.time_boot_ms for m in msgs} == {123456}
+
+
+def test_named_values_leave_out_the_obstacle_quantities_when_none_governs() -> None:
+    # The telemetry budget: D_t, alpha, beta and e mean nothing without a governing obstacle.
+    diag = diagnostics(d_m=0.0, alpha_rad=0.0, beta_rad=0.0, e_rad=0.0, e1_m=0.05, e2_m=-0.3)
+    names = [roundtrip(m).name for m in named_values(5, diag)]
+    assert names == ["e1", "e2", "e3"]
 
 
 def test_statustext_is_cut_to_fifty_characters() -> None:

@@ -322,6 +322,9 @@ class MavlinkLink:
         self._pinned_heard_s = -float("inf")
         self._last_heartbeat_s = -float("inf")
         self._closed = False
+        #: called with every raw frame sent and every frame received and accepted (the
+        #: service's flight record, geoavoid_mav.tlog); None: nothing recorded
+        self.recorder: Callable[[bytes], None] | None = None
 
     # ------------------------------------------------------------------ opening
 
@@ -454,6 +457,8 @@ class MavlinkLink:
             self._counts["send_dropped"] += 1
             return
         self._counts["messages_sent"] += 1
+        if self.recorder is not None:
+            self.recorder(data)
 
     def send_heartbeat(self, now_s: float | None = None) -> None:
         """Our HEARTBEAT: MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, MAV_STATE_ACTIVE."""
@@ -580,6 +585,8 @@ class MavlinkLink:
             if address is not None:
                 self._note_sender(msg, address)
             self._counts["messages_received"] += 1
+            if self.recorder is not None:
+                self.recorder(bytes(msg.get_msgbuf()))
             out.append(msg)
 
     def _signature_refusal(self, msg: Message) -> str:

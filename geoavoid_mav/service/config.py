@@ -10,13 +10,15 @@ change them at run time with PARAM_SET.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+import os
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 
 import msgspec
 
 from geoavoid_mav.errors import ConfigError
 from geoavoid_mav.files import load_yaml_struct
+from geoavoid_mav.resources import config_file
 from geoavoid_mav.service.params import ParamStore
 
 
@@ -68,6 +70,12 @@ class ServiceConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
         guidance: defaults of the GA_* parameters by field name (k1, k2, ..., vz_max_mps).
         rerun: ``spawn``, ``connect`` or ``save:FILE``; empty for no visualisation.
         signing: MAVLink 2 signing (:class:`SigningSection`); absent: off.
+        lockstep_answer: answer every LOCAL_POSITION_NED (GA_PHASE while no setpoint
+            streams), as a lockstep simulator needs (docs/sitl.md); false on a vehicle: GA_PHASE
+            then goes at GA_TLM_HZ and on a change only, inside the telemetry budget.
+        log_dir: directory of the flight record (``service.tlog``, :mod:`geoavoid_mav.tlog`);
+            empty: none. ``--log-dir`` overrides it; the unit uses ``/var/log/geoavoid``.
+        log_max_bytes / log_backups: size cap of one .tlog and how many rotated ones are kept.
         state_dir: directory where GA_* parameters set at run time are persisted
             (``params.json``, written atomically; see :mod:`geoavoid_mav.state`) and read back
             at start; empty (the default): nothing is persisted. The deployment uses
@@ -96,6 +104,10 @@ class ServiceConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     rerun: str = ""
     signing: SigningSection | None = None
     state_dir: str = ""
+    lockstep_answer: bool = True
+    log_dir: str = ""
+    log_max_bytes: int = 64 * 1024 * 1024
+    log_backups: int = 4
 
     def field_problems(self) -> Iterable[tuple[tuple[str, ...], str]]:
         """Range checks msgspec's types cannot express (the loader adds file and line)."""
@@ -128,6 +140,10 @@ def _field_problems(config: ServiceConfig) -> Iterable[tuple[tuple[str, ...], st
         yield ("blind_half_width_deg",), f"expected [0, 180], got {config.blind_half_width_deg!r}"
     if not 0 <= config.start_align_ms <= 60_000:
         yield ("start_align_ms",), f"expected 0..60000 ms, got {config.start_align_ms}"
+    if config.log_max_bytes < 4096:
+        yield ("log_max_bytes",), f"expected >= 4096, got {config.log_max_bytes}"
+    if not 0 <= config.log_backups <= 100:
+        yield ("log_backups",), f"expected 0..100, got {config.log_backups}"
     if config.command_retries < 0:
         yield ("command_retries",), f"expected >= 0, got {config.command_retries}"
     if not 1 <= config.target_system <= 255:
@@ -166,5 +182,29 @@ def load_service_config(path: str | Path) -> ServiceConfig:
 
 
 def default_config_path() -> Path:
-    """``configs/service.yaml`` of the repository checkout the package runs from."""
-    return Path(__file__).resolve().parents[2] / "configs" / "service.yaml"
+    """The packaged ``configs/service.yaml`` (installed wheel or checkout)."""
+    return config_file("service.yaml")
+
+
+#: the system-wide config deploy/install.sh writes
+SYSTEM_CONFIG_PATH = Path("/etc/geoavoid/service.yaml")
+CONFIG_ENV = "GEOAVOID_CONFIG"
+
+
+def resolve_config_path(
+    cli_path: str | None,
+    environ: Mapping[str, str] | None = None,
+    system_path: Path = SYSTEM_CONFIG_PATH,
+) -> tuple[Path, str]:
+    """Which service config to read, and why: ``--config``, then ``$GEOAVOID_CONFIG``, then
+    ``/etc/geoavoid/service.yaml`` when it exists, then the packaged default. A path given
+    explicitly (flag or variable) must exist: the loader's error names it (exit 2), never a
+    silent fall-back to defaults."""
+    env = os.environ if environ is None else environ
+    if cli_path:
+        return Path(cli_path), "--config"
+    if env.get(CONFIG_ENV):
+        return Path(env[CONFIG_ENV]), f"${CONFIG_ENV}"
+    if system_path.is_file():
+        return system_path, "system config"
+    return default_config_path(), "packaged default"

@@ -106,6 +106,9 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
               "largest autopilot offboard-loss timeout"),
     ParamSpec("GA_LOSS_T_SET", "offboard_loss_set", "-", 0.0, 1.0, 1.0,
               "1: set a larger timeout to the bound; 0: refuse", (0.0, 1.0)),
+    # The telemetry budget (docs/service.md): status to the ground at this rate and on change.
+    ParamSpec("GA_TLM_HZ", "tlm_hz", "Hz", 0.1, 10.0, 2.0,
+              "NAMED_VALUE_FLOAT status rate to the ground"),
 )
 
 GUIDANCE_FIELDS: frozenset[str] = frozenset(

@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import collections
 import math
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -50,10 +49,12 @@ from geoavoid_mav.guidance import (
     guidance_step,
 )
 from geoavoid_mav.guidance import StopReason as GuidanceStop
+from geoavoid_mav.logsetup import get_logger
 from geoavoid_mav.mavlink.commands import CommandResult, CommandSender, message_interval_command
 from geoavoid_mav.mavlink.dispatcher import Dispatcher
 from geoavoid_mav.mavlink.link import MavlinkLink, SigningConfig
 from geoavoid_mav.mavlink.messages import SERVICE_COMPONENT_ID, SYSTEM_ID, mavlink
+from geoavoid_mav.mavlink.modes import FlightMode
 from geoavoid_mav.mavlink.param_check import CheckState, ParamCeilingCheck
 from geoavoid_mav.mavlink.profiles import AutopilotProfile, profile_for_autopilot
 from geoavoid_mav.mavlink.setpoints import SetpointLimits, SetpointWriter
@@ -74,7 +75,7 @@ from geoavoid_mav.service.machine import (
     can_start,
     step,
 )
-from geoavoid_mav.service.params import ParamStore
+from geoavoid_mav.service.params import PARAM_SPECS, ParamStore
 from geoavoid_mav.service.telemetry import (
     altitude_hold_vz_up,
     named_values,
@@ -88,7 +89,15 @@ if TYPE_CHECKING:
 
 Message = mavlink.MAVLink_message
 
-TELEMETRY_PERIOD_S = 0.1  # NAMED_VALUE_FLOAT at 10 Hz of autopilot time
+_log = get_logger("serve")
+#: STATUSTEXT severity -> logging level of the same line in the journal
+_LOG_LEVEL_OF_SEVERITY: dict[int, int] = {
+    mavlink.MAV_SEVERITY_EMERGENCY: 50,
+    mavlink.MAV_SEVERITY_ALERT: 50,
+    mavlink.MAV_SEVERITY_CRITICAL: 50,
+    mavlink.MAV_SEVERITY_ERROR: 40,
+    mavlink.MAV_SEVERITY_WARNING: 30,
+}
 SHUTDOWN_GRACE_S = 1.5  # SIGTERM: hold, then exit within 2 s
 DT_MIN_S = 1e-3  # guidance period bounds: a duplicate or late sample never gives dt 0 or huge
 DT_MAX_S = 0.1
@@ -318,6 +327,9 @@ class Service:
         self._last_sent_t_s = -math.inf
         self._stream_since_t_s = math.nan
         self._telemetry_t_s = -math.inf
+        self._tlm_period_s = 0.5  # 1 / GA_TLM_HZ (set by _rebuild_params)
+        self._phase_sent_t_s = -math.inf  # autopilot s of the last GA_PHASE sent
+        self._in_auto = False  # the autopilot's heartbeat shows AUTO (mission) mode
         self._recv_wall_s = 0.0
         self._recv_cpu_s = 0.0
         #: (msg, t_s, x_m, y_m, psi_rad, wall_s) of each scan received and not yet perceived
@@ -356,6 +368,7 @@ class Service:
         self._yaw_kp = by_field["yaw_kp_per_s"]
         self._lead_s = by_field["lead_s"]
         self._lag_margin_m = by_field["lag_margin_m"]
+        self._tlm_period_s = 1.0 / by_field["tlm_hz"]
         self.setpoints.limits = SetpointLimits(
             v_max_mps=by_field["v_max_mps"],
             vz_max_mps=by_field["vz_max_mps"],
@@ -400,6 +413,8 @@ class Service:
         if kind == "HEARTBEAT" and self.profile is None:
             self.profile = profile_for_autopilot(int(msg.autopilot))
             self._say(f"autopilot {self.profile.name} found")
+        if kind == "HEARTBEAT" and self.profile is not None:
+            self._watch_auto(msg)
         elif kind in ("OBSTACLE_DISTANCE", "DISTANCE_SENSOR"):
             self._on_scan(msg, now_wall_s)
         elif kind == "LOCAL_POSITION_NED":
@@ -408,6 +423,16 @@ class Service:
             # Positions stopped but the autopilot's clock runs on: tick on its time, so the
             # failsafe and the zero-velocity stream keep pace with it in lockstep too.
             self.timer_tick(now_wall_s)
+
+    def _watch_auto(self, heartbeat: Message) -> None:
+        """The mission the service's operators upload is plain NAV_WAYPOINT items: a ground
+        station's "start mission" (AUTO) flies it with no avoidance. Said at once, CRITICAL."""
+        assert self.profile is not None
+        in_auto = self.profile.flight_mode(heartbeat) is FlightMode.MISSION
+        if in_auto and not self._in_auto:
+            self._say("AUTO flies the mission WITHOUT avoidance", mavlink.MAV_SEVERITY_CRITICAL)
+            self.events.append((self._t_now(), "autopilot AUTO"))
+        self._in_auto = in_auto
 
     def _for_me(self, msg: Message) -> bool:
         system = int(getattr(msg, "target_system", 0))
@@ -432,6 +457,8 @@ class Service:
                 else:
                     self._start_at_ms = -math.inf
                 result = mavlink.MAV_RESULT_ACCEPTED
+                _log.info("mission start accepted from %d/%d",
+                          msg.get_srcSystem(), msg.get_srcComponent())
             else:
                 result = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
                 self._say(
@@ -441,6 +468,8 @@ class Service:
             if float(msg.param1) == 0.0:
                 self._abort_requested = True
                 result = mavlink.MAV_RESULT_ACCEPTED
+                _log.warning("abort requested by %d/%d in %s", msg.get_srcSystem(),
+                             msg.get_srcComponent(), self.state.phase.value)
             else:
                 # Continue is refused: the service never resumes a flight by itself.
                 result = mavlink.MAV_RESULT_DENIED
@@ -456,7 +485,16 @@ class Service:
         )
 
     def _on_param(self, msg: Message) -> None:
+        before = self.params.by_field() if msg.get_type() == "PARAM_SET" else None
         replies, reason = self.params.handle(msg)
+        if before is not None:
+            after = self.params.by_field()
+            for spec in PARAM_SPECS:
+                old, new = before[spec.field], after[spec.field]
+                if old != new:  # float32 on the wire: "changed" below 1e-6 is the rounding
+                    level = 20 if not math.isclose(old, new, rel_tol=1e-6) else 10
+                    _log.log(level, "parameter %s = %g %s (was %g), set by %d/%d", spec.name,
+                             new, spec.unit, old, msg.get_srcSystem(), msg.get_srcComponent())
         for reply in replies:
             self.link.send(reply)
         if reason:
@@ -630,8 +668,14 @@ class Service:
         self._run_actions(now_wall_s)
         self._send_setpoint(kind, t_ms, lpn, command)
         if received:
-            if kind is SetpointKind.NONE:
+            if kind is SetpointKind.NONE and (
+                self.config.lockstep_answer
+                or not 0.0 <= t_s - self._phase_sent_t_s < self._tlm_period_s - 1e-6
+            ):
+                # Lockstep: the answer to every position. Else status at GA_TLM_HZ, and at
+                # once on a change (_advance forgets the last send).
                 self.link.send(phase_answer(t_ms, self.state.phase))
+                self._phase_sent_t_s = t_s
             self._answered_ms = max(self._answered_ms, t_ms)
         if kind is not SetpointKind.NONE and received:
             self.counters.latency_s.append(self._wall() - self._recv_wall_s)
@@ -810,6 +854,7 @@ class Service:
                 severity = mavlink.MAV_SEVERITY_WARNING
             self._say(text, severity)
             self.link.send(stop_answer(round(t_s * 1000.0), out.state.reason))
+            self._phase_sent_t_s = -math.inf
             self.events.append((t_s, out.state.phase.value))
 
     def _link_events(self, inputs: Inputs) -> None:
@@ -1002,7 +1047,7 @@ class Service:
         self._last_sent_t_s = t_s
 
     def _telemetry(self, t_ms: int, t_s: float, diag: object) -> None:
-        if t_s - self._telemetry_t_s < TELEMETRY_PERIOD_S:
+        if 0.0 <= t_s - self._telemetry_t_s < self._tlm_period_s - 1e-6:
             return
         self._telemetry_t_s = t_s
         for msg in named_values(t_ms, diag):
@@ -1051,8 +1096,10 @@ class Service:
         )
 
     def _say(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
+        """A STATUSTEXT to the ground, the systemd status and one log line (same level)."""
         full = f"geoavoid: {text}"
         self.link.send(statustext(full, severity))
+        _log.log(_LOG_LEVEL_OF_SEVERITY.get(severity, 20), "%s", text)
         if self.notifier is not None:
             self.notifier.status(full)
 
@@ -1179,7 +1226,9 @@ class Service:
             line = " ".join(f"{k}={v}" for k, v in self.rx_dropped().items())
             if line != self._rx_logged:
                 self._rx_logged = line
-                print(f"geoavoid serve: rx dropped {line}", file=sys.stderr, flush=True)
+                counts = self.rx_dropped()
+                level = 30 if any(counts.values()) else 20  # WARNING once anything was dropped
+                _log.log(level, "rx dropped %s", line)
 
     def _shutdown_done(self, now_wall_s: float) -> bool:
         """SIGTERM handled: the machine is at rest, the hold sent, no setpoint owed."""

@@ -2,12 +2,14 @@
 
 - STATUSTEXT on every state change (``geoavoid: FLYING``, ``geoavoid: STOPPED (position
   stale)``), severity by kind;
-- NAMED_VALUE_FLOAT for the paper's quantities of the governing obstacle and the tracking
-  errors: ``D_t`` (Eq. 10), ``alpha`` (Eq. 17), ``beta`` (Eq. 15), ``e`` (Eq. 24), ``e1``,
-  ``e2``, ``e3`` (Eq. 7) — names at most 10 characters (the field is char[10]);
-- NAMED_VALUE_FLOAT ``GA_PHASE`` (:func:`phase_answer`): the answer to a LOCAL_POSITION_NED
-  while no setpoint streams, stamped with its time_boot_ms (the lockstep contract of
-  docs/sitl.md), value = the phase's number (:data:`PHASE_NUMBERS`);
+- NAMED_VALUE_FLOAT at ``GA_TLM_HZ`` (default 2 Hz of autopilot time, never per setpoint)
+  for the tracking errors ``e1``, ``e2``, ``e3`` (Eq. 7) and, while an obstacle governs, its
+  ``D_t`` (Eq. 10), ``alpha`` (Eq. 17), ``beta`` (Eq. 15), ``e`` (Eq. 24) — names at most 10
+  characters (the field is char[10]);
+- NAMED_VALUE_FLOAT ``GA_PHASE`` (:func:`phase_answer`): the phase's number
+  (:data:`PHASE_NUMBERS`) at ``GA_TLM_HZ`` and at once on a change while no setpoint streams;
+  with ``lockstep_answer`` (a lockstep simulator, docs/sitl.md) it answers every
+  LOCAL_POSITION_NED instead, stamped with its time_boot_ms;
 - NAMED_VALUE_FLOAT ``GA_STOP`` (:func:`stop_answer`) with each phase change: the stop
   reason's number (:data:`STOP_NUMBERS`: NONE 0 ... NO_PROGRESS 14), so a ground tool tells
   a deadlock (no progress) from a blocked target without parsing text;
@@ -68,10 +70,19 @@ def stop_answer(time_boot_ms: int, reason: StopReason) -> mavlink.MAVLink_messag
     return _named_value(time_boot_ms, STOP_ANSWER_NAME, float(STOP_NUMBERS[reason]))
 
 
+#: the quantities of the governing obstacle: sent only while one governs (the budget)
+OBSTACLE_VALUES: frozenset[str] = frozenset({"D_t", "alpha", "beta", "e"})
+
+
 def named_values(time_boot_ms: int, diagnostics: Diagnostics) -> list[mavlink.MAVLink_message]:
-    """NAMED_VALUE_FLOAT messages for vehicle 0 of ``diagnostics`` (NaN-free by contract)."""
+    """NAMED_VALUE_FLOAT messages for vehicle 0 of ``diagnostics`` (NaN-free by contract):
+    the tracking errors always, the obstacle's quantities only while an obstacle governs (with
+    none they carry nothing, and the link budget of GA_TLM_HZ is worth more)."""
     out: list[mavlink.MAVLink_message] = []
+    governed = bool(diagnostics.obstacle_valid[0])
     for name, field in NAMED_VALUES:
+        if name in OBSTACLE_VALUES and not governed:
+            continue
         value = float(getattr(diagnostics, field)[0])
         if not math.isfinite(value):
             value = 0.0

@@ -17,15 +17,54 @@ Everything is logged in the paper's frame (ENU, metres, x east, y north) on the 
 from __future__ import annotations
 
 import math
+import os
+import socket
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import rerun as rr
 
 from geoavoid_mav.errors import ConfigError
+from geoavoid_mav.logsetup import get_logger
 
 TRAIL_POINTS = 2000  # the trail keeps the newest points only, so a long flight stays light
+#: wall seconds close() waits for buffered data to reach the viewer or file: SIGTERM must end
+#: the service within 2 s even when the viewer is gone (rerun's own wait is unbounded)
+CLOSE_FLUSH_S = 0.3
+
+_log = get_logger("serve")
+#: where ``--rerun connect`` finds the viewer (rerun's default gRPC port on this machine)
+VIEWER_ADDRESS = ("127.0.0.1", 9876)
+VIEWER_PROBE_S = 0.5
+
+
+def viewer_reachable(address: tuple[str, int] = VIEWER_ADDRESS) -> bool:
+    """A TCP connect to the viewer's port succeeds within VIEWER_PROBE_S."""
+    try:
+        with socket.create_connection(address, timeout=VIEWER_PROBE_S):
+            return True
+    except OSError:
+        return False
+
+
+def check_rerun_target(target: str) -> None:
+    """ConfigError (exit 2) naming the problem before anything starts: a bad form, or a
+    ``save:FILE`` whose directory is missing or not writable, or that is a directory."""
+    if target in ("spawn", "connect"):
+        return
+    if not (target.startswith("save:") and len(target) > len("save:")):
+        raise ConfigError(f"--rerun: expected spawn, connect or save:FILE, got {target!r}")
+    path = Path(target[len("save:") :])
+    parent = path.parent
+    if path.is_dir():
+        raise ConfigError(f"--rerun save:{path}: is a directory, expected a file")
+    if not parent.is_dir():
+        what = "not a directory" if parent.exists() else "no such directory"
+        raise ConfigError(f"--rerun save:{path}: {parent}: {what}")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ConfigError(f"--rerun save:{path}: {parent}: not writable")
 
 
 @dataclass(frozen=True)
@@ -60,15 +99,17 @@ class RerunSink:
     """Writes :class:`FrameLog` s to a rerun recording (spawned viewer, gRPC, or .rrd file)."""
 
     def __init__(self, target: str, application_id: str = "geoavoid_serve") -> None:
+        check_rerun_target(target)
         self._rec = rr.RecordingStream(application_id)
-        if target == "spawn":
-            self._rec.spawn()
-        elif target == "connect":
-            self._rec.connect_grpc()  # rerun's default: the local viewer on 127.0.0.1
-        elif target.startswith("save:") and len(target) > len("save:"):
-            self._rec.save(target[len("save:") :])
-        else:
-            raise ConfigError(f"--rerun: expected spawn, connect or save:FILE, got {target!r}")
+        try:
+            if target == "spawn":
+                self._rec.spawn()
+            elif target == "connect":
+                self._rec.connect_grpc()  # rerun's default: the local viewer on 127.0.0.1
+            else:
+                self._rec.save(target[len("save:") :])
+        except (RuntimeError, OSError) as error:
+            raise ConfigError(f"--rerun {target}: {error}") from None
         self._trail: list[tuple[float, float]] = []
         self._vehicle_radius_m = 0.35
 
@@ -131,5 +172,9 @@ class RerunSink:
                 rec.log(f"series/{name}", rr.Scalars(value))
 
     def close(self) -> None:
-        self._rec.flush()
-        self._rec.disconnect()
+        """Flush for at most CLOSE_FLUSH_S; a viewer that is gone loses the rest (said)."""
+        try:
+            self._rec.flush(timeout_sec=CLOSE_FLUSH_S)
+            self._rec.disconnect()
+        except (RuntimeError, OSError) as error:
+            _log.warning("rerun: recording not complete: %s", str(error).splitlines()[0])

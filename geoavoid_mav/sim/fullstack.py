@@ -116,6 +116,7 @@ TERMINAL_RE = re.compile(r"^geoavoid: (DONE|STOPPED|STOOD_DOWN)\b")
 FLYING_TEXT = "geoavoid: FLYING"
 STOP_TEXT_RE = re.compile(r"^geoavoid: guidance (ARRIVED|BLOCKED)\b")
 STATS_PREFIX = "geoavoid serve: stats "
+SIM_TELEMETRY_HZ = 10.0  # GA_TLM_HZ of a simulated flight (the scorer's telemetry rate)
 START_ATTEMPTS = 20  # MISSION_START refused while the service waits for fresh positions
 GUIDANCE_PERIOD_S = 0.02  # the service's default 50 Hz: one guidance step
 
@@ -261,8 +262,15 @@ def _service_config_for(faults: LinkFaults | None, out: Path) -> list[str]:
     SIM_START_ALIGN_MS and, for a lossy link, sitl.netem.service_overrides."""
     base = default_config_path()
     timeout_s = load_service_config(base).heartbeat_timeout_s if base.is_file() else 2.5
-    overrides = {"start_align_ms": SIM_START_ALIGN_MS, **service_overrides(faults, timeout_s)}
+    overrides = {
+        "start_align_ms": SIM_START_ALIGN_MS,
+        "lockstep_answer": True,  # the SITL runs in lockstep
+        **service_overrides(faults, timeout_s),
+    }
     data = yaml.safe_load(base.read_text(encoding="utf-8")) if base.is_file() else {}
+    # The scorer samples the episodes' side and sensed centre from the telemetry: 10 Hz.
+    data = data or {}
+    data["guidance"] = {**(data.get("guidance") or {}), "tlm_hz": SIM_TELEMETRY_HZ}
     path = out / "service.yaml"
     write_text_atomic(path, yaml.safe_dump({**(data or {}), **overrides}, sort_keys=False))
     return ["--config", str(path)]
@@ -325,6 +333,7 @@ class _Flight:
         )
         serve = ["serve", "--connect", f"udpin:{LOOPBACK}:{service_port}"]
         serve += _service_config_for(faults, out)
+        serve += ["--log-dir", str(out)]  # the flight record: DIR/service.tlog
         if self.rrd_path is not None:
             serve += ["--rerun", f"save:{self.rrd_path}"]
         self.service = _Child(_geoavoid_argv(*serve), out / "serve.log")

@@ -13,6 +13,7 @@ from pathlib import Path
 from geoavoid_mav.errors import ConfigError
 from geoavoid_mav.files import Mission, World, load_mission, load_world
 from geoavoid_mav.guidance import GuidanceParams
+from geoavoid_mav.resources import configs_dir
 from geoavoid_mav.sim.kinematic import (
     DEFAULT_DT_S,
     KinematicScenario,
@@ -108,13 +109,13 @@ def run_kinematic(
 
 
 def example_files(example: int) -> tuple[Path, Path]:
-    """configs/missions|worlds/paper_example<N>.yaml of the repository checkout.
+    """configs/missions|worlds/paper_example<N>.yaml as shipped.
 
-    Looked up next to the package (``<checkout>/geoavoid_mav/..``) first, then in the current
-    directory; raises ConfigError naming both places when neither has them.
+    Looked up in the shipped configs (:func:`geoavoid_mav.resources.configs_dir`) first, then
+    in the current directory; raises ConfigError naming both places when neither has them.
     """
     name = f"paper_example{example}.yaml"
-    candidates = [Path(__file__).resolve().parents[2] / "configs", Path.cwd() / "configs"]
+    candidates = [configs_dir(), Path.cwd() / "configs"]
     for root in candidates:
         mission = root / "missions" / name
         world = root / "worlds" / name
