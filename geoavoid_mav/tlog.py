@@ -28,6 +28,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from geoavoid_mav.errors import ConfigError
 from geoavoid_mav.logsetup import get_logger
+from geoavoid_mav.util.paths import check_output_dir
 
 _log = get_logger("serve")
 
@@ -45,24 +46,9 @@ def rotated_path(path: Path, index: int) -> Path:
 
 
 def check_log_dir(directory: str | Path, what: str = "--log-dir") -> Path:
-    """``directory`` exists (or can be made) and is a writable directory; ConfigError naming
-    ``what`` otherwise, before any flight starts."""
-    path = Path(directory)
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except FileExistsError:
-        raise ConfigError(f"{what} {path}: not a directory") from None
-    except OSError as error:
-        raise ConfigError(f"{what} {path}: cannot create: {error.strerror}") from None
-    if not path.is_dir():
-        raise ConfigError(f"{what} {path}: not a directory")
-    probe = path / ".geoavoid-write-test"
-    try:
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError as error:
-        raise ConfigError(f"{what} {path}: not writable: {error.strerror}") from None
-    return path
+    """``directory`` exists (made if missing) and is writable; ConfigError naming ``what``
+    otherwise, before any flight starts."""
+    return check_output_dir(directory, f"{what} {directory}", create=True)
 
 
 class TlogWriter:

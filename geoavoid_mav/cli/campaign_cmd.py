@@ -37,6 +37,7 @@ from geoavoid_mav.campaign.scenarios import (
 )
 from geoavoid_mav.errors import ConfigError, ExitCode
 from geoavoid_mav.files import load_mission, load_world
+from geoavoid_mav.util.paths import check_output_dir
 
 DEFAULT_ROOT = Path("geoavoid-campaign")
 MAX_N = 1_000_000
@@ -53,6 +54,7 @@ def _replay(args: argparse.Namespace) -> int:
         raise ConfigError(f"--replay: expected a scenario index >= 0, got {index}")
     scenario = generate_scenario(args.seed, index)
     out_dir = Path(args.out) if args.out is not None else DEFAULT_ROOT / f"scenario-{index}"
+    check_output_dir(out_dir, f"--out {out_dir}")
     mission_path, world_path = write_scenario_files(scenario, out_dir)
     # Fly what the files say, so the replay is the files' flight and not the generator's.
     from_files = CampaignScenario(
@@ -87,6 +89,10 @@ def _campaign(args: argparse.Namespace) -> int:
         raise ConfigError(f"--jobs: expected at least 1 process, got {jobs}")
     chunk = default_chunk(n, jobs) if args.chunk is None else int(args.chunk)
     out = Path(args.out) if args.out is not None else DEFAULT_ROOT / "report.json"
+    # Before the campaign flies: the report (and the failures beside it) must be writable.
+    if out.is_dir():
+        raise ConfigError(f"--out {out}: is a directory, expected the report's file name")
+    check_output_dir(out.parent, f"--out {out}")
     progress = Progress(n)
     results = run_scenarios(args.seed, n, jobs=jobs, chunk=chunk, on_progress=progress.update)
     failure_files = {

@@ -14,10 +14,12 @@ from __future__ import annotations
 
 import argparse
 import importlib
+from collections.abc import Callable
 from pathlib import Path
 
 from geoavoid_mav.files import Frame, Home, Mission, load_mission
 from geoavoid_mav.path import ReferencePath
+from geoavoid_mav.util.paths import check_output_file
 
 # (module, function) pairs that add more actions to the ``mission`` group, in help order.
 MISSION_EXTENSIONS: tuple[tuple[str, str], ...] = (
@@ -66,3 +68,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     validate.set_defaults(func=_validate)
     for module_name, function_name in MISSION_EXTENSIONS:
         getattr(importlib.import_module(module_name), function_name)(actions)
+    download = actions.choices.get("download")
+    if download is not None:
+        download.set_defaults(func=_output_checked_first(download.get_default("func")))
+
+
+def _output_checked_first(
+    func: Callable[[argparse.Namespace], int],
+) -> Callable[[argparse.Namespace], int]:
+    """``download -o FILE``: the file must be writable before anything is transferred (a
+    missing directory used to fail after the whole download, the mission read for nothing)."""
+
+    def checked(args: argparse.Namespace) -> int:
+        output = getattr(args, "output", None)
+        if output is not None:
+            check_output_file(output, f"-o {output}")
+        return func(args)
+
+    return checked

@@ -1,8 +1,9 @@
-"""``geoavoid mission start|abort [--connect URL]``: tell the service to fly, or to stop and hold.
+"""``geoavoid mission start|abort [LINK OPTIONS]``: tell the service to fly, or to stop and hold.
 
 Registered into the ``mission`` subcommand group by :mod:`geoavoid_mav.cli.mission_cmd`
 (``register_control(mission_subparsers)``). Each sends one COMMAND_LONG to the service
-(system 1, component 191) through the autopilot's routing and waits for its COMMAND_ACK:
+(``--target-system``, component 191) through the autopilot's routing and waits for its
+COMMAND_ACK (the link options: :mod:`geoavoid_mav.cli.options`):
 
 - start: MAV_CMD_MISSION_START (300);
 - abort: MAV_CMD_DO_PAUSE_CONTINUE (193) with param1 = 0 (pause: the service holds).
@@ -15,18 +16,31 @@ from __future__ import annotations
 
 import argparse
 
+from geoavoid_mav.cli.options import (
+    DEFAULT_GROUND_URL,
+    DEFAULT_SOURCE_COMPONENT,
+    DEFAULT_SOURCE_SYSTEM,
+    LinkIdentity,
+    add_vehicle_link_options,
+)
 from geoavoid_mav.mavlink.commands import run_command
 from geoavoid_mav.mavlink.link import MavlinkLink, SigningConfig
-from geoavoid_mav.mavlink.messages import SERVICE_COMPONENT_ID, SYSTEM_ID, mavlink
-from geoavoid_mav.mavlink.signing import add_signing_arguments, load_signing_key
+from geoavoid_mav.mavlink.messages import SERVICE_COMPONENT_ID, mavlink
+from geoavoid_mav.mavlink.signing import load_signing_key
 
-DEFAULT_GROUND_URL = "udpin:0.0.0.0:14550"
-GROUND_SYSTEM_ID = 255  # the usual ground-station system id
-GROUND_COMPONENT_ID = mavlink.MAV_COMP_ID_MISSIONPLANNER  # 190
+#: the CLI's default identity (cli/options.py: not QGroundControl's nor MAVProxy's)
+GROUND_SYSTEM_ID = DEFAULT_SOURCE_SYSTEM
+GROUND_COMPONENT_ID = DEFAULT_SOURCE_COMPONENT
 HEARTBEAT_TIMEOUT_S = 5.0
 
 START = (mavlink.MAV_CMD_MISSION_START, (0.0, 0.0))
 ABORT = (mavlink.MAV_CMD_DO_PAUSE_CONTINUE, (0.0,))
+
+
+__all__ = [
+    "DEFAULT_GROUND_URL", "GROUND_COMPONENT_ID", "GROUND_SYSTEM_ID", "HEARTBEAT_TIMEOUT_S",
+    "ground_signing", "send_service_command",
+]
 
 
 def ground_signing(key_file: str | None) -> SigningConfig | None:
@@ -38,28 +52,32 @@ def ground_signing(key_file: str | None) -> SigningConfig | None:
 
 
 def send_service_command(
-    url: str, command: tuple[int, tuple[float, ...]], signing_key: str | None = None
+    url: str,
+    command: tuple[int, tuple[float, ...]],
+    signing_key: str | None = None,
+    identity: LinkIdentity | None = None,
 ) -> int:
     """Send one command to component 191 and wait for the ACK; raises the project's errors."""
     command_id, params = command
+    who = identity or LinkIdentity()
     signing = ground_signing(signing_key)
     with MavlinkLink.open(
-        url, source_system=GROUND_SYSTEM_ID, source_component=GROUND_COMPONENT_ID,
-        signing=signing,
+        url, source_system=who.source_system, source_component=who.source_component,
+        signing=signing, target_system=who.target_system,
     ) as link:
         link.wait_heartbeat(HEARTBEAT_TIMEOUT_S)
-        run_command(link, command_id, params, target=(SYSTEM_ID, SERVICE_COMPONENT_ID))
+        run_command(link, command_id, params, target=(who.target_system, SERVICE_COMPONENT_ID))
     return 0
 
 
 def _start(args: argparse.Namespace) -> int:
-    send_service_command(args.connect, START, args.signing_key)
+    send_service_command(args.connect, START, args.signing_key, LinkIdentity.from_args(args))
     print("mission start accepted by the service")
     return 0
 
 
 def _abort(args: argparse.Namespace) -> int:
-    send_service_command(args.connect, ABORT, args.signing_key)
+    send_service_command(args.connect, ABORT, args.signing_key, LinkIdentity.from_args(args))
     print("mission abort accepted: the service holds")
     return 0
 
@@ -71,11 +89,5 @@ def register_control(mission_subparsers: argparse._SubParsersAction) -> None:
         ("abort", _abort, "tell the service to stop and hold"),
     ):
         parser = mission_subparsers.add_parser(name, help=text, description=text)
-        parser.add_argument(
-            "--connect",
-            default=DEFAULT_GROUND_URL,
-            metavar="URL",
-            help=f"MAVLink URL of the ground link (default {DEFAULT_GROUND_URL})",
-        )
-        add_signing_arguments(parser)
+        add_vehicle_link_options(parser)
         parser.set_defaults(func=func)

@@ -15,12 +15,12 @@ give the config the flight ran with (``geoavoid sim`` leaves it as DIR/service.y
 from __future__ import annotations
 
 import argparse
-import os
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from geoavoid_mav.errors import ConfigError, ExitCode
 from geoavoid_mav.logsetup import get_logger
+from geoavoid_mav.util.paths import check_output_dir
 
 if TYPE_CHECKING:
     from geoavoid_mav.review import Replay
@@ -66,14 +66,7 @@ def run_report(args: argparse.Namespace) -> int:
 
     log = Path(args.log)
     out = Path(args.output) if args.output is not None else log.parent
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"-o {out}: not a directory")
-    if not out.exists():
-        parent = out.parent
-        if not parent.is_dir():
-            raise ConfigError(f"-o {out}: {parent}: no such directory")
-    elif not os.access(out, os.W_OK | os.X_OK):
-        raise ConfigError(f"-o {out}: not writable")
+    check_output_dir(out, f"-o {out}")
     replay = _replay(args)
     summary, report = review_report(replay, out, log.stem)
     print(summary.read_text(encoding="utf-8"), end="")

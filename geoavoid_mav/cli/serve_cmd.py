@@ -32,18 +32,6 @@ def run(args: argparse.Namespace) -> int:
     from geoavoid_mav.service.sdnotify import SdNotifier  # noqa: PLC0415
     from geoavoid_mav.tlog import TlogWriter, check_log_dir  # noqa: PLC0415
 
-    # Signals first: a SIGTERM during the (seconds long) start-up still ends in a clean exit.
-    holder: list[Service] = []
-    stop_requested: list[bool] = []
-
-    def on_signal(_signum: int, _frame: FrameType | None) -> None:
-        if holder:
-            holder[0].request_shutdown()
-        else:
-            stop_requested.append(True)
-
-    signal.signal(signal.SIGTERM, on_signal)
-    signal.signal(signal.SIGINT, on_signal)
     path, source = resolve_config_path(args.config)
     config = load_service_config(path)
     _log.info("config %s (%s)", path, source)
@@ -56,6 +44,18 @@ def run(args: argparse.Namespace) -> int:
         from geoavoid_mav.service.visual import check_rerun_target  # noqa: PLC0415
 
         check_rerun_target(rerun)
+    # Signals before the (seconds long) start-up: a SIGTERM then still ends in a clean exit.
+    holder: list[Service] = []
+    stop_requested: list[bool] = []
+
+    def on_signal(_signum: int, _frame: FrameType | None) -> None:
+        if holder:
+            holder[0].request_shutdown()
+        else:
+            stop_requested.append(True)
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
     service = build_service(config, url=args.connect, rerun=args.rerun, notifier=SdNotifier())
     if log_dir:
         recorder = TlogWriter(

@@ -15,6 +15,7 @@ from pathlib import Path
 
 from geoavoid_mav.errors import ConfigError, ExitCode
 from geoavoid_mav.sim.run import run_kinematic
+from geoavoid_mav.util.paths import check_output_dir
 from sitl.netem import LinkFaults
 
 MODELS = ("full", "kinematic")
@@ -33,6 +34,8 @@ def _run(args: argparse.Namespace) -> int:
     if link_faults_from_args(args) is not None:
         raise ConfigError("--link-*: link faults need the full-stack model (--model full)")
     out_dir = Path(args.out) if args.out is not None else None
+    if out_dir is not None:
+        check_output_dir(out_dir, f"--out {out_dir}")
     result = run_kinematic(
         Path(args.mission),
         Path(args.world),
@@ -141,6 +144,7 @@ def run_full_model(args: argparse.Namespace, started: float) -> int:
         from geoavoid_mav.files import load_mission  # noqa: PLC0415
 
         out_dir = DEFAULT_OUT_ROOT / load_mission(mission).name
+    check_output_dir(out_dir, f"--out {out_dir}")  # before anything flies
     options = FullStackOptions(
         mission_path=mission,
         world_path=Path(args.world),

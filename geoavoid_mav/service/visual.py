@@ -17,17 +17,16 @@ Everything is logged in the paper's frame (ENU, metres, x east, y north) on the 
 from __future__ import annotations
 
 import math
-import os
 import socket
 from collections.abc import Sequence
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import rerun as rr
 
 from geoavoid_mav.errors import ConfigError
 from geoavoid_mav.logsetup import get_logger
+from geoavoid_mav.util.paths import check_output_file
 
 TRAIL_POINTS = 2000  # the trail keeps the newest points only, so a long flight stays light
 #: wall seconds close() waits for buffered data to reach the viewer or file: SIGTERM must end
@@ -56,15 +55,7 @@ def check_rerun_target(target: str) -> None:
         return
     if not (target.startswith("save:") and len(target) > len("save:")):
         raise ConfigError(f"--rerun: expected spawn, connect or save:FILE, got {target!r}")
-    path = Path(target[len("save:") :])
-    parent = path.parent
-    if path.is_dir():
-        raise ConfigError(f"--rerun save:{path}: is a directory, expected a file")
-    if not parent.is_dir():
-        what = "not a directory" if parent.exists() else "no such directory"
-        raise ConfigError(f"--rerun save:{path}: {parent}: {what}")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise ConfigError(f"--rerun save:{path}: {parent}: not writable")
+    check_output_file(target[len("save:") :], f"--rerun {target}")
 
 
 @dataclass(frozen=True)
