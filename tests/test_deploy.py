@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 import re
-import shutil
 import stat
 import subprocess
 import sys
@@ -32,6 +31,7 @@ def test_unit_declares_what_the_service_needs() -> None:
     assert d["Type"] == ["notify"]
     assert d["ExecStart"] == [
         "/opt/geoavoid/venv/bin/geoavoid serve --config /etc/geoavoid/service.yaml"
+        " --log-dir /var/log/geoavoid"
     ]
     assert d["Restart"] == ["on-failure"]
     assert float(d["WatchdogSec"][0]) > 0
@@ -39,13 +39,14 @@ def test_unit_declares_what_the_service_needs() -> None:
     assert d["User"] == ["geoavoid"]
     assert d["StateDirectory"] == ["geoavoid"]
     assert d["ConfigurationDirectory"] == ["geoavoid"]
+    assert d["LogsDirectory"] == ["geoavoid"]  # the flight records' --log-dir
     assert d["SupplementaryGroups"] == ["dialout"]
     assert set(d["RestrictAddressFamilies"][0].split()) == {"AF_INET", "AF_INET6", "AF_UNIX"}
     assert sorted(d["DeviceAllow"]) == sorted(
         ["char-ttyUSB rw", "char-ttyAMA rw", "char-ttyACM rw", "char-ttyS rw"]
     )
     assert d["ProtectSystem"] == ["strict"]
-    assert d["ReadWritePaths"] == ["/var/lib/geoavoid"]
+    assert d["ReadWritePaths"] == ["/var/lib/geoavoid /var/log/geoavoid"]
 
 
 def _security_score(unit: Path) -> tuple[float, str]:
@@ -123,14 +124,19 @@ def test_systemd_analyze_verify_is_clean(tmp_path: Path) -> None:
 
 def _source_copy(tmp_path: Path) -> Path:
     """What pip installs, copied so building never writes into the shared work tree."""
-    src = tmp_path / "src"
-    src.mkdir()
-    for name in ("pyproject.toml", "README.md"):
-        shutil.copy(REPO / name, src / name)
-    ignore = shutil.ignore_patterns("__pycache__", "*.pyc")
-    for package in ("geoavoid_mav", "sitl"):
-        shutil.copytree(REPO / package, src / package, ignore=ignore)
-    return src
+    from tests.test_packaging import source_copy  # noqa: PLC0415 - one list of what ships
+
+    return source_copy(tmp_path)
+
+
+def _install(root: Path, *extra: str) -> subprocess.CompletedProcess[str]:
+    env = {k: v for k, v in os.environ.items() if k not in ("DESTDIR", "PYTHONPATH")}
+    command = [
+        "bash", str(INSTALL), "--destdir", str(root), "--prefix", "/opt/geo-test",
+        "--python", sys.executable, *extra,
+    ]
+    return subprocess.run(command, capture_output=True, text=True, env=env, timeout=600,
+                          check=False)
 
 
 def test_install_into_a_temporary_root_is_complete_and_idempotent(tmp_path: Path) -> None:
@@ -172,15 +178,22 @@ def test_install_into_a_temporary_root_is_complete_and_idempotent(tmp_path: Path
     ).stdout.strip()
     assert where.startswith(str(venv)), where  # a real install, not the work tree
     config = root / "etc/geoavoid/service.yaml"
-    assert config.read_text() == (REPO / "configs/service.yaml").read_text()
-    state = root / "var/lib/geoavoid"
-    assert state.is_dir()
-    assert stat.S_IMODE(state.stat().st_mode) == 0o750
+    # The packaged config, except that a vehicle does not lockstep (the telemetry budget).
+    shipped_config = (REPO / "configs/service.yaml").read_text()
+    assert "\nlockstep_answer: true" in shipped_config
+    assert config.read_text() == shipped_config.replace(
+        "\nlockstep_answer: true", "\nlockstep_answer: false"
+    )
+    for directory in ("var/lib/geoavoid", "var/log/geoavoid"):
+        state = root / directory
+        assert state.is_dir()
+        assert stat.S_IMODE(state.stat().st_mode) == 0o750
     unit = root / "etc/systemd/system/geoavoid-mav.service"
     shipped = UNIT.read_text().replace("/opt/geoavoid/", "/opt/geo-test/")
     assert unit.read_text() == shipped  # ExecStart and Documentation follow --prefix
     assert _directives(unit.read_text())["ExecStart"] == [
         "/opt/geo-test/venv/bin/geoavoid serve --config /etc/geoavoid/service.yaml"
+        " --log-dir /var/log/geoavoid"
     ]
     assert (root / "opt/geo-test/share/doc/deploy.md").exists()
 
@@ -195,12 +208,29 @@ def test_install_into_a_temporary_root_is_complete_and_idempotent(tmp_path: Path
     assert config.read_text() == "connect: udpin:0.0.0.0:14541\n"
     assert unit.read_text() == shipped
 
+    # Uninstall: the unit and the prefix go; configuration, state and logs stay ...
+    (root / "var/log/geoavoid/service.tlog").write_bytes(b"")
+    removed = _install(root, "--uninstall")
+    assert removed.returncode == 0, removed.stdout + removed.stderr
+    assert not unit.exists()
+    assert not (root / "opt/geo-test").exists()
+    assert config.read_text() == "connect: udpin:0.0.0.0:14541\n"
+    assert (root / "var/log/geoavoid/service.tlog").exists()
+    assert (root / "var/lib/geoavoid").is_dir()
+    # ... unless purged.
+    purged = _install(root, "--uninstall", "--purge")
+    assert purged.returncode == 0, purged.stdout + purged.stderr
+    for gone in ("etc/geoavoid", "var/lib/geoavoid", "var/log/geoavoid"):
+        assert not (root / gone).exists(), gone
+    assert Path("/etc/passwd").read_text() == passwd_before
+
 
 def test_install_rejects_bad_options_with_exit_2(tmp_path: Path) -> None:
     for args, word in (
         (["--prefix", "relative"], "--prefix"),
         (["--frobnicate"], "--frobnicate"),
         (["--source", str(tmp_path / "missing")], "--source"),
+        (["--purge"], "--purge"),
     ):
         result = subprocess.run(
             ["bash", str(INSTALL), "--destdir", str(tmp_path / "r"), *args],
