@@ -11,7 +11,7 @@ script with ``--log-level``) installs the one handler:
   (sd-daemon(3)), so ``journalctl -u geoavoid-mav -p warning`` shows the failsafes; the
   journal stamps the time itself.
 
-Warnings that can repeat (a refused setpoint, a stale stream during a long outage) pass a
+Warnings that can repeat (a refused start, dropped input during a flood) pass a
 :class:`RateLimit` filter: the first of each message template goes out, then at most one per
 ``period_s``, carrying how many were held back, so a fault storm cannot flood the journal.
 """
@@ -81,7 +81,7 @@ class ProjectFormatter(logging.Formatter):
 
 
 class RateLimit(logging.Filter):
-    """At most one WARNING-or-above record per message template and ``period_s``.
+    """At most one WARNING record per message template and ``period_s``.
 
     The clock is monotonic wall time (an operator reads the journal in real time). A record
     let through after others were held carries ``(N similar suppressed)``.
@@ -97,8 +97,8 @@ class RateLimit(logging.Filter):
         self._held: dict[tuple[str, str], int] = {}
 
     def filter(self, record: logging.LogRecord) -> bool:
-        if record.levelno < logging.WARNING:
-            return True
+        if record.levelno != logging.WARNING:
+            return True  # errors and critical events (failsafes, a lost link) always go
         key = (record.name, str(record.msg))
         now = self._clock()
         last = self._last.get(key)

@@ -1099,7 +1099,8 @@ class Service:
         """A STATUSTEXT to the ground, the systemd status and one log line (same level)."""
         full = f"geoavoid: {text}"
         self.link.send(statustext(full, severity))
-        _log.log(_LOG_LEVEL_OF_SEVERITY.get(severity, 20), "%s", text)
+        # The text is the template: the rate limit tells one repeating warning from another.
+        _log.log(_LOG_LEVEL_OF_SEVERITY.get(severity, 20), text.replace("%", "%%"))
         if self.notifier is not None:
             self.notifier.status(full)
 
