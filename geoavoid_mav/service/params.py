@@ -10,10 +10,9 @@ The GA_* gains map onto the guidance core's ``GuidanceParams`` (paper symbols in
 k1, k2, k3 of the tracking law (Eq. 8), k of the avoidance law (Eq. 30), D_active (Eq. 23),
 D_detect (Eq. 9), R_mc and the margin R_safe - R_mc (Eq. 12-13), K_pos of Eq. (31), and the
 saturation limits the paper leaves implicit; then the guidance's answers to what the paper
-leaves open and
-the campaign's failures an operator would tune (no-progress stop, approach after a stall,
-avoidance-exit hysteresis, AVOID speed floor, the D_active clearance of large obstacles, the
-escape and merge distances, the safety layer's rate, whose lag tau is ``GA_LEAD_T``:
+leaves open and the campaign's failures an operator would tune (no-progress stop, approach
+after a stall, avoidance-exit hysteresis, AVOID speed floor, the D_active clearance of large
+obstacles, the escape and merge distances, the safety layer's rate, whose lag tau is ``GA_LEAD_T``:
 docs/guidance.md), their defaults those of :meth:`GuidanceParams.defaults`; and the pre-flight
 check of the autopilot's offboard-loss timeout (``GA_LOSS_T_MAX``, ``GA_LOSS_T_SET``;
 docs/service.md).
