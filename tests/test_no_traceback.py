@@ -130,3 +130,22 @@ def test_serve_with_no_rerun_viewer_says_so_and_stops_within_two_seconds(
     assert "Traceback" not in err
     assert "--rerun connect: no viewer at 127.0.0.1:9876; not visualising" in err
     assert "geoavoid serve: stats " in out
+
+
+def test_rerun_is_imported_only_when_asked_for() -> None:
+    # Everything serve, sim, report and replay import without --rerun: no rerun among them.
+    code = (
+        "import sys\n"
+        "from geoavoid_mav.cli import build_parser\n"
+        "build_parser()\n"
+        "import geoavoid_mav.service.app, geoavoid_mav.sim.fullstack, geoavoid_mav.review\n"
+        "import geoavoid_mav.sim.run, geoavoid_mav.cli.serve_cmd, sitl.autopilot.runner\n"
+        "print(sorted(m for m in sys.modules if m.split('.')[0] in ('rerun', 'rerun_bindings')))\n"
+        "import geoavoid_mav.service.visual\n"
+        "print('rerun' in sys.modules)\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True,
+        env={**os.environ, "PYTHONPATH": str(REPO_ROOT)},
+    )
+    assert done.stdout.split("\n")[:2] == ["[]", "True"], done.stdout

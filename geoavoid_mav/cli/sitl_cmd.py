@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import argparse
 import signal
-import sys
 from pathlib import Path
 from types import FrameType
 
 from geoavoid_mav.errors import ConfigError, ExitCode
+from geoavoid_mav.logsetup import get_logger
 from geoavoid_mav.mavlink.signing import add_signing_arguments, load_signing_key
 
 
@@ -94,14 +94,15 @@ def run(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
-    print(
-        f"geoavoid sitl: {options.autopilot} on {', '.join(options.out_urls)}"
-        f" ({'lockstep' if options.lockstep else f'speedup {options.speedup:g}'})"
-        + (f", signing on (key file {args.signing_key})" if signing is not None else ""),
-        file=sys.stderr, flush=True,
+    log = get_logger("sitl")
+    log.info(
+        "%s on %s (%s)%s", options.autopilot, ", ".join(options.out_urls),
+        "lockstep" if options.lockstep else f"speedup {options.speedup:g}",
+        f", signing on (key file {args.signing_key})" if signing is not None else "",
     )
     try:
         sitl.run(until_s=args.duration)
     finally:
         sitl.close()
+        log.info("stopped")
     return int(ExitCode.OK)
