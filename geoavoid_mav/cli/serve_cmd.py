@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import signal
+import threading
 from types import FrameType
 from typing import TYPE_CHECKING
 
@@ -54,8 +55,9 @@ def run(args: argparse.Namespace) -> int:
         else:
             stop_requested.append(True)
 
-    signal.signal(signal.SIGTERM, on_signal)
-    signal.signal(signal.SIGINT, on_signal)
+    if threading.current_thread() is threading.main_thread():  # (a test may call main in a thread)
+        signal.signal(signal.SIGTERM, on_signal)
+        signal.signal(signal.SIGINT, on_signal)
     service = build_service(config, url=args.connect, rerun=args.rerun, notifier=SdNotifier())
     if log_dir:
         recorder = TlogWriter(
