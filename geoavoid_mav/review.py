@@ -22,10 +22,10 @@ the simulator's scorer and report (:mod:`geoavoid_mav.sim.summary`, :mod:`geoavo
 from __future__ import annotations
 
 import math
-import struct
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -34,8 +34,14 @@ from geoavoid_mav.errors import ConfigError
 from geoavoid_mav.frames import enu_from_ned, omega_enu_from_yawrate_ned, psi_enu_from_yaw_ned
 from geoavoid_mav.mavlink.link import LinkStats
 from geoavoid_mav.mavlink.messages import SERVICE_COMPONENT_ID, SYSTEM_ID
+from geoavoid_mav.mavlink.mission_items import f32
 from geoavoid_mav.service.config import ServiceConfig
+from geoavoid_mav.sim.kinematic import WorldObstacle
 from geoavoid_mav.tlog import TlogRecord, read_tlog
+
+if TYPE_CHECKING:
+    from geoavoid_mav.guidance import Obstacles
+    from geoavoid_mav.service.runner import Service
 
 Message = mavlink.MAVLink_message
 #: the fields compared, in the order a disagreement names them
@@ -44,10 +50,6 @@ PERCEIVED_SAMPLE_S = 0.2  # autopilot s between samples of the perceived obstacl
 PERCEIVED_MERGE_M = 1.0  # sensed centres closer than this (plus the radius) are one obstacle
 PERCEIVED_MIN_SAMPLES = 3  # an obstacle seen fewer times is a glimpse, not reported
 DISAGREEMENTS_KEPT = 20
-
-
-def _f32(value: float) -> float:
-    return struct.unpack("<f", struct.pack("<f", float(value)))[0]
 
 
 @dataclass(frozen=True)
@@ -63,7 +65,7 @@ class Setpoint:
     @classmethod
     def of(cls, msg: Message) -> Setpoint:
         return cls(
-            int(msg.time_boot_ms), _f32(msg.vx), _f32(msg.vy), _f32(msg.vz), _f32(msg.yaw_rate)
+            int(msg.time_boot_ms), f32(msg.vx), f32(msg.vy), f32(msg.vz), f32(msg.yaw_rate)
         )
 
 
@@ -119,18 +121,6 @@ class ReplayResult:
         return self.compared > 0 and self.disagreements == 0
 
 
-@dataclass(frozen=True)
-class PerceivedObstacle:
-    """An obstacle as the service perceived it (the scorer's ObstacleLike; static)."""
-
-    id: str
-    x: float
-    y: float
-    radius_m: float
-    vx: float = 0.0
-    vy: float = 0.0
-
-
 @dataclass
 class _Cluster:
     x_sum: float
@@ -170,11 +160,11 @@ def is_service_frame(msg: Message) -> bool:
 class Replay:
     """A replayed flight: the rebuilt service, its verdict, and what the report needs."""
 
-    service: object
+    service: Service
     result: ReplayResult
     track: Track
     named: list[tuple[int, str, float]]
-    obstacles: tuple[PerceivedObstacle, ...]
+    obstacles: tuple[WorldObstacle, ...]
     autopilot: str
 
 
@@ -287,10 +277,10 @@ def _track(track: Track, lpn: Message, attitude: Message | None) -> None:
             values.append(0.0)
 
 
-def _sample_obstacles(clusters: list[_Cluster], obstacles: object) -> None:
-    valid = obstacles.valid[0]  # type: ignore[attr-defined]
+def _sample_obstacles(clusters: list[_Cluster], obstacles: Obstacles) -> None:
     for ox, oy, r, ok in zip(
-        obstacles.x_m[0], obstacles.y_m[0], obstacles.radius_m[0], valid, strict=True  # type: ignore[attr-defined]
+        obstacles.x_m[0], obstacles.y_m[0], obstacles.radius_m[0], obstacles.valid[0],
+        strict=True,
     ):
         if not ok or not math.isfinite(float(ox)):
             continue
@@ -306,10 +296,10 @@ def _sample_obstacles(clusters: list[_Cluster], obstacles: object) -> None:
             clusters.append(_Cluster(float(ox), float(oy), float(r), 1))
 
 
-def _perceived(clusters: list[_Cluster]) -> tuple[PerceivedObstacle, ...]:
+def _perceived(clusters: list[_Cluster]) -> tuple[WorldObstacle, ...]:
     kept = [c for c in clusters if c.n >= PERCEIVED_MIN_SAMPLES]
     return tuple(
-        PerceivedObstacle(f"P{i + 1}", *c.centre(), c.r_sum / c.n) for i, c in enumerate(kept)
+        WorldObstacle(f"P{i + 1}", *c.centre(), c.r_sum / c.n) for i, c in enumerate(kept)
     )
 
 
@@ -385,6 +375,6 @@ def review_report(replay: Replay, out_dir: Path, title: str) -> tuple[Path, Path
 
 
 __all__ = [
-    "Disagreement", "PerceivedObstacle", "Replay", "ReplayLink", "ReplayResult", "Setpoint",
+    "Disagreement", "Replay", "ReplayLink", "ReplayResult", "Setpoint",
     "load_records", "replay_flight", "review_report",
 ]

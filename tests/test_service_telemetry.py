@@ -47,6 +47,10 @@ def test_named_values_leave_out_the_obstacle_quantities_when_none_governs() -> N
     diag = diagnostics(d_m=0.0, alpha_rad=0.0, beta_rad=0.0, e_rad=0.0, e1_m=0.05, e2_m=-0.3)
     names = [roundtrip(m).name for m in named_values(5, diag)]
     assert names == ["e1", "e2", "e3"]
+    # Right after an episode: D_t = 0 once, so a tool holding the last value sees it end.
+    ended = [roundtrip(m) for m in named_values(5, diag, governed_before=True)]
+    assert [(m.name, m.value) for m in ended][:1] == [("D_t", 0.0)]
+    assert [m.name for m in ended][1:] == ["e1", "e2", "e3"]
 
 
 def test_statustext_is_cut_to_fifty_characters() -> None:

@@ -329,6 +329,7 @@ class Service:
         self._telemetry_t_s = -math.inf
         self._tlm_period_s = 0.5  # 1 / GA_TLM_HZ (set by _rebuild_params)
         self._phase_sent_t_s = -math.inf  # autopilot s of the last GA_PHASE sent
+        self._tlm_governed = False  # an obstacle governed at the last telemetry sample
         self._in_auto = False  # the autopilot's heartbeat shows AUTO (mission) mode
         self._recv_wall_s = 0.0
         self._recv_cpu_s = 0.0
@@ -1050,8 +1051,9 @@ class Service:
         if 0.0 <= t_s - self._telemetry_t_s < self._tlm_period_s - 1e-6:
             return
         self._telemetry_t_s = t_s
-        for msg in named_values(t_ms, diag):
+        for msg in named_values(t_ms, diag, governed_before=self._tlm_governed):
             self.link.send(msg)
+        self._tlm_governed = bool(diag.obstacle_valid[0])
 
     def _visualise(
         self, t_s: float, x: float, y: float, psi: float, obstacles: Obstacles, diag: object

@@ -74,12 +74,18 @@ def stop_answer(time_boot_ms: int, reason: StopReason) -> mavlink.MAVLink_messag
 OBSTACLE_VALUES: frozenset[str] = frozenset({"D_t", "alpha", "beta", "e"})
 
 
-def named_values(time_boot_ms: int, diagnostics: Diagnostics) -> list[mavlink.MAVLink_message]:
+def named_values(
+    time_boot_ms: int, diagnostics: Diagnostics, *, governed_before: bool = False
+) -> list[mavlink.MAVLink_message]:
     """NAMED_VALUE_FLOAT messages for vehicle 0 of ``diagnostics`` (NaN-free by contract):
     the tracking errors always, the obstacle's quantities only while an obstacle governs (with
-    none they carry nothing, and the link budget of GA_TLM_HZ is worth more)."""
+    none they carry nothing, and the link budget of GA_TLM_HZ is worth more). The first sample
+    after an obstacle stopped governing (``governed_before``) carries ``D_t`` = 0 once, so a
+    ground tool holding the last value sees the episode end."""
     out: list[mavlink.MAVLink_message] = []
     governed = bool(diagnostics.obstacle_valid[0])
+    if governed_before and not governed:
+        out.append(_named_value(time_boot_ms, "D_t", 0.0))
     for name, field in NAMED_VALUES:
         if name in OBSTACLE_VALUES and not governed:
             continue
