@@ -38,6 +38,8 @@ SYSLOG_PRIORITY: dict[int, int] = {
     logging.DEBUG: 7,
 }
 RATE_LIMIT_PERIOD_S = 10.0
+#: ``extra`` key of a record whose caller paces it already (the rate limit lets it through)
+PACED = "geoavoid_paced"
 #: templates remembered by the rate limit; beyond this the oldest are forgotten (bounded memory)
 RATE_LIMIT_KEYS_MAX = 256
 
@@ -97,8 +99,10 @@ class RateLimit(logging.Filter):
         self._held: dict[tuple[str, str], int] = {}
 
     def filter(self, record: logging.LogRecord) -> bool:
-        if record.levelno != logging.WARNING:
-            return True  # errors and critical events (failsafes, a lost link) always go
+        if record.levelno != logging.WARNING or getattr(record, PACED, False):
+            # Errors and critical events (failsafes, a lost link) always go; so do lines their
+            # caller already paces (extra={PACED: True}: the periodic rx-dropped counts).
+            return True
         key = (record.name, str(record.msg))
         now = self._clock()
         last = self._last.get(key)
@@ -138,6 +142,6 @@ def configure(level: str = DEFAULT_LEVEL, stream: TextIO | None = None) -> loggi
 
 
 __all__ = [
-    "DEFAULT_LEVEL", "LEVELS", "ROOT_LOGGER", "ProjectFormatter", "RateLimit", "configure",
+    "DEFAULT_LEVEL", "LEVELS", "PACED", "ROOT_LOGGER", "ProjectFormatter", "RateLimit", "configure",
     "get_logger", "syslog_priority", "under_journal",
 ]

@@ -130,8 +130,8 @@ class TlogWriter:
 
 @dataclass(frozen=True)
 class TlogRecord:
-    """One logged frame: ``t_s`` epoch seconds, the decoded message, ``sent`` when the
-    recorder's own system/component sent it (known only to the reader's caller)."""
+    """One logged frame: ``t_s`` epoch seconds and the decoded message (who sent it is in
+    the frame's own system and component ids)."""
 
     t_s: float
     msg: mavlink.MAVLink_message

@@ -64,6 +64,10 @@ def test_repeating_warnings_are_rate_limited_and_counted() -> None:
     assert all(limit.filter(_record(logging.INFO, "rx dropped %s")) for _ in range(5))
     assert all(limit.filter(_record(logging.CRITICAL, "heartbeat lost")) for _ in range(5))
     assert limit.filter(_record(logging.WARNING, "guidance params refused: %s"))
+    # A line its caller paces already passes every time.
+    paced = _record(logging.WARNING, "rx dropped %s")
+    paced.geoavoid_paced = True
+    assert limit.filter(paced)
 
 
 @pytest.mark.unit

@@ -49,7 +49,7 @@ from geoavoid_mav.guidance import (
     guidance_step,
 )
 from geoavoid_mav.guidance import StopReason as GuidanceStop
-from geoavoid_mav.logsetup import get_logger
+from geoavoid_mav.logsetup import PACED, get_logger
 from geoavoid_mav.mavlink.commands import CommandResult, CommandSender, message_interval_command
 from geoavoid_mav.mavlink.dispatcher import Dispatcher
 from geoavoid_mav.mavlink.link import MavlinkLink, SigningConfig
@@ -1231,7 +1231,7 @@ class Service:
                 self._rx_logged = line
                 counts = self.rx_dropped()
                 level = 30 if any(counts.values()) else 20  # WARNING once anything was dropped
-                _log.log(level, "rx dropped %s", line)
+                _log.log(level, "rx dropped %s", line, extra={PACED: True})  # every 5 s at most
 
     def _shutdown_done(self, now_wall_s: float) -> bool:
         """SIGTERM handled: the machine is at rest, the hold sent, no setpoint owed."""
