@@ -53,7 +53,12 @@ from geoavoid_mav.logsetup import PACED, get_logger
 from geoavoid_mav.mavlink.commands import CommandResult, CommandSender, message_interval_command
 from geoavoid_mav.mavlink.dispatcher import Dispatcher
 from geoavoid_mav.mavlink.link import MavlinkLink, SigningConfig
-from geoavoid_mav.mavlink.messages import SERVICE_COMPONENT_ID, SYSTEM_ID, mavlink
+from geoavoid_mav.mavlink.messages import (
+    SERVICE_COMPONENT_ID,
+    SYSTEM_ID,
+    mavlink,
+    param_id_text,
+)
 from geoavoid_mav.mavlink.modes import FlightMode
 from geoavoid_mav.mavlink.param_check import CheckState, ParamCeilingCheck
 from geoavoid_mav.mavlink.profiles import AutopilotProfile, profile_for_autopilot
@@ -75,7 +80,7 @@ from geoavoid_mav.service.machine import (
     can_start,
     step,
 )
-from geoavoid_mav.service.params import PARAM_SPECS, ParamStore
+from geoavoid_mav.service.params import PARAM_SPECS, ParamSpec, ParamStore
 from geoavoid_mav.service.telemetry import (
     altitude_hold_vz_up,
     named_values,
@@ -90,6 +95,7 @@ if TYPE_CHECKING:
 Message = mavlink.MAVLink_message
 
 _log = get_logger("serve")
+_PARAM_BY_NAME: dict[str, ParamSpec] = {spec.name: spec for spec in PARAM_SPECS}
 #: STATUSTEXT severity -> logging level of the same line in the journal
 _LOG_LEVEL_OF_SEVERITY: dict[int, int] = {
     mavlink.MAV_SEVERITY_EMERGENCY: 50,
@@ -486,20 +492,22 @@ class Service:
         )
 
     def _on_param(self, msg: Message) -> None:
-        before = self.params.by_field() if msg.get_type() == "PARAM_SET" else None
+        spec = None
+        if msg.get_type() == "PARAM_SET":
+            spec = _PARAM_BY_NAME.get(param_id_text(msg.param_id))
+        before = self.params.value(spec.name) if spec is not None else math.nan
         replies, reason = self.params.handle(msg)
-        if before is not None:
-            after = self.params.by_field()
-            for spec in PARAM_SPECS:
-                old, new = before[spec.field], after[spec.field]
-                if old != new:  # float32 on the wire: "changed" below 1e-6 is the rounding
-                    level = 20 if not math.isclose(old, new, rel_tol=1e-6) else 10
-                    _log.log(level, "parameter %s = %g %s (was %g), set by %d/%d", spec.name,
-                             new, spec.unit, old, msg.get_srcSystem(), msg.get_srcComponent())
+        if spec is not None:
+            after = self.params.value(spec.name)
+            if after != before:  # float32 on the wire: "changed" below 1e-6 is the rounding
+                level = 20 if not math.isclose(before, after, rel_tol=1e-6) else 10
+                _log.log(level, "parameter %s = %g %s (was %g), set by %d/%d", spec.name, after,
+                         spec.unit, before, msg.get_srcSystem(), msg.get_srcComponent())
         for reply in replies:
             self.link.send(reply)
         if reason:
-            self._say(reason[:50], mavlink.MAV_SEVERITY_WARNING)
+            # One rate-limit key for every refusal: hostile input varies the text endlessly.
+            self._say(reason[:50], mavlink.MAV_SEVERITY_WARNING, log_key="parameter refused")
         if self.params.changed:
             self._rebuild_params()
 
@@ -1097,12 +1105,20 @@ class Service:
             )
         )
 
-    def _say(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
-        """A STATUSTEXT to the ground, the systemd status and one log line (same level)."""
+    def _say(
+        self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO, *, log_key: str = ""
+    ) -> None:
+        """A STATUSTEXT to the ground, the systemd status and one log line (same level).
+
+        The log line's template is the text (the rate limit tells one repeating warning from
+        another), or ``log_key: text`` with one template for a family of texts."""
         full = f"geoavoid: {text}"
         self.link.send(statustext(full, severity))
-        # The text is the template: the rate limit tells one repeating warning from another.
-        _log.log(_LOG_LEVEL_OF_SEVERITY.get(severity, 20), text.replace("%", "%%"))
+        level = _LOG_LEVEL_OF_SEVERITY.get(severity, 20)
+        if log_key:
+            _log.log(level, f"{log_key}: %s", text)
+        else:
+            _log.log(level, text.replace("%", "%%"))
         if self.notifier is not None:
             self.notifier.status(full)
 
