@@ -110,9 +110,10 @@ def _texts(
 
 
 @pytest.mark.integration
-@pytest.mark.parametrize("autopilot", [mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
-                                       mavlink.MAV_AUTOPILOT_PX4], ids=["ardupilot", "px4"])
+@pytest.mark.parametrize("autopilot", [mavlink.MAV_AUTOPILOT_PX4], ids=["px4"])
 def test_auto_engaged_is_told_at_once_and_the_journal_has_priorities(autopilot: int) -> None:
+    # PX4's AUTO.MISSION word here; ArduPilot's AUTO against the real ArduCopter:
+    # tests/test_auto_warning_arducopter.py.
     port = free_udp_port()
     env = {k: v for k, v in os.environ.items() if k != "GEOAVOID_CONFIG"}
     env.update(PYTHONPATH=str(REPO_ROOT), JOURNAL_STREAM="8:12345", PYTHONUNBUFFERED="1")
