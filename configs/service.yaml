@@ -28,6 +28,10 @@ perception:                      # the obstacle tracker (docs/perception.md)
   max_obstacles: 16              # guidance slots, filled by the tracks nearest to the vehicle
   velocity_gain: 0.2             # beta of the centre's alpha-beta filter (0: obstacles still)
   max_speed_mps: 5.0             # bound on an obstacle's estimated speed
+lockstep_answer: true            # answer every LOCAL_POSITION_NED (lockstep SITL); install.sh sets false
+log_dir: ""                      # flight record DIR/service.tlog; the unit passes --log-dir
+log_max_bytes: 67108864          # one .tlog at most this big, then rotated (service.1.tlog ...)
+log_backups: 4                   # rotated .tlog files kept
 guidance:                        # defaults of the GA_* MAVLink parameters of component 191
   k1: 0.8                        # GA_K1       1/s   Eq. (8)
   k2: 1.2                        # GA_K2       m     Eq. (8)
@@ -62,3 +66,4 @@ guidance:                        # defaults of the GA_* MAVLink parameters of co
   offboard_loss_max_s: 0.5       # GA_LOSS_T_MAX s    largest autopilot offboard-loss timeout flown
   offboard_loss_set: 1           # GA_LOSS_T_SET -    1: set a larger one down to it; 0: refuse
   resume_s: 3.0                  # GA_RESUME_T   s    a flight held for stale link/pose resumes within this (0: never)
+  tlm_hz: 2.0                    # GA_TLM_HZ     Hz   status NAMED_VALUE_FLOAT to the ground

@@ -9,10 +9,10 @@ value (what PX4 does, so a ground tool sees the set did not take) and the refusa
 The GA_* gains map onto the guidance core's ``GuidanceParams`` (paper symbols in brackets):
 k1, k2, k3 of the tracking law (Eq. 8), k of the avoidance law (Eq. 30), D_active (Eq. 23),
 D_detect (Eq. 9), R_mc and the margin R_safe - R_mc (Eq. 12-13), K_pos of Eq. (31), and the
-saturation limits the paper leaves implicit; then the guidance's answers to paper-notes.md and
-the campaign's failures an operator would tune (no-progress stop, approach after a stall,
-avoidance-exit hysteresis, AVOID speed floor, the D_active clearance of large obstacles, the
-escape and merge distances, the safety layer's rate, whose lag tau is ``GA_LEAD_T``:
+saturation limits the paper leaves implicit; then the guidance's answers to what the paper
+leaves open and the campaign's failures an operator would tune (no-progress stop, approach
+after a stall, avoidance-exit hysteresis, AVOID speed floor, the D_active clearance of large
+obstacles, the escape and merge distances, the safety layer's rate, whose lag tau is ``GA_LEAD_T``:
 docs/guidance.md), their defaults those of :meth:`GuidanceParams.defaults`; and the pre-flight
 check of the autopilot's offboard-loss timeout (``GA_LOSS_T_MAX``, ``GA_LOSS_T_SET``;
 docs/service.md).
@@ -110,6 +110,9 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
     # resumes when fresh data returns within this many seconds (autopilot clock); 0: never.
     ParamSpec("GA_RESUME_T", "resume_s", "s", 0.0, 60.0, 3.0,
               "resume a held flight within this; 0 never"),
+    # The telemetry budget (docs/service.md): status to the ground at this rate and on change.
+    ParamSpec("GA_TLM_HZ", "tlm_hz", "Hz", 0.1, 10.0, 2.0,
+              "NAMED_VALUE_FLOAT status rate to the ground"),
 )
 
 GUIDANCE_FIELDS: frozenset[str] = frozenset(
