@@ -37,6 +37,7 @@ from geoavoid_mav.mavlink.mission_items import (
     home_from_message,
     items_from_mission,
     mission_from_items,
+    stored_alike,
 )
 from sitl.autopilot.mission_server import MissionServer
 
@@ -441,3 +442,17 @@ def test_legacy_mission_item_is_scaled_per_frame() -> None:
     assert (MissionItem.from_message(speed).x, MissionItem.from_message(speed).y) == (0, 0)
     local = mav.mission_item_encode(1, 191, 1, 1, 16, 0, 1, 0, 0, 0, 0, 1.25, -2.5, -5.0)
     assert (MissionItem.from_message(local).x, MissionItem.from_message(local).y) == (12500, -25000)
+
+
+def test_read_back_compares_altitude_at_the_vehicles_centimetre() -> None:
+    """ArduCopter 4.6.2 answered home z 488.1 with 488.0999755859375 (whole centimetres, cut
+    toward zero); that is the same item. A 2 cm change, another field, or NaN is not."""
+    sent = MissionItem(seq=0, frame=0, command=16, x=473977420, y=85455940, z=488.1)
+    read = dataclasses.replace(sent, z=488.0999755859375, current=1)
+    assert sent != read  # exact float32 equality is what failed against the real vehicle
+    assert stored_alike(sent, read)
+    assert stored_alike(sent, dataclasses.replace(sent, z=488.0901))  # truncated: < 1 cm lost
+    assert not stored_alike(sent, dataclasses.replace(sent, z=488.08))
+    assert not stored_alike(sent, dataclasses.replace(sent, z=math.nan))
+    assert not stored_alike(sent, dataclasses.replace(read, x=473977421))
+    assert not stored_alike(sent, dataclasses.replace(read, param1=1.0))

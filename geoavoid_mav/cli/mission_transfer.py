@@ -30,7 +30,6 @@ file back and sends the same items.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import re
 import sys
 import time
@@ -62,6 +61,7 @@ from geoavoid_mav.mavlink.mission_items import (
     home_from_message,
     items_from_mission,
     mission_from_items,
+    stored_alike,
 )
 from geoavoid_mav.mavlink.signing import add_signing_arguments
 from geoavoid_mav.service.params import PARAM_SPECS
@@ -210,14 +210,14 @@ def set_service_param(
 
 def compare_items(sent: Sequence[MissionItem], read: Sequence[MissionItem]) -> None:
     """ProtocolError naming the first item that differs between upload and read-back
-    (float fields compared as float32, ``current`` ignored)."""
+    (:func:`~geoavoid_mav.mavlink.mission_items.stored_alike`: float32, ``current`` ignored,
+    altitude at the vehicle's centimetre resolution)."""
     if len(sent) != len(read):
         raise ProtocolError(
             f"mission read back with {len(read)} items, {len(sent)} were uploaded"
         )
     for a, b in zip(sent, read, strict=True):
-        # ``current`` is the vehicle's cursor (it marks the item it would fly next), not content.
-        if a != dataclasses.replace(b, current=a.current):
+        if not stored_alike(a, b):
             raise ProtocolError(
                 f"mission read back differs at items[{a.seq}]: sent {a.command_name} {a}, "
                 f"read {b.command_name} {b}"

@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
@@ -121,6 +121,24 @@ def legacy_xy_int(name: str, value: float, scale: float) -> int:
 
 def _same(a: float, b: float) -> bool:
     return a == b or (math.isnan(a) and math.isnan(b))
+
+
+#: The altitude step a vehicle stores an item's z in: ArduPilot keeps a location's altitude as
+#: whole centimetres (AP_Mission: ``location.alt = packet.z * 100.0f`` into an int32, so the
+#: conversion truncates), and reads it back as ``alt * 0.01f``. 488.1 goes up as the float32
+#: 488.1000061 and comes back as 488.0999756.
+ALTITUDE_STEP_M = 0.01
+#: float32 rounding of an altitude read back (about 3e-5 m at 500 m AMSL), with room.
+_ALTITUDE_FLOAT_SLACK_M = 1e-4
+
+
+def stored_alike(sent: MissionItem, read: MissionItem) -> bool:
+    """True when ``read`` is what a vehicle stores of ``sent``: every field equal (float32,
+    NaN = NaN), except ``current`` (the vehicle's cursor, not content) and ``z``, which may
+    lose up to one :data:`ALTITUDE_STEP_M` (the vehicle's altitude resolution) and no more."""
+    if abs(sent.z - read.z) < ALTITUDE_STEP_M + _ALTITUDE_FLOAT_SLACK_M or _same(sent.z, read.z):
+        read = replace(read, z=sent.z)
+    return sent == replace(read, current=sent.current)
 
 
 @dataclass(frozen=True, eq=False)
