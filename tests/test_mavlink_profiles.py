@@ -108,8 +108,8 @@ def test_ardupilot_command_sequences() -> None:
     assert apm.stream_before_offboard_s == 0.0
     assert apm.home_item_at_seq0
     assert apm.enter_offboard()[0].params[:2] == (1.0, 4.0)
-    assert apm.hold()[0].params[:2] == (1.0, 5.0)
-    assert ArduPilotProfile(FlightMode.BRAKE).hold()[0].params[:2] == (1.0, 17.0)
+    assert apm.hold()[0].params[:2] == (1.0, 17.0)  # BRAKE: holds with no RC throttle
+    assert ArduPilotProfile(FlightMode.HOLD).hold()[0].params[:2] == (1.0, 5.0)  # LOITER
     assert apm.land()[0].params[:2] == (1.0, 9.0)
     (takeoff,) = apm.takeoff(5.0, home_alt_amsl_m=488.0)
     assert takeoff.params == (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 5.0)  # relative altitude

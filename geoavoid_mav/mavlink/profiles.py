@@ -14,8 +14,8 @@ take off                    NAV_TAKEOFF, param7 = AMSL altitude (home    NAV_TAK
                             AMSL + h) or NaN = MIS_TAKEOFF_ALT           relative altitude h
 companion control           stream setpoints >= 1 s, then DO_SET_MODE    already GUIDED
                             (1, 6) OFFBOARD
-hold                        DO_SET_MODE (1, 4, 3) AUTO.LOITER            DO_SET_MODE LOITER (1, 5)
-                                                                         or BRAKE (1, 17)
+hold                        DO_SET_MODE (1, 4, 3) AUTO.LOITER            DO_SET_MODE BRAKE (1, 17)
+                                                                         (LOITER (1, 5) needs RC)
 land                        DO_SET_MODE (1, 4, 6) AUTO.LAND              DO_SET_MODE LAND (1, 9)
 mission seq 0               first item                                   home
 ==========================  ===========================================  ===========================
@@ -204,7 +204,10 @@ class ArduPilotProfile(_CommonProfile):
     hold_modes = frozenset({FlightMode.HOLD, FlightMode.BRAKE})
     offboard_loss_param = "GUID_TIMEOUT"
 
-    def __init__(self, hold_mode: FlightMode = FlightMode.HOLD) -> None:
+    def __init__(self, hold_mode: FlightMode = FlightMode.BRAKE) -> None:
+        """``hold_mode`` BRAKE by default: it holds position and altitude with no pilot.
+        LOITER follows the RC throttle, and with no transmitter the throttle sits at its
+        minimum, so a real ArduCopter in LOITER sinks to the ground (about 2.5 m/s)."""
         if hold_mode not in self.hold_modes:
             raise ConfigError(f"hold_mode: {hold_mode.value} is neither LOITER nor BRAKE")
         self.hold_mode = hold_mode
