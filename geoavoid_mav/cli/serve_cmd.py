@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import signal
 from pathlib import Path
 from types import FrameType
@@ -27,6 +28,8 @@ def run(args: argparse.Namespace) -> int:
     from geoavoid_mav.service.app import build_service  # noqa: PLC0415 - heavy imports
     from geoavoid_mav.service.sdnotify import SdNotifier  # noqa: PLC0415
 
+    # The service's messages in full (a STATUSTEXT holds 50 characters), to stderr / journald.
+    logging.basicConfig(level=logging.INFO, format="geoavoid serve: %(levelname)s %(message)s")
     config = _load(args.config)
     service = build_service(config, url=args.connect, rerun=args.rerun, notifier=SdNotifier())
 

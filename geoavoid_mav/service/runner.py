@@ -30,6 +30,7 @@ exit within 2 s).
 from __future__ import annotations
 
 import collections
+import logging
 import math
 import sys
 import time
@@ -89,6 +90,16 @@ if TYPE_CHECKING:
 Message = mavlink.MAVLink_message
 
 TELEMETRY_PERIOD_S = 0.1  # NAMED_VALUE_FLOAT at 10 Hz of autopilot time
+LOG = logging.getLogger("geoavoid_mav.service")
+#: MAV_SEVERITY of a STATUSTEXT -> the logging level its full text is logged at.
+_LOG_LEVEL = {
+    mavlink.MAV_SEVERITY_EMERGENCY: logging.CRITICAL,
+    mavlink.MAV_SEVERITY_ALERT: logging.CRITICAL,
+    mavlink.MAV_SEVERITY_CRITICAL: logging.CRITICAL,
+    mavlink.MAV_SEVERITY_ERROR: logging.ERROR,
+    mavlink.MAV_SEVERITY_WARNING: logging.WARNING,
+    mavlink.MAV_SEVERITY_NOTICE: logging.INFO,
+}
 SHUTDOWN_GRACE_S = 1.5  # SIGTERM: hold, then exit within 2 s
 DT_MIN_S = 1e-3  # guidance period bounds: a duplicate or late sample never gives dt 0 or huge
 DT_MAX_S = 0.1
@@ -420,10 +431,15 @@ class Service:
             return  # broadcast commands are the autopilot's to answer
         result = mavlink.MAV_RESULT_UNSUPPORTED
         if command == mavlink.MAV_CMD_MISSION_START:
+            inputs = self._inputs(self._t_now(), self._wall())
             if self.rate_problems:
                 result = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
-                self._say("start refused: telemetry rate low", mavlink.MAV_SEVERITY_WARNING)
-            elif can_start(self.state, self._inputs(self._t_now(), self._wall())):
+                # The 50-character STATUSTEXT says which; the log has every rate in full.
+                self._say(
+                    "start refused: low rate: " + "; ".join(self.rate_problems),
+                    mavlink.MAV_SEVERITY_WARNING,
+                )
+            elif can_start(self.state, inputs):
                 self._start_requested = True
                 align = self.config.start_align_ms
                 if align > 0:
@@ -434,9 +450,13 @@ class Service:
                 result = mavlink.MAV_RESULT_ACCEPTED
             else:
                 result = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
-                self._say(
-                    f"start refused in {self.state.phase.value}", mavlink.MAV_SEVERITY_WARNING
-                )
+                # "start refused in LOADING" (busy) is what a retried start reads as begun.
+                text = f"start refused in {self.state.phase.value}"
+                if not inputs.link_up:
+                    text = "start refused: no autopilot heartbeat"
+                elif not inputs.position_fresh:
+                    text = "start refused: no fresh LOCAL_POSITION_NED"
+                self._say(text, mavlink.MAV_SEVERITY_WARNING)
         elif command == mavlink.MAV_CMD_DO_PAUSE_CONTINUE:
             if float(msg.param1) == 0.0:
                 self._abort_requested = True
@@ -805,6 +825,8 @@ class Service:
             text = out.state.phase.value
             if out.state.reason is not StopReason.NONE:
                 text += f" ({out.state.reason.value})"
+            if out.state.reason is StopReason.MISSION_FAILED and self.mission_source.error:
+                text += f": {self.mission_source.error}"  # why, in full in the log
             severity = mavlink.MAV_SEVERITY_INFO
             if out.state.phase in (Phase.STOPPED, Phase.STOOD_DOWN):
                 severity = mavlink.MAV_SEVERITY_WARNING
@@ -1051,7 +1073,9 @@ class Service:
         )
 
     def _say(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
+        """A STATUSTEXT (cut to its 50 characters) and the full text in the log."""
         full = f"geoavoid: {text}"
+        LOG.log(_LOG_LEVEL.get(severity, logging.INFO), "%s", full)
         self.link.send(statustext(full, severity))
         if self.notifier is not None:
             self.notifier.status(full)
