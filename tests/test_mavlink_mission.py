@@ -456,3 +456,13 @@ def test_read_back_compares_altitude_at_the_vehicles_centimetre() -> None:
     assert not stored_alike(sent, dataclasses.replace(sent, z=math.nan))
     assert not stored_alike(sent, dataclasses.replace(read, x=473977421))
     assert not stored_alike(sent, dataclasses.replace(read, param1=1.0))
+    assert not stored_alike(sent, dataclasses.replace(read, frame=FRAME_GLOBAL_RELATIVE_ALT_INT))
+    # DO_CHANGE_SPEED carries no position: ArduCopter answers frame MISSION (2) with GLOBAL (0).
+    speed = MissionItem(seq=1, frame=2, command=178, param1=1.0, param2=2.0, param3=-1.0)
+    assert stored_alike(speed, dataclasses.replace(speed, frame=0))
+    assert not stored_alike(speed, dataclasses.replace(speed, frame=0, param2=3.0))
+    # NAV_WAYPOINT in GLOBAL_RELATIVE_ALT_INT (6), yaw NaN: read back in frame 3, yaw 0.
+    wp = MissionItem(seq=2, frame=6, command=16, param4=math.nan, x=473977420, y=85455940, z=5.0)
+    assert stored_alike(wp, dataclasses.replace(wp, frame=3, param4=0.0))
+    assert not stored_alike(wp, dataclasses.replace(wp, frame=0, param4=0.0))  # AMSL: not alike
+    assert not stored_alike(wp, dataclasses.replace(wp, param4=90.0))

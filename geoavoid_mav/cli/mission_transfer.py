@@ -30,6 +30,7 @@ file back and sends the same items.
 from __future__ import annotations
 
 import argparse
+import logging
 import re
 import sys
 import time
@@ -62,6 +63,7 @@ from geoavoid_mav.mavlink.mission_items import (
     items_from_mission,
     mission_from_items,
     stored_alike,
+    waypoint_params_lost,
 )
 from geoavoid_mav.mavlink.signing import add_signing_arguments
 from geoavoid_mav.service.params import PARAM_SPECS
@@ -69,6 +71,8 @@ from geoavoid_mav.service.params import PARAM_SPECS
 Message = mavlink.MAVLink_message
 Progress = Callable[[int, int], None]
 
+LOG = logging.getLogger("geoavoid_mav.cli")
+_FIN_APP_DEFAULT_M = next(spec.default for spec in PARAM_SPECS if spec.name == "GA_FIN_APP")
 HOME_TIMEOUT_S = 5.0  # HOME_POSITION comes at 1 Hz from PX4, ArduPilot and the SITL
 HOME_REQUEST_PERIOD_S = 1.0
 MISSION_TIMEOUT_S = 0.5  # per-request wait of the mission protocol (retried)
@@ -208,7 +212,11 @@ def set_service_param(
     )
 
 
-def compare_items(sent: Sequence[MissionItem], read: Sequence[MissionItem]) -> None:
+def compare_items(
+    sent: Sequence[MissionItem],
+    read: Sequence[MissionItem],
+    waypoint_params_kept: Sequence[str] = ("param1", "param2", "param3", "param4"),
+) -> None:
     """ProtocolError naming the first item that differs between upload and read-back
     (:func:`~geoavoid_mav.mavlink.mission_items.stored_alike`: float32, ``current`` ignored,
     altitude at the vehicle's centimetre resolution)."""
@@ -217,7 +225,7 @@ def compare_items(sent: Sequence[MissionItem], read: Sequence[MissionItem]) -> N
             f"mission read back with {len(read)} items, {len(sent)} were uploaded"
         )
     for a, b in zip(sent, read, strict=True):
-        if not stored_alike(a, b):
+        if not stored_alike(a, b, waypoint_params_kept):
             raise ProtocolError(
                 f"mission read back differs at items[{a.seq}]: sent {a.command_name} {a}, "
                 f"read {b.command_name} {b}"
@@ -242,6 +250,9 @@ def upload_to_vehicle(
     with_home_item = info.profile.home_item_at_seq0
     home = read_home(link, on_message=on_message)
     items = items_from_mission(mission, home, with_home_item=with_home_item)
+    kept = info.profile.waypoint_params_kept
+    lost = _carry_lost_params(items, kept, info.profile.name, service=bool(params))
+    params = [*params, *lost]
     upload_mission(
         link, items, timeout_s=MISSION_TIMEOUT_S, retries=MISSION_RETRIES, progress=progress,
         on_message=on_message,
@@ -249,11 +260,36 @@ def upload_to_vehicle(
     read = download_mission(
         link, timeout_s=MISSION_TIMEOUT_S, retries=MISSION_RETRIES, on_message=on_message
     )
-    compare_items(items, read)
+    compare_items(items, read, kept)
     confirmed = tuple(
         (name, set_service_param(link, name, value, on_message)) for name, value in params
     )
     return UploadReport(tuple(items), home, confirmed)
+
+
+def _carry_lost_params(
+    items: Sequence[MissionItem], kept: Sequence[str], autopilot: str, *, service: bool
+) -> list[tuple[str, float]]:
+    """What the autopilot does not store of the waypoints, carried another way or warned of.
+
+    ArduCopter keeps only NAV_WAYPOINT param1: T's param2, the final approach radius, goes to
+    the service as GA_FIN_APP instead (it reads a mission's final approach of 0 as "use
+    GA_FIN_APP"; set when the upload talks to the service anyway, ``service``, or the value
+    is not GA_FIN_APP's default, so a mission without ``guidance:`` needs no service); a
+    fillet radius (param3) has no other carrier yet: a warning says the corner is
+    flown sharp (param3 of S and T is only the file's default, no fillet)."""
+    out: list[tuple[str, float]] = []
+    last = max((i.seq for i in items if i.command == mavlink.MAV_CMD_NAV_WAYPOINT), default=-1)
+    for seq, name, value in waypoint_params_lost(items, kept):
+        if name == "param2" and seq == last and (value != _FIN_APP_DEFAULT_M or service):
+            out.append(("GA_FIN_APP", value))
+        elif name == "param3" and 0 < seq < last:
+            # Known gap: the service then flies this corner sharp (its download reads 0).
+            LOG.warning(
+                "turn_radius_m: %s stores no NAV_WAYPOINT param3: the fillet radius %g m of "
+                "items[%d] is lost and the service flies that corner sharp", autopilot, value, seq
+            )
+    return out
 
 
 def mission_name_for(path: Path | None) -> str:

@@ -67,7 +67,8 @@ FRAME_GLOBAL_RELATIVE_ALT_INT = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
 FRAME_GLOBAL_RELATIVE_ALT = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT
 FRAME_MISSION = mavlink.MAV_FRAME_MISSION
 
-_FLOAT_FIELDS = ("param1", "param2", "param3", "param4", "z")
+_PARAMS = ("param1", "param2", "param3", "param4")
+_FLOAT_FIELDS = (*_PARAMS, "z")
 
 
 def f32(value: float) -> float:
@@ -128,17 +129,58 @@ def _same(a: float, b: float) -> bool:
 #: conversion truncates), and reads it back as ``alt * 0.01f``. 488.1 goes up as the float32
 #: 488.1000061 and comes back as 488.0999756.
 ALTITUDE_STEP_M = 0.01
+#: Each ``_INT`` frame -> its float twin (the same frame; only the x/y encoding differs).
+_FRAME_OF_INT = {
+    mavlink.MAV_FRAME_GLOBAL_INT: mavlink.MAV_FRAME_GLOBAL,
+    mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+    mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT: mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT,
+}
 #: float32 rounding of an altitude read back (about 3e-5 m at 500 m AMSL), with room.
 _ALTITUDE_FLOAT_SLACK_M = 1e-4
 
 
-def stored_alike(sent: MissionItem, read: MissionItem) -> bool:
+def stored_alike(
+    sent: MissionItem,
+    read: MissionItem,
+    waypoint_params_kept: Sequence[str] = ("param1", "param2", "param3", "param4"),
+) -> bool:
     """True when ``read`` is what a vehicle stores of ``sent``: every field equal (float32,
     NaN = NaN), except ``current`` (the vehicle's cursor, not content) and ``z``, which may
-    lose up to one :data:`ALTITUDE_STEP_M` (the vehicle's altitude resolution) and no more."""
+    lose up to one :data:`ALTITUDE_STEP_M` (the vehicle's altitude resolution) and no more,
+    and ``frame`` of a command that carries no position (DO_CHANGE_SPEED), which means nothing
+    there: ArduCopter answers MAV_FRAME_MISSION with MAV_FRAME_GLOBAL (0). A ``_INT`` frame
+    may come back as its float twin (GLOBAL_RELATIVE_ALT_INT 6 as GLOBAL_RELATIVE_ALT 3: the
+    same frame; ArduCopter does so), and a NaN param ("the vehicle's default", e.g.
+    NAV_WAYPOINT's yaw) as 0 from a vehicle that does not store that param. NAV_WAYPOINT
+    params outside ``waypoint_params_kept`` (the autopilot profile's) are not compared: see
+    :func:`waypoint_params_lost` for what that loses."""
+    if sent.command == mavlink.MAV_CMD_NAV_WAYPOINT:
+        dropped = {n: getattr(sent, n) for n in _PARAMS if n not in waypoint_params_kept}
+        read = replace(read, **dropped)
+    if not _has_location(sent.command) or _FRAME_OF_INT.get(sent.frame, sent.frame) == read.frame:
+        read = replace(read, frame=sent.frame)
+    for name in _PARAMS:
+        if math.isnan(getattr(sent, name)) and getattr(read, name) == 0.0:
+            read = replace(read, **{name: math.nan})
     if abs(sent.z - read.z) < ALTITUDE_STEP_M + _ALTITUDE_FLOAT_SLACK_M or _same(sent.z, read.z):
         read = replace(read, z=sent.z)
     return sent == replace(read, current=sent.current)
+
+
+def waypoint_params_lost(
+    sent: Sequence[MissionItem], waypoint_params_kept: Sequence[str]
+) -> list[tuple[int, str, float]]:
+    """(seq, param, value) of every non-zero, non-NaN NAV_WAYPOINT param the autopilot does
+    not store: what the mission meant there is lost on that vehicle unless carried otherwise."""
+    out = []
+    for item in sent:
+        if item.command != mavlink.MAV_CMD_NAV_WAYPOINT:
+            continue
+        for name in _PARAMS:
+            value = getattr(item, name)
+            if name not in waypoint_params_kept and value != 0.0 and not math.isnan(value):
+                out.append((item.seq, name, value))
+    return out
 
 
 @dataclass(frozen=True, eq=False)

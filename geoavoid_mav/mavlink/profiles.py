@@ -66,6 +66,9 @@ class AutopilotProfile(Protocol):
             offboard / GUIDED setpoint is flown once the stream stops (PX4 COM_OF_LOSS_T,
             default 1 s, then its failsafe mode; ArduPilot GUID_TIMEOUT, default 3 s, then the
             velocity is zeroed); the service checks it before a flight.
+        waypoint_params_kept: the NAV_WAYPOINT params the autopilot stores (ArduCopter keeps
+            only param1, the delay: AP_Mission drops param2-4 outside ArduPlane), so the
+            read-back does not expect the others back.
     """
 
     name: str
@@ -76,6 +79,7 @@ class AutopilotProfile(Protocol):
     home_item_at_seq0: bool
     hold_mode: FlightMode
     offboard_loss_param: str
+    waypoint_params_kept: tuple[str, ...]
 
     def flight_mode(self, heartbeat: Message) -> FlightMode: ...
     def mode_name(self, heartbeat: Message) -> str: ...
@@ -104,6 +108,7 @@ class _CommonProfile:
     home_item_at_seq0: bool
     hold_mode: FlightMode
     offboard_loss_param: str
+    waypoint_params_kept: tuple[str, ...]
     #: Modes :meth:`is_hold` accepts (all hold position with no companion input).
     hold_modes: frozenset[FlightMode]
 
@@ -180,6 +185,7 @@ class Px4Profile(_CommonProfile):
     hold_mode = FlightMode.HOLD
     hold_modes = frozenset({FlightMode.HOLD})
     offboard_loss_param = "COM_OF_LOSS_T"
+    waypoint_params_kept = ("param1", "param2", "param3", "param4")
 
     def takeoff(
         self, altitude_m: float, home_alt_amsl_m: float | None = None, target: Target = _AUTOPILOT
@@ -203,6 +209,7 @@ class ArduPilotProfile(_CommonProfile):
     home_item_at_seq0 = True
     hold_modes = frozenset({FlightMode.HOLD, FlightMode.BRAKE})
     offboard_loss_param = "GUID_TIMEOUT"
+    waypoint_params_kept = ("param1",)
 
     def __init__(self, hold_mode: FlightMode = FlightMode.BRAKE) -> None:
         """``hold_mode`` BRAKE by default: it holds position and altitude with no pilot.

@@ -51,7 +51,12 @@ from geoavoid_mav.guidance import (
     guidance_step,
 )
 from geoavoid_mav.guidance import StopReason as GuidanceStop
-from geoavoid_mav.mavlink.commands import CommandResult, CommandSender, message_interval_command
+from geoavoid_mav.mavlink.commands import (
+    CommandResult,
+    CommandSender,
+    CommandSpec,
+    message_interval_command,
+)
 from geoavoid_mav.mavlink.dispatcher import Dispatcher
 from geoavoid_mav.mavlink.link import MavlinkLink, SigningConfig
 from geoavoid_mav.mavlink.messages import SERVICE_COMPONENT_ID, SYSTEM_ID, mavlink
@@ -354,7 +359,10 @@ class Service:
         mission = self._mission
         if mission is not None:
             fields["v_ref_mps"] = mission.speed_mps
-            fields["final_approach_m"] = mission.final_approach_m
+            if mission.final_approach_m > 0.0:
+                # 0 on the vehicle is "GA_FIN_APP": ArduCopter stores no NAV_WAYPOINT param2,
+                # so the upload sets the mission's value there instead.
+                fields["final_approach_m"] = mission.final_approach_m
         # One tau: the safety layer allows for the same velocity-loop lag the service leads.
         fields["barrier_lag_s"] = self.params.by_field()["lead_s"]
         try:
@@ -856,9 +864,23 @@ class Service:
             mavlink.MAVLINK_MSG_ID_ATTITUDE,
         ):
             self.commands.start(message_interval_command(msg_id, rate, target))
+        self._request_origin()
         self._rates_requested_wall_s = self._wall()
         self._rates_checked_wall_s = -math.inf
         self._rates_reported = False
+
+    def _request_origin(self) -> None:
+        """MAV_CMD_REQUEST_MESSAGE for GPS_GLOBAL_ORIGIN and HOME_POSITION: the mission is
+        placed from the origin, and real ArduCopter sends neither unasked on a link that was
+        not up when its EKF set the origin (the start then failed "no GPS_GLOBAL_ORIGIN")."""
+        target = (self.config.target_system, self.config.target_component)
+        for msg_id in (
+            mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN,
+            mavlink.MAVLINK_MSG_ID_HOME_POSITION,
+        ):
+            self.commands.start(
+                CommandSpec.of(mavlink.MAV_CMD_REQUEST_MESSAGE, (float(msg_id),), target)
+            )
 
     def _check_rates(self) -> None:
         """Every rate_check_s after the request: do LOCAL_POSITION_NED and ATTITUDE arrive at
@@ -896,6 +918,7 @@ class Service:
         target = (self.config.target_system, self.config.target_component)
         if action is Action.LOAD_MISSION:
             self._mission = None
+            self._request_origin()  # asked again: the origin may have been set since link up
             self.mission_source.start(now_wall_s)
             self._start_preflight(now_wall_s)
             return
