@@ -74,12 +74,13 @@ def test_paper_example_flown_by_the_service(
     assert stats["phase"] == "DONE"
     assert stats["reason"] == "arrived"
     assert stats["setpoints_link_down"] == 0
-    # The hold is the autopilot's: PX4 AUTO.LOITER (4, 3) / ArduPilot LOITER (5).
+    # The hold is the autopilot's: PX4 AUTO.LOITER (4, 3) / ArduPilot BRAKE (17), which holds
+    # with no RC transmitter (LOITER follows the throttle stick, at its minimum without RC).
     if autopilot == "px4":
         assert (final.custom_mode >> 16) & 0xFF == 4
         assert final.custom_mode >> 24 == 3
     else:
-        assert final.custom_mode == 5
+        assert final.custom_mode == 17
 
     paper = EXAMPLES[example]
     activation = rig.event_time("guidance AVOID") - flight.t_track_s
