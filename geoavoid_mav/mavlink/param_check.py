@@ -46,6 +46,8 @@ class CheckState(Enum):
 #: PARAM_VALUE answers that still show a value above the ceiling after a PARAM_SET before the
 #: autopilot is taken to refuse the set.
 KEPT_LIMIT = 3
+#: The largest float32: the ceiling of a plain read, which any finite value is below.
+_FLOAT32_MAX = 3.4028234663852886e38
 
 
 class ParamCeilingCheck:
@@ -86,6 +88,23 @@ class ParamCeilingCheck:
         self._kept = 0
         self._last_sent_s = -math.inf
         self._param_type = mavlink.MAV_PARAM_TYPE_REAL32
+
+    @classmethod
+    def read_only(
+        cls,
+        link: MessageLink,
+        target: tuple[int, int],
+        name: str,
+        *,
+        resend_s: float = 0.5,
+        retries: int = 3,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> ParamCeilingCheck:
+        """A plain read of ``name``: OK with ``value`` once answered (no ceiling, never set)."""
+        return cls(
+            link, target, name, _FLOAT32_MAX, may_set=False, resend_s=resend_s,
+            retries=retries, clock=clock,
+        )  # fmt: skip
 
     @property
     def done(self) -> bool:

@@ -29,6 +29,7 @@ MAV_MODE_FLAG_CUSTOM_MODE_ENABLED.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Protocol
 
 from geoavoid_mav.errors import ConfigError, LinkError
@@ -50,6 +51,31 @@ Target = tuple[int, int]
 _AUTOPILOT = (SYSTEM_ID, AUTOPILOT_COMPONENT_ID)
 
 
+@dataclass(frozen=True)
+class ResponseParams:
+    """The autopilot parameters that shape its answer to a companion's velocity setpoint.
+
+    ArduCopter 4.6 (GUIDED velocity): AC_PosControl's ``shape_vel_accel_xy`` corrects the
+    velocity error with gain ``jerk / accel`` (so a time constant ``accel / jerk``), the
+    acceleration limited to WPNAV_ACCEL (cm/s/s, the limit ModeGuided sets) and its change to
+    PSC_JERK_XY (m/s/s/s). With the defaults, 2.5 / 5 = 0.5 s, on top of the velocity and
+    attitude loops' own lag.
+    """
+
+    accel_param: str
+    accel_to_mps2: float  # the parameter's unit -> m/s/s
+    jerk_param: str
+
+    def shaping_time_constant_s(self, accel: float, jerk_mps3: float) -> float:
+        """``accel / jerk`` in seconds; NaN for a value that is not a positive limit."""
+        accel_mps2 = accel * self.accel_to_mps2
+        if not (math.isfinite(accel_mps2) and math.isfinite(jerk_mps3)):
+            return math.nan
+        if accel_mps2 <= 0.0 or jerk_mps3 <= 0.0:
+            return math.nan
+        return accel_mps2 / jerk_mps3
+
+
 class AutopilotProfile(Protocol):
     """What differs between autopilots, as the service and the CLI need it.
 
@@ -69,6 +95,8 @@ class AutopilotProfile(Protocol):
         waypoint_params_kept: the NAV_WAYPOINT params the autopilot stores (ArduCopter keeps
             only param1, the delay: AP_Mission drops param2-4 outside ArduPlane), so the
             read-back does not expect the others back.
+        response: the parameters of its velocity-setpoint shaping, read before a flight so
+            the service leads it (None: not known for this autopilot; GA_LEAD_T alone).
     """
 
     name: str
@@ -80,6 +108,7 @@ class AutopilotProfile(Protocol):
     hold_mode: FlightMode
     offboard_loss_param: str
     waypoint_params_kept: tuple[str, ...]
+    response: ResponseParams | None
 
     def flight_mode(self, heartbeat: Message) -> FlightMode: ...
     def mode_name(self, heartbeat: Message) -> str: ...
@@ -109,6 +138,7 @@ class _CommonProfile:
     hold_mode: FlightMode
     offboard_loss_param: str
     waypoint_params_kept: tuple[str, ...]
+    response: ResponseParams | None
     #: Modes :meth:`is_hold` accepts (all hold position with no companion input).
     hold_modes: frozenset[FlightMode]
 
@@ -186,6 +216,8 @@ class Px4Profile(_CommonProfile):
     hold_modes = frozenset({FlightMode.HOLD})
     offboard_loss_param = "COM_OF_LOSS_T"
     waypoint_params_kept = ("param1", "param2", "param3", "param4")
+    # Not yet read from PX4's source and flown: its offboard velocity shaping is not modelled.
+    response = None
 
     def takeoff(
         self, altitude_m: float, home_alt_amsl_m: float | None = None, target: Target = _AUTOPILOT
@@ -210,6 +242,7 @@ class ArduPilotProfile(_CommonProfile):
     hold_modes = frozenset({FlightMode.HOLD, FlightMode.BRAKE})
     offboard_loss_param = "GUID_TIMEOUT"
     waypoint_params_kept = ("param1",)
+    response = ResponseParams("WPNAV_ACCEL", 0.01, "PSC_JERK_XY")
 
     def __init__(self, hold_mode: FlightMode = FlightMode.BRAKE) -> None:
         """``hold_mode`` BRAKE by default: it holds position and altitude with no pilot.

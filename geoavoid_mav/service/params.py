@@ -259,3 +259,37 @@ class ParamStore:
             # Always answer with the value now in force, refused or not.
             return [self._value_message(self._index(name))], reason
         return [], ""
+
+
+#: Lead added per second of the autopilot's velocity-shaping time constant (accel / jerk,
+#: :class:`~geoavoid_mav.mavlink.profiles.ResponseParams`). GA_LEAD_T (0.3 s) is the lag of a
+#: velocity loop with no shaping (our personalities); real ArduCopter's default shaping of
+#: 0.5 s needs about 0.3 s more lead (flown: paper example 1, least centre distance to O1
+#: 1.15-1.26 m with GA_LEAD_T alone, 1.61-1.63 m with 0.6 s lead and 0.35 m margin).
+RESPONSE_LEAD_PER_TAU = 0.6
+#: Lag margin added per metre the vehicle travels in one shaping time constant (v_r tau): the
+#: share of that lag by which the real track still sags into the risk circle once led.
+RESPONSE_MARGIN_PER_LAG = 0.2
+
+
+@dataclass(frozen=True)
+class ResponseAllowance:
+    """What the service adds for the autopilot's velocity shaping (zero when not known)."""
+
+    shaping_tau_s: float  # NaN: not known
+    extra_lead_s: float
+    extra_margin_m: float
+
+    @classmethod
+    def of(cls, shaping_tau_s: float, v_ref_mps: float) -> ResponseAllowance:
+        """The allowance for a shaping time constant (NaN or <= 0: none) at speed v_r."""
+        if not math.isfinite(shaping_tau_s) or shaping_tau_s <= 0.0:
+            return cls(math.nan, 0.0, 0.0)
+        return cls(
+            shaping_tau_s,
+            RESPONSE_LEAD_PER_TAU * shaping_tau_s,
+            RESPONSE_MARGIN_PER_LAG * max(0.0, v_ref_mps) * shaping_tau_s,
+        )
+
+
+NO_ALLOWANCE = ResponseAllowance(math.nan, 0.0, 0.0)

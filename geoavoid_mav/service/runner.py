@@ -80,7 +80,7 @@ from geoavoid_mav.service.machine import (
     can_start,
     step,
 )
-from geoavoid_mav.service.params import ParamStore
+from geoavoid_mav.service.params import NO_ALLOWANCE, ParamStore, ResponseAllowance
 from geoavoid_mav.service.telemetry import (
     altitude_hold_vz_up,
     named_values,
@@ -315,6 +315,10 @@ class Service:
         #: the pre-flight check of the autopilot's offboard-loss timeout (started with LOADING)
         self.preflight: ParamCeilingCheck | None = None
         self._preflight_reported = False
+        #: reads of the autopilot's velocity-shaping parameters (profile.response), if any
+        self._response_reads: tuple[ParamCeilingCheck, ...] = ()
+        self._shaping_tau_s = math.nan  # the autopilot's velocity-shaping time constant
+        self.response = NO_ALLOWANCE
         self._start_requested = False
         self._start_at_ms = -math.inf  # autopilot ms at or after which a requested start begins
         self._answered_ms = -1  # time_boot_ms of the last LOCAL_POSITION_NED answered
@@ -363,8 +367,16 @@ class Service:
                 # 0 on the vehicle is "GA_FIN_APP": ArduCopter stores no NAV_WAYPOINT param2,
                 # so the upload sets the mission's value there instead.
                 fields["final_approach_m"] = mission.final_approach_m
-        # One tau: the safety layer allows for the same velocity-loop lag the service leads.
-        fields["barrier_lag_s"] = self.params.by_field()["lead_s"]
+        # One tau: the safety layer allows for the same velocity-loop lag the service leads,
+        # the autopilot's velocity shaping included (read before the flight).
+        self.response = ResponseAllowance.of(
+            self._shaping_tau_s, mission.speed_mps if mission is not None else 0.0
+        )
+        if mission is None and math.isfinite(self._shaping_tau_s):
+            # v_r not known yet: the margin waits for the mission (rebuilt at its start).
+            self.response = replace(self.response, extra_margin_m=0.0)
+        lead_s = self.params.by_field()["lead_s"] + self.response.extra_lead_s
+        fields["barrier_lag_s"] = lead_s
         try:
             self._gparams = GuidanceParams.defaults(**fields)
         except Exception as error:  # a GA_* combination the core refuses (d_active > d_detect)
@@ -373,8 +385,8 @@ class Service:
                 raise
         by_field = self.params.by_field()
         self._yaw_kp = by_field["yaw_kp_per_s"]
-        self._lead_s = by_field["lead_s"]
-        self._lag_margin_m = by_field["lag_margin_m"]
+        self._lead_s = lead_s
+        self._lag_margin_m = by_field["lag_margin_m"] + self.response.extra_margin_m
         self.setpoints.limits = SetpointLimits(
             v_max_mps=by_field["v_max_mps"],
             vz_max_mps=by_field["vz_max_mps"],
@@ -414,6 +426,8 @@ class Service:
         preflight = self.preflight
         if kind == "PARAM_VALUE" and preflight is not None and preflight.on_message(msg):
             self._report_preflight()
+        if kind == "PARAM_VALUE" and any(r.on_message(msg) for r in self._response_reads):
+            self._apply_response()
         if not self.dispatcher.handle(msg, now_wall_s):
             return
         if kind == "HEARTBEAT" and self.profile is None:
@@ -816,6 +830,10 @@ class Service:
         if self.preflight is not None and not self.preflight.done:
             self.preflight.tick(now_wall_s)
             self._report_preflight()
+        if any(not r.done for r in self._response_reads):
+            for read in self._response_reads:
+                read.tick(now_wall_s)
+            self._apply_response()
         if self.params.changed:
             self._rebuild_params()
         inputs = self._inputs(t_s, now_wall_s, arrived, blocked, no_progress)
@@ -965,6 +983,53 @@ class Service:
             clock=self._wall,
         )
         self.preflight.start(now_wall_s)
+        self._start_response_reads(now_wall_s)
+
+    def _start_response_reads(self, now_wall_s: float) -> None:
+        """Read the autopilot's velocity-shaping limits (profile.response). The flight does
+        not wait for them: an autopilot without them (our personalities) flies on GA_LEAD_T /
+        GA_LAG_MARG alone, one that answers (real ArduCopter, in milliseconds) gets the lead
+        and margin of :class:`~geoavoid_mav.service.params.ResponseAllowance` as soon as both
+        values are in."""
+        profile = self.profile
+        self._shaping_tau_s = math.nan
+        self._response_reads = ()
+        if profile is None or profile.response is None:
+            return
+        cfg = self.config
+        target = (cfg.target_system, cfg.target_component)
+        self._response_reads = tuple(
+            ParamCeilingCheck.read_only(
+                self.link, target, name, resend_s=cfg.command_timeout_s,
+                retries=cfg.command_retries, clock=self._wall,
+            )
+            for name in (profile.response.accel_param, profile.response.jerk_param)
+        )  # fmt: skip
+        for read in self._response_reads:
+            read.start(now_wall_s)
+
+    def _apply_response(self) -> None:
+        """Once every shaping read is done: the allowance, said once, and the params rebuilt."""
+        reads = self._response_reads
+        profile = self.profile
+        if not reads or any(not r.done for r in reads) or profile is None:
+            return
+        self._response_reads = ()
+        response = profile.response
+        assert response is not None  # reads exist only for a profile with response params
+        accel, jerk = reads
+        if accel.state is not CheckState.OK or jerk.state is not CheckState.OK:
+            why = "; ".join(r.reason for r in reads if r.reason)
+            self._say(f"response unknown ({why}): GA_LEAD_T alone", mavlink.MAV_SEVERITY_WARNING)
+            return
+        self._shaping_tau_s = response.shaping_time_constant_s(accel.value, jerk.value)
+        self._rebuild_params()
+        # The margin follows at the mission's start, from its v_r (ResponseAllowance).
+        self._say(
+            f"autopilot shaping {self._shaping_tau_s:.2f} s: "
+            f"lead +{self.response.extra_lead_s:.2f} s"
+        )
+        self.events.append((self._t_now(), f"response tau {self._shaping_tau_s:.3f}"))
 
     def _preflight_status(self) -> CommandStatus:
         check = self.preflight
