@@ -279,11 +279,13 @@ def _carry_lost_params(
     fillet radius (param3) has no other carrier yet: a warning says the corner is
     flown sharp (param3 of S and T is only the file's default, no fillet)."""
     out: list[tuple[str, float]] = []
-    last = max((i.seq for i in items if i.command == mavlink.MAV_CMD_NAV_WAYPOINT), default=-1)
+    # S .. T: the NAV_WAYPOINTs after the home item (ArduPilot's item 0 is one too).
+    path = [i.seq for i in items if i.command == mavlink.MAV_CMD_NAV_WAYPOINT and i.seq > 0]
+    first, last = (path[0], path[-1]) if path else (-1, -1)
     for seq, name, value in waypoint_params_lost(items, kept):
         if name == "param2" and seq == last and (value != _FIN_APP_DEFAULT_M or service):
             out.append(("GA_FIN_APP", value))
-        elif name == "param3" and 0 < seq < last:
+        elif name == "param3" and first < seq < last:
             # Known gap: the service then flies this corner sharp (its download reads 0).
             LOG.warning(
                 "turn_radius_m: %s stores no NAV_WAYPOINT param3: the fillet radius %g m of "

@@ -269,7 +269,7 @@ class ParamStore:
 RESPONSE_LEAD_PER_TAU = 0.6
 #: Lag margin added per metre the vehicle travels in one shaping time constant (v_r tau): the
 #: share of that lag by which the real track still sags into the risk circle once led.
-RESPONSE_MARGIN_PER_LAG = 0.2
+RESPONSE_MARGIN_PER_LAG = 0.35
 
 
 @dataclass(frozen=True)
