@@ -265,10 +265,11 @@ class ParamStore:
 #: :class:`~geoavoid_mav.mavlink.profiles.ResponseParams`). GA_LEAD_T (0.3 s) is the lag of a
 #: velocity loop with no shaping (our personalities); real ArduCopter's default shaping of
 #: 0.5 s needs about 0.3 s more lead (flown: paper example 1, least centre distance to O1
-#: 1.15-1.26 m with GA_LEAD_T alone, 1.61-1.63 m with 0.6 s lead and 0.35 m margin).
+#: 1.15-1.26 m with GA_LEAD_T alone; 0.8 s of lead over-leads: 1.50 m, a no-progress stop).
 RESPONSE_LEAD_PER_TAU = 0.6
 #: Lag margin added per metre the vehicle travels in one shaping time constant (v_r tau): the
 #: share of that lag by which the real track still sags into the risk circle once led.
+#: 0.2 (+0.2 m at 2 m/s) gave 1.45-2.04 m over four flights, 0.35 (+0.35 m) 2.04-2.14 m.
 RESPONSE_MARGIN_PER_LAG = 0.35
 
 
