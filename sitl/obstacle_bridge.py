@@ -7,6 +7,10 @@ file's cylinders with the SITL's own range sensor (:class:`sitl.sensors.obstacle
 the one ray-cast of the project) and sends OBSTACLE_DISTANCE back into that link. The autopilot
 routes it on to its other links, so the service receives it as it would a real sensor's.
 
+The world is placed from the autopilot's HOME_POSITION (asked for with
+MAV_CMD_REQUEST_MESSAGE): its cylinders stand at their ENU offsets from that home, whatever home
+the world file names. No scan goes out before it is known.
+
 Pose, best first:
 
 - ArduPilot's ``SIMSTATE`` (the simulator's truth: latitude, longitude, yaw), placed in the
@@ -37,7 +41,7 @@ import signal
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -125,6 +129,7 @@ class Bridge:
         self._requested_wall_s = -math.inf
         self._truth_wall_s = -math.inf
         self.stop = False
+        self.home_known = False
 
     def _request_pose(self, now_s: float) -> None:
         if now_s - self._requested_wall_s < REQUEST_PERIOD_S:
@@ -139,12 +144,28 @@ class Bridge:
             self.conn.mav.command_long_send(
                 1, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, interval_us, 0, 0, 0, 0, 0
             )
+        if not self.home_known:
+            self.conn.mav.command_long_send(
+                1, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                mavlink.MAVLINK_MSG_ID_HOME_POSITION, 0, 0, 0, 0, 0, 0,
+            )  # fmt: skip
 
     def on_message(self, msg: mavlink.MAVLink_message, now_s: float) -> None:
         kind = msg.get_type()
         if msg.get_srcSystem() != 1 or msg.get_srcComponent() != 1:
             return
-        if kind == "SIMSTATE":
+        if kind == "HOME_POSITION":
+            # The world's cylinders stand where the world file says, from the autopilot's home
+            # (PX4 SIH boots at its own default home, not the world's).
+            self.world = replace(
+                self.world, home_lat_deg=msg.latitude / 1e7, home_lon_deg=msg.longitude / 1e7,
+                home_alt_m=msg.altitude / 1000.0,
+            )  # fmt: skip
+            if not self.home_known:
+                LOG.info("home from the autopilot: %.7f %.7f", msg.latitude / 1e7,
+                         msg.longitude / 1e7)
+            self.home_known = True
+        elif kind == "SIMSTATE":
             self._simstate = pose_from_geodetic(
                 self.world, msg.lat / 1e7, msg.lng / 1e7, self.world.home_alt_m, float(msg.yaw)
             )
@@ -172,8 +193,8 @@ class Bridge:
             self._next_scan_ms = -math.inf  # the autopilot rebooted
         self._boot_ms = t_ms
         pose = self._pose(attitude, now_s)
-        if pose is None:
-            return
+        if pose is None or not self.home_known:
+            return  # no scan until the world can be placed: unknown is not free
         self.clearance.update(pose, t_ms / 1000.0)
         if t_ms < self._next_scan_ms:
             return
@@ -206,7 +227,7 @@ class Bridge:
             if not heard and now - started > heartbeat_timeout_s:
                 LOG.error("no autopilot heartbeat within %.0f s", heartbeat_timeout_s)
                 return int(ExitCode.NO_LINK)
-            if heard and self.clearance.poses == 0:
+            if heard and (self.clearance.poses == 0 or not self.home_known):
                 self._request_pose(now)
             msg = self.conn.recv_match(blocking=True, timeout=0.2)
             if msg is not None and msg.get_type() != "BAD_DATA":

@@ -128,6 +128,13 @@ def test_bridge_scans_at_the_sensor_rate_of_the_autopilot_clock(tmp_path: Path) 
         0, 0, math.radians(90.0), 0, 0, 0, 0, 0, 0, int(world.home_lat_deg * 1e7),
         int(world.home_lon_deg * 1e7),
     ))  # fmt: skip
+    attitude = _from_autopilot(mavlink.MAVLink_attitude_message(0, 0, 0, 1.57, 0, 0, 0))
+    bridge.on_message(attitude, now_s=0.0)
+    assert conn.sent == []  # no scan before the autopilot's home places the world
+    bridge.on_message(_from_autopilot(mavlink.MAVLink_home_position_message(
+        int(world.home_lat_deg * 1e7), int(world.home_lon_deg * 1e7),
+        int(world.home_alt_m * 1000), 0, 0, 0, [1, 0, 0, 0], 0, 0, 0,
+    )), now_s=0.0)  # fmt: skip
     for t_ms in range(0, 1000, 20):  # ATTITUDE at 50 Hz for one second of autopilot time
         bridge.on_message(simstate, now_s=t_ms / 1000.0)
         attitude = _from_autopilot(mavlink.MAVLink_attitude_message(t_ms, 0, 0, 1.57, 0, 0, 0))

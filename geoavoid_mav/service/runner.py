@@ -575,7 +575,7 @@ class Service:
             in_offboard = profile.is_offboard(heartbeat)
             in_hold = profile.is_hold(heartbeat)
         lpn = d.latest("LOCAL_POSITION_NED")
-        altitude = -float(lpn.z) if lpn is not None else math.nan
+        altitude = self._home_z_ned() - float(lpn.z) if lpn is not None else math.nan
         obstacles_fresh = True
         if cfg.require_obstacle_data:
             obstacles_fresh = (
@@ -1055,6 +1055,15 @@ class Service:
         self._say(f"start refused: {check.reason}", mavlink.MAV_SEVERITY_ERROR)
         self.events.append((self._t_now(), f"preflight refused: {check.reason}"))
 
+    def _home_z_ned(self) -> float:
+        """HOME_POSITION.z: home's height in the local frame (0 before it comes). Altitude is
+        judged above home, as the mission means it: PX4's local origin is not at home (at rest
+        after boot its local z read 0.6 m), so -z alone left a take-off short of h."""
+        home = self.dispatcher.latest("HOME_POSITION")
+        if home is None or not math.isfinite(float(home.z)):
+            return 0.0
+        return float(home.z)
+
     def _home_alt_amsl_m(self) -> float | None:
         home = self.dispatcher.latest("HOME_POSITION")
         if home is not None:
@@ -1092,7 +1101,7 @@ class Service:
         vz_up = 0.0
         if lpn is not None:
             vz_up = altitude_hold_vz_up(
-                float(lpn.z), h, by_field["alt_kp_per_s"], by_field["vz_max_mps"]
+                float(lpn.z) - self._home_z_ned(), h, by_field["alt_kp_per_s"], by_field["vz_max_mps"]
             )
         if kind is SetpointKind.GUIDANCE and command is not None:
             self.setpoints.send(

@@ -197,3 +197,69 @@ def run_px4_shutdown(workdir: Path, package: Path, instance: int) -> None:
             [str(package / "bin" / "px4-shutdown"), "--instance", str(instance)],
             cwd=workdir, timeout=10, capture_output=True, check=False,
         )  # fmt: skip
+
+
+#: PX4's fixed ports of instance N (etc/init.d-posix/px4-rc.mavlink): each link sends from its
+#: local port to 127.0.0.1 at the remote one. Instance N is system N + 1 (MAV_SYS_ID).
+PX4_GCS_REMOTE = 14550
+PX4_OFFBOARD_REMOTE = 14540
+PX4_PAYLOAD_REMOTE = 14030
+#: PX4 SIH speed-up (PX4_SIM_SPEED_FACTOR; its rcS scales the link-loss timeouts with it).
+PX4_SPEEDUP = 2
+
+
+@contextlib.contextmanager
+def running_px4(speedup: int = PX4_SPEEDUP, instance: int = 0) -> Iterator[RealAutopilot]:
+    """PX4 1.15.4 SIH (airframe 10040) unpacked in a temp dir, ready to arm.
+
+    Its ports are fixed by the instance (no free-port choice): the GCS link to 14550 + N, the
+    onboard link to 14540 + N, the payload link (the obstacle bridge) to 14030 + N; the
+    monitor gets a MAVLink instance of its own. The CLI and the service know the vehicle as
+    system 1, so only instance 0 is usable with them."""
+    tarball = px4_tarball()
+    if tarball is None:  # pragma: no cover - callers skip first
+        raise FileNotFoundError("PX4 SITL tarball not found")
+    with tempfile.TemporaryDirectory(prefix="px4-") as tmp:
+        root = Path(tmp)
+        subprocess.run(["tar", "xzf", str(tarball), "-C", str(root)], check=True)
+        package = next(root.glob("px4-sih-*"))
+        workdir = root / "work"
+        env = dict(os.environ, PX4_SIM_SPEED_FACTOR=str(speedup))
+        process = Process([str(package / "run-sih.sh"), str(workdir), str(instance)], env=env)
+        (monitor_port,) = free_udp_ports(1)
+        monitor = Monitor(f"udpin:127.0.0.1:{monitor_port}")
+        try:
+            process.wait_for("Startup script returned", READY_TIMEOUT_S)
+            _px4_extra_link(package, workdir, instance, monitor_port)
+            monitor.wait(_px4_ready, READY_TIMEOUT_S, "PX4 ready to arm")
+            yield RealAutopilot(
+                name="px4",
+                process=process,
+                ground_url=f"udpin:127.0.0.1:{PX4_GCS_REMOTE + instance}",
+                service_url=f"udpin:127.0.0.1:{PX4_OFFBOARD_REMOTE + instance}",
+                bridge_url=f"udpin:127.0.0.1:{PX4_PAYLOAD_REMOTE + instance}",
+                monitor=monitor,
+                workdir=workdir,
+                speedup=float(speedup),
+            )
+        finally:
+            monitor.close()
+            run_px4_shutdown(workdir, package, instance)
+            process.stop()
+
+
+def _px4_extra_link(package: Path, workdir: Path, instance: int, remote_port: int) -> None:
+    """One more forwarding MAVLink instance of PX4 for the monitor (``px4-mavlink start``),
+    so the CLI keeps the GCS link's port to itself (once PX4's start script has run)."""
+    done = subprocess.run(
+        [str(package / "bin" / "px4-mavlink"), "--instance", str(instance), "start", "-x",
+         "-u", str(18590 + instance), "-o", str(remote_port), "-r", "1000000", "-f"],
+        cwd=workdir, capture_output=True, text=True, timeout=30, check=False,
+    )  # fmt: skip
+    if "Maximum" in done.stdout + done.stderr or "ERROR" in done.stdout + done.stderr:
+        raise AssertionError(f"px4-mavlink start failed: {done.stdout}{done.stderr}")
+
+
+def _px4_ready(monitor: Monitor) -> bool:
+    """PX4 reports its pre-arm checks in SYS_STATUS like ArduPilot, and a home position."""
+    return _ardupilot_ready(monitor) and "GLOBAL_POSITION_INT" in monitor.latest
