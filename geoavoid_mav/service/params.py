@@ -9,7 +9,7 @@ value (what PX4 does, so a ground tool sees the set did not take) and the refusa
 The GA_* gains map onto the guidance core's ``GuidanceParams`` (paper symbols in brackets):
 k1, k2, k3 of the tracking law (Eq. 8), k of the avoidance law (Eq. 30), D_active (Eq. 23),
 D_detect (Eq. 9), R_mc and the margin R_safe - R_mc (Eq. 12-13), K_pos of Eq. (31), and the
-saturation limits the paper leaves implicit; then the guidance's answers to paper-notes.md and
+saturation limits the paper leaves implicit; then the guidance's answers to its open points and
 the campaign's failures an operator would tune (no-progress stop, approach after a stall,
 avoidance-exit hysteresis, AVOID speed floor, the D_active clearance of large obstacles, the
 escape and merge distances, the safety layer's rate, whose lag tau is ``GA_LEAD_T``:

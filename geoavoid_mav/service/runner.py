@@ -1101,7 +1101,10 @@ class Service:
         vz_up = 0.0
         if lpn is not None:
             vz_up = altitude_hold_vz_up(
-                float(lpn.z) - self._home_z_ned(), h, by_field["alt_kp_per_s"], by_field["vz_max_mps"]
+                float(lpn.z) - self._home_z_ned(),
+                h,
+                by_field["alt_kp_per_s"],
+                by_field["vz_max_mps"],
             )
         if kind is SetpointKind.GUIDANCE and command is not None:
             self.setpoints.send(
