@@ -50,7 +50,12 @@ from geoavoid_mav.guidance import (
 )
 from geoavoid_mav.guidance import StopReason as GuidanceStop
 from geoavoid_mav.logsetup import PACED, get_logger
-from geoavoid_mav.mavlink.commands import CommandResult, CommandSender, message_interval_command
+from geoavoid_mav.mavlink.commands import (
+    CommandResult,
+    CommandSender,
+    CommandSpec,
+    message_interval_command,
+)
 from geoavoid_mav.mavlink.dispatcher import Dispatcher
 from geoavoid_mav.mavlink.link import MavlinkLink, SigningConfig
 from geoavoid_mav.mavlink.messages import (
@@ -80,7 +85,13 @@ from geoavoid_mav.service.machine import (
     can_start,
     step,
 )
-from geoavoid_mav.service.params import PARAM_SPECS, ParamSpec, ParamStore
+from geoavoid_mav.service.params import (
+    NO_ALLOWANCE,
+    PARAM_SPECS,
+    ParamSpec,
+    ParamStore,
+    ResponseAllowance,
+)
 from geoavoid_mav.service.telemetry import (
     altitude_hold_vz_up,
     named_values,
@@ -103,6 +114,7 @@ _LOG_LEVEL_OF_SEVERITY: dict[int, int] = {
     mavlink.MAV_SEVERITY_CRITICAL: 50,
     mavlink.MAV_SEVERITY_ERROR: 40,
     mavlink.MAV_SEVERITY_WARNING: 30,
+    mavlink.MAV_SEVERITY_NOTICE: 20,
 }
 SHUTDOWN_GRACE_S = 1.5  # SIGTERM: hold, then exit within 2 s
 DT_MIN_S = 1e-3  # guidance period bounds: a duplicate or late sample never gives dt 0 or huge
@@ -332,6 +344,10 @@ class Service:
         #: the pre-flight check of the autopilot's offboard-loss timeout (started with LOADING)
         self.preflight: ParamCeilingCheck | None = None
         self._preflight_reported = False
+        #: reads of the autopilot's velocity-shaping parameters (profile.response), if any
+        self._response_reads: tuple[ParamCeilingCheck, ...] = ()
+        self._shaping_tau_s = math.nan  # the autopilot's velocity-shaping time constant
+        self.response = NO_ALLOWANCE
         self._start_requested = False
         self._start_at_ms = -math.inf  # autopilot ms at or after which a requested start begins
         self._answered_ms = -1  # time_boot_ms of the last LOCAL_POSITION_NED answered
@@ -380,9 +396,20 @@ class Service:
         mission = self._mission
         if mission is not None:
             fields["v_ref_mps"] = mission.speed_mps
-            fields["final_approach_m"] = mission.final_approach_m
-        # One tau: the safety layer allows for the same velocity-loop lag the service leads.
-        fields["barrier_lag_s"] = self.params.by_field()["lead_s"]
+            if mission.final_approach_m > 0.0:
+                # 0 on the vehicle is "GA_FIN_APP": ArduCopter stores no NAV_WAYPOINT param2,
+                # so the upload sets the mission's value there instead.
+                fields["final_approach_m"] = mission.final_approach_m
+        # One tau: the safety layer allows for the same velocity-loop lag the service leads,
+        # the autopilot's velocity shaping included (read before the flight).
+        self.response = ResponseAllowance.of(
+            self._shaping_tau_s, mission.speed_mps if mission is not None else 0.0
+        )
+        if mission is None and math.isfinite(self._shaping_tau_s):
+            # v_r not known yet: the margin waits for the mission (rebuilt at its start).
+            self.response = replace(self.response, extra_margin_m=0.0)
+        lead_s = self.params.by_field()["lead_s"] + self.response.extra_lead_s
+        fields["barrier_lag_s"] = lead_s
         try:
             self._gparams = GuidanceParams.defaults(**fields)
         except Exception as error:  # a GA_* combination the core refuses (d_active > d_detect)
@@ -391,8 +418,8 @@ class Service:
                 raise
         by_field = self.params.by_field()
         self._yaw_kp = by_field["yaw_kp_per_s"]
-        self._lead_s = by_field["lead_s"]
-        self._lag_margin_m = by_field["lag_margin_m"]
+        self._lead_s = lead_s
+        self._lag_margin_m = by_field["lag_margin_m"] + self.response.extra_margin_m
         self._tlm_period_s = 1.0 / by_field["tlm_hz"]
         self.setpoints.limits = SetpointLimits(
             v_max_mps=by_field["v_max_mps"],
@@ -435,6 +462,8 @@ class Service:
         preflight = self.preflight
         if kind == "PARAM_VALUE" and preflight is not None and preflight.on_message(msg):
             self._report_preflight()
+        if kind == "PARAM_VALUE" and any(r.on_message(msg) for r in self._response_reads):
+            self._apply_response()
         if not self.dispatcher.handle(msg, now_wall_s):
             return
         if kind == "HEARTBEAT" and self.profile is None:
@@ -472,14 +501,19 @@ class Service:
             return  # broadcast commands are the autopilot's to answer
         result = mavlink.MAV_RESULT_UNSUPPORTED
         if command == mavlink.MAV_CMD_MISSION_START:
+            inputs = self._inputs(self._t_now(), self._wall())
             if self._start_requested or self.state.phase not in RESTING_PHASES:
                 # A retried START (its ACK lost on the way back) or a duplicate: the flight it
                 # asked for is under way, so the same answer again and no second flight.
                 result = mavlink.MAV_RESULT_ACCEPTED
             elif self.rate_problems:
                 result = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
-                self._say("start refused: telemetry rate low", mavlink.MAV_SEVERITY_WARNING)
-            elif can_start(self.state, self._inputs(self._t_now(), self._wall())):
+                # The 50-character STATUSTEXT says which; the log has every rate in full.
+                self._say(
+                    "start refused: low rate: " + "; ".join(self.rate_problems),
+                    mavlink.MAV_SEVERITY_WARNING,
+                )
+            elif can_start(self.state, inputs):
                 self._start_requested = True
                 align = self.config.start_align_ms
                 if align > 0:
@@ -492,9 +526,13 @@ class Service:
                           msg.get_srcSystem(), msg.get_srcComponent())
             else:
                 result = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
-                self._say(
-                    f"start refused in {self.state.phase.value}", mavlink.MAV_SEVERITY_WARNING
-                )
+                # "start refused in LOADING" (busy) is what a retried start reads as begun.
+                text = f"start refused in {self.state.phase.value}"
+                if not inputs.link_up:
+                    text = "start refused: no autopilot heartbeat"
+                elif not inputs.position_fresh:
+                    text = "start refused: no fresh LOCAL_POSITION_NED"
+                self._say(text, mavlink.MAV_SEVERITY_WARNING)
         elif command == mavlink.MAV_CMD_DO_PAUSE_CONTINUE:
             if float(msg.param1) == 0.0:
                 self._abort_requested = True
@@ -604,7 +642,7 @@ class Service:
             in_offboard = profile.is_offboard(heartbeat)
             in_hold = profile.is_hold(heartbeat)
         lpn = d.latest("LOCAL_POSITION_NED")
-        altitude = -float(lpn.z) if lpn is not None else math.nan
+        altitude = self._home_z_ned() - float(lpn.z) if lpn is not None else math.nan
         obstacles_fresh = True
         if cfg.require_obstacle_data:
             obstacles_fresh = (
@@ -877,6 +915,10 @@ class Service:
         if self.preflight is not None and not self.preflight.done:
             self.preflight.tick(now_wall_s)
             self._report_preflight()
+        if any(not r.done for r in self._response_reads):
+            for read in self._response_reads:
+                read.tick(now_wall_s)
+            self._apply_response()
         if self.params.changed:
             self._rebuild_params()
         inputs = self._inputs(t_s, now_wall_s, arrived, blocked, no_progress)
@@ -896,6 +938,8 @@ class Service:
             text = out.state.phase.value
             if out.state.reason is not StopReason.NONE:
                 text += f" ({out.state.reason.value})"
+            if out.state.reason is StopReason.MISSION_FAILED and self.mission_source.error:
+                text += f": {self.mission_source.error}"  # why, in full in the log
             severity = mavlink.MAV_SEVERITY_INFO
             if out.state.phase in (Phase.STOPPED, Phase.STOOD_DOWN):
                 severity = mavlink.MAV_SEVERITY_WARNING
@@ -939,9 +983,23 @@ class Service:
             mavlink.MAVLINK_MSG_ID_ATTITUDE,
         ):
             self.commands.start(message_interval_command(msg_id, rate, target))
+        self._request_origin()
         self._rates_requested_wall_s = self._wall()
         self._rates_checked_wall_s = -math.inf
         self._rates_reported = False
+
+    def _request_origin(self) -> None:
+        """MAV_CMD_REQUEST_MESSAGE for GPS_GLOBAL_ORIGIN and HOME_POSITION: the mission is
+        placed from the origin, and real ArduCopter sends neither unasked on a link that was
+        not up when its EKF set the origin (the start then failed "no GPS_GLOBAL_ORIGIN")."""
+        target = (self.config.target_system, self.config.target_component)
+        for msg_id in (
+            mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN,
+            mavlink.MAVLINK_MSG_ID_HOME_POSITION,
+        ):
+            self.commands.start(
+                CommandSpec.of(mavlink.MAV_CMD_REQUEST_MESSAGE, (float(msg_id),), target)
+            )
 
     def _check_rates(self) -> None:
         """Every rate_check_s after the request: do LOCAL_POSITION_NED and ATTITUDE arrive at
@@ -979,6 +1037,7 @@ class Service:
         target = (self.config.target_system, self.config.target_component)
         if action is Action.LOAD_MISSION:
             self._mission = None
+            self._request_origin()  # asked again: the origin may have been set since link up
             self.mission_source.start(now_wall_s)
             self._start_preflight(now_wall_s)
             return
@@ -1028,6 +1087,53 @@ class Service:
             clock=self._wall,
         )
         self.preflight.start(now_wall_s)
+        self._start_response_reads(now_wall_s)
+
+    def _start_response_reads(self, now_wall_s: float) -> None:
+        """Read the autopilot's velocity-shaping limits (profile.response). The flight does
+        not wait for them: an autopilot without them (our personalities) flies on GA_LEAD_T /
+        GA_LAG_MARG alone, one that answers (real ArduCopter, in milliseconds) gets the lead
+        and margin of :class:`~geoavoid_mav.service.params.ResponseAllowance` as soon as both
+        values are in."""
+        profile = self.profile
+        self._shaping_tau_s = math.nan
+        self._response_reads = ()
+        if profile is None or profile.response is None:
+            return
+        cfg = self.config
+        target = (cfg.target_system, cfg.target_component)
+        self._response_reads = tuple(
+            ParamCeilingCheck.read_only(
+                self.link, target, name, resend_s=cfg.command_timeout_s,
+                retries=cfg.command_retries, clock=self._wall,
+            )
+            for name in (profile.response.accel_param, profile.response.jerk_param)
+        )  # fmt: skip
+        for read in self._response_reads:
+            read.start(now_wall_s)
+
+    def _apply_response(self) -> None:
+        """Once every shaping read is done: the allowance, said once, and the params rebuilt."""
+        reads = self._response_reads
+        profile = self.profile
+        if not reads or any(not r.done for r in reads) or profile is None:
+            return
+        self._response_reads = ()
+        response = profile.response
+        assert response is not None  # reads exist only for a profile with response params
+        accel, jerk = reads
+        if accel.state is not CheckState.OK or jerk.state is not CheckState.OK:
+            why = "; ".join(r.reason for r in reads if r.reason)
+            self._say(f"response unknown ({why}): GA_LEAD_T alone", mavlink.MAV_SEVERITY_WARNING)
+            return
+        self._shaping_tau_s = response.shaping_time_constant_s(accel.value, jerk.value)
+        self._rebuild_params()
+        # The margin follows at the mission's start, from its v_r (ResponseAllowance).
+        self._say(
+            f"autopilot shaping {self._shaping_tau_s:.2f} s: "
+            f"lead +{self.response.extra_lead_s:.2f} s"
+        )
+        self.events.append((self._t_now(), f"response tau {self._shaping_tau_s:.3f}"))
 
     def _preflight_status(self) -> CommandStatus:
         check = self.preflight
@@ -1052,6 +1158,15 @@ class Service:
             return
         self._say(f"start refused: {check.reason}", mavlink.MAV_SEVERITY_ERROR)
         self.events.append((self._t_now(), f"preflight refused: {check.reason}"))
+
+    def _home_z_ned(self) -> float:
+        """HOME_POSITION.z: home's height in the local frame (0 before it comes). Altitude is
+        judged above home, as the mission means it: PX4's local origin is not at home (at rest
+        after boot its local z read 0.6 m), so -z alone left a take-off short of h."""
+        home = self.dispatcher.latest("HOME_POSITION")
+        if home is None or not math.isfinite(float(home.z)):
+            return 0.0
+        return float(home.z)
 
     def _home_alt_amsl_m(self) -> float | None:
         home = self.dispatcher.latest("HOME_POSITION")
@@ -1110,7 +1225,10 @@ class Service:
         vz_up = 0.0
         if lpn is not None:
             vz_up = altitude_hold_vz_up(
-                float(lpn.z), h, by_field["alt_kp_per_s"], by_field["vz_max_mps"]
+                float(lpn.z) - self._home_z_ned(),
+                h,
+                by_field["alt_kp_per_s"],
+                by_field["vz_max_mps"],
             )
         if kind is SetpointKind.GUIDANCE and command is not None:
             self.setpoints.send(
@@ -1195,9 +1313,6 @@ class Service:
             _log.log(level, text.replace("%", "%%"))
         if self.notifier is not None:
             self.notifier.status(full)
-        # The log (stderr, the journal under systemd): a STATUSTEXT may be lost on the link.
-        # One line per state change, never per setpoint.
-        print(f"geoavoid serve: {text}", file=sys.stderr, flush=True)
 
     # ------------------------------------------------------------------ the outer loop
 
