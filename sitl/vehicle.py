@@ -32,6 +32,7 @@ from sitl.control.setpoints import (
     Land,
     PositionHold,
     Setpoint,
+    Trajectory,
     VelocityYawRate,
 )
 from sitl.dynamics.model import make_derivative, make_ground_contact, make_rk4_step
@@ -188,7 +189,8 @@ class SimVehicle:
 
     def command(self, setpoint: Setpoint) -> None:
         """Hand the inner loops a new set-point, in force from the next control step."""
-        if not isinstance(setpoint, VelocityYawRate | PositionHold | Land | AttitudeHold | Idle):
+        kinds = VelocityYawRate | PositionHold | Trajectory | Land | AttitudeHold | Idle
+        if not isinstance(setpoint, kinds):
             raise ConfigError(f"command: not a set-point: {setpoint!r}")
         if isinstance(self._setpoint, Idle) and not isinstance(setpoint, Idle):
             self._cascade.reset()  # arming starts the integrators from zero

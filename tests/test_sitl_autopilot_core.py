@@ -122,10 +122,14 @@ def test_setpoints_are_saturated_and_non_finite_ones_refused() -> None:
     assert sp.vz_mps == pytest.approx(3.0)  # climb cap
     assert sp.omega_rad_s == pytest.approx(-3.0)  # clockwise yaw rate, 3 rad/s cap
     assert rig.ap.saturated_setpoints > 0
-    before = rig.ap.setpoint
     rig.setpoint(math.nan, 0.0)
     rig.setpoint(1.0, math.inf)
-    assert rig.ap.setpoint is before
+    # ArduPilot answers a bad target with mode_guided.init(true): it stops and holds here
+    assert rig.ap.setpoint is None
+    hold = rig.ap.hold_target
+    s = rig.vehicle.state
+    assert hold is not None
+    assert math.hypot(hold.x_m - s.x_m, hold.y_m - s.y_m) < 1e-9
     assert rig.ap.refused_setpoints == 2
     texts = [m.text for m in rig.wire.take("STATUSTEXT")]
     assert texts.count("Setpoint refused: non-finite value") == 1

@@ -32,18 +32,16 @@ from typing import Any, Protocol
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from geoavoid_mav import frames
 from geoavoid_mav.mavlink.messages import (
     AUTOPILOT_COMPONENT_ID,
     SERVICE_COMPONENT_ID,
     SYSTEM_ID,
-    TYPE_MASK_VELOCITY_YAW_RATE,
-    VELOCITY_SETPOINT_FRAMES,
     statustext,
     time_boot_ms,
 )
 from geoavoid_mav.mavlink.modes import FlightMode
 from sitl.autopilot.clock import MessageSchedule, SimClock
+from sitl.autopilot.guided import CompanionSetpoint, decode_global_int, decode_local_ned
 from sitl.autopilot.handlers import MessageHandler, ParameterRegistry, SendFn
 from sitl.autopilot.personality import (
     FlightView,
@@ -53,7 +51,14 @@ from sitl.autopilot.personality import (
     StreamLossAction,
 )
 from sitl.autopilot.truth import TruthWriter
-from sitl.control.setpoints import Idle, Land, PositionHold, Setpoint, VelocityYawRate
+from sitl.control.setpoints import (
+    Idle,
+    Land,
+    PositionHold,
+    Setpoint,
+    Trajectory,
+    VelocityYawRate,
+)
 from sitl.sensors import nav
 from sitl.sensors.nav import NavState
 from sitl.world import SimWorld
@@ -104,18 +109,6 @@ class FlightProfile:
     landed_hold_s: float = 0.5  # on the ground this long before disarming
     max_arming_tilt_rad: float = math.radians(25.0)
     default_takeoff_alt_m: float = 2.5
-
-
-@dataclass(frozen=True)
-class CompanionSetpoint:
-    """An accepted velocity setpoint, paper frame: m/s ENU (z up), omega CCW positive."""
-
-    time_boot_ms: int
-    received_step: int
-    vx_mps: float
-    vy_mps: float
-    vz_mps: float
-    omega_rad_s: float
 
 
 @dataclass(frozen=True)
@@ -247,7 +240,7 @@ class Autopilot:
         self.last_command: Setpoint = IDLE
         # _guided_setpoint's last (companion setpoint, held altitude) and its VelocityYawRate
         self._guided_key: tuple[CompanionSetpoint, float | None] | None = None
-        self._guided: VelocityYawRate | None = None
+        self._guided: VelocityYawRate | Trajectory | None = None
         self.refused_setpoints = 0
         self.saturated_setpoints = 0
         self.lockstep_stamp_ms = -1  # largest time_boot_ms seen on a lockstep answer
@@ -444,8 +437,10 @@ class Autopilot:
         """One received message addressed to the autopilot (or broadcast)."""
         reply = self.transport.reply_to(link)
         kind = msg.get_type()
-        if kind == "SET_POSITION_TARGET_LOCAL_NED":
+        if kind in ("SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"):
             self._on_setpoint(msg)
+        elif kind == "SET_ATTITUDE_TARGET":
+            self._refuse_setpoint("SET_ATTITUDE_TARGET not emulated")
         elif kind in ("COMMAND_LONG", "COMMAND_INT"):
             self._on_command(msg, reply)
         elif kind == "SET_MODE":
@@ -466,35 +461,30 @@ class Autopilot:
                     return
 
     def _on_setpoint(self, msg: mavlink.MAVLink_message) -> None:
-        frame = int(msg.coordinate_frame)
-        mask = int(msg.type_mask)
-        values = (msg.vx, msg.vy, msg.vz, msg.yaw_rate)
-        if mask != TYPE_MASK_VELOCITY_YAW_RATE:
-            reason = f"type_mask 0x{mask:04X}"
-        elif frame not in VELOCITY_SETPOINT_FRAMES:
-            reason = f"coordinate_frame {frame}"
-        elif not all(math.isfinite(v) for v in values):
-            reason = "non-finite value"
+        rules = self.personality.setpoint_rules
+        if msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
+            decoded = decode_local_ned(msg, rules, self.vehicle.state, self.clock.step)
         else:
-            reason = ""
-        if reason:
-            self.refused_setpoints += 1
-            self.warn_once(reason, f"Setpoint refused: {reason}")
+            decoded = decode_global_int(msg, rules, self.vehicle.state, self.world,
+                                        self.clock.step)
+        if isinstance(decoded, str):
+            self._refuse_setpoint(decoded)
             return
-        vx_ned, vy_ned, vz_ned, yaw_rate_ned = (float(v) for v in values)
-        if frame == mavlink.MAV_FRAME_BODY_NED:
-            # velocity given forward/right/down of the current heading (level)
-            yaw = frames.yaw_ned_from_psi_enu(self.vehicle.state.psi_rad)
-            c, s = math.cos(yaw), math.sin(yaw)
-            vx_ned, vy_ned = c * vx_ned - s * vy_ned, s * vx_ned + c * vy_ned
-        vx, vy, vz = frames.enu_from_ned(vx_ned, vy_ned, vz_ned)
-        omega = frames.omega_enu_from_yawrate_ned(yaw_rate_ned)
-        vx, vy, vz, omega, saturated = self._saturate(vx, vy, vz, omega)
+        vx, vy, vz, omega, saturated = self._saturate(
+            decoded.vx_mps, decoded.vy_mps, decoded.vz_mps, decoded.omega_rad_s)
         if saturated:
             self.saturated_setpoints += 1
-        stamp = int(msg.time_boot_ms)
-        self._on_answer(stamp, msg)
-        self._set(setpoint=CompanionSetpoint(stamp, self.clock.step, vx, vy, vz, omega))
+        self._on_answer(decoded.time_boot_ms, msg)
+        self._set(setpoint=replace(decoded, vx_mps=vx, vy_mps=vy, vz_mps=vz, omega_rad_s=omega))
+
+    def _refuse_setpoint(self, reason: str) -> None:
+        """Count a refused setpoint, say so once per reason, and act as the autopilot does."""
+        self.refused_setpoints += 1
+        self.warn_once(reason, f"Setpoint refused: {reason}")
+        if (self.personality.refusal_stops and self.mode is FlightMode.GUIDED
+                and self.phase is Phase.IN_AIR):
+            # ArduPilot: mode_guided.init(true), the vehicle stops and holds where it is
+            self._set(setpoint=None, hold_target=self._hold_here())
 
     def _on_answer(self, stamp_ms: int, msg: mavlink.MAVLink_message) -> None:
         """A lockstep answer (a setpoint, or the companion's GA_PHASE) stamped ``stamp_ms``."""
@@ -721,10 +711,19 @@ class Autopilot:
 
     def _guided_setpoint(self) -> Setpoint | None:
         sp = self.setpoint
-        if sp is None or not self.stream_active():
+        if sp is None:
             return None
-        if not isinstance(self.last_command, VelocityYawRate):
+        if not self.stream_active():
+            if self.personality.position_targets_expire or not sp.has_position:
+                return None
+            if sp.velocity:
+                # ArduPilot after GUID_TIMEOUT: the velocity part zeroed, the destination kept
+                sp = replace(sp, vx_mps=0.0, vy_mps=0.0, vz_mps=0.0, omega_rad_s=0.0,
+                             velocity=False)
+        if not isinstance(self.last_command, VelocityYawRate | Trajectory):
             self._set(hold_altitude_m=None)  # a new velocity stream: latch afresh
+        if not sp.velocity_yaw_rate:
+            return self._trajectory(sp)
         if abs(sp.vz_mps) < 1e-3:
             if self.hold_altitude_m is None:
                 self._set(hold_altitude_m=self._altitude_target())
@@ -742,6 +741,23 @@ class Autopilot:
             self._guided_key = key
             self._guided = VelocityYawRate(sp.vx_mps, sp.vy_mps, vz_mps=sp.vz_mps,
                                            yaw_rate_rad_s=sp.omega_rad_s)
+        return self._guided
+
+    def _trajectory(self, sp: CompanionSetpoint) -> Trajectory:
+        """A position and / or velocity target with a heading (the position controller's)."""
+        z_m = sp.z_m
+        if z_m is None and abs(sp.vz_mps) < 1e-3:
+            if self.hold_altitude_m is None:
+                self._set(hold_altitude_m=self._altitude_target())
+            z_m = self.hold_altitude_m
+        elif self.hold_altitude_m is not None:
+            self._set(hold_altitude_m=None)
+        key = (sp, z_m)
+        if key != self._guided_key or not isinstance(self._guided, Trajectory):
+            self._guided_key = key
+            self._guided = Trajectory(sp.x_m, sp.y_m, z_m, sp.vx_mps, sp.vy_mps,
+                                      0.0 if sp.z_m is None and z_m is not None else sp.vz_mps,
+                                      sp.psi_rad, sp.omega_rad_s)
         return self._guided
 
     def _flight_setpoint(self) -> Setpoint:
@@ -778,7 +794,8 @@ class Autopilot:
         if self.phase is Phase.ON_GROUND:
             sp = self.setpoint
             lift = (self.personality.setpoints_lift_off and self.mode is FlightMode.GUIDED
-                    and sp is not None and self.stream_active() and sp.vz_mps > 0.2)
+                    and sp is not None and self.stream_active()
+                    and (sp.vz_mps > 0.2 or (sp.z_m is not None and sp.z_m > 0.5)))
             guided = self._guided_setpoint() if lift else None
             if guided is None:
                 return IDLE
@@ -821,6 +838,8 @@ class Autopilot:
             return last.z_m
         if isinstance(last, VelocityYawRate) and last.hold_altitude_m is not None:
             return last.hold_altitude_m
+        if isinstance(last, Trajectory) and last.z_m is not None:
+            return last.z_m
         return max(self.vehicle.state.z_m, 0.0)
 
     def step(self) -> None:

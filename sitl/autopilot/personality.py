@@ -23,6 +23,7 @@ from typing import Protocol
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from geoavoid_mav.mavlink.modes import ARDUPILOT_MODES, PX4_MODES, FlightMode, ModeTable
+from sitl.autopilot.guided import SetpointRules
 
 
 class Phase(Enum):
@@ -86,6 +87,9 @@ class Personality(Protocol):
     setpoints_lift_off: bool  # velocity setpoints with a climb lift an armed vehicle off
     guided_needs_stream: bool  # GUIDED (OFFBOARD) is only entered / armed in with setpoints
     flight_sw_version: int  # AUTOPILOT_VERSION.flight_sw_version: major.minor.patch.type bytes
+    setpoint_rules: SetpointRules  # how position targets are decoded (sitl.autopilot.guided)
+    refusal_stops: bool  # a refused setpoint in GUIDED stops the vehicle (ArduPilot)
+    position_targets_expire: bool  # a position target alone ends with the stream (PX4)
 
     def params(self) -> tuple[ParamSpec, ...]:
         """Parameters the core registers with the parameter server."""
@@ -142,6 +146,9 @@ class ArduPilotPersonality:
     setpoints_lift_off = False  # ArduPilot needs MAV_CMD_NAV_TAKEOFF
     guided_needs_stream = False
     flight_sw_version = (4 << 24) | (5 << 16) | (0 << 8) | 255  # 4.5.0 official
+    setpoint_rules = SetpointRules.ARDUPILOT
+    refusal_stops = True  # ArduCopter answers a bad target with mode_guided.init(true)
+    position_targets_expire = False  # GUID_TIMEOUT zeroes velocities; a destination stays
 
     def params(self) -> tuple[ParamSpec, ...]:
         return (
@@ -192,6 +199,9 @@ class Px4Personality:
     setpoints_lift_off = True  # OFFBOARD with a climb setpoint takes off
     guided_needs_stream = True
     flight_sw_version = (1 << 24) | (14 << 16) | (0 << 8) | 255  # 1.14.0 release
+    setpoint_rules = SetpointRules.PX4
+    refusal_stops = False  # PX4 logs and drops the message; the last setpoint stays
+    position_targets_expire = True  # COM_OF_LOSS_T applies to every offboard setpoint
 
     def params(self) -> tuple[ParamSpec, ...]:
         return (

@@ -32,7 +32,15 @@ from collections.abc import Callable
 from geoavoid_mav.util.ops import Num, Ops
 from sitl.control.params import ControlParams
 from sitl.control.pid import Pid
-from sitl.control.setpoints import AttitudeHold, Idle, Land, PositionHold, Setpoint, VelocityYawRate
+from sitl.control.setpoints import (
+    AttitudeHold,
+    Idle,
+    Land,
+    PositionHold,
+    Setpoint,
+    Trajectory,
+    VelocityYawRate,
+)
 from sitl.dynamics.model import Motors, State
 from sitl.dynamics.params import AirframeParams
 
@@ -82,6 +90,16 @@ def target_from_setpoint(setpoint: Setpoint, control: ControlParams) -> Target:
             vz_min=-min(setpoint.max_descent_mps or c.max_descent_mps, c.max_descent_mps),
             vz_max=min(setpoint.max_climb_mps or c.max_climb_mps, c.max_climb_mps),
             kpsi=c.heading_p_per_s, psi_r=setpoint.psi_rad,
+        )
+    if isinstance(setpoint, Trajectory):
+        return Target(
+            active=1.0, kxy=0.0 if setpoint.x_m is None else c.pos_xy_p_per_s,
+            x_r=setpoint.x_m or 0.0, y_r=setpoint.y_m or 0.0,
+            vx_ff=setpoint.vx_mps, vy_ff=setpoint.vy_mps, vxy_max=c.max_speed_xy_mps,
+            kz=0.0 if setpoint.z_m is None else c.pos_z_p_per_s, z_r=setpoint.z_m or 0.0,
+            vz_ff=setpoint.vz_mps, vz_min=-c.max_descent_mps, vz_max=c.max_climb_mps,
+            kpsi=0.0 if setpoint.psi_rad is None else c.heading_p_per_s,
+            psi_r=setpoint.psi_rad or 0.0, r_ff=setpoint.yaw_rate_rad_s,
         )
     if isinstance(setpoint, Land):
         rate = min(setpoint.descent_rate_mps, c.max_descent_mps)

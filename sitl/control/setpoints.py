@@ -75,6 +75,35 @@ class PositionHold:
 
 
 @dataclass(frozen=True, slots=True)
+class Trajectory:
+    """A companion's position and / or velocity target with a heading or a yaw rate (frame E).
+
+    What an autopilot's guided / offboard position controller flies for a position-target
+    message: horizontally the point (``x_m``, ``y_m``; both or neither) plus the velocity
+    feed-forward (``vx_mps``, ``vy_mps``); vertically the altitude ``z_m`` (above the ground)
+    plus ``vz_mps``, or only the climb rate ``vz_mps`` when ``z_m`` is None; the heading
+    ``psi_rad`` (CCW from east) plus the yaw-rate feed-forward, or only the yaw rate when
+    ``psi_rad`` is None.
+    """
+
+    x_m: float | None = None
+    y_m: float | None = None
+    z_m: float | None = None
+    vx_mps: float = 0.0
+    vy_mps: float = 0.0
+    vz_mps: float = 0.0
+    psi_rad: float | None = None
+    yaw_rate_rad_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        _check_finite(self)
+        if (self.x_m is None) != (self.y_m is None):
+            raise ConfigError(
+                f"Trajectory: give both or neither of x_m and y_m, got {self.x_m!r}, {self.y_m!r}"
+            )
+
+
+@dataclass(frozen=True, slots=True)
 class Land:
     """Descend at ``descent_rate_mps`` over (x_m, y_m) holding ``psi_rad`` until the ground.
 
@@ -116,4 +145,4 @@ class Idle:
     """Disarmed: motors stopped. On the ground the vehicle stays; in the air it falls."""
 
 
-Setpoint = VelocityYawRate | PositionHold | Land | AttitudeHold | Idle
+Setpoint = VelocityYawRate | PositionHold | Trajectory | Land | AttitudeHold | Idle
