@@ -257,22 +257,22 @@ def test_take_off_fly_north_then_east_then_stop(autopilot: str, tmp_path: Path) 
 def test_unsupported_setpoints_are_refused_not_guessed(autopilot: str) -> None:
     with running_sitl("--autopilot", autopilot) as (client, _):
         at_alt = takeoff(client, autopilot, alt_m=3.0)
-        position_mask = 0x0DF8  # position only
+        acceleration_mask = 0x0C3F  # acceleration only: neither autopilot flies it here
         t0 = at_alt.time_boot_ms
         if autopilot == "px4":
             client.fly(lambda m: m.time_boot_ms >= t0 + 1000, (0.0, 0.0, 0.0, 0.0))
             assert client.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 6) == 0
             t0 = client.now_ms()
-        # a position target 1 m/s north, and a velocity in an unsupported frame: both ignored
+        # an acceleration target, and a velocity in a frame neither takes (BODY_FRD): ignored
         client.fly(lambda m: m.time_boot_ms >= t0 + 700, (1.0, 0.0, 0.0, 0.0),
-                   mask=position_mask)
+                   mask=acceleration_mask)
         end = client.fly(lambda m: m.time_boot_ms >= t0 + 1400, (1.0, 0.0, 0.0, 0.0),
-                         frame=mavlink.MAV_FRAME_BODY_OFFSET_NED)
+                         frame=mavlink.MAV_FRAME_BODY_FRD)
         assert abs(end.vx) < 0.1
         assert abs(end.x - at_alt.x) < 0.2
         texts = client.texts()
-        assert texts.count("Setpoint refused: type_mask 0x0DF8") == 1
-        assert texts.count("Setpoint refused: coordinate_frame 9") == 1
+        assert texts.count("Setpoint refused: acceleration only (not emulated)") == 1
+        assert texts.count(f"Setpoint refused: coordinate_frame {mavlink.MAV_FRAME_BODY_FRD}") == 1
 
 
 def test_body_frame_velocity_is_rotated_by_the_heading(tmp_path: Path) -> None:

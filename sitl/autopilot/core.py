@@ -40,9 +40,10 @@ from geoavoid_mav.mavlink.messages import (
     time_boot_ms,
 )
 from geoavoid_mav.mavlink.modes import FlightMode
+from sitl.autopilot.auto import Event, MissionFlight, MissionStep, ReturnFlight
 from sitl.autopilot.clock import MessageSchedule, SimClock
 from sitl.autopilot.guided import CompanionSetpoint, decode_global_int, decode_local_ned
-from sitl.autopilot.handlers import MessageHandler, ParameterRegistry, SendFn
+from sitl.autopilot.handlers import MessageHandler, MissionStore, ParameterRegistry, SendFn
 from sitl.autopilot.personality import (
     FlightView,
     ModeRequest,
@@ -203,6 +204,7 @@ class Autopilot:
         *,
         params: ParameterRegistry,
         handlers: Sequence[MessageHandler] = (),
+        mission: MissionStore | None = None,
         range_sensor: RangeSensor | None = None,
         truth: TruthWriter | None = None,
         limits: SetpointLimits = SetpointLimits(),
@@ -217,6 +219,11 @@ class Autopilot:
         self.transport = transport
         self.params = params
         self.handlers = list(handlers)
+        self.mission = mission
+        self._mission_flight: MissionFlight | None = None
+        self._mission_seq_seen = -1  # the mission server's current seq as last followed
+        self._return: ReturnFlight | None = None  # RTL, or a mission's RETURN_TO_LAUNCH
+        self._auto_armed = False  # ArduPilot: MISSION_START (or a take-off) lets AUTO fly
         self.range_sensor = range_sensor
         self.truth = truth
         self.limits = limits
@@ -412,6 +419,12 @@ class Autopilot:
     def _set_mode(self, mode: FlightMode) -> None:
         changed = mode is not self.mode
         self._set(mode=mode)
+        if changed:
+            self._mission_flight = None  # re-entered AUTO resumes at the server's current item
+            self._return = ReturnFlight(self.vehicle.state, self._rtl_alt_m(),
+                                        self.personality.auto) if mode is FlightMode.RTL else None
+            if self.mission is not None:
+                self.mission.set_active(mode is FlightMode.MISSION)
         if mode in (FlightMode.HOLD, FlightMode.BRAKE, FlightMode.LAND):
             self._set(hold_target=self._hold_here())
         if changed:
@@ -421,6 +434,7 @@ class Autopilot:
         if armed == self.armed:
             return
         self._set(armed=armed)
+        self._auto_armed = False
         if not armed:
             phase = Phase.ON_GROUND if self.vehicle.on_ground else self.phase
             self._set(phase=phase, hold_altitude_m=None)
@@ -553,6 +567,8 @@ class Autopilot:
             c.MAV_CMD_NAV_LAND: lambda _p: (self._request_mode(FlightMode.LAND), []),
             c.MAV_CMD_NAV_RETURN_TO_LAUNCH: lambda _p: (self._request_mode(FlightMode.RTL), []),
             c.MAV_CMD_NAV_LOITER_UNLIM: lambda _p: (self._request_mode(FlightMode.HOLD), []),
+            c.MAV_CMD_MISSION_START: self._cmd_mission_start,
+            c.MAV_CMD_DO_SET_MISSION_CURRENT: self._cmd_set_mission_current,
             c.MAV_CMD_REQUEST_MESSAGE: self._cmd_request_message,
             c.MAV_CMD_SET_MESSAGE_INTERVAL: self._cmd_set_interval,
             c.MAV_CMD_GET_MESSAGE_INTERVAL: self._cmd_get_interval,
@@ -584,7 +600,8 @@ class Autopilot:
             elif max(abs(s.phi_rad), abs(s.theta_rad)) > self.profile.max_arming_tilt_rad:
                 reason = "Arming refused: vehicle tilted"
             elif self.mode in (FlightMode.LAND, FlightMode.BRAKE, FlightMode.RTL,
-                               FlightMode.MISSION, FlightMode.TAKEOFF):
+                               FlightMode.TAKEOFF) or (
+                    self.mode is FlightMode.MISSION and not self.personality.arms_in_mission):
                 reason = f"Arming refused in mode {self.mode_name()}"
             elif (self.mode is FlightMode.GUIDED and not self.stream_active()
                   and self.personality.guided_needs_stream):
@@ -628,6 +645,8 @@ class Autopilot:
         if mode is FlightMode.TAKEOFF:
             return self._cmd_takeoff((math.nan,) * 7)[0]
         decision = self.personality.check_mode(mode, self.view())
+        if decision.result == mavlink.MAV_RESULT_ACCEPTED and mode is FlightMode.MISSION:
+            decision = self._check_mission()
         if decision.result != mavlink.MAV_RESULT_ACCEPTED:
             return self._refuse(decision)
         if mode is FlightMode.LAND:
@@ -641,6 +660,100 @@ class Autopilot:
             self._set(phase=Phase.IN_AIR)  # any mode change ends the take-off where it is
         self._set_mode(mode)
         return mavlink.MAV_RESULT_ACCEPTED
+
+    def _first_item(self) -> int:
+        return 1 if self.personality.mission_home_item else 0
+
+    def _check_mission(self) -> ModeRequest:
+        """May AUTO / MISSION start: a mission to fly, and (on the ground, armed) a take-off."""
+        records = self.mission.records if self.mission is not None else ()
+        first = self._first_item()
+        if len(records) <= first:
+            return ModeRequest(mavlink.MAV_RESULT_DENIED, "Auto: no mission")
+        if self.armed and self.vehicle.on_ground:
+            navs = [r.command for r in records[first:] if r.command < 80]
+            if not navs or navs[0] != mavlink.MAV_CMD_NAV_TAKEOFF:
+                return ModeRequest(mavlink.MAV_RESULT_DENIED, "Auto: Missing Takeoff Cmd")
+        return ModeRequest(mavlink.MAV_RESULT_ACCEPTED)
+
+    def _cmd_mission_start(self, p: tuple[float, ...]) -> tuple[int, list[Any]]:
+        """MAV_CMD_MISSION_START: AUTO / MISSION from item param1 (0: the current one)."""
+        if (self.mission is not None and math.isfinite(p[0]) and p[0] > 0
+                and not self.mission.set_current(int(p[0]))):
+            return self._refuse(ModeRequest(mavlink.MAV_RESULT_DENIED,
+                                                f"Mission start: no item {p[0]:g}")), []
+        result = self._request_mode(FlightMode.MISSION)
+        if result == mavlink.MAV_RESULT_ACCEPTED:
+            self._auto_armed = self.armed
+        return result, []
+
+    def _cmd_set_mission_current(self, p: tuple[float, ...]) -> tuple[int, list[Any]]:
+        if self.mission is None or not math.isfinite(p[0]) or not self.mission.set_current(
+                int(p[0])):
+            return mavlink.MAV_RESULT_DENIED, []
+        return mavlink.MAV_RESULT_ACCEPTED, []
+
+    def _rtl_alt_m(self) -> float:
+        return float(self.params.get(self.personality.rtl_alt_param)) * \
+            self.personality.rtl_alt_scale
+
+    def _auto_setpoint(self) -> Setpoint | None:
+        """AUTO / MISSION and RTL (None: nothing to fly, e.g. waiting on the ground)."""
+        s = self.vehicle.state
+        if self.phase is Phase.ON_GROUND:
+            if self.mode is FlightMode.RTL:
+                return None
+            if self.personality.mission_start_needs_command and not self._auto_armed:
+                return None
+        if self._return is not None:
+            result = self._return.step(s)
+        else:
+            result = self._mission_step()
+            if result is None:
+                return None
+        if result.event is Event.RTL:
+            self._return = ReturnFlight(s, self._rtl_alt_m(), self.personality.auto)
+            result = self._return.step(s)
+        if result.event is Event.LAND:
+            assert result.setpoint is not None
+            sp = result.setpoint
+            self._set(phase=Phase.LANDING,
+                      hold_target=PositionHold(sp.x_m, sp.y_m, max(s.z_m, 0.0), sp.psi_rad))
+            return Land(sp.x_m, sp.y_m, sp.psi_rad, self.profile.descent_rate_mps)
+        if result.event is Event.DONE:
+            self.transport.send(statustext("Mission complete"))
+            if not self.personality.auto.hold_at_end:
+                self._set_mode(FlightMode.HOLD)  # PX4: AUTO.LOITER
+            self._set(hold_target=result.setpoint)  # over the last item (both)
+            if self.mode is FlightMode.HOLD:
+                return None
+        if self.phase is Phase.ON_GROUND and result.setpoint is not None:
+            self._set(phase=Phase.IN_AIR)
+        return result.setpoint
+
+    def _mission_step(self) -> MissionStep | None:
+        mission = self.mission
+        if mission is None:
+            return None
+        s = self.vehicle.state
+        records = mission.records
+        flight = self._mission_flight
+        start = max(mission.current_seq, self._first_item())
+        if flight is None or flight.items is not records:
+            flight = MissionFlight(records, start, self._first_item(), self.world,
+                                   self.personality.auto, s)
+            self._mission_flight = flight
+            self._mission_seq_seen = mission.current_seq
+        elif mission.current_seq != self._mission_seq_seen:
+            flight.goto(start)  # MISSION_SET_CURRENT / DO_SET_MISSION_CURRENT from outside
+            self._mission_seq_seen = mission.current_seq
+        result = flight.step(s, self.t_s)
+        if result.reached_seq is not None:
+            mission.item_reached(result.reached_seq)
+        if result.current_seq is not None and result.current_seq != mission.current_seq:
+            mission.set_current(result.current_seq)
+        self._mission_seq_seen = mission.current_seq
+        return result
 
     def _cmd_takeoff(self, p: tuple[float, ...]) -> tuple[int, list[Any]]:
         alt_m, warning = self.personality.takeoff_altitude_m(
@@ -667,6 +780,7 @@ class Autopilot:
         if self.personality.takeoff_mode is not None:
             self._set_mode(self.personality.takeoff_mode)
         self._set(takeoff_alt_m=alt_m, hold_target=takeoff_target, phase=Phase.TAKEOFF)
+        self._auto_armed = True  # ArduPilot's do_user_takeoff sets auto_armed
         self.transport.send(statustext(f"Takeoff to {alt_m:.1f} m"))
         return mavlink.MAV_RESULT_ACCEPTED, []
 
@@ -791,6 +905,10 @@ class Autopilot:
                 self._set(landed_steps=0)
             hold = self.hold_target or self._hold_here()
             return Land(hold.x_m, hold.y_m, hold.psi_rad, self.profile.descent_rate_mps)
+        if self.mode in (FlightMode.MISSION, FlightMode.RTL):
+            auto = self._auto_setpoint()
+            if auto is not None:
+                return auto
         if self.phase is Phase.ON_GROUND:
             sp = self.setpoint
             lift = (self.personality.setpoints_lift_off and self.mode is FlightMode.GUIDED

@@ -38,6 +38,8 @@ from typing import Protocol
 
 from pymavlink.dialects.v20.ardupilotmega import MAVLink_message
 
+from geoavoid_mav.mavlink.mission_items import MissionItem
+
 SendFn = Callable[[MAVLink_message], None]
 """Queue one message for sending (the core packs it as system 1, component 1)."""
 
@@ -86,6 +88,24 @@ class MissionStore(Protocol):
         """The stored mission, MISSION_ITEM_INT messages verbatim, in seq order."""
         ...
 
+    @property
+    def records(self) -> tuple[MissionItem, ...]:
+        """The same mission as frozen records."""
+        ...
+
+    @property
+    def current_seq(self) -> int:
+        """The current item's seq (MISSION_CURRENT)."""
+        ...
+
     def item_reached(self, seq: int) -> None:
         """Tell the server the vehicle reached item ``seq`` (it sends MISSION_ITEM_REACHED)."""
+        ...
+
+    def set_current(self, seq: int) -> bool:
+        """Make ``seq`` the current item; False when it is not a flyable item."""
+        ...
+
+    def set_active(self, active: bool) -> None:
+        """Whether the vehicle is flying the mission (AUTO / MISSION)."""
         ...

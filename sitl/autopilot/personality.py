@@ -23,6 +23,7 @@ from typing import Protocol
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from geoavoid_mav.mavlink.modes import ARDUPILOT_MODES, PX4_MODES, FlightMode, ModeTable
+from sitl.autopilot.auto import AutoProfile
 from sitl.autopilot.guided import SetpointRules
 
 
@@ -90,6 +91,11 @@ class Personality(Protocol):
     setpoint_rules: SetpointRules  # how position targets are decoded (sitl.autopilot.guided)
     refusal_stops: bool  # a refused setpoint in GUIDED stops the vehicle (ArduPilot)
     position_targets_expire: bool  # a position target alone ends with the stream (PX4)
+    auto: AutoProfile  # AUTO / MISSION and RTL speeds, the end of a mission
+    rtl_alt_param: str  # the return altitude's parameter
+    rtl_alt_scale: float  # ... times this is metres (ArduPilot's RTL_ALT is in cm)
+    mission_start_needs_command: bool  # ArduPilot: AUTO lifts off only after MISSION_START
+    arms_in_mission: bool  # PX4 arms in AUTO.MISSION (and takes off); ArduPilot refuses
 
     def params(self) -> tuple[ParamSpec, ...]:
         """Parameters the core registers with the parameter server."""
@@ -117,12 +123,9 @@ class Personality(Protocol):
 _EMULATED_IN_AIR = frozenset({FlightMode.GUIDED, FlightMode.HOLD, FlightMode.BRAKE,
                               FlightMode.LAND})
 _GROUND_ONLY = frozenset({FlightMode.MANUAL, FlightMode.ALTITUDE, FlightMode.READY})
-_NOT_EMULATED = frozenset({FlightMode.RTL, FlightMode.MISSION})
 
 
 def _common_mode_check(mode: FlightMode, view: FlightView) -> ModeRequest | None:
-    if mode in _NOT_EMULATED:
-        return ModeRequest(mavlink.MAV_RESULT_DENIED, f"{mode.name} is not emulated by this SITL")
     if mode in _GROUND_ONLY and view.phase is not Phase.ON_GROUND:
         return ModeRequest(
             mavlink.MAV_RESULT_DENIED, f"{mode.name} needs a pilot; refused in flight"
@@ -149,11 +152,18 @@ class ArduPilotPersonality:
     setpoint_rules = SetpointRules.ARDUPILOT
     refusal_stops = True  # ArduCopter answers a bad target with mode_guided.init(true)
     position_targets_expire = False  # GUID_TIMEOUT zeroes velocities; a destination stays
+    # WPNAV_SPEED 10 m/s, WPNAV_SPEED_UP 2.5, WPNAV_SPEED_DN 1.5; WPNAV_RADIUS for every item
+    auto = AutoProfile(10.0, 2.5, 1.5, hold_at_end=True, radius_from_item=False)
+    rtl_alt_param = "RTL_ALT"
+    rtl_alt_scale = 0.01
+    mission_start_needs_command = True  # no RC throttle: auto_armed only by MISSION_START
+    arms_in_mission = False
 
     def params(self) -> tuple[ParamSpec, ...]:
         return (
             ParamSpec("GUID_TIMEOUT", 3.0, mavlink.MAV_PARAM_TYPE_REAL32, 0.1, 5.0),
             ParamSpec("SYSID_THISMAV", 1, mavlink.MAV_PARAM_TYPE_INT16, 1, 255),
+            ParamSpec("RTL_ALT", 1500, mavlink.MAV_PARAM_TYPE_INT32, 30, 300000),
         )
 
     def check_mode(self, mode: FlightMode, view: FlightView) -> ModeRequest:
@@ -202,12 +212,19 @@ class Px4Personality:
     setpoint_rules = SetpointRules.PX4
     refusal_stops = False  # PX4 logs and drops the message; the last setpoint stays
     position_targets_expire = True  # COM_OF_LOSS_T applies to every offboard setpoint
+    # MPC_XY_CRUISE 5 m/s, MPC_Z_V_AUTO_UP 3, MPC_Z_V_AUTO_DN 1.5; NAV_ACC_RAD or param2
+    auto = AutoProfile(5.0, 3.0, 1.5, hold_at_end=False, radius_from_item=True)
+    rtl_alt_param = "RTL_RETURN_ALT"
+    rtl_alt_scale = 1.0
+    mission_start_needs_command = False
+    arms_in_mission = True
 
     def params(self) -> tuple[ParamSpec, ...]:
         return (
             ParamSpec("COM_OF_LOSS_T", 1.0, mavlink.MAV_PARAM_TYPE_REAL32, 0.0, 60.0),
             ParamSpec("MIS_TAKEOFF_ALT", 2.5, mavlink.MAV_PARAM_TYPE_REAL32, 1.0, 100.0),
             ParamSpec("MAV_SYS_ID", 1, mavlink.MAV_PARAM_TYPE_INT32, 1, 255),
+            ParamSpec("RTL_RETURN_ALT", 60.0, mavlink.MAV_PARAM_TYPE_REAL32, 0.0, 150.0),
         )
 
     def check_mode(self, mode: FlightMode, view: FlightView) -> ModeRequest:

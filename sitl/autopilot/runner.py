@@ -161,6 +161,7 @@ class Sitl:
             personality, vehicle, world, clock, self.transport,
             params=params,
             handlers=(params, self.mission, FtpServer()),
+            mission=self.mission,
             range_sensor=ObstacleSensor(world, np.random.default_rng(world.seed)),
             truth=truth,
             capability_flags=params.capability_flag,
