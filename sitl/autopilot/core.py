@@ -340,11 +340,15 @@ class Autopilot:
         )
 
     def sys_status(self) -> mavlink.MAVLink_sys_status_message:
-        present = _SENSORS_PRESENT
+        present = _SENSORS_PRESENT | mavlink.MAV_SYS_STATUS_PREARM_CHECK
         if self.range_sensor is not None:
             present |= mavlink.MAV_SYS_STATUS_SENSOR_PROXIMITY
+        # the pre-arm bit is healthy while an arming request would pass its checks (MAVSDK's
+        # health.is_armable reads it)
+        healthy = present if self._arm_refusal() == "" else (
+            present & ~mavlink.MAV_SYS_STATUS_PREARM_CHECK)
         return mavlink.MAVLink_sys_status_message(
-            present, present, present, 100, 16800, -1, 100, 0, 0, 0, 0, 0, 0
+            present, present, healthy, 100, 16800, -1, 100, 0, 0, 0, 0, 0, 0
         )
 
     def autopilot_version(self) -> mavlink.MAVLink_autopilot_version_message:
@@ -594,20 +598,7 @@ class Autopilot:
         if arm:
             if self.armed:
                 return mavlink.MAV_RESULT_ACCEPTED, []
-            s = self.vehicle.state
-            if not self.vehicle.on_ground:
-                reason = "Arming refused: not on the ground"
-            elif max(abs(s.phi_rad), abs(s.theta_rad)) > self.profile.max_arming_tilt_rad:
-                reason = "Arming refused: vehicle tilted"
-            elif self.mode in (FlightMode.LAND, FlightMode.BRAKE, FlightMode.RTL,
-                               FlightMode.TAKEOFF) or (
-                    self.mode is FlightMode.MISSION and not self.personality.arms_in_mission):
-                reason = f"Arming refused in mode {self.mode_name()}"
-            elif (self.mode is FlightMode.GUIDED and not self.stream_active()
-                  and self.personality.guided_needs_stream):
-                reason = "Arming refused: OFFBOARD without setpoints"
-            else:
-                reason = ""
+            reason = self._arm_refusal()
             if reason:
                 return self._refuse(ModeRequest(mavlink.MAV_RESULT_DENIED, reason)), []
             self._set_armed(True)
@@ -620,6 +611,22 @@ class Autopilot:
                                             "Disarm refused: in flight (force: 21196)")), []
         self._set_armed(False)
         return mavlink.MAV_RESULT_ACCEPTED, []
+
+    def _arm_refusal(self) -> str:
+        """Why arming would be refused now ('' when it would be accepted)."""
+        s = self.vehicle.state
+        if not self.vehicle.on_ground:
+            return "Arming refused: not on the ground"
+        if max(abs(s.phi_rad), abs(s.theta_rad)) > self.profile.max_arming_tilt_rad:
+            return "Arming refused: vehicle tilted"
+        if self.mode in (FlightMode.LAND, FlightMode.BRAKE, FlightMode.RTL,
+                         FlightMode.TAKEOFF) or (
+                self.mode is FlightMode.MISSION and not self.personality.arms_in_mission):
+            return f"Arming refused in mode {self.mode_name()}"
+        if (self.mode is FlightMode.GUIDED and not self.stream_active()
+                and self.personality.guided_needs_stream):
+            return "Arming refused: OFFBOARD without setpoints"
+        return ""
 
     def _cmd_set_mode(self, p: tuple[float, ...]) -> tuple[int, list[Any]]:
         if not math.isfinite(p[0]) or not int(p[0]) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
