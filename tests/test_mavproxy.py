@@ -8,6 +8,7 @@ tool on a second SITL endpoint checks what the vehicle itself reports.
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import re
 import sys
@@ -25,6 +26,7 @@ MAVPROXY = Path(sys.executable).with_name("mavproxy.py")
 MODULES = "link,param,wp,mode,arm,cmdlong,ftp"  # no console, map or other GUI module
 STEP_TIMEOUT_S = 20.0
 GUIDED = 4  # ArduCopter custom_mode
+AUTO = 3
 
 # QGC WPL 110: seq, current, frame, command, p1..p4, lat, lon, alt, autocontinue (tab-separated).
 WAYPOINTS = [
@@ -124,6 +126,23 @@ def test_mavproxy_params_arm_mode_takeoff_and_wp_load(tmp_path: Path) -> None:
                 assert abs(item.x - round(row[8] * 1e7)) <= 1
                 assert abs(item.y - round(row[9] * 1e7)) <= 1
             assert item.z == row[10]
+
+        # AUTO flies the uploaded mission to its end: 2 m/s (DO_CHANGE_SPEED), a 1.5 s hold at
+        # seq 2, then seq 3, where ArduPilot holds, still in AUTO.
+        client.received.clear()
+        gcs.write("mode auto")
+        heartbeat(client, lambda m: m.custom_mode == AUTO)
+        reached = client.wait(lambda m: m.get_type() == "MISSION_ITEM_REACHED" and m.seq == 3,
+                              3 * STEP_TIMEOUT_S)  # fmt: skip
+        seqs = [m.seq for m in client.received if m.get_type() == "MISSION_ITEM_REACHED"]
+        assert seqs == [2, 3]  # NAV items only, in order
+        assert reached.seq == 3
+        at_end = client.wait("LOCAL_POSITION_NED", STEP_TIMEOUT_S)
+        assert math.hypot(at_end.x - 26.2, at_end.y - 17.8) < 2.5  # WPNAV_RADIUS 2 m
+        assert at_end.z == pytest.approx(-5.0, abs=0.5)
+        speeds = [math.hypot(m.vx, m.vy) for m in client.received
+                  if m.get_type() == "LOCAL_POSITION_NED"]
+        assert max(speeds) == pytest.approx(2.0, abs=0.3)  # DO_CHANGE_SPEED, not WPNAV_SPEED
         output = "\n".join(gcs.drain())
         assert not re.search(r"FTP: request timed out", output), output
     finally:
@@ -192,5 +211,65 @@ def test_mavproxy_px4_bytewise_params_refused_set_and_wp_round_trip(tmp_path: Pa
             with contextlib.suppress(BrokenPipeError):
                 gcs.write("exit")
         gcs.stop()
+        sitl.stop()
+        client.close()
+
+
+def test_mavproxy_lists_and_sets_the_services_ga_parameters(tmp_path: Path) -> None:
+    """MAVProxy, told to target component 191, fetches the service's own parameter list through
+    the SITL's routing (``geoavoid serve`` on the onboard endpoint) and sets a GA_* gain: the
+    service takes it, says so to every endpoint, and refuses one out of its range."""
+    mavproxy_port, service_port = free_udp_port(), free_udp_port()
+    client = UdpGround(250, 190)
+    gcs = mavproxy(mavproxy_port, tmp_path)
+    service = geoavoid("serve", "--config", str(Path("configs/service.yaml").resolve()),
+                       "--connect", f"udpin:127.0.0.1:{service_port}")
+    sitl = geoavoid(
+        "sitl", "--autopilot", "ardupilot",
+        "--out", f"udpout:127.0.0.1:{mavproxy_port}", "--out", client.out_url,
+        "--out", f"udpout:127.0.0.1:{service_port}",
+    )  # fmt: skip
+    try:
+        gcs.wait_for(r"Detected vehicle 1:1", 30.0)
+        gcs.wait_for(r"Received (\d+) parameters", STEP_TIMEOUT_S)  # the autopilot's
+        client.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 191,
+                    30.0)  # fmt: skip
+        # The service has no MAVFTP (MAVProxy's FTP try would time out before it falls back
+        # to the parameter protocol): fetch with the protocol itself.
+        gcs.write("set param_ftp 0")
+        gcs.write("set target_component 191")
+        gcs.write("param fetch")
+        got = gcs.wait_for(r"Received (\d+) parameters", STEP_TIMEOUT_S)
+        output = "\n".join(gcs.drain())
+        assert "FTP: request timed out" not in output, output
+        client.send(mavlink.MAVLink_param_request_list_message(1, 191))
+        ours = client.collect(lambda m: m.get_type() == "PARAM_VALUE"
+                              and m.get_srcComponent() == 191, 2.0)  # fmt: skip
+        names = {m.param_id for m in ours}
+        assert ours
+        assert len(names) == ours[0].param_count
+        assert all(n.startswith("GA_") for n in names)
+        assert int(got.group(1)) == len(names)  # MAVProxy got the service's list
+        gcs.write("param show GA_K1")
+        gcs.wait_for(r"GA_K1\s+0\.80*\d*\s*$", STEP_TIMEOUT_S)
+        gcs.write("param set GA_K1 1.1")
+        changed = client.wait(lambda m: m.get_type() == "PARAM_VALUE"
+                              and m.get_srcComponent() == 191 and m.param_id == "GA_K1",
+                              STEP_TIMEOUT_S)  # fmt: skip
+        assert changed.param_value == pytest.approx(1.1)
+        gcs.write("param show GA_K1")
+        gcs.wait_for(r"GA_K1\s+1\.10*\d*\s*$", STEP_TIMEOUT_S)
+        client.received.clear()
+        gcs.write("param set GA_K1 500")  # outside 0.01..20: refused, the old value stays
+        kept = client.wait(lambda m: m.get_type() == "PARAM_VALUE"
+                           and m.get_srcComponent() == 191 and m.param_id == "GA_K1",
+                           STEP_TIMEOUT_S)  # fmt: skip
+        assert kept.param_value == pytest.approx(1.1)
+    finally:
+        if gcs.proc.poll() is None:
+            with contextlib.suppress(BrokenPipeError):
+                gcs.write("exit")
+        gcs.stop()
+        service.stop()
         sitl.stop()
         client.close()

@@ -326,7 +326,7 @@ def test_every_command_is_acknowledged() -> None:
         # arming refused honestly in LAND; accepted in GUIDED; retransmission is idempotent
         assert client.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 9) == 0
         assert client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mavlink.MAV_RESULT_DENIED
-        assert client.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 6) == mavlink.MAV_RESULT_DENIED  # RTL
+        assert client.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 6) == 0  # RTL: home is set
         assert client.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 4) == 0
         client.seen.clear()
         assert client.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 4, confirmation=1) == 0
