@@ -194,7 +194,7 @@ def test_takeoff_and_land(vehicle: Vehicle) -> None:
                  lambda: t.landed_state() == LandedState.ON_GROUND, timeout_s=5.0)
 
 
-def test_offboard_velocity_position_and_rtl(vehicle: Vehicle) -> None:
+def test_offboard_velocity_position_and_rtl(vehicle: Vehicle, record_property) -> None:
     t, a, o = vehicle.telemetry, vehicle.action, vehicle.offboard
     into_an_arming_mode(vehicle)
     a.set_takeoff_altitude(5.0)
@@ -214,6 +214,9 @@ def test_offboard_velocity_position_and_rtl(vehicle: Vehicle) -> None:
     assert abs(e - e0) < 0.5  # straight north
     assert d == pytest.approx(d0, abs=0.3)  # altitude held at vz = 0
     assert t.velocity_ned().north_m_s == pytest.approx(2.0, abs=0.15)
+    record_property("velocity_ned", {"north_m": n - n0, "east_drift_m": e - e0,
+                                     "down_change_m": d - d0, "heading_deg": vehicle.heading_deg(),
+                                     "v_north_mps": t.velocity_ned().north_m_s})
 
     # velocity body + yaw speed (BODY_NED, 0x05C7): 2 m/s forward turning 30 deg/s
     h0 = vehicle.heading_deg()
@@ -225,6 +228,8 @@ def test_offboard_velocity_position_and_rtl(vehicle: Vehicle) -> None:
     n, e, d = vehicle.ned()
     assert math.hypot(n - n0, e - e0) > 4.0  # 3 s of a 2 m/s arc
     assert d == pytest.approx(d0, abs=0.3)
+    record_property("velocity_body", {"yaw_rate_deg_s": rate, "moved_m": math.hypot(n - n0, e - e0),
+                                      "down_change_m": d - d0})
 
     # position NED + yaw (0x09F8): back over home at 6 m, facing north
     o.set_position_ned(PositionNedYaw(0.0, 0.0, -6.0, 0.0))
@@ -232,6 +237,7 @@ def test_offboard_velocity_position_and_rtl(vehicle: Vehicle) -> None:
     vehicle.wait("facing north", lambda: abs(angle_diff_deg(vehicle.heading_deg(), 0.0)) < 3.0)
     o.set_position_ned(PositionNedYaw(8.0, -6.0, -6.0, 0.0))
     vehicle.wait("at 8 N 6 W", lambda: math.dist(vehicle.ned(), (8.0, -6.0, -6.0)) < 0.3)
+    record_property("position_ned_error_m", math.dist(vehicle.ned(), (8.0, -6.0, -6.0)))
     o.stop()
     vehicle.wait("out of OFFBOARD", lambda: t.flight_mode() != FlightMode.OFFBOARD)
 
@@ -243,9 +249,10 @@ def test_offboard_velocity_position_and_rtl(vehicle: Vehicle) -> None:
     n, e, d = vehicle.ned()
     assert math.hypot(n, e) < 0.5
     assert d == pytest.approx(0.0, abs=0.1)
+    record_property("rtl_landed_from_home_m", math.hypot(n, e))
 
 
-def test_mission_flown_in_auto(vehicle: Vehicle) -> None:
+def test_mission_flown_in_auto(vehicle: Vehicle, record_property) -> None:
     t, a = vehicle.telemetry, vehicle.action
     vehicle.mission.upload_mission(mission_items(vehicle))
     into_an_arming_mode(vehicle)
@@ -266,6 +273,8 @@ def test_mission_flown_in_auto(vehicle: Vehicle) -> None:
     n, e, d = vehicle.ned()
     assert (n, e) == pytest.approx((12.0, 6.0), abs=0.6)  # NAV_LAND's point
     assert d == pytest.approx(0.0, abs=0.1)
+    record_property("mission", {"top_m": top[0], "north_max_m": north[0],
+                                "landed_at_ned_m": (n, e)})
     progress = vehicle.mission.mission_progress()
     assert progress.current == progress.total - 1  # the last item (NAV_LAND) current
 

@@ -64,6 +64,7 @@ class Rig:
             personality, self.vehicle, self.world, SimClock.at_rate(200), self.wire,
             params=self.params, handlers=(self.params,),
             range_sensor=ObstacleSensor(self.world, np.random.default_rng(0)),
+            capability_flags=self.params.capability_flag,
         )
         self.ap.start()
 
@@ -135,7 +136,7 @@ def test_setpoints_are_saturated_and_non_finite_ones_refused() -> None:
     assert texts.count("Setpoint refused: non-finite value") == 1
 
 
-def test_brake_and_loiter_hold_where_they_were_entered() -> None:
+def test_brake_holds_and_loiter_without_rc_descends_and_auto_disarms() -> None:
     rig = Rig()
     rig.take_off()
     rig.run(3.0, (2.0, 0.0, 0.0, 0.0))
@@ -147,12 +148,26 @@ def test_brake_and_loiter_hold_where_they_were_entered() -> None:
     s = rig.vehicle.state
     assert math.hypot(s.vx_mps, s.vy_mps) < 0.1
     assert math.hypot(s.x_m - entry[0], s.y_m - entry[1]) < 0.5
+    assert s.z_m == pytest.approx(4.0, abs=0.1)  # BRAKE holds the altitude too
+    # LOITER follows the RC throttle; with no transmitter it sits at its minimum: the
+    # vehicle descends over where it was (as the real ArduCopter does), lands, stays armed
+    # and DISARM_DELAY (10 s) later disarms itself.
     assert rig.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 5) == 0  # LOITER
     entry = (s.x_m, s.y_m, s.z_m)
-    rig.run(2.0)
+    rig.run(1.5)
     s = rig.vehicle.state
-    assert (s.x_m, s.y_m, s.z_m) == pytest.approx(entry, abs=0.1)
+    assert s.vz_mps < -1.5  # PILOT_SPEED_UP's 2.5 m/s, capped by the vehicle's descent limit
+    assert math.hypot(s.x_m - entry[0], s.y_m - entry[1]) < 0.3
+    rig.run(2.5)
+    assert rig.vehicle.on_ground
+    assert rig.ap.armed
     assert rig.ap.mode is FlightMode.HOLD
+    rig.run(6.0)
+    assert rig.ap.armed  # not yet: about 7.5 s on the ground
+    rig.run(4.0)
+    assert not rig.ap.armed
+    assert "Auto-disarm: on the ground, not taking off" in [
+        m.text for m in rig.wire.take("STATUSTEXT")]
 
 
 def test_px4_hold_as_the_service_asks_for_it_and_refusals() -> None:
@@ -212,6 +227,22 @@ def test_ardupilot_needs_a_takeoff_px4_offboard_lifts_off_on_a_climb_setpoint() 
     assert px4.ap.phase is Phase.IN_AIR
     assert px4.vehicle.state.vz_mps == pytest.approx(1.0, abs=0.1)
     assert px4.vehicle.state.z_m > 1.5
+
+
+def test_armed_on_the_ground_without_a_takeoff_disarms_after_the_delay() -> None:
+    for autopilot, param in (("ardupilot", "DISARM_DELAY"), ("px4", "COM_DISARM_PRFLT")):
+        rig = Rig(autopilot)
+        if autopilot == "ardupilot":
+            assert rig.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 4) == 0
+        assert rig.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
+        rig.run(9.5)
+        assert rig.ap.armed
+        rig.run(1.0)
+        assert not rig.ap.armed, autopilot  # 10 s, both defaults
+        rig.params.set(param, 0.0)  # 0: never
+        assert rig.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
+        rig.run(12.0)
+        assert rig.ap.armed, autopilot
 
 
 def test_disarmed_offboard_without_a_stream_falls_back_to_hold() -> None:

@@ -67,8 +67,9 @@ class MessageSchedule:
 
     def __init__(self, clock: SimClock, default_rates_hz: dict[int, tuple[float, str]]) -> None:
         self._clock = clock
+        # a default rate of 0 Hz: streamable on request (SET_MESSAGE_INTERVAL), off by default
         self._default: dict[int, int] = {
-            msg_id: steps_for_rate(rate_hz, clock.rate_hz, what=what)
+            msg_id: 0 if rate_hz == 0.0 else steps_for_rate(rate_hz, clock.rate_hz, what=what)
             for msg_id, (rate_hz, what) in default_rates_hz.items()
         }
         self._period: dict[int, int] = dict(self._default)
@@ -88,7 +89,8 @@ class MessageSchedule:
     def set_interval_us(self, msg_id: int, interval_us: float) -> int:
         """Apply MAV_CMD_SET_MESSAGE_INTERVAL; return the period in steps (0 = disabled).
 
-        -1 disables, 0 restores the default, > 0 is rounded to whole steps (at least one).
+        -1 disables, 0 restores the default (off for a message off by default), > 0 is rounded
+        to whole steps (at least one).
         KeyError when the message is not one this SITL streams.
         """
         default = self._default[msg_id]

@@ -60,12 +60,13 @@ from sitl.control.setpoints import (
     Trajectory,
     VelocityYawRate,
 )
-from sitl.sensors import nav
+from sitl.sensors import nav, status
 from sitl.sensors.nav import NavState
 from sitl.world import SimWorld
 
 FORCE_DISARM_MAGIC = 21196.0  # MAV_CMD_COMPONENT_ARM_DISARM param2: disarm even in flight
 IDLE = Idle()  # one instance: the vehicle is re-commanded only when the set-point changes
+_VELOCITY_KINDS = (VelocityYawRate, Trajectory)  # a companion velocity stream in force
 
 
 class Vehicle(Protocol):
@@ -73,6 +74,9 @@ class Vehicle(Protocol):
 
     @property
     def state(self) -> Any: ...  # VehicleState: NavState fields, ENU paper frame
+
+    @property
+    def specific_force_body_mps2(self) -> tuple[float, float, float]: ...  # FLU, the IMU's
 
     @property
     def on_ground(self) -> bool: ...
@@ -148,6 +152,12 @@ STREAM_IDS = {
     "OBSTACLE_DISTANCE": mavlink.MAVLINK_MSG_ID_OBSTACLE_DISTANCE,
     "DISTANCE_SENSOR": mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR,
     "VFR_HUD": mavlink.MAVLINK_MSG_ID_VFR_HUD,
+    "SYSTEM_TIME": mavlink.MAVLINK_MSG_ID_SYSTEM_TIME,
+    "BATTERY_STATUS": mavlink.MAVLINK_MSG_ID_BATTERY_STATUS,
+    "SCALED_IMU": mavlink.MAVLINK_MSG_ID_SCALED_IMU,
+    "HIGHRES_IMU": mavlink.MAVLINK_MSG_ID_HIGHRES_IMU,
+    "POSITION_TARGET_LOCAL_NED": mavlink.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED,
+    "RC_CHANNELS": mavlink.MAVLINK_MSG_ID_RC_CHANNELS,
 }
 DEFAULT_RATES_HZ: dict[str, float] = {
     "HEARTBEAT": 1.0,
@@ -160,6 +170,14 @@ DEFAULT_RATES_HZ: dict[str, float] = {
     "HOME_POSITION": 1.0,
     "GPS_GLOBAL_ORIGIN": 1.0,
     "VFR_HUD": 4.0,
+    # What clients look for, at low rates or only when asked (SET_MESSAGE_INTERVAL /
+    # REQUEST_MESSAGE): each costs the SITL's step, the full stack's bottleneck.
+    "SYSTEM_TIME": 1.0,
+    "BATTERY_STATUS": 0.5,
+    "SCALED_IMU": 0.0,
+    "HIGHRES_IMU": 0.0,
+    "POSITION_TARGET_LOCAL_NED": 0.0,
+    "RC_CHANNELS": 0.0,
 }
 
 _SENSORS_PRESENT = (
@@ -224,6 +242,7 @@ class Autopilot:
         self._mission_seq_seen = -1  # the mission server's current seq as last followed
         self._return: ReturnFlight | None = None  # RTL, or a mission's RETURN_TO_LAUNCH
         self._auto_armed = False  # ArduPilot: MISSION_START (or a take-off) lets AUTO fly
+        self._ground_idle_steps = 0  # armed on the ground, idle, this many steps (auto-disarm)
         self.range_sensor = range_sensor
         self.truth = truth
         self.limits = limits
@@ -357,6 +376,10 @@ class Autopilot:
             | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
             | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
             | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+            | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+            | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT  # legacy MISSION_ITEM is taken
+            | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+            # not: SET_ATTITUDE_TARGET (refused), FTP (NAK only), MISSION_FENCE / _RALLY
             | self.capability_flags
         )
         return mavlink.MAVLink_autopilot_version_message(
@@ -392,6 +415,19 @@ class Autopilot:
             return [self.autopilot_version()]
         if msg_id == ids.MAVLINK_MSG_ID_VFR_HUD:
             return [nav.vfr_hud(self.world, s, self._throttle_pct())]
+        if msg_id == ids.MAVLINK_MSG_ID_SYSTEM_TIME:
+            return [status.system_time(t_us)]
+        if msg_id == ids.MAVLINK_MSG_ID_BATTERY_STATUS:
+            return [status.battery_status()]
+        if msg_id == ids.MAVLINK_MSG_ID_SCALED_IMU:
+            return [status.scaled_imu(t_us, s, self.vehicle.specific_force_body_mps2)]
+        if msg_id == ids.MAVLINK_MSG_ID_HIGHRES_IMU:
+            return [status.highres_imu(t_us, self.world, s,
+                                       self.vehicle.specific_force_body_mps2)]
+        if msg_id == ids.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED:
+            return [status.position_target_local_ned(t_us, self.last_command)]
+        if msg_id == ids.MAVLINK_MSG_ID_RC_CHANNELS:
+            return [status.rc_channels(t_us)]
         if msg_id in (ids.MAVLINK_MSG_ID_OBSTACLE_DISTANCE, ids.MAVLINK_MSG_ID_DISTANCE_SENSOR):
             if self.range_sensor is None:
                 return []
@@ -439,6 +475,7 @@ class Autopilot:
             return
         self._set(armed=armed)
         self._auto_armed = False
+        self._ground_idle_steps = 0
         if not armed:
             phase = Phase.ON_GROUND if self.vehicle.on_ground else self.phase
             self._set(phase=phase, hold_altitude_m=None)
@@ -841,7 +878,7 @@ class Autopilot:
                 # ArduPilot after GUID_TIMEOUT: the velocity part zeroed, the destination kept
                 sp = replace(sp, vx_mps=0.0, vy_mps=0.0, vz_mps=0.0, omega_rad_s=0.0,
                              velocity=False)
-        if not isinstance(self.last_command, VelocityYawRate | Trajectory):
+        if not isinstance(self.last_command, _VELOCITY_KINDS):
             self._set(hold_altitude_m=None)  # a new velocity stream: latch afresh
         if not sp.velocity_yaw_rate:
             return self._trajectory(sp)
@@ -923,7 +960,7 @@ class Autopilot:
                     and (sp.vz_mps > 0.2 or (sp.z_m is not None and sp.z_m > 0.5)))
             guided = self._guided_setpoint() if lift else None
             if guided is None:
-                return IDLE
+                return self._idle_on_the_ground()
             self._set(phase=Phase.IN_AIR)
             return guided
         # in the air
@@ -939,7 +976,25 @@ class Autopilot:
             return self.hold_target
         if self.hold_target is None:
             self._set(hold_target=self._hold_here())
+        if self.mode in self.personality.pilot_throttle_modes:
+            # ArduPilot LOITER / ALT_HOLD follow the pilot's throttle; with no RC it sits at
+            # its minimum: the vehicle descends at the pilot's full descent rate and lands.
+            if self.vehicle.on_ground:
+                self._set(phase=Phase.ON_GROUND)
+                return self._idle_on_the_ground()
+            hold = self.hold_target
+            return Land(hold.x_m, hold.y_m, hold.psi_rad, self.personality.no_rc_descent_mps)
         return self.hold_target
+
+    def _idle_on_the_ground(self) -> Idle:
+        """Armed on the ground, not lifting off: auto-disarm after the personality's delay
+        (ArduPilot DISARM_DELAY, PX4 COM_DISARM_PRFLT; 0 = never), as both do."""
+        self._ground_idle_steps += 1
+        delay_s = float(self.params.get(self.personality.disarm_delay_param))
+        if delay_s > 0 and self._ground_idle_steps * self.clock.step_us >= delay_s * 1e6:
+            self.transport.send(statustext("Auto-disarm: on the ground, not taking off"))
+            self._set_armed(False)
+        return IDLE
 
     def _offboard_lost(self) -> None:
         """PX4: the stream stopped for COM_OF_LOSS_T: leave OFFBOARD for AUTO.LOITER."""
@@ -969,7 +1024,10 @@ class Autopilot:
 
     def step(self) -> None:
         """Advance one control period (see the module docstring)."""
+        idle_before = self._ground_idle_steps
         command = self._flight_setpoint()
+        if self._ground_idle_steps == idle_before:
+            self._ground_idle_steps = 0  # not idle on the ground this step: the count restarts
         if command != self.last_command:  # frozen dataclasses: equal values, same set-point
             self.vehicle.command(command)
             self.last_command = command

@@ -42,6 +42,7 @@ from enum import Enum
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from geoavoid_mav import frames
+from geoavoid_mav.mavlink.messages import TYPE_MASK_VELOCITY_YAW_RATE
 from sitl.sensors.nav import NavState
 from sitl.world import SimWorld
 
@@ -236,6 +237,23 @@ def _default_heading(rules: SetpointRules, state: NavState, x_m: float | None,
     return float(frames.wrap_pi(state.psi_rad))
 
 
+def _velocity_yaw_rate(msg: mavlink.MAVLink_message, frame: _Frame, state: NavState,
+                       step: int) -> CompanionSetpoint | str:
+    """0x05C7 in LOCAL_NED or a body frame: what the generic decoding gives, without its cost
+    (both autopilots read it alike: velocity, rotated by the heading in a body frame)."""
+    vn, ve, vd, rate = float(msg.vx), float(msg.vy), float(msg.vz), float(msg.yaw_rate)
+    if not (math.isfinite(vn) and math.isfinite(ve) and math.isfinite(vd)
+            and math.isfinite(rate)):
+        return "non-finite value"
+    if frame is _Frame.BODY:
+        yaw = frames.yaw_ned_from_psi_enu(state.psi_rad)
+        c, s = math.cos(yaw), math.sin(yaw)
+        vn, ve = c * vn - s * ve, s * vn + c * ve
+    vx, vy, vz = frames.enu_from_ned(vn, ve, vd)
+    return CompanionSetpoint(int(msg.time_boot_ms), step, vx, vy, vz,
+                             frames.omega_enu_from_yawrate_ned(rate))
+
+
 def decode_local_ned(msg: mavlink.MAVLink_message, rules: SetpointRules, state: NavState,
                      step: int) -> CompanionSetpoint | str:
     """SET_POSITION_TARGET_LOCAL_NED -> a setpoint, or why it is refused."""
@@ -243,6 +261,8 @@ def decode_local_ned(msg: mavlink.MAVLink_message, rules: SetpointRules, state: 
     if frame is None:
         return f"coordinate_frame {int(msg.coordinate_frame)}"
     mask = int(msg.type_mask)
+    if mask == TYPE_MASK_VELOCITY_YAW_RATE and frame is not _Frame.OFFSET:
+        return _velocity_yaw_rate(msg, frame, state, step)  # the service's, every period
     if frame is _Frame.BODY and rules is SetpointRules.PX4:
         mask |= _X | _Y | _Z  # PX4 sets a body-frame position NaN: velocity only
     f = _fields(rules, mask, (msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz), msg.yaw,

@@ -96,6 +96,9 @@ class Personality(Protocol):
     rtl_alt_scale: float  # ... times this is metres (ArduPilot's RTL_ALT is in cm)
     mission_start_needs_command: bool  # ArduPilot: AUTO lifts off only after MISSION_START
     arms_in_mission: bool  # PX4 arms in AUTO.MISSION (and takes off); ArduPilot refuses
+    pilot_throttle_modes: frozenset[FlightMode]  # follow the RC throttle (none: descend)
+    no_rc_descent_mps: float  # the descent there with the throttle at its minimum
+    disarm_delay_param: str  # armed on the ground and idle this long (s): disarm
 
     def params(self) -> tuple[ParamSpec, ...]:
         """Parameters the core registers with the parameter server."""
@@ -158,12 +161,18 @@ class ArduPilotPersonality:
     rtl_alt_scale = 0.01
     mission_start_needs_command = True  # no RC throttle: auto_armed only by MISSION_START
     arms_in_mission = False
+    # LOITER and ALT_HOLD take the climb rate from the throttle stick (POSHOLD too; it is not
+    # emulated); at its minimum that is -PILOT_SPEED_DN (0: PILOT_SPEED_UP, 250 cm/s)
+    pilot_throttle_modes = frozenset({FlightMode.HOLD, FlightMode.ALTITUDE})
+    no_rc_descent_mps = 2.5
+    disarm_delay_param = "DISARM_DELAY"
 
     def params(self) -> tuple[ParamSpec, ...]:
         return (
             ParamSpec("GUID_TIMEOUT", 3.0, mavlink.MAV_PARAM_TYPE_REAL32, 0.1, 5.0),
             ParamSpec("SYSID_THISMAV", 1, mavlink.MAV_PARAM_TYPE_INT16, 1, 255),
             ParamSpec("RTL_ALT", 1500, mavlink.MAV_PARAM_TYPE_INT32, 30, 300000),
+            ParamSpec("DISARM_DELAY", 10, mavlink.MAV_PARAM_TYPE_INT8, 0, 127),
         )
 
     def check_mode(self, mode: FlightMode, view: FlightView) -> ModeRequest:
@@ -218,6 +227,9 @@ class Px4Personality:
     rtl_alt_scale = 1.0
     mission_start_needs_command = False
     arms_in_mission = True
+    pilot_throttle_modes: frozenset[FlightMode] = frozenset()  # AUTO.LOITER needs no RC
+    no_rc_descent_mps = 0.0
+    disarm_delay_param = "COM_DISARM_PRFLT"
 
     def params(self) -> tuple[ParamSpec, ...]:
         return (
@@ -225,6 +237,7 @@ class Px4Personality:
             ParamSpec("MIS_TAKEOFF_ALT", 2.5, mavlink.MAV_PARAM_TYPE_REAL32, 1.0, 100.0),
             ParamSpec("MAV_SYS_ID", 1, mavlink.MAV_PARAM_TYPE_INT32, 1, 255),
             ParamSpec("RTL_RETURN_ALT", 60.0, mavlink.MAV_PARAM_TYPE_REAL32, 0.0, 150.0),
+            ParamSpec("COM_DISARM_PRFLT", 10.0, mavlink.MAV_PARAM_TYPE_REAL32, -1.0, 20.0),
         )
 
     def check_mode(self, mode: FlightMode, view: FlightView) -> ModeRequest:
