@@ -156,6 +156,17 @@ def test_ignored_yaw_ardupilot_faces_the_travel_px4_holds_the_heading() -> None:
     assert yaw_ned_deg(px4) == pytest.approx(px4.start_yaw, abs=2.0)  # type: ignore[attr-defined]
 
 
+@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
+def test_a_nan_yaw_is_not_set_the_heading_is_held(autopilot: str) -> None:
+    rig = airborne(autopilot)
+    start = yaw_ned_deg(rig)
+    e0 = ned(rig)[1]
+    fly(rig, 4.0, VEL_YAW, vel=(0.0, -2.0, 0.0), yaw=math.nan)  # MAVSDK's "no yaw"
+    assert e0 - ned(rig)[1] > 6.0  # west at 2 m/s
+    assert yaw_ned_deg(rig) == pytest.approx(start, abs=2.0)  # as the real ArduCopter did
+    assert rig.ap.refused_setpoints == 0
+
+
 def test_guid_timeout_zeroes_a_velocity_but_keeps_a_destination() -> None:
     rig = airborne("ardupilot")
     fly(rig, 2.0, VEL_YAW, vel=(3.0, 0.0, 0.0))

@@ -29,14 +29,16 @@ PX4
     other frame, nothing usable ("invalid"), force with an acceleration.
 
 Both: the horizontal pair (x, y / vx, vy) must be given together, each axis needs a position
-or a velocity, an acceleration-only target is refused as not emulated, and a non-finite value
-in a used field is refused (never guessed).
+or a velocity, an acceleration-only target is refused as not emulated, and a non-finite
+position or velocity in a used field is refused (never guessed). A NaN yaw or yaw rate means
+"not set" (PX4's rule; MAVSDK sends yaw NaN for "no yaw", and the real ArduCopter 4.6.2 held
+its heading for it): with neither left, the heading is held.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import Enum
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -108,6 +110,7 @@ class _Fields:
     yaw_rad: float | None
     yaw_rate_rad_s: float | None
     acceleration: bool
+    yaw_nan: bool = False  # a yaw or yaw rate given as NaN: "not set", the heading held
 
 
 class _Frame(Enum):
@@ -166,6 +169,13 @@ def _fields(rules: SetpointRules, mask: int, pos: tuple[float, float, float],
     f = _Fields(_used(m, _X, pos[0]), _used(m, _Y, pos[1]), _used(m, _Z, pos[2]),
                 _used(m, _VX, vel[0]), _used(m, _VY, vel[1]), _used(m, _VZ, vel[2]),
                 _used(m, _YAW, yaw), _used(m, _YAW_RATE, yaw_rate), acc)
+    if not all(math.isfinite(v) for v in (f.yaw_rad, f.yaw_rate_rad_s) if v is not None):
+        # MAVSDK sends yaw NaN (bit clear) for "no yaw": PX4 reads NaN as unset, and the real
+        # ArduCopter 4.6.2 held its heading for it (measured with MAVSDK's set_velocity_ned)
+        f = replace(f, yaw_rad=f.yaw_rad if f.yaw_rad is not None and math.isfinite(f.yaw_rad)
+                    else None,
+                    yaw_rate_rad_s=f.yaw_rate_rad_s if f.yaw_rate_rad_s is not None
+                    and math.isfinite(f.yaw_rate_rad_s) else None, yaw_nan=True)
     values = (f.north_m, f.east_m, f.down_m, f.vn_mps, f.ve_mps, f.vd_mps, f.yaw_rad,
               f.yaw_rate_rad_s)
     if not all(math.isfinite(v) for v in values if v is not None):
@@ -213,7 +223,9 @@ def _setpoint(rules: SetpointRules, frame: _Frame, f: _Fields, state: NavState,
     omega = 0.0 if f.yaw_rate_rad_s is None else frames.omega_enu_from_yawrate_ned(
         f.yaw_rate_rad_s)
     psi = None if yaw is None else frames.wrap_pi(frames.psi_enu_from_yaw_ned(yaw))
-    if yaw is None and f.yaw_rate_rad_s is None:
+    if yaw is None and f.yaw_rate_rad_s is None and f.yaw_nan:
+        psi = float(frames.wrap_pi(state.psi_rad))
+    elif yaw is None and f.yaw_rate_rad_s is None:
         psi = _default_heading(rules, state, x if north is not None else None,
                                y if east is not None else None, vx, vy)
     return CompanionSetpoint(
@@ -242,8 +254,7 @@ def _velocity_yaw_rate(msg: mavlink.MAVLink_message, frame: _Frame, state: NavSt
     """0x05C7 in LOCAL_NED or a body frame: what the generic decoding gives, without its cost
     (both autopilots read it alike: velocity, rotated by the heading in a body frame)."""
     vn, ve, vd, rate = float(msg.vx), float(msg.vy), float(msg.vz), float(msg.yaw_rate)
-    if not (math.isfinite(vn) and math.isfinite(ve) and math.isfinite(vd)
-            and math.isfinite(rate)):
+    if not (math.isfinite(vn) and math.isfinite(ve) and math.isfinite(vd)):
         return "non-finite value"
     if frame is _Frame.BODY:
         yaw = frames.yaw_ned_from_psi_enu(state.psi_rad)
@@ -261,7 +272,8 @@ def decode_local_ned(msg: mavlink.MAVLink_message, rules: SetpointRules, state: 
     if frame is None:
         return f"coordinate_frame {int(msg.coordinate_frame)}"
     mask = int(msg.type_mask)
-    if mask == TYPE_MASK_VELOCITY_YAW_RATE and frame is not _Frame.OFFSET:
+    if (mask == TYPE_MASK_VELOCITY_YAW_RATE and frame is not _Frame.OFFSET
+            and math.isfinite(msg.yaw_rate)):
         return _velocity_yaw_rate(msg, frame, state, step)  # the service's, every period
     if frame is _Frame.BODY and rules is SetpointRules.PX4:
         mask |= _X | _Y | _Z  # PX4 sets a body-frame position NaN: velocity only
