@@ -69,7 +69,10 @@ class AutoRig:
     def run(self, seconds: float) -> None:
         for _ in range(round(seconds * 200)):
             self.ap.step()
-            self.reached += [int(m.seq) for m in self.wire.take("MISSION_ITEM_REACHED")]
+        # keep only what the tests read (the list would grow, and each take scans it all)
+        self.reached += [int(m.seq) for m in self.wire.received
+                         if m.get_type() == "MISSION_ITEM_REACHED"]
+        self.wire.received.clear()
 
     def run_until(self, done, max_s: float) -> float:
         """Step until ``done()`` (judged on the simulated clock); the time it took."""
