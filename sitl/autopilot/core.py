@@ -32,19 +32,18 @@ from typing import Any, Protocol
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from geoavoid_mav import frames
 from geoavoid_mav.mavlink.messages import (
     AUTOPILOT_COMPONENT_ID,
     SERVICE_COMPONENT_ID,
     SYSTEM_ID,
-    TYPE_MASK_VELOCITY_YAW_RATE,
-    VELOCITY_SETPOINT_FRAMES,
     statustext,
     time_boot_ms,
 )
 from geoavoid_mav.mavlink.modes import FlightMode
+from sitl.autopilot.auto import Event, MissionFlight, MissionStep, ReturnFlight
 from sitl.autopilot.clock import MessageSchedule, SimClock
-from sitl.autopilot.handlers import MessageHandler, ParameterRegistry, SendFn
+from sitl.autopilot.guided import CompanionSetpoint, decode_global_int, decode_local_ned
+from sitl.autopilot.handlers import MessageHandler, MissionStore, ParameterRegistry, SendFn
 from sitl.autopilot.personality import (
     FlightView,
     ModeRequest,
@@ -53,13 +52,21 @@ from sitl.autopilot.personality import (
     StreamLossAction,
 )
 from sitl.autopilot.truth import TruthWriter
-from sitl.control.setpoints import Idle, Land, PositionHold, Setpoint, VelocityYawRate
-from sitl.sensors import nav
+from sitl.control.setpoints import (
+    Idle,
+    Land,
+    PositionHold,
+    Setpoint,
+    Trajectory,
+    VelocityYawRate,
+)
+from sitl.sensors import nav, status
 from sitl.sensors.nav import NavState
 from sitl.world import SimWorld
 
 FORCE_DISARM_MAGIC = 21196.0  # MAV_CMD_COMPONENT_ARM_DISARM param2: disarm even in flight
 IDLE = Idle()  # one instance: the vehicle is re-commanded only when the set-point changes
+_VELOCITY_KINDS = (VelocityYawRate, Trajectory)  # a companion velocity stream in force
 
 
 class Vehicle(Protocol):
@@ -67,6 +74,9 @@ class Vehicle(Protocol):
 
     @property
     def state(self) -> Any: ...  # VehicleState: NavState fields, ENU paper frame
+
+    @property
+    def specific_force_body_mps2(self) -> tuple[float, float, float]: ...  # FLU, the IMU's
 
     @property
     def on_ground(self) -> bool: ...
@@ -107,18 +117,6 @@ class FlightProfile:
 
 
 @dataclass(frozen=True)
-class CompanionSetpoint:
-    """An accepted velocity setpoint, paper frame: m/s ENU (z up), omega CCW positive."""
-
-    time_boot_ms: int
-    received_step: int
-    vx_mps: float
-    vy_mps: float
-    vz_mps: float
-    omega_rad_s: float
-
-
-@dataclass(frozen=True)
 class FlightState:
     """The autopilot's flight state at one instant; replaced on every change, never mutated.
 
@@ -154,6 +152,12 @@ STREAM_IDS = {
     "OBSTACLE_DISTANCE": mavlink.MAVLINK_MSG_ID_OBSTACLE_DISTANCE,
     "DISTANCE_SENSOR": mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR,
     "VFR_HUD": mavlink.MAVLINK_MSG_ID_VFR_HUD,
+    "SYSTEM_TIME": mavlink.MAVLINK_MSG_ID_SYSTEM_TIME,
+    "BATTERY_STATUS": mavlink.MAVLINK_MSG_ID_BATTERY_STATUS,
+    "SCALED_IMU": mavlink.MAVLINK_MSG_ID_SCALED_IMU,
+    "HIGHRES_IMU": mavlink.MAVLINK_MSG_ID_HIGHRES_IMU,
+    "POSITION_TARGET_LOCAL_NED": mavlink.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED,
+    "RC_CHANNELS": mavlink.MAVLINK_MSG_ID_RC_CHANNELS,
 }
 DEFAULT_RATES_HZ: dict[str, float] = {
     "HEARTBEAT": 1.0,
@@ -166,6 +170,14 @@ DEFAULT_RATES_HZ: dict[str, float] = {
     "HOME_POSITION": 1.0,
     "GPS_GLOBAL_ORIGIN": 1.0,
     "VFR_HUD": 4.0,
+    # What clients look for, at low rates or only when asked (SET_MESSAGE_INTERVAL /
+    # REQUEST_MESSAGE): each costs the SITL's step, the full stack's bottleneck.
+    "SYSTEM_TIME": 1.0,
+    "BATTERY_STATUS": 0.5,
+    "SCALED_IMU": 0.0,
+    "HIGHRES_IMU": 0.0,
+    "POSITION_TARGET_LOCAL_NED": 0.0,
+    "RC_CHANNELS": 0.0,
 }
 
 _SENSORS_PRESENT = (
@@ -210,6 +222,7 @@ class Autopilot:
         *,
         params: ParameterRegistry,
         handlers: Sequence[MessageHandler] = (),
+        mission: MissionStore | None = None,
         range_sensor: RangeSensor | None = None,
         truth: TruthWriter | None = None,
         limits: SetpointLimits = SetpointLimits(),
@@ -224,6 +237,12 @@ class Autopilot:
         self.transport = transport
         self.params = params
         self.handlers = list(handlers)
+        self.mission = mission
+        self._mission_flight: MissionFlight | None = None
+        self._mission_seq_seen = -1  # the mission server's current seq as last followed
+        self._return: ReturnFlight | None = None  # RTL, or a mission's RETURN_TO_LAUNCH
+        self._auto_armed = False  # ArduPilot: MISSION_START (or a take-off) lets AUTO fly
+        self._ground_idle_steps = 0  # armed on the ground, idle, this many steps (auto-disarm)
         self.range_sensor = range_sensor
         self.truth = truth
         self.limits = limits
@@ -247,7 +266,7 @@ class Autopilot:
         self.last_command: Setpoint = IDLE
         # _guided_setpoint's last (companion setpoint, held altitude) and its VelocityYawRate
         self._guided_key: tuple[CompanionSetpoint, float | None] | None = None
-        self._guided: VelocityYawRate | None = None
+        self._guided: VelocityYawRate | Trajectory | None = None
         self.refused_setpoints = 0
         self.saturated_setpoints = 0
         self.lockstep_stamp_ms = -1  # largest time_boot_ms seen on a lockstep answer
@@ -340,11 +359,15 @@ class Autopilot:
         )
 
     def sys_status(self) -> mavlink.MAVLink_sys_status_message:
-        present = _SENSORS_PRESENT
+        present = _SENSORS_PRESENT | mavlink.MAV_SYS_STATUS_PREARM_CHECK
         if self.range_sensor is not None:
             present |= mavlink.MAV_SYS_STATUS_SENSOR_PROXIMITY
+        # the pre-arm bit is healthy while an arming request would pass its checks (MAVSDK's
+        # health.is_armable reads it)
+        healthy = present if self._arm_refusal() == "" else (
+            present & ~mavlink.MAV_SYS_STATUS_PREARM_CHECK)
         return mavlink.MAVLink_sys_status_message(
-            present, present, present, 100, 16800, -1, 100, 0, 0, 0, 0, 0, 0
+            present, present, healthy, 100, 16800, -1, 100, 0, 0, 0, 0, 0, 0
         )
 
     def autopilot_version(self) -> mavlink.MAVLink_autopilot_version_message:
@@ -353,6 +376,10 @@ class Autopilot:
             | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
             | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
             | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+            | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+            | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT  # legacy MISSION_ITEM is taken
+            | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+            # not: SET_ATTITUDE_TARGET (refused), FTP (NAK only), MISSION_FENCE / _RALLY
             | self.capability_flags
         )
         return mavlink.MAVLink_autopilot_version_message(
@@ -388,6 +415,19 @@ class Autopilot:
             return [self.autopilot_version()]
         if msg_id == ids.MAVLINK_MSG_ID_VFR_HUD:
             return [nav.vfr_hud(self.world, s, self._throttle_pct())]
+        if msg_id == ids.MAVLINK_MSG_ID_SYSTEM_TIME:
+            return [status.system_time(t_us)]
+        if msg_id == ids.MAVLINK_MSG_ID_BATTERY_STATUS:
+            return [status.battery_status()]
+        if msg_id == ids.MAVLINK_MSG_ID_SCALED_IMU:
+            return [status.scaled_imu(t_us, s, self.vehicle.specific_force_body_mps2)]
+        if msg_id == ids.MAVLINK_MSG_ID_HIGHRES_IMU:
+            return [status.highres_imu(t_us, self.world, s,
+                                       self.vehicle.specific_force_body_mps2)]
+        if msg_id == ids.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED:
+            return [status.position_target_local_ned(t_us, self.last_command)]
+        if msg_id == ids.MAVLINK_MSG_ID_RC_CHANNELS:
+            return [status.rc_channels(t_us)]
         if msg_id in (ids.MAVLINK_MSG_ID_OBSTACLE_DISTANCE, ids.MAVLINK_MSG_ID_DISTANCE_SENSOR):
             if self.range_sensor is None:
                 return []
@@ -419,6 +459,12 @@ class Autopilot:
     def _set_mode(self, mode: FlightMode) -> None:
         changed = mode is not self.mode
         self._set(mode=mode)
+        if changed:
+            self._mission_flight = None  # re-entered AUTO resumes at the server's current item
+            self._return = ReturnFlight(self.vehicle.state, self._rtl_alt_m(),
+                                        self.personality.auto) if mode is FlightMode.RTL else None
+            if self.mission is not None:
+                self.mission.set_active(mode is FlightMode.MISSION)
         if mode in (FlightMode.HOLD, FlightMode.BRAKE, FlightMode.LAND):
             self._set(hold_target=self._hold_here())
         if changed:
@@ -428,6 +474,8 @@ class Autopilot:
         if armed == self.armed:
             return
         self._set(armed=armed)
+        self._auto_armed = False
+        self._ground_idle_steps = 0
         if not armed:
             phase = Phase.ON_GROUND if self.vehicle.on_ground else self.phase
             self._set(phase=phase, hold_altitude_m=None)
@@ -444,8 +492,10 @@ class Autopilot:
         """One received message addressed to the autopilot (or broadcast)."""
         reply = self.transport.reply_to(link)
         kind = msg.get_type()
-        if kind == "SET_POSITION_TARGET_LOCAL_NED":
+        if kind in ("SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"):
             self._on_setpoint(msg)
+        elif kind == "SET_ATTITUDE_TARGET":
+            self._refuse_setpoint("SET_ATTITUDE_TARGET not emulated")
         elif kind in ("COMMAND_LONG", "COMMAND_INT"):
             self._on_command(msg, reply)
         elif kind == "SET_MODE":
@@ -466,35 +516,30 @@ class Autopilot:
                     return
 
     def _on_setpoint(self, msg: mavlink.MAVLink_message) -> None:
-        frame = int(msg.coordinate_frame)
-        mask = int(msg.type_mask)
-        values = (msg.vx, msg.vy, msg.vz, msg.yaw_rate)
-        if mask != TYPE_MASK_VELOCITY_YAW_RATE:
-            reason = f"type_mask 0x{mask:04X}"
-        elif frame not in VELOCITY_SETPOINT_FRAMES:
-            reason = f"coordinate_frame {frame}"
-        elif not all(math.isfinite(v) for v in values):
-            reason = "non-finite value"
+        rules = self.personality.setpoint_rules
+        if msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
+            decoded = decode_local_ned(msg, rules, self.vehicle.state, self.clock.step)
         else:
-            reason = ""
-        if reason:
-            self.refused_setpoints += 1
-            self.warn_once(reason, f"Setpoint refused: {reason}")
+            decoded = decode_global_int(msg, rules, self.vehicle.state, self.world,
+                                        self.clock.step)
+        if isinstance(decoded, str):
+            self._refuse_setpoint(decoded)
             return
-        vx_ned, vy_ned, vz_ned, yaw_rate_ned = (float(v) for v in values)
-        if frame == mavlink.MAV_FRAME_BODY_NED:
-            # velocity given forward/right/down of the current heading (level)
-            yaw = frames.yaw_ned_from_psi_enu(self.vehicle.state.psi_rad)
-            c, s = math.cos(yaw), math.sin(yaw)
-            vx_ned, vy_ned = c * vx_ned - s * vy_ned, s * vx_ned + c * vy_ned
-        vx, vy, vz = frames.enu_from_ned(vx_ned, vy_ned, vz_ned)
-        omega = frames.omega_enu_from_yawrate_ned(yaw_rate_ned)
-        vx, vy, vz, omega, saturated = self._saturate(vx, vy, vz, omega)
+        vx, vy, vz, omega, saturated = self._saturate(
+            decoded.vx_mps, decoded.vy_mps, decoded.vz_mps, decoded.omega_rad_s)
         if saturated:
             self.saturated_setpoints += 1
-        stamp = int(msg.time_boot_ms)
-        self._on_answer(stamp, msg)
-        self._set(setpoint=CompanionSetpoint(stamp, self.clock.step, vx, vy, vz, omega))
+        self._on_answer(decoded.time_boot_ms, msg)
+        self._set(setpoint=replace(decoded, vx_mps=vx, vy_mps=vy, vz_mps=vz, omega_rad_s=omega))
+
+    def _refuse_setpoint(self, reason: str) -> None:
+        """Count a refused setpoint, say so once per reason, and act as the autopilot does."""
+        self.refused_setpoints += 1
+        self.warn_once(reason, f"Setpoint refused: {reason}")
+        if (self.personality.refusal_stops and self.mode is FlightMode.GUIDED
+                and self.phase is Phase.IN_AIR):
+            # ArduPilot: mode_guided.init(true), the vehicle stops and holds where it is
+            self._set(setpoint=None, hold_target=self._hold_here())
 
     def _on_answer(self, stamp_ms: int, msg: mavlink.MAVLink_message) -> None:
         """A lockstep answer (a setpoint, or the companion's GA_PHASE) stamped ``stamp_ms``."""
@@ -563,6 +608,8 @@ class Autopilot:
             c.MAV_CMD_NAV_LAND: lambda _p: (self._request_mode(FlightMode.LAND), []),
             c.MAV_CMD_NAV_RETURN_TO_LAUNCH: lambda _p: (self._request_mode(FlightMode.RTL), []),
             c.MAV_CMD_NAV_LOITER_UNLIM: lambda _p: (self._request_mode(FlightMode.HOLD), []),
+            c.MAV_CMD_MISSION_START: self._cmd_mission_start,
+            c.MAV_CMD_DO_SET_MISSION_CURRENT: self._cmd_set_mission_current,
             c.MAV_CMD_REQUEST_MESSAGE: self._cmd_request_message,
             c.MAV_CMD_SET_MESSAGE_INTERVAL: self._cmd_set_interval,
             c.MAV_CMD_GET_MESSAGE_INTERVAL: self._cmd_get_interval,
@@ -588,19 +635,7 @@ class Autopilot:
         if arm:
             if self.armed:
                 return mavlink.MAV_RESULT_ACCEPTED, []
-            s = self.vehicle.state
-            if not self.vehicle.on_ground:
-                reason = "Arming refused: not on the ground"
-            elif max(abs(s.phi_rad), abs(s.theta_rad)) > self.profile.max_arming_tilt_rad:
-                reason = "Arming refused: vehicle tilted"
-            elif self.mode in (FlightMode.LAND, FlightMode.BRAKE, FlightMode.RTL,
-                               FlightMode.MISSION, FlightMode.TAKEOFF):
-                reason = f"Arming refused in mode {self.mode_name()}"
-            elif (self.mode is FlightMode.GUIDED and not self.stream_active()
-                  and self.personality.guided_needs_stream):
-                reason = "Arming refused: OFFBOARD without setpoints"
-            else:
-                reason = ""
+            reason = self._arm_refusal()
             if reason:
                 return self._refuse(ModeRequest(mavlink.MAV_RESULT_DENIED, reason)), []
             self._set_armed(True)
@@ -613,6 +648,22 @@ class Autopilot:
                                             "Disarm refused: in flight (force: 21196)")), []
         self._set_armed(False)
         return mavlink.MAV_RESULT_ACCEPTED, []
+
+    def _arm_refusal(self) -> str:
+        """Why arming would be refused now ('' when it would be accepted)."""
+        s = self.vehicle.state
+        if not self.vehicle.on_ground:
+            return "Arming refused: not on the ground"
+        if max(abs(s.phi_rad), abs(s.theta_rad)) > self.profile.max_arming_tilt_rad:
+            return "Arming refused: vehicle tilted"
+        if self.mode in (FlightMode.LAND, FlightMode.BRAKE, FlightMode.RTL,
+                         FlightMode.TAKEOFF) or (
+                self.mode is FlightMode.MISSION and not self.personality.arms_in_mission):
+            return f"Arming refused in mode {self.mode_name()}"
+        if (self.mode is FlightMode.GUIDED and not self.stream_active()
+                and self.personality.guided_needs_stream):
+            return "Arming refused: OFFBOARD without setpoints"
+        return ""
 
     def _cmd_set_mode(self, p: tuple[float, ...]) -> tuple[int, list[Any]]:
         if not math.isfinite(p[0]) or not int(p[0]) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
@@ -638,6 +689,8 @@ class Autopilot:
         if mode is FlightMode.TAKEOFF:
             return self._cmd_takeoff((math.nan,) * 7)[0]
         decision = self.personality.check_mode(mode, self.view())
+        if decision.result == mavlink.MAV_RESULT_ACCEPTED and mode is FlightMode.MISSION:
+            decision = self._check_mission()
         if decision.result != mavlink.MAV_RESULT_ACCEPTED:
             return self._refuse(decision)
         if mode is FlightMode.LAND:
@@ -651,6 +704,100 @@ class Autopilot:
             self._set(phase=Phase.IN_AIR)  # any mode change ends the take-off where it is
         self._set_mode(mode)
         return mavlink.MAV_RESULT_ACCEPTED
+
+    def _first_item(self) -> int:
+        return 1 if self.personality.mission_home_item else 0
+
+    def _check_mission(self) -> ModeRequest:
+        """May AUTO / MISSION start: a mission to fly, and (on the ground, armed) a take-off."""
+        records = self.mission.records if self.mission is not None else ()
+        first = self._first_item()
+        if len(records) <= first:
+            return ModeRequest(mavlink.MAV_RESULT_DENIED, "Auto: no mission")
+        if self.armed and self.vehicle.on_ground:
+            navs = [r.command for r in records[first:] if r.command < 80]
+            if not navs or navs[0] != mavlink.MAV_CMD_NAV_TAKEOFF:
+                return ModeRequest(mavlink.MAV_RESULT_DENIED, "Auto: Missing Takeoff Cmd")
+        return ModeRequest(mavlink.MAV_RESULT_ACCEPTED)
+
+    def _cmd_mission_start(self, p: tuple[float, ...]) -> tuple[int, list[Any]]:
+        """MAV_CMD_MISSION_START: AUTO / MISSION from item param1 (0: the current one)."""
+        if (self.mission is not None and math.isfinite(p[0]) and p[0] > 0
+                and not self.mission.set_current(int(p[0]))):
+            return self._refuse(ModeRequest(mavlink.MAV_RESULT_DENIED,
+                                                f"Mission start: no item {p[0]:g}")), []
+        result = self._request_mode(FlightMode.MISSION)
+        if result == mavlink.MAV_RESULT_ACCEPTED:
+            self._auto_armed = self.armed
+        return result, []
+
+    def _cmd_set_mission_current(self, p: tuple[float, ...]) -> tuple[int, list[Any]]:
+        if self.mission is None or not math.isfinite(p[0]) or not self.mission.set_current(
+                int(p[0])):
+            return mavlink.MAV_RESULT_DENIED, []
+        return mavlink.MAV_RESULT_ACCEPTED, []
+
+    def _rtl_alt_m(self) -> float:
+        return float(self.params.get(self.personality.rtl_alt_param)) * \
+            self.personality.rtl_alt_scale
+
+    def _auto_setpoint(self) -> Setpoint | None:
+        """AUTO / MISSION and RTL (None: nothing to fly, e.g. waiting on the ground)."""
+        s = self.vehicle.state
+        if self.phase is Phase.ON_GROUND:
+            if self.mode is FlightMode.RTL:
+                return None
+            if self.personality.mission_start_needs_command and not self._auto_armed:
+                return None
+        if self._return is not None:
+            result = self._return.step(s)
+        else:
+            result = self._mission_step()
+            if result is None:
+                return None
+        if result.event is Event.RTL:
+            self._return = ReturnFlight(s, self._rtl_alt_m(), self.personality.auto)
+            result = self._return.step(s)
+        if result.event is Event.LAND:
+            assert result.setpoint is not None
+            sp = result.setpoint
+            self._set(phase=Phase.LANDING,
+                      hold_target=PositionHold(sp.x_m, sp.y_m, max(s.z_m, 0.0), sp.psi_rad))
+            return Land(sp.x_m, sp.y_m, sp.psi_rad, self.profile.descent_rate_mps)
+        if result.event is Event.DONE:
+            self.transport.send(statustext("Mission complete"))
+            if not self.personality.auto.hold_at_end:
+                self._set_mode(FlightMode.HOLD)  # PX4: AUTO.LOITER
+            self._set(hold_target=result.setpoint)  # over the last item (both)
+            if self.mode is FlightMode.HOLD:
+                return None
+        if self.phase is Phase.ON_GROUND and result.setpoint is not None:
+            self._set(phase=Phase.IN_AIR)
+        return result.setpoint
+
+    def _mission_step(self) -> MissionStep | None:
+        mission = self.mission
+        if mission is None:
+            return None
+        s = self.vehicle.state
+        records = mission.records
+        flight = self._mission_flight
+        start = max(mission.current_seq, self._first_item())
+        if flight is None or flight.items is not records:
+            flight = MissionFlight(records, start, self._first_item(), self.world,
+                                   self.personality.auto, s)
+            self._mission_flight = flight
+            self._mission_seq_seen = mission.current_seq
+        elif mission.current_seq != self._mission_seq_seen:
+            flight.goto(start)  # MISSION_SET_CURRENT / DO_SET_MISSION_CURRENT from outside
+            self._mission_seq_seen = mission.current_seq
+        result = flight.step(s, self.t_s)
+        if result.reached_seq is not None:
+            mission.item_reached(result.reached_seq)
+        if result.current_seq is not None and result.current_seq != mission.current_seq:
+            mission.set_current(result.current_seq)
+        self._mission_seq_seen = mission.current_seq
+        return result
 
     def _cmd_takeoff(self, p: tuple[float, ...]) -> tuple[int, list[Any]]:
         alt_m, warning = self.personality.takeoff_altitude_m(
@@ -677,6 +824,7 @@ class Autopilot:
         if self.personality.takeoff_mode is not None:
             self._set_mode(self.personality.takeoff_mode)
         self._set(takeoff_alt_m=alt_m, hold_target=takeoff_target, phase=Phase.TAKEOFF)
+        self._auto_armed = True  # ArduPilot's do_user_takeoff sets auto_armed
         self.transport.send(statustext(f"Takeoff to {alt_m:.1f} m"))
         return mavlink.MAV_RESULT_ACCEPTED, []
 
@@ -721,10 +869,19 @@ class Autopilot:
 
     def _guided_setpoint(self) -> Setpoint | None:
         sp = self.setpoint
-        if sp is None or not self.stream_active():
+        if sp is None:
             return None
-        if not isinstance(self.last_command, VelocityYawRate):
+        if not self.stream_active():
+            if self.personality.position_targets_expire or not sp.has_position:
+                return None
+            if sp.velocity:
+                # ArduPilot after GUID_TIMEOUT: the velocity part zeroed, the destination kept
+                sp = replace(sp, vx_mps=0.0, vy_mps=0.0, vz_mps=0.0, omega_rad_s=0.0,
+                             velocity=False)
+        if not isinstance(self.last_command, _VELOCITY_KINDS):
             self._set(hold_altitude_m=None)  # a new velocity stream: latch afresh
+        if not sp.velocity_yaw_rate:
+            return self._trajectory(sp)
         if abs(sp.vz_mps) < 1e-3:
             if self.hold_altitude_m is None:
                 self._set(hold_altitude_m=self._altitude_target())
@@ -742,6 +899,23 @@ class Autopilot:
             self._guided_key = key
             self._guided = VelocityYawRate(sp.vx_mps, sp.vy_mps, vz_mps=sp.vz_mps,
                                            yaw_rate_rad_s=sp.omega_rad_s)
+        return self._guided
+
+    def _trajectory(self, sp: CompanionSetpoint) -> Trajectory:
+        """A position and / or velocity target with a heading (the position controller's)."""
+        z_m = sp.z_m
+        if z_m is None and abs(sp.vz_mps) < 1e-3:
+            if self.hold_altitude_m is None:
+                self._set(hold_altitude_m=self._altitude_target())
+            z_m = self.hold_altitude_m
+        elif self.hold_altitude_m is not None:
+            self._set(hold_altitude_m=None)
+        key = (sp, z_m)
+        if key != self._guided_key or not isinstance(self._guided, Trajectory):
+            self._guided_key = key
+            self._guided = Trajectory(sp.x_m, sp.y_m, z_m, sp.vx_mps, sp.vy_mps,
+                                      0.0 if sp.z_m is None and z_m is not None else sp.vz_mps,
+                                      sp.psi_rad, sp.omega_rad_s)
         return self._guided
 
     def _flight_setpoint(self) -> Setpoint:
@@ -775,13 +949,18 @@ class Autopilot:
                 self._set(landed_steps=0)
             hold = self.hold_target or self._hold_here()
             return Land(hold.x_m, hold.y_m, hold.psi_rad, self.profile.descent_rate_mps)
+        if self.mode in (FlightMode.MISSION, FlightMode.RTL):
+            auto = self._auto_setpoint()
+            if auto is not None:
+                return auto
         if self.phase is Phase.ON_GROUND:
             sp = self.setpoint
             lift = (self.personality.setpoints_lift_off and self.mode is FlightMode.GUIDED
-                    and sp is not None and self.stream_active() and sp.vz_mps > 0.2)
+                    and sp is not None and self.stream_active()
+                    and (sp.vz_mps > 0.2 or (sp.z_m is not None and sp.z_m > 0.5)))
             guided = self._guided_setpoint() if lift else None
             if guided is None:
-                return IDLE
+                return self._idle_on_the_ground()
             self._set(phase=Phase.IN_AIR)
             return guided
         # in the air
@@ -797,7 +976,25 @@ class Autopilot:
             return self.hold_target
         if self.hold_target is None:
             self._set(hold_target=self._hold_here())
+        if self.mode in self.personality.pilot_throttle_modes:
+            # ArduPilot LOITER / ALT_HOLD follow the pilot's throttle; with no RC it sits at
+            # its minimum: the vehicle descends at the pilot's full descent rate and lands.
+            if self.vehicle.on_ground:
+                self._set(phase=Phase.ON_GROUND)
+                return self._idle_on_the_ground()
+            hold = self.hold_target
+            return Land(hold.x_m, hold.y_m, hold.psi_rad, self.personality.no_rc_descent_mps)
         return self.hold_target
+
+    def _idle_on_the_ground(self) -> Idle:
+        """Armed on the ground, not lifting off: auto-disarm after the personality's delay
+        (ArduPilot DISARM_DELAY, PX4 COM_DISARM_PRFLT; 0 = never), as both do."""
+        self._ground_idle_steps += 1
+        delay_s = float(self.params.get(self.personality.disarm_delay_param))
+        if delay_s > 0 and self._ground_idle_steps * self.clock.step_us >= delay_s * 1e6:
+            self.transport.send(statustext("Auto-disarm: on the ground, not taking off"))
+            self._set_armed(False)
+        return IDLE
 
     def _offboard_lost(self) -> None:
         """PX4: the stream stopped for COM_OF_LOSS_T: leave OFFBOARD for AUTO.LOITER."""
@@ -821,11 +1018,16 @@ class Autopilot:
             return last.z_m
         if isinstance(last, VelocityYawRate) and last.hold_altitude_m is not None:
             return last.hold_altitude_m
+        if isinstance(last, Trajectory) and last.z_m is not None:
+            return last.z_m
         return max(self.vehicle.state.z_m, 0.0)
 
     def step(self) -> None:
         """Advance one control period (see the module docstring)."""
+        idle_before = self._ground_idle_steps
         command = self._flight_setpoint()
+        if self._ground_idle_steps == idle_before:
+            self._ground_idle_steps = 0  # not idle on the ground this step: the count restarts
         if command != self.last_command:  # frozen dataclasses: equal values, same set-point
             self.vehicle.command(command)
             self.last_command = command

@@ -23,6 +23,8 @@ from typing import Protocol
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from geoavoid_mav.mavlink.modes import ARDUPILOT_MODES, PX4_MODES, FlightMode, ModeTable
+from sitl.autopilot.auto import AutoProfile
+from sitl.autopilot.guided import SetpointRules
 
 
 class Phase(Enum):
@@ -86,6 +88,17 @@ class Personality(Protocol):
     setpoints_lift_off: bool  # velocity setpoints with a climb lift an armed vehicle off
     guided_needs_stream: bool  # GUIDED (OFFBOARD) is only entered / armed in with setpoints
     flight_sw_version: int  # AUTOPILOT_VERSION.flight_sw_version: major.minor.patch.type bytes
+    setpoint_rules: SetpointRules  # how position targets are decoded (sitl.autopilot.guided)
+    refusal_stops: bool  # a refused setpoint in GUIDED stops the vehicle (ArduPilot)
+    position_targets_expire: bool  # a position target alone ends with the stream (PX4)
+    auto: AutoProfile  # AUTO / MISSION and RTL speeds, the end of a mission
+    rtl_alt_param: str  # the return altitude's parameter
+    rtl_alt_scale: float  # ... times this is metres (ArduPilot's RTL_ALT is in cm)
+    mission_start_needs_command: bool  # ArduPilot: AUTO lifts off only after MISSION_START
+    arms_in_mission: bool  # PX4 arms in AUTO.MISSION (and takes off); ArduPilot refuses
+    pilot_throttle_modes: frozenset[FlightMode]  # follow the RC throttle (none: descend)
+    no_rc_descent_mps: float  # the descent there with the throttle at its minimum
+    disarm_delay_param: str  # armed on the ground and idle this long (s): disarm
 
     def params(self) -> tuple[ParamSpec, ...]:
         """Parameters the core registers with the parameter server."""
@@ -113,12 +126,9 @@ class Personality(Protocol):
 _EMULATED_IN_AIR = frozenset({FlightMode.GUIDED, FlightMode.HOLD, FlightMode.BRAKE,
                               FlightMode.LAND})
 _GROUND_ONLY = frozenset({FlightMode.MANUAL, FlightMode.ALTITUDE, FlightMode.READY})
-_NOT_EMULATED = frozenset({FlightMode.RTL, FlightMode.MISSION})
 
 
 def _common_mode_check(mode: FlightMode, view: FlightView) -> ModeRequest | None:
-    if mode in _NOT_EMULATED:
-        return ModeRequest(mavlink.MAV_RESULT_DENIED, f"{mode.name} is not emulated by this SITL")
     if mode in _GROUND_ONLY and view.phase is not Phase.ON_GROUND:
         return ModeRequest(
             mavlink.MAV_RESULT_DENIED, f"{mode.name} needs a pilot; refused in flight"
@@ -142,11 +152,27 @@ class ArduPilotPersonality:
     setpoints_lift_off = False  # ArduPilot needs MAV_CMD_NAV_TAKEOFF
     guided_needs_stream = False
     flight_sw_version = (4 << 24) | (5 << 16) | (0 << 8) | 255  # 4.5.0 official
+    setpoint_rules = SetpointRules.ARDUPILOT
+    refusal_stops = True  # ArduCopter answers a bad target with mode_guided.init(true)
+    position_targets_expire = False  # GUID_TIMEOUT zeroes velocities; a destination stays
+    # WPNAV_SPEED 10 m/s, WPNAV_SPEED_UP 2.5, WPNAV_SPEED_DN 1.5; WPNAV_RADIUS for every item
+    auto = AutoProfile(10.0, 2.5, 1.5, hold_at_end=True, radius_from_item=False)
+    rtl_alt_param = "RTL_ALT"
+    rtl_alt_scale = 0.01
+    mission_start_needs_command = True  # no RC throttle: auto_armed only by MISSION_START
+    arms_in_mission = False
+    # LOITER and ALT_HOLD take the climb rate from the throttle stick (POSHOLD too; it is not
+    # emulated); at its minimum that is -PILOT_SPEED_DN (0: PILOT_SPEED_UP, 250 cm/s)
+    pilot_throttle_modes = frozenset({FlightMode.HOLD, FlightMode.ALTITUDE})
+    no_rc_descent_mps = 2.5
+    disarm_delay_param = "DISARM_DELAY"
 
     def params(self) -> tuple[ParamSpec, ...]:
         return (
             ParamSpec("GUID_TIMEOUT", 3.0, mavlink.MAV_PARAM_TYPE_REAL32, 0.1, 5.0),
             ParamSpec("SYSID_THISMAV", 1, mavlink.MAV_PARAM_TYPE_INT16, 1, 255),
+            ParamSpec("RTL_ALT", 1500, mavlink.MAV_PARAM_TYPE_INT32, 30, 300000),
+            ParamSpec("DISARM_DELAY", 10, mavlink.MAV_PARAM_TYPE_INT8, 0, 127),
         )
 
     def check_mode(self, mode: FlightMode, view: FlightView) -> ModeRequest:
@@ -192,12 +218,26 @@ class Px4Personality:
     setpoints_lift_off = True  # OFFBOARD with a climb setpoint takes off
     guided_needs_stream = True
     flight_sw_version = (1 << 24) | (14 << 16) | (0 << 8) | 255  # 1.14.0 release
+    setpoint_rules = SetpointRules.PX4
+    refusal_stops = False  # PX4 logs and drops the message; the last setpoint stays
+    position_targets_expire = True  # COM_OF_LOSS_T applies to every offboard setpoint
+    # MPC_XY_CRUISE 5 m/s, MPC_Z_V_AUTO_UP 3, MPC_Z_V_AUTO_DN 1.5; NAV_ACC_RAD or param2
+    auto = AutoProfile(5.0, 3.0, 1.5, hold_at_end=False, radius_from_item=True)
+    rtl_alt_param = "RTL_RETURN_ALT"
+    rtl_alt_scale = 1.0
+    mission_start_needs_command = False
+    arms_in_mission = True
+    pilot_throttle_modes: frozenset[FlightMode] = frozenset()  # AUTO.LOITER needs no RC
+    no_rc_descent_mps = 0.0
+    disarm_delay_param = "COM_DISARM_PRFLT"
 
     def params(self) -> tuple[ParamSpec, ...]:
         return (
             ParamSpec("COM_OF_LOSS_T", 1.0, mavlink.MAV_PARAM_TYPE_REAL32, 0.0, 60.0),
             ParamSpec("MIS_TAKEOFF_ALT", 2.5, mavlink.MAV_PARAM_TYPE_REAL32, 1.0, 100.0),
             ParamSpec("MAV_SYS_ID", 1, mavlink.MAV_PARAM_TYPE_INT32, 1, 255),
+            ParamSpec("RTL_RETURN_ALT", 60.0, mavlink.MAV_PARAM_TYPE_REAL32, 0.0, 150.0),
+            ParamSpec("COM_DISARM_PRFLT", 10.0, mavlink.MAV_PARAM_TYPE_REAL32, -1.0, 20.0),
         )
 
     def check_mode(self, mode: FlightMode, view: FlightView) -> ModeRequest:
