@@ -390,12 +390,12 @@ def main() -> int:
 
     from geoavoid_mav.cli.mission_control import START  # noqa: PLC0415
     from geoavoid_mav.cli.mission_transfer import (  # noqa: PLC0415
-        SERVICE,
         load_for_upload,
         open_ground_link,
         upload_to_vehicle,
     )
     from geoavoid_mav.mavlink.commands import run_command  # noqa: PLC0415
+    from geoavoid_mav.mavlink.messages import SERVICE_COMPONENT_ID  # noqa: PLC0415
 
     relay_port, service_port, ground_port = free_udp_ports(3)
     py = [sys.executable, "-m", "geoavoid_mav"]
@@ -436,7 +436,10 @@ def main() -> int:
             upload_to_vehicle(ground, mission, params)
             command_id, cparams = START
             for _ in range(40):
-                pending = run_command(ground, command_id, cparams, target=SERVICE, check=False)
+                pending = run_command(
+                    ground, command_id, cparams,
+                    target=(ground.target_system, SERVICE_COMPONENT_ID), check=False,
+                )
                 if pending.accepted:
                     break
                 ground.recv(0.25)

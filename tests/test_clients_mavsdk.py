@@ -33,7 +33,7 @@ from mavsdk.plugins.telemetry import FlightMode, LandedState, Telemetry  # noqa:
 from tests.tools.net import free_udp_port  # noqa: E402
 from tests.tools.processes import Process, geoavoid  # noqa: E402
 
-pytestmark = [pytest.mark.integration, pytest.mark.flight, pytest.mark.slow]
+pytestmark = [pytest.mark.flight, pytest.mark.slow]
 
 WAIT_S = 60.0  # wall-clock deadline of one step (the SITL at 3x: 180 simulated seconds)
 SPEEDUP = "3"

@@ -24,7 +24,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from geoavoid_mav.tlog import TlogWriter, read_tlog, rotated_path
 from tests.tools.processes import REPO_ROOT
 
-pytestmark = [pytest.mark.integration]
+# Each test names its tier: the flights below, and the record format checked on files alone.
 
 GEOAVOID = [sys.executable, "-m", "geoavoid_mav", "--log-level", "warning"]
 

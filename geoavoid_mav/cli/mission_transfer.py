@@ -49,14 +49,12 @@ from pathlib import Path
 
 from geoavoid_mav.cli.mission_cmd import mission_path_for_validation
 from geoavoid_mav.cli.mission_control import (
-    DEFAULT_GROUND_URL,
-    GROUND_COMPONENT_ID,
-    GROUND_SYSTEM_ID,
     HEARTBEAT_TIMEOUT_S,
     add_retry_arguments,
     ground_signing,
     policy_from_args,
 )
+from geoavoid_mav.cli.options import LinkIdentity, add_vehicle_link_options
 from geoavoid_mav.errors import ConfigError, LinkError, ProtocolError
 from geoavoid_mav.files import Home, Mission, dump_mission_yaml, load_mission
 from geoavoid_mav.mavlink.commands import OPERATOR_POLICY, RetryPolicy
@@ -64,7 +62,6 @@ from geoavoid_mav.mavlink.link import MavlinkLink
 from geoavoid_mav.mavlink.messages import (
     AUTOPILOT_COMPONENT_ID,
     SERVICE_COMPONENT_ID,
-    SYSTEM_ID,
     mavlink,
 )
 from geoavoid_mav.mavlink.mission_client import download_mission, upload_mission
@@ -77,7 +74,6 @@ from geoavoid_mav.mavlink.mission_items import (
     stored_alike,
     waypoint_params_lost,
 )
-from geoavoid_mav.mavlink.signing import add_signing_arguments
 from geoavoid_mav.service.params import PARAM_SPECS
 
 Message = mavlink.MAVLink_message
@@ -88,8 +84,6 @@ _FIN_APP_DEFAULT_M = next(spec.default for spec in PARAM_SPECS if spec.name == "
 HOME_TIMEOUT_S = 5.0  # HOME_POSITION comes at 1 Hz from PX4, ArduPilot and the SITL
 HOME_REQUEST_PERIOD_S = 1.0
 MISSION_TIMEOUT_S = 0.5  # per-request wait of the mission protocol (retried per item)
-SERVICE = (SYSTEM_ID, SERVICE_COMPONENT_ID)
-AUTOPILOT = (SYSTEM_ID, AUTOPILOT_COMPONENT_ID)
 
 #: GA_* parameter of component 191 for each ``guidance:`` key of a mission file.
 PARAM_OF_FIELD: dict[str, str] = {spec.field: spec.name for spec in PARAM_SPECS}
@@ -132,13 +126,17 @@ def load_for_upload(path: Path) -> tuple[Mission, tuple[tuple[str, float], ...]]
     return mission, check_guidance_keys(mission, str(path))
 
 
-def open_ground_link(url: str, signing_key: str | None = None) -> MavlinkLink:
-    """The ground station's link (system 255, component 190) talking to the autopilot,
-    signed with the key file ``signing_key`` when given (checked first: ConfigError)."""
+def open_ground_link(
+    url: str, signing_key: str | None = None, identity: LinkIdentity | None = None
+) -> MavlinkLink:
+    """The ground station's link talking to the autopilot (``identity``: who we are and which
+    system we address, default :class:`~geoavoid_mav.cli.options.LinkIdentity`), signed with
+    the key file ``signing_key`` when given (checked first: ConfigError)."""
+    who = identity or LinkIdentity()
     signing = ground_signing(signing_key)
     return MavlinkLink.open(
-        url, source_system=GROUND_SYSTEM_ID, source_component=GROUND_COMPONENT_ID,
-        signing=signing,
+        url, source_system=who.source_system, source_component=who.source_component,
+        signing=signing, target_system=who.target_system,
     )
 
 
@@ -164,7 +162,7 @@ def read_home(
     next_request = time.monotonic() + HOME_REQUEST_PERIOD_S
     while (remaining := deadline - time.monotonic()) > 0.0:
         for msg in _pump(link, min(remaining, 0.1)):
-            if msg.get_type() == "HOME_POSITION" and msg.get_srcSystem() == SYSTEM_ID:
+            if msg.get_type() == "HOME_POSITION" and msg.get_srcSystem() == link.target_system:
                 return home_from_message(msg)
             if on_message is not None:
                 on_message(msg)
@@ -172,12 +170,12 @@ def read_home(
             next_request = time.monotonic() + HOME_REQUEST_PERIOD_S
             link.send(
                 mavlink.MAVLink_command_long_message(
-                    *AUTOPILOT, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                    link.target_system, AUTOPILOT_COMPONENT_ID, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
                     float(mavlink.MAVLINK_MSG_ID_HOME_POSITION), 0, 0, 0, 0, 0, 0,
                 )
             )
     raise LinkError(
-        f"no HOME_POSITION from system {SYSTEM_ID} on {link.url} within {timeout_s:g} s"
+        f"no HOME_POSITION from system {link.target_system} on {link.url} within {timeout_s:g} s"
     )
 
 
@@ -194,7 +192,8 @@ def set_service_param(
     another value (it refused the set), or does not answer in time.
     """
     msg = mavlink.MAVLink_param_set_message(
-        *SERVICE, name.encode("ascii"), float(value), mavlink.MAV_PARAM_TYPE_REAL32
+        link.target_system, SERVICE_COMPONENT_ID, name.encode("ascii"), float(value),
+        mavlink.MAV_PARAM_TYPE_REAL32,
     )
     wanted = f32(value)
     started = time.monotonic()
@@ -275,10 +274,11 @@ def upload_to_vehicle(
     params = [*params, *lost]
     upload_mission(
         link, items, timeout_s=MISSION_TIMEOUT_S, retries=policy.retries, progress=progress,
-        on_message=on_message,
+        on_message=on_message, target=(link.target_system, AUTOPILOT_COMPONENT_ID),
     )
     read = download_mission(
-        link, timeout_s=MISSION_TIMEOUT_S, retries=policy.retries, on_message=on_message
+        link, timeout_s=MISSION_TIMEOUT_S, retries=policy.retries, on_message=on_message,
+        target=(link.target_system, AUTOPILOT_COMPONENT_ID),
     )
     compare_items(items, read, kept)
     confirmed = tuple(
@@ -334,7 +334,10 @@ def download_from_vehicle(
     info = link.wait_heartbeat(heartbeat_timeout_s)
     with_home_item = info.profile.home_item_at_seq0
     home = read_home(link)
-    items = download_mission(link, timeout_s=MISSION_TIMEOUT_S, retries=policy.retries)
+    items = download_mission(
+        link, timeout_s=MISSION_TIMEOUT_S, retries=policy.retries,
+        target=(link.target_system, AUTOPILOT_COMPONENT_ID),
+    )
     if not items:
         raise ProtocolError("the vehicle has no mission (MISSION_COUNT 0)")
     return mission_from_items(items, home, name, with_home_item=with_home_item)
@@ -353,7 +356,7 @@ def _tty_progress() -> Progress | None:
 
 def _upload(args: argparse.Namespace) -> int:
     mission, params = load_for_upload(Path(args.file))
-    with open_ground_link(args.connect, args.signing_key) as link:
+    with open_ground_link(args.connect, args.signing_key, LinkIdentity.from_args(args)) as link:
         report = upload_to_vehicle(
             link, mission, params, progress=_tty_progress(), policy=policy_from_args(args)
         )
@@ -367,7 +370,7 @@ def _upload(args: argparse.Namespace) -> int:
 
 def _download(args: argparse.Namespace) -> int:
     out = Path(args.output) if args.output is not None else None
-    with open_ground_link(args.connect, args.signing_key) as link:
+    with open_ground_link(args.connect, args.signing_key, LinkIdentity.from_args(args)) as link:
         mission = download_from_vehicle(
             link, mission_name_for(out), policy=policy_from_args(args)
         )
@@ -404,13 +407,7 @@ def register_transfer(mission_subparsers: argparse._SubParsersAction) -> None:
     )
     download.add_argument("-o", "--output", metavar="FILE", help="write here (default stdout)")
     for parser, func in ((upload, _upload), (download, _download)):
-        parser.add_argument(
-            "--connect",
-            default=DEFAULT_GROUND_URL,
-            metavar="URL",
-            help=f"MAVLink URL of the ground link (default {DEFAULT_GROUND_URL})",
-        )
-        add_signing_arguments(parser)
+        add_vehicle_link_options(parser)
         add_retry_arguments(parser)
         parser.set_defaults(func=func)
 

@@ -79,7 +79,6 @@ import yaml
 
 from geoavoid_mav.cli.mission_control import ABORT, START
 from geoavoid_mav.cli.mission_transfer import (
-    SERVICE,
     load_for_upload,
     open_ground_link,
     upload_to_vehicle,
@@ -409,12 +408,16 @@ class _Flight:
                 )
             self.pump(0.1)
 
+    def _service_target(self) -> tuple[int, int]:
+        """The service: component 191 of the vehicle's system."""
+        return (self.link.target_system, SERVICE_COMPONENT_ID)
+
     def start_mission(self) -> None:
         """MAV_CMD_MISSION_START to component 191, retried while it is temporarily refused."""
         command_id, params = START
         for _attempt in range(START_ATTEMPTS):
             pending = run_command(
-                self.link, command_id, params, target=SERVICE, check=False,
+                self.link, command_id, params, target=self._service_target(), check=False,
                 on_message=self.log.take, policy=OPERATOR_POLICY,  # the operator CLI's resends
             )
             if pending.accepted or self.log.first_text(_STARTED_RE) is not None:
@@ -481,7 +484,7 @@ class _Flight:
         command_id, params = ABORT
         with contextlib.suppress(LinkError):
             run_command(
-                self.link, command_id, params, target=SERVICE, check=False,
+                self.link, command_id, params, target=self._service_target(), check=False,
                 on_message=self.log.take,
             )
         deadline = time.monotonic() + STOP_TIMEOUT_S
