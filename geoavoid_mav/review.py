@@ -235,7 +235,8 @@ def replay_flight(
             t_s = t_ms / 1000.0
             if flying and t_s - sampled_t_s >= PERCEIVED_SAMPLE_S:
                 sampled_t_s = t_s
-                _sample_obstacles(clusters, service.feed.obstacles(t_s))
+                x_m, y_m, _ = enu_from_ned(float(msg.x), float(msg.y), float(msg.z))
+                _sample_obstacles(clusters, service.feed.obstacles(t_s, x_m, y_m))
         if now >= next_tick:
             service.timer_tick(now)
             next_tick = now + period_s

@@ -23,7 +23,9 @@ from typing import Any
 
 import pytest
 
+from geoavoid_mav.mavlink.link import MavlinkLink
 from tests.tools.rig import Rig
+from tests.tools.standin import StandInAutopilot
 
 TIERS = ("unit", "integration", "flight")
 
@@ -226,3 +228,18 @@ def rig_factory(tmp_path: Path) -> Iterator[Callable[..., Rig]]:
         rig.service.stop()
         rig.sitl.stop()
         rig.ground.close()
+
+
+@pytest.fixture
+def pair() -> Iterator[tuple[MavlinkLink, StandInAutopilot]]:
+    """A MavlinkLink on an ephemeral loopback port and a :class:`StandInAutopilot` it has
+    heard (heartbeat seen, nothing else pending): the command and retry tests' pair."""
+    link = MavlinkLink.open("udpin:127.0.0.1:0")
+    peer = StandInAutopilot()
+    peer.dest = link.local_address
+    peer.send(peer.heartbeat())
+    link.wait_heartbeat(2.0)
+    link.recv(0.05)
+    yield link, peer
+    peer.close()
+    link.close()

@@ -9,7 +9,7 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl.autopilot.core import DEFAULT_RATES_HZ
-from tests.test_sitl_autopilot_core import Rig
+from tests.tools.sitl_core import Rig
 
 pytestmark = [pytest.mark.unit]
 C = mavlink

@@ -124,7 +124,7 @@ def test_systemd_analyze_verify_is_clean(tmp_path: Path) -> None:
 
 def _source_copy(tmp_path: Path) -> Path:
     """What pip installs, copied so building never writes into the shared work tree."""
-    from tests.test_packaging import source_copy  # noqa: PLC0415 - one list of what ships
+    from tests.tools.packaging import source_copy  # noqa: PLC0415 - one list of what ships
 
     return source_copy(tmp_path)
 

@@ -26,9 +26,8 @@ from geoavoid_mav.mavlink.link import MavlinkLink
 from geoavoid_mav.service.app import build_service
 from geoavoid_mav.service.config import ServiceConfig
 from geoavoid_mav.service.machine import Phase
-from tests.test_mavlink_commands import pair  # noqa: F401 - the fixture
-from tests.test_mavlink_link import StandInAutopilot
 from tests.tools.net import free_udp_port
+from tests.tools.standin import StandInAutopilot
 
 pytestmark = [pytest.mark.integration]
 
@@ -36,7 +35,7 @@ Message = mavlink.MAVLink_message
 
 
 def test_operator_policy_backs_off_and_gives_up_at_its_deadline(
-    pair: tuple[MavlinkLink, StandInAutopilot],  # noqa: F811
+    pair: tuple[MavlinkLink, StandInAutopilot],
 ) -> None:
     """On the sender's own clock: resends at 0.3, 0.75, 1.425 s, ... (x1.5, at most 1 s
     apart); TIMEOUT at the deadline even with retries left; confirmation counts up."""
@@ -166,7 +165,7 @@ def test_a_retried_start_or_abort_is_one_flight_and_one_stop() -> None:
 
 
 def test_a_refused_resend_is_left_to_the_vehicle_state_a_refused_first_send_fails(
-    pair: tuple[MavlinkLink, StandInAutopilot],  # noqa: F811
+    pair: tuple[MavlinkLink, StandInAutopilot],
 ) -> None:
     """The service's command sequences: the first copy's ACK lost, the resend refused (the
     first copy did it: a second NAV_TAKEOFF in the climb): not a failure. A refusal of the

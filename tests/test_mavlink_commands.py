@@ -1,6 +1,7 @@
 """CommandSender and run_command over real UDP against a stand-in autopilot.
 
-The stand-in (tests/test_mavlink_link.py's :class:`StandInAutopilot`) answers COMMAND_LONG the
+The stand-in (tests/tools/standin.py's :class:`StandInAutopilot`, the ``pair`` fixture of
+tests/conftest.py) answers COMMAND_LONG the
 way each test needs: ignore the first sends, refuse, report progress. It is a stand-in because
 the SITL, correctly, never misbehaves like that.
 """
@@ -25,19 +26,6 @@ from geoavoid_mav.mavlink.link import MavlinkLink
 from tests.tools.standin import StandInAutopilot
 
 Message = mavlink.MAVLink_message
-
-
-@pytest.fixture
-def pair() -> tuple[MavlinkLink, StandInAutopilot]:
-    link = MavlinkLink.open("udpin:127.0.0.1:0")
-    peer = StandInAutopilot()
-    peer.dest = link.local_address
-    peer.send(peer.heartbeat())
-    link.wait_heartbeat(2.0)
-    link.recv(0.05)
-    yield link, peer
-    peer.close()
-    link.close()
 
 
 def _ack(peer: StandInAutopilot, msg: Message, result: int, progress: int = 0) -> Message:

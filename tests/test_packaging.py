@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -24,25 +23,10 @@ from pathlib import Path
 import pytest
 
 from tests.tools.net import LOOPBACK, free_udp_ports
+from tests.tools.packaging import source_copy
 from tests.tools.processes import REPO_ROOT
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
-
-SOURCE_PARTS = ("pyproject.toml", "setup.py", "README.md", "LICENSE")
-SOURCE_TREES = ("geoavoid_mav", "sitl", "configs")
-
-
-def source_copy(into: Path) -> Path:
-    """What the wheel is built from, copied so building never writes into the work tree."""
-    src = into / "src"
-    src.mkdir()
-    for name in SOURCE_PARTS:
-        shutil.copy(REPO_ROOT / name, src / name)
-    ignore = shutil.ignore_patterns("__pycache__", "*.pyc")
-    for tree in SOURCE_TREES:
-        shutil.copytree(REPO_ROOT / tree, src / tree, ignore=ignore)
-    return src
-
 
 def _clean_env() -> dict[str, str]:
     return {

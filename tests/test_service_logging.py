@@ -140,7 +140,7 @@ def test_auto_engaged_is_told_at_once_and_the_journal_has_priorities(autopilot: 
             _texts(autopilot_link, 0.6, guided)
             again = _texts(autopilot_link, 0.6, auto)
             assert [t for _, t in again if t == AUTO_TEXT] == [AUTO_TEXT]
-        time.sleep(3.0)  # no more heartbeats: the link is declared lost after 2.5 s
+        time.sleep(4.5)  # no more messages: the link is declared lost after 2.5 s of silence
         proc.send_signal(signal.SIGTERM)
         out, err = proc.communicate(timeout=30)
     finally:
@@ -152,7 +152,7 @@ def test_auto_engaged_is_told_at_once_and_the_journal_has_priorities(autopilot: 
     assert f"<6>geoavoid serve: autopilot {name} found" in lines
     assert "<6>geoavoid serve: autopilot link up" in lines
     assert lines.count("<2>geoavoid serve: AUTO flies the mission WITHOUT avoidance") == 2
-    assert "<2>geoavoid serve: autopilot heartbeat lost" in lines
+    assert any(ln.startswith("<2>geoavoid serve: autopilot link lost") for ln in lines), lines
     assert any(ln.startswith("<6>geoavoid serve: config ") for ln in lines)
     assert all(ln.startswith("<") for ln in lines), lines  # every line has its priority
     assert "geoavoid serve: stats " in out  # the exit line stays on stdout

@@ -19,7 +19,7 @@ from sitl.autopilot.personality import PERSONALITIES, Phase
 from sitl.sensors.obstacle import ObstacleSensor
 from sitl.vehicle import SimVehicle
 from sitl.world import SimWorld
-from tests.test_sitl_autopilot_core import VEHICLE, Wire
+from tests.tools.sitl_core import VEHICLE, Wire
 
 pytestmark = [pytest.mark.unit]
 REL = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT

@@ -14,7 +14,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from geoavoid_mav import frames
 from geoavoid_mav.mavlink.modes import FlightMode
 from sitl.control.setpoints import Trajectory
-from tests.test_sitl_autopilot_core import Rig
+from tests.tools.sitl_core import Rig
 
 pytestmark = [pytest.mark.unit]
 
