@@ -263,8 +263,16 @@ def test_mavproxy_lists_and_sets_the_services_ga_parameters(tmp_path: Path) -> N
                               and m.get_srcComponent() == 191 and m.param_id == "GA_K1",
                               STEP_TIMEOUT_S)  # fmt: skip
         assert changed.param_value == pytest.approx(1.1)
-        gcs.write("param show GA_K1")
-        gcs.wait_for(r"GA_K1\s+1\.10*\d*\s*$", STEP_TIMEOUT_S)
+        # MAVProxy shows its cached value, updated when its own copy of that PARAM_VALUE is
+        # read: on a busy machine a show right after the set may still print 0.8, so ask again.
+        deadline = time.monotonic() + STEP_TIMEOUT_S
+        while True:
+            gcs.write("param show GA_K1")
+            shown = gcs.wait_for(r"GA_K1\s+(\S+)\s*$", STEP_TIMEOUT_S)
+            if shown.group(1).startswith("1.1"):
+                break
+            assert time.monotonic() < deadline, f"MAVProxy still shows GA_K1 {shown.group(1)}"
+            time.sleep(0.5)
         client.received.clear()
         gcs.write("param set GA_K1 500")  # outside 0.01..20: refused, the old value stays
         kept = client.wait(lambda m: m.get_type() == "PARAM_VALUE"

@@ -32,6 +32,9 @@ pytestmark = [
     pytest.mark.real_autopilot,
     pytest.mark.flight,
     pytest.mark.slow,
+    # PX4 SITL runs as instance 0 only (fixed ports, system 1): every module that boots it
+    # shares this group, so xdist's loadgroup never runs two at once.
+    pytest.mark.xdist_group("px4_sitl"),
     pytest.mark.skipif(
         px4_tarball() is None,
         reason="PX4 SITL not found at ../shared/bin/px4-sih-v1.15.4.tar.gz (or $PX4_SITL_TARBALL)",
