@@ -287,6 +287,19 @@ class _Sequence:
             self.status = CommandStatus.ACCEPTED
 
 
+#: Latency samples the summary's percentiles are taken over: the newest 65 536 (about 22 min
+#: at 50 Hz; each ring about 1 MB full). A flight shorter than that sees every sample, as before.
+LATENCY_WINDOW = 1 << 16
+
+
+@dataclass(frozen=True)
+class LatencyPercentiles:
+    """Percentiles of one latency ring, milliseconds (NaN when it is empty)."""
+
+    median_ms: float
+    p99_ms: float
+
+
 @dataclass
 class Counters:
     """What the service counted since start (read by tests and the final log line)."""
@@ -300,10 +313,34 @@ class Counters:
     setpoints_link_down: int = 0  # must stay 0: no setpoint while the heartbeat is lost
     scans_dropped: int = 0  # pending scans dropped unprocessed (MAX_PENDING_SCANS)
     resumes: int = 0  # flights resumed after a blip (HELD -> RESUMING -> FLYING)
-    latency_s: list[float] = field(default_factory=list)
-    #: CPU seconds (this thread) from the receive call's return to the setpoint's send, per
-    #: answered LOCAL_POSITION_NED: what the service itself spends, whatever the machine's load
-    latency_cpu_s: list[float] = field(default_factory=list)
+    #: Wall seconds from the receive call's return to the setpoint's send, per answered
+    #: LOCAL_POSITION_NED: the newest LATENCY_WINDOW only, so months of flight hold no more.
+    latency_s: collections.deque[float] = field(
+        default_factory=lambda: collections.deque(maxlen=LATENCY_WINDOW)
+    )
+    #: CPU seconds (this thread) over the same span: what the service itself spends, whatever
+    #: the machine's load (same window).
+    latency_cpu_s: collections.deque[float] = field(
+        default_factory=lambda: collections.deque(maxlen=LATENCY_WINDOW)
+    )
+    latency_measured: int = 0  # setpoints whose latency was measured since start (not capped)
+
+    def add_latency(self, wall_s: float, cpu_s: float) -> None:
+        """One answered position's latency (the rings drop their oldest when full)."""
+        self.latency_s.append(wall_s)
+        self.latency_cpu_s.append(cpu_s)
+        self.latency_measured += 1
+
+    def latency_ms(self, cpu: bool = False) -> LatencyPercentiles:
+        """Median and p99 in ms of the window (wall, or CPU with ``cpu``); NaN without samples."""
+        values = sorted(self.latency_cpu_s if cpu else self.latency_s)
+
+        def pct(q: float) -> float:
+            if not values:
+                return math.nan
+            return values[min(len(values) - 1, int(q * len(values)))] * 1e3
+
+        return LatencyPercentiles(median_ms=pct(0.5), p99_ms=pct(0.99))
 
 
 class Service:
@@ -761,8 +798,9 @@ class Service:
                 self._phase_sent_t_s = t_s
             self._answered_ms = max(self._answered_ms, t_ms)
         if kind is not SetpointKind.NONE and received:
-            self.counters.latency_s.append(self._wall() - self._recv_wall_s)
-            self.counters.latency_cpu_s.append(time.thread_time() - self._recv_cpu_s)
+            self.counters.add_latency(
+                self._wall() - self._recv_wall_s, time.thread_time() - self._recv_cpu_s
+            )
         # Deferred work, after the answer went out: telemetry, rerun, then perception.
         if diag is not None:
             self._telemetry(t_ms, t_s, diag)
@@ -1317,15 +1355,12 @@ class Service:
     # ------------------------------------------------------------------ the outer loop
 
     def summary(self) -> dict[str, object]:
-        """Counters and the LOCAL_POSITION_NED -> setpoint latency (for the exit log line)."""
-        lat = sorted(self.counters.latency_s)
-        cpu = sorted(self.counters.latency_cpu_s)
+        """Counters and the LOCAL_POSITION_NED -> setpoint latency (for the exit log line).
 
-        def pct(values: list[float], q: float) -> float:
-            if not values:
-                return math.nan
-            return values[min(len(values) - 1, int(q * len(values)))] * 1e3
-
+        The latency percentiles are over the newest LATENCY_WINDOW samples; ``latency_samples``
+        counts every sample since start."""
+        lat = self.counters.latency_ms()
+        cpu = self.counters.latency_ms(cpu=True)
         return {
             "phase": self.state.phase.value,
             "reason": self.state.reason.value,
@@ -1333,11 +1368,11 @@ class Service:
             "setpoints": self.setpoints.stats.sent,
             "guidance_steps": self.counters.guidance_steps,
             "timer_setpoints": self.counters.timer_setpoints,
-            "latency_median_ms": round(pct(lat, 0.5), 3),
-            "latency_p99_ms": round(pct(lat, 0.99), 3),
-            "latency_cpu_median_ms": round(pct(cpu, 0.5), 3),
-            "latency_cpu_p99_ms": round(pct(cpu, 0.99), 3),
-            "latency_samples": len(lat),
+            "latency_median_ms": round(lat.median_ms, 3),
+            "latency_p99_ms": round(lat.p99_ms, 3),
+            "latency_cpu_median_ms": round(cpu.median_ms, 3),
+            "latency_cpu_p99_ms": round(cpu.p99_ms, 3),
+            "latency_samples": self.counters.latency_measured,
             "scans_dropped": self.counters.scans_dropped,
             "setpoints_link_down": self.counters.setpoints_link_down,
             "frames_logged": self.counters.frames_logged,
