@@ -171,7 +171,7 @@ def test_a_refused_resend_is_left_to_the_vehicle_state_a_refused_first_send_fail
     """The service's command sequences: the first copy's ACK lost, the resend refused (the
     first copy did it: a second NAV_TAKEOFF in the climb): not a failure. A refusal of the
     first copy is one."""
-    from geoavoid_mav.mavlink.commands import CommandSpec  # noqa: PLC0415
+    from geoavoid_mav.mavlink.command_spec import CommandSpec  # noqa: PLC0415
     from geoavoid_mav.service.machine import CommandStatus  # noqa: PLC0415
     from geoavoid_mav.service.runner import _Sequence  # noqa: PLC0415
 

@@ -37,6 +37,9 @@ VELOCITY_SETPOINT_FRAMES: frozenset[int] = frozenset(
     {mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_NED}
 )
 
+#: NAMED_VALUE_FLOAT.name of the companion's answer to each LOCAL_POSITION_NED outside the
+#: setpoint stream (its phase): what a lockstep simulator steps on.
+PHASE_ANSWER_NAME = "GA_PHASE"
 
 
 def new_encoder(source_system: int, source_component: int) -> mavlink.MAVLink:

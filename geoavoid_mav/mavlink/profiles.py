@@ -33,7 +33,7 @@ from dataclasses import dataclass
 from typing import Protocol
 
 from geoavoid_mav.errors import ConfigError, LinkError
-from geoavoid_mav.mavlink.commands import CommandSpec
+from geoavoid_mav.mavlink.command_spec import CommandSpec
 from geoavoid_mav.mavlink.messages import AUTOPILOT_COMPONENT_ID, SYSTEM_ID, mavlink
 from geoavoid_mav.mavlink.modes import (
     ARDUPILOT_MODES,

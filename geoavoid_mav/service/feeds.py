@@ -19,7 +19,6 @@ import numpy as np
 from geoavoid_mav.errors import GeoavoidError
 from geoavoid_mav.files import Home
 from geoavoid_mav.files.mission import Frame
-from geoavoid_mav.files.mission import OnArrival as FileOnArrival
 from geoavoid_mav.guidance import Obstacles
 from geoavoid_mav.mavlink.link import MessageLink
 from geoavoid_mav.mavlink.messages import mavlink
@@ -30,7 +29,7 @@ from geoavoid_mav.perception import (
     PerceptionConfig,
     PoseEnu,
 )
-from geoavoid_mav.service.machine import MissionStatus, OnArrival
+from geoavoid_mav.service.machine import MissionStatus
 from geoavoid_mav.service.runner import LoadedMission
 
 Message = mavlink.MAVLink_message
@@ -215,9 +214,7 @@ class MavlinkMissionSource:
             altitude_m=float(mission.altitude_m),
             speed_mps=float(mission.speed_mps),
             final_approach_m=float(mission.final_approach_m),
-            on_arrival=OnArrival.LAND
-            if mission.on_arrival is FileOnArrival.LAND
-            else OnArrival.HOLD,
+            on_arrival=mission.on_arrival,
             path_xy_m=path,
         )
 

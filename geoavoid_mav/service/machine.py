@@ -44,6 +44,8 @@ import math
 from dataclasses import dataclass, replace
 from enum import Enum
 
+from geoavoid_mav.files.mission import OnArrival  # the mission file's, one definition
+
 
 class Phase(Enum):
     """Where the service is in a mission."""
@@ -137,13 +139,6 @@ class CommandStatus(Enum):
     PENDING = "pending"
     ACCEPTED = "accepted"
     FAILED = "failed"
-
-
-class OnArrival(Enum):
-    """What the vehicle does at T (mission file ``on_arrival``)."""
-
-    HOLD = "hold"
-    LAND = "land"
 
 
 @dataclass(frozen=True)

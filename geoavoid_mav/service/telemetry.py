@@ -24,7 +24,7 @@ import math
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from geoavoid_mav.guidance import Diagnostics
-from geoavoid_mav.mavlink.messages import statustext
+from geoavoid_mav.mavlink.messages import PHASE_ANSWER_NAME, statustext
 from geoavoid_mav.service.machine import Phase, StopReason
 
 NAMED_VALUE_MAX_LEN = 10
@@ -42,8 +42,6 @@ NAMED_VALUES: tuple[tuple[str, str], ...] = (
 assert all(len(name) <= NAMED_VALUE_MAX_LEN for name, _ in NAMED_VALUES)  # table constant
 
 
-#: NAMED_VALUE_FLOAT.name of the per-LOCAL_POSITION_NED answer outside the setpoint stream.
-PHASE_ANSWER_NAME = "GA_PHASE"
 #: GA_PHASE values: the phases in their declaration order (IDLE 0, LOADING 1 ... STOOD_DOWN 11,
 #: HELD 12, RESUMING 13).
 PHASE_NUMBERS: dict[Phase, int] = {phase: i for i, phase in enumerate(Phase)}
