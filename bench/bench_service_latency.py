@@ -388,12 +388,9 @@ def main() -> int:
     if not (args.duration_s > 0 and args.flood_hz >= 0):
         parser.error("--duration-s must be > 0 and --flood-hz >= 0")
 
-    from geoavoid_mav.cli.mission_control import START  # noqa: PLC0415
-    from geoavoid_mav.cli.mission_transfer import (  # noqa: PLC0415
-        load_for_upload,
-        open_ground_link,
-        upload_to_vehicle,
-    )
+    from geoavoid_mav.ground.control import START  # noqa: PLC0415
+    from geoavoid_mav.ground.link import open_ground_link  # noqa: PLC0415
+    from geoavoid_mav.ground.transfer import load_for_upload, upload_to_vehicle  # noqa: PLC0415
     from geoavoid_mav.mavlink.commands import run_command  # noqa: PLC0415
     from geoavoid_mav.mavlink.messages import SERVICE_COMPONENT_ID  # noqa: PLC0415
 

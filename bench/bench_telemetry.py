@@ -33,8 +33,8 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from geoavoid_mav.cli.mission_control import START  # noqa: E402
-from geoavoid_mav.cli.mission_transfer import load_for_upload, upload_to_vehicle  # noqa: E402
+from geoavoid_mav.ground.control import START  # noqa: E402
+from geoavoid_mav.ground.transfer import load_for_upload, upload_to_vehicle  # noqa: E402
 from geoavoid_mav.mavlink.commands import run_command  # noqa: E402
 from geoavoid_mav.mavlink.link import MavlinkLink  # noqa: E402
 from geoavoid_mav.mavlink.messages import SERVICE_COMPONENT_ID, SYSTEM_ID, mavlink  # noqa: E402

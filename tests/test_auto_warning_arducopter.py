@@ -23,8 +23,8 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from geoavoid_mav.cli.mission_transfer import load_for_upload, read_home
 from geoavoid_mav.errors import LinkError, ProtocolError
+from geoavoid_mav.ground.transfer import load_for_upload, read_home
 from geoavoid_mav.mavlink.commands import run_command
 from geoavoid_mav.mavlink.link import MavlinkLink
 from geoavoid_mav.mavlink.mission_client import upload_mission

@@ -14,8 +14,8 @@ import time
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from geoavoid_mav.cli.mission_transfer import set_service_param
 from geoavoid_mav.errors import ProtocolError
+from geoavoid_mav.ground.transfer import set_service_param
 from geoavoid_mav.mavlink.commands import (
     OPERATOR_POLICY,
     CommandResult,

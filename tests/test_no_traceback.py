@@ -90,7 +90,7 @@ def test_bad_paths_exit_with_their_code_and_one_line(
     monkeypatch.delenv("JOURNAL_STREAM", raising=False)
     monkeypatch.chdir(paths["dir"])
     if name == "start no vehicle":
-        monkeypatch.setattr("geoavoid_mav.cli.mission_control.HEARTBEAT_TIMEOUT_S", 0.3)
+        monkeypatch.setattr("geoavoid_mav.ground.link.HEARTBEAT_TIMEOUT_S", 0.3)
     args = ["--log-level", "warning", *(a.format(**paths) for a in argv)]
     assert main(args) == code
     err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]

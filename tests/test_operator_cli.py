@@ -29,8 +29,8 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from geoavoid_mav.cli.mission_transfer import compare_items
 from geoavoid_mav.files import Mission, dump_mission_yaml, load_mission, load_world
+from geoavoid_mav.ground.transfer import compare_items
 from geoavoid_mav.mavlink.mission_client import download_mission
 from geoavoid_mav.mavlink.mission_items import items_from_mission
 from tests.tools.configs import CONFIGS

@@ -17,8 +17,8 @@ import importlib
 from collections.abc import Callable
 from pathlib import Path
 
-from geoavoid_mav.files import Frame, Home, Mission, load_mission
-from geoavoid_mav.path import ReferencePath
+from geoavoid_mav.files import load_mission
+from geoavoid_mav.ground.transfer import mission_path_for_validation
 from geoavoid_mav.util.paths import check_output_file
 
 # (module, function) pairs that add more actions to the ``mission`` group, in help order.
@@ -26,19 +26,6 @@ MISSION_EXTENSIONS: tuple[tuple[str, str], ...] = (
     ("geoavoid_mav.cli.mission_transfer", "register_transfer"),
     ("geoavoid_mav.cli.mission_control", "register_control"),
 )
-
-
-def mission_path_for_validation(mission: Mission) -> ReferencePath:
-    """The mission's reference path without a vehicle's home.
-
-    ``global`` missions are placed with S as the origin: the path's shape and length do not
-    depend on where home is (the tangent-plane error over a mission's span is sub-millimetre).
-    """
-    home = None
-    if mission.frame is Frame.GLOBAL:
-        first = mission.waypoints[0]
-        home = Home(lat=first.x, lon=first.y, alt_m=0.0)
-    return mission.reference_path(home)
 
 
 def _validate(args: argparse.Namespace) -> int:

@@ -1,7 +1,8 @@
 """``geoavoid mission start|abort [LINK OPTIONS]``: tell the service to fly, or to stop and hold.
 
 Registered into the ``mission`` subcommand group by :mod:`geoavoid_mav.cli.mission_cmd`
-(``register_control(mission_subparsers)``). Each sends one COMMAND_LONG to the service
+(``register_control(mission_subparsers)``); the operations are
+:mod:`geoavoid_mav.ground.control`'s. Each sends one COMMAND_LONG to the service
 (``--target-system``, component 191) through the autopilot's routing and waits for its
 COMMAND_ACK (the link options: :mod:`geoavoid_mav.cli.options`):
 
@@ -22,40 +23,10 @@ from __future__ import annotations
 
 import argparse
 
-from geoavoid_mav.cli.options import (
-    DEFAULT_GROUND_URL,
-    DEFAULT_SOURCE_COMPONENT,
-    DEFAULT_SOURCE_SYSTEM,
-    LinkIdentity,
-    add_vehicle_link_options,
-)
+from geoavoid_mav.cli.options import add_vehicle_link_options, identity_from_args
 from geoavoid_mav.errors import ConfigError
-from geoavoid_mav.mavlink.commands import OPERATOR_POLICY, RetryPolicy, run_command
-from geoavoid_mav.mavlink.link import MavlinkLink, SigningConfig
-from geoavoid_mav.mavlink.messages import SERVICE_COMPONENT_ID, mavlink
-from geoavoid_mav.mavlink.signing import load_signing_key
-
-#: the CLI's default identity (cli/options.py: not QGroundControl's nor MAVProxy's)
-GROUND_SYSTEM_ID = DEFAULT_SOURCE_SYSTEM
-GROUND_COMPONENT_ID = DEFAULT_SOURCE_COMPONENT
-HEARTBEAT_TIMEOUT_S = 5.0
-
-START = (mavlink.MAV_CMD_MISSION_START, (0.0, 0.0))
-ABORT = (mavlink.MAV_CMD_DO_PAUSE_CONTINUE, (0.0,))
-
-
-__all__ = [
-    "DEFAULT_GROUND_URL", "GROUND_COMPONENT_ID", "GROUND_SYSTEM_ID", "HEARTBEAT_TIMEOUT_S",
-    "ground_signing", "send_service_command",
-]
-
-
-def ground_signing(key_file: str | None) -> SigningConfig | None:
-    """``--signing-key FILE`` -> the ground link's signing (None without the option); the
-    key file is checked (ConfigError naming it, exit 2) before anything is sent."""
-    if key_file is None:
-        return None
-    return SigningConfig(load_signing_key(key_file, what="--signing-key").secret)
+from geoavoid_mav.ground.control import ABORT, START, send_service_command
+from geoavoid_mav.mavlink.commands import OPERATOR_POLICY, RetryPolicy
 
 
 def add_retry_arguments(parser: argparse.ArgumentParser) -> None:
@@ -84,33 +55,9 @@ def policy_from_args(args: argparse.Namespace) -> RetryPolicy:
     return OPERATOR_POLICY.operator(timeout_s=timeout_s, retries=retries)
 
 
-def send_service_command(
-    url: str,
-    command: tuple[int, tuple[float, ...]],
-    signing_key: str | None = None,
-    policy: RetryPolicy = OPERATOR_POLICY,
-    identity: LinkIdentity | None = None,
-) -> int:
-    """Send one command to component 191 and wait for the ACK (resent by ``policy``); raises
-    the project's errors."""
-    command_id, params = command
-    who = identity or LinkIdentity()
-    signing = ground_signing(signing_key)
-    with MavlinkLink.open(
-        url, source_system=who.source_system, source_component=who.source_component,
-        signing=signing, target_system=who.target_system,
-    ) as link:
-        link.wait_heartbeat(HEARTBEAT_TIMEOUT_S)
-        run_command(
-            link, command_id, params, target=(who.target_system, SERVICE_COMPONENT_ID),
-            policy=policy,
-        )
-    return 0
-
-
 def _start(args: argparse.Namespace) -> int:
     send_service_command(
-        args.connect, START, args.signing_key, policy_from_args(args), LinkIdentity.from_args(args)
+        args.connect, START, args.signing_key, policy_from_args(args), identity_from_args(args)
     )
     print("mission start accepted by the service")
     return 0
@@ -118,7 +65,7 @@ def _start(args: argparse.Namespace) -> int:
 
 def _abort(args: argparse.Namespace) -> int:
     send_service_command(
-        args.connect, ABORT, args.signing_key, policy_from_args(args), LinkIdentity.from_args(args)
+        args.connect, ABORT, args.signing_key, policy_from_args(args), identity_from_args(args)
     )
     print("mission abort accepted: the service holds")
     return 0

@@ -11,7 +11,7 @@ What runs (all on 127.0.0.1, free UDP ports picked by the OS):
   its output goes to DIR/serve.log;
 - this process as the operator on the ground port: the mission is uploaded, read back and its
   ``guidance:`` block set as GA_* parameters by the same code as ``geoavoid mission upload``
-  (:func:`geoavoid_mav.cli.mission_transfer.upload_to_vehicle`), then MAV_CMD_MISSION_START is
+  (:func:`geoavoid_mav.ground.transfer.upload_to_vehicle`), then MAV_CMD_MISSION_START is
   sent to component 191 as ``geoavoid mission start`` does.
 
 The flight ends when the service reports DONE, STOPPED or STOOD_DOWN (its STATUSTEXT
@@ -77,14 +77,11 @@ from typing import IO, Any
 import numpy as np
 import yaml
 
-from geoavoid_mav.cli.mission_control import ABORT, START
-from geoavoid_mav.cli.mission_transfer import (
-    load_for_upload,
-    open_ground_link,
-    upload_to_vehicle,
-)
 from geoavoid_mav.errors import ConfigError, FlightError, LinkError, ProtocolError
 from geoavoid_mav.files import load_world
+from geoavoid_mav.ground.control import ABORT, START
+from geoavoid_mav.ground.link import open_ground_link
+from geoavoid_mav.ground.transfer import load_for_upload, upload_to_vehicle
 from geoavoid_mav.guidance import GuidanceParams, Mode, Side
 from geoavoid_mav.mavlink.commands import OPERATOR_POLICY, run_command
 from geoavoid_mav.mavlink.link import MavlinkLink
