@@ -126,6 +126,17 @@ def test_paper_example1(example1_paper) -> None:
     assert 15.0 < summary.flight_time_s < 19.0
 
 
+def test_escape_on_the_paper_settings_keeps_the_episodes_side_and_counts_the_graze() -> None:
+    """Without the exit angle the paper's settings graze R in ESCAPE (velocity radial at the
+    closest sample): O1 is still passed on the LEFT its episodes latched, and the 1.2 um dip
+    inside contact is a collision, shown below 1.35 m."""
+    _, summary = fly_example(1, GuidanceParams.paper(avoid_exit_angle_rad=0.0))
+    assert {e.side for e in summary.avoidance_episodes if e.obstacle == "O1"} == {"left"}
+    assert [o.side for o in summary.obstacles] == ["left", "right"]
+    assert summary.collided
+    assert min(o.min_distance_m for o in summary.obstacles) == pytest.approx(1.3499)
+
+
 def test_paper_example2(example2_paper) -> None:
     record, summary = example2_paper
     check_example(summary, record, 5.6, 1.35)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -90,12 +91,50 @@ def test_success_needs_no_collision_stop_near_t_and_the_time_limit() -> None:
     assert not late.success
 
 
-def test_collision_is_decided_on_the_rounded_distance() -> None:
-    # 1.3499996 m rounds to 1.35 = R_ob + R_mc: touching, not colliding; 1.3499 is a collision.
-    for offset, collided in ((1.3499996, False), (1.3499, True)):
+def test_collision_is_decided_on_the_unrounded_distance() -> None:
+    # Contact is R_ob + R_mc = 1.35 m. 1.2 um inside it is a collision, and the file shows the
+    # distance below contact (1.3499, never rounded up to 1.3500); 1.35 exactly is touching.
+    for offset, collided, shown in (
+        (1.3499988, True, 1.3499),
+        (1.3499, True, 1.3499),
+        (1.35, False, 1.35),
+        (1.35004, False, 1.35),  # outside contact: rounded as every distance is
+    ):
         summary = score(straight_record(()), (WorldObstacle("A", 5.0, -offset, 1.0),))
-        assert summary.collided is collided
-        assert summary.obstacles[0].min_distance_m == round(offset, 4)
+        assert summary.collided is collided, offset
+        assert summary.obstacles[0].min_distance_m == shown, offset
+        assert (summary.obstacles[0].min_distance_m < 1.35) is collided  # self-consistent
+
+
+def escape_record(episodes: tuple[EpisodeRecord, ...]) -> FlightRecord:
+    """East along y = 0, but at the sample nearest the obstacle at (5, -1.5) the velocity
+    points straight away from it (north, as ESCAPE flies): the old rule's tie."""
+    record = straight_record(episodes)
+    k = int(np.argmin(np.abs(record.x_m - 5.0)))
+    vx, vy = record.vx_mps.copy(), record.vy_mps.copy()
+    vx[k], vy[k] = 0.0, 1.0
+    return dataclasses.replace(record, vx_mps=vx, vy_mps=vy)
+
+
+def test_side_comes_from_the_episodes_not_the_velocity_at_the_closest_sample() -> None:
+    obstacle = (WorldObstacle("A", 5.0, -1.5, 1.0),)
+    left = (EpisodeRecord((5.0, -1.5), Side.LEFT, 3.0, 4.0),)
+    assert score(escape_record(left), obstacle).obstacles[0].side == "left"
+    right = (EpisodeRecord((5.0, -1.5), Side.RIGHT, 3.0, 4.0),)
+    assert score(escape_record(right), obstacle).obstacles[0].side == "right"
+
+
+def test_episodes_that_disagree_leave_the_side_to_the_angle_swept() -> None:
+    # The track passes A (below it) on the left and B (above it) on the right: A's episodes
+    # latched both sides, B's none; the bearing obstacle -> vehicle turns clockwise past A.
+    flip = (
+        EpisodeRecord((5.0, -1.5), Side.LEFT, 3.0, 3.5),
+        EpisodeRecord((5.0, -1.5), Side.RIGHT, 3.5, 4.5),
+        EpisodeRecord((4.9, 2.0), Side.NONE, 4.0, 5.0),  # no side latched at all
+    )
+    obstacles = OBSTACLES[:2]
+    sides = [o.side for o in score(escape_record(flip), obstacles).obstacles]
+    assert sides == ["left", "right"]
 
 
 def test_json_has_the_contract_keys_in_order() -> None:

@@ -5,13 +5,17 @@
 
 Decisions the contract leaves open, fixed here:
 
-- Distances are rounded to 0.1 mm and times to 1 ms in the file, and ``collided`` is decided on
-  the rounded ``min_distance_m`` so the file is self-consistent (``collided`` iff some
-  ``min_distance_m < radius_m + vehicle_radius_m``). A flight riding the risk circle with zero
-  margin (the paper's setting) dips below R by well under a micrometre in discrete time.
-- ``side`` of an obstacle comes from the truth track: at the sample of least distance, the
-  obstacle lies to the right of the direction of travel -> the vehicle passed on the ``left``.
-  It is ``none`` when no avoidance episode is attributed to that obstacle.
+- ``collided`` is decided on the unrounded truth distance: any penetration of contact
+  (R_ob + R_mc), even a micrometre one, is a collision. Distances are rounded to 0.1 mm and times
+  to 1 ms in the file, except that a distance inside contact is never rounded up to it (it is
+  rounded down instead), so the file stays self-consistent: ``collided`` iff some
+  ``min_distance_m < radius_m + vehicle_radius_m``.
+- ``side`` of an obstacle is the side of the avoidance episodes attributed to it (the
+  guidance's own choice, latched per episode). Where those disagree (the side changed between
+  episodes) the truth track decides: the angle the obstacle-to-vehicle bearing sweeps over the
+  flight, clockwise (the obstacle passed on the vehicle's right) -> ``left``. Never the velocity
+  at one sample: in ESCAPE it points away from the obstacle, tying the side. It is ``none``
+  when no avoidance episode is attributed to that obstacle.
 - An episode is attributed to the world obstacle whose centre (at the episode's start time)
   is nearest the sensed centre.
 - ``reached_target``: the last sample is within target_tol_m (0.2 m) of T and slower than
@@ -132,6 +136,29 @@ def _side_name(side: Side | int) -> str:
     return {Side.LEFT: "left", Side.RIGHT: "right"}.get(Side(int(side)), "none")
 
 
+def _reported_distance(least_m: float, contact_m: float) -> float:
+    """The least distance as the file gives it: to 0.1 mm, a penetration never shown as contact."""
+    shown = round(least_m, _DIST_DIGITS)
+    if least_m < contact_m <= shown:
+        shown = math.floor(least_m * 10**_DIST_DIGITS) / 10**_DIST_DIGITS
+    return shown
+
+
+def _side_swept(rel_x_m: np.ndarray, rel_y_m: np.ndarray) -> str:
+    """``left`` / ``right`` from the angle the bearing obstacle -> vehicle sweeps over the track.
+
+    Passing an obstacle on its left (the obstacle on the vehicle's right) turns that bearing
+    clockwise: a negative sweep. ``none`` for a track too short to sweep.
+    """
+    if rel_x_m.size < 2:
+        return "none"
+    bearing = np.unwrap(np.arctan2(rel_y_m, rel_x_m))
+    swept_rad = float(bearing[-1] - bearing[0])
+    if swept_rad == 0.0:
+        return "none"
+    return "left" if swept_rad < 0.0 else "right"
+
+
 def score_flight(
     record: FlightRecord,
     obstacles: Sequence[ObstacleLike],
@@ -172,7 +199,7 @@ def score_flight(
     flight_time = t_end - t0
 
     episodes: list[EpisodeResult] = []
-    attributed: set[int] = set()
+    attributed: dict[int, set[str]] = {}  # obstacle index -> sides of its episodes
     for episode in record.episodes:
         if not obstacles:
             break
@@ -183,11 +210,12 @@ def score_flight(
         nearest = min(
             range(len(obstacles)), key=lambda i: math.hypot(centres[i][0] - sx, centres[i][1] - sy)
         )
-        attributed.add(nearest)
+        side_name = _side_name(episode.side)
+        attributed.setdefault(nearest, set()).add(side_name)
         episodes.append(
             EpisodeResult(
                 obstacles[nearest].id,
-                _side_name(episode.side),
+                side_name,
                 round(episode.t_start_s - t0, _TIME_DIGITS),
                 round(episode.t_end_s - t0, _TIME_DIGITS),
             )
@@ -199,17 +227,19 @@ def score_flight(
         ox = o.x + o.vx * t
         oy = o.y + o.vy * t
         dist = np.hypot(ox - x, oy - y)
-        k = int(np.argmin(dist))
-        min_distance = round(float(dist[k]), _DIST_DIGITS)
-        collided |= min_distance < o.radius_m + vehicle_radius_m
+        least_m = float(dist.min())
+        contact_m = float(o.radius_m) + float(vehicle_radius_m)
+        collided |= least_m < contact_m
         side = "none"
         if i in attributed:
-            dir_x, dir_y = float(record.vx_mps[k]), float(record.vy_mps[k])
-            if math.hypot(dir_x, dir_y) < 1e-6:
-                dir_x, dir_y = math.cos(record.psi_rad[k]), math.sin(record.psi_rad[k])
-            cross = dir_x * (float(oy[k]) - y[k]) - dir_y * (float(ox[k]) - x[k])
-            side = "left" if cross < 0.0 else "right"
-        results.append(ObstacleResult(o.id, float(o.radius_m), min_distance, side))
+            sides = attributed[i] - {"none"}
+            if len(sides) == 1:
+                side = next(iter(sides))
+            else:  # the side changed between episodes (or none was latched): the track says
+                side = _side_swept(x[span] - ox[span], y[span] - oy[span])
+        results.append(
+            ObstacleResult(o.id, float(o.radius_m), _reported_distance(least_m, contact_m), side)
+        )
 
     reached = arrival_error <= target_tol_m and final_speed <= stop_speed_mps
     return Summary(
