@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 from geoavoid_mav.errors import ConfigError, ExitCode
-from geoavoid_mav.sim.run import run_kinematic
+from geoavoid_mav.sim.run import DEFAULT_GUIDANCE, GUIDANCE_SETS, guidance_base, run_kinematic
 from geoavoid_mav.util.paths import check_output_dir
 from sitl.netem import CUT_DIRECTIONS, LinkFaults
 
@@ -41,6 +41,7 @@ def _run(args: argparse.Namespace) -> int:
         Path(args.world),
         out_dir,
         default_out_root=DEFAULT_OUT_ROOT,
+        base_params=guidance_base(args.guidance),
         t_command_start=started,
     )
     print(result.summary.to_json(), end="")
@@ -76,6 +77,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help=(
             "full (default): SITL and service as processes over MAVLink/UDP; kinematic: the "
             "guidance core on the unicycle of Eq. (5), in one process"
+        ),
+    )
+    parser.add_argument(
+        "--guidance",
+        choices=GUIDANCE_SETS,
+        default=DEFAULT_GUIDANCE,
+        help=(
+            "guidance parameter set: default (the service's: 0.2 m margin, bounded lead) or "
+            "paper (GuidanceParams.paper(), Tables 1-2; the full model sets the service's "
+            "GA_* to it, its lead stays bounded: no GA_* parameter carries lead_max_m)"
         ),
     )
     parser.add_argument(
@@ -167,6 +178,7 @@ def run_full_model(args: argparse.Namespace, started: float) -> int:
         rrd=not args.no_rrd,
         realtime=bool(args.realtime),
         link_faults=link_faults_from_args(args),
+        guidance=args.guidance,
     )
     result = run_fullstack(options, t_command_start=started)
     print(result.summary_path.read_text(encoding="utf-8"), end="")

@@ -88,9 +88,10 @@ from geoavoid_mav.mavlink.link import MavlinkLink
 from geoavoid_mav.mavlink.messages import SERVICE_COMPONENT_ID, mavlink
 from geoavoid_mav.mavlink.profiles import AutopilotProfile
 from geoavoid_mav.service.config import default_config_path, load_service_config
+from geoavoid_mav.service.params import GUIDANCE_FIELDS
 from geoavoid_mav.sim.kinematic import KinematicScenario
 from geoavoid_mav.sim.record import SERIES_NAMES, EpisodeRecord, FlightRecord, StopCause
-from geoavoid_mav.sim.run import scenario_from_files
+from geoavoid_mav.sim.run import DEFAULT_GUIDANCE, guidance_base, scenario_from_files
 from geoavoid_mav.sim.summary import Summary, score_flight, write_summary
 from geoavoid_mav.util.atomic import write_text_atomic
 from geoavoid_mav.util.net import LOOPBACK, free_udp_ports
@@ -147,6 +148,8 @@ class FullStackOptions:
     report: bool = True
     # A fault-injecting relay between the SITL and the service (sitl/netem.py); None: direct.
     link_faults: LinkFaults | None = None
+    # The guidance parameter set the service flies (GUIDANCE_SETS of geoavoid_mav.sim.run).
+    guidance: str = DEFAULT_GUIDANCE
 
 
 @dataclass
@@ -256,10 +259,11 @@ class _Child:
         return int(self.proc.returncode)
 
 
-def _service_config_for(out: Path) -> list[str]:
+def _service_config_for(out: Path, guidance: str = DEFAULT_GUIDANCE) -> list[str]:
     """``--config DIR/service.yaml``: the default config with ``start_align_ms`` =
     SIM_START_ALIGN_MS (a lossy link needs nothing else: the service judges the link by all
-    its traffic, not by the 1 Hz HEARTBEAT alone, docs/reliability.md)."""
+    its traffic, not by the 1 Hz HEARTBEAT alone, docs/reliability.md), and the GA_* defaults
+    of the ``guidance`` set (:func:`service_guidance_fields`)."""
     base = default_config_path()
     overrides = {
         "start_align_ms": SIM_START_ALIGN_MS,
@@ -268,7 +272,11 @@ def _service_config_for(out: Path) -> list[str]:
     data = yaml.safe_load(base.read_text(encoding="utf-8")) if base.is_file() else {}
     # The scorer samples the episodes' side and sensed centre from the telemetry: 10 Hz.
     data = data or {}
-    data["guidance"] = {**(data.get("guidance") or {}), "tlm_hz": SIM_TELEMETRY_HZ}
+    data["guidance"] = {
+        **(data.get("guidance") or {}),
+        **service_guidance_fields(guidance),
+        "tlm_hz": SIM_TELEMETRY_HZ,
+    }
     path = out / "service.yaml"
     write_text_atomic(path, yaml.safe_dump({**(data or {}), **overrides}, sort_keys=False))
     return ["--config", str(path)]
@@ -283,11 +291,25 @@ def flight_time_limit_s(scenario: KinematicScenario) -> float:
     return 2.0 * scenario.reference.length_m / scenario.params.v_ref_mps + 30.0
 
 
-def service_params() -> GuidanceParams:
-    """The service's default GuidanceParams (configs/service.yaml's guidance block)."""
+def service_guidance_fields(guidance: str = DEFAULT_GUIDANCE) -> dict[str, float]:
+    """The service config's ``guidance:`` values that make the service fly the set
+    ``guidance``: none for ``default``; for ``paper`` every GA_* guidance field at
+    GuidanceParams.paper()'s value. The service builds its parameters as
+    ``GuidanceParams.defaults(**GA_*)``, so a field of paper() with no GA_* parameter
+    (``lead_max_m``: the paper's unbounded lead) keeps the service's default there."""
+    if guidance == DEFAULT_GUIDANCE:
+        return {}
+    base = guidance_base(guidance)
+    return {name: float(getattr(base, name)) for name in sorted(GUIDANCE_FIELDS)}
+
+
+def service_params(guidance: str = DEFAULT_GUIDANCE) -> GuidanceParams:
+    """The GuidanceParams the service flies: configs/service.yaml's guidance block, with the
+    set ``guidance`` over it (:func:`service_guidance_fields`)."""
     path = default_config_path()
     overrides = load_service_config(path).guidance if path.is_file() else {}
-    return GuidanceParams.defaults(**{k: v for k, v in overrides.items() if _is_field(k)})
+    fields = {k: v for k, v in overrides.items() if _is_field(k)}
+    return GuidanceParams.defaults(**{**fields, **service_guidance_fields(guidance)})
 
 
 def _is_field(name: str) -> bool:
@@ -330,7 +352,7 @@ class _Flight:
             else f"udpout:{LOOPBACK}:{service_port}"
         )
         serve = ["serve", "--connect", f"udpin:{LOOPBACK}:{service_port}"]
-        serve += _service_config_for(out)
+        serve += _service_config_for(out, options.guidance)
         serve += ["--log-dir", str(out)]  # the flight record: DIR/service.tlog
         if self.rrd_path is not None:
             serve += ["--rerun", f"save:{self.rrd_path}"]
@@ -710,7 +732,7 @@ def run_fullstack(
     mission, params = load_for_upload(options.mission_path)
     world = load_world(options.world_path)
     mission.reference_path(world.home)  # the path must be buildable in this world's frame
-    scenario = scenario_from_files(mission, world, service_params())
+    scenario = scenario_from_files(mission, world, service_params(options.guidance))
     limit_s = flight_time_limit_s(scenario)
     out = options.out_dir
     out.mkdir(parents=True, exist_ok=True)

@@ -25,6 +25,20 @@ from geoavoid_mav.sim.summary import Summary, score_flight, write_summary
 
 KINEMATIC_AUTOPILOT = "none"  # summary.json's "autopilot" for the in-process kinematic model
 
+#: ``geoavoid sim --guidance``: the service's defaults (margin 0.2 m, bounded lead) or the
+#: paper's setting (Tables 1-2, GuidanceParams.paper()).
+GUIDANCE_SETS: tuple[str, ...] = ("default", "paper")
+DEFAULT_GUIDANCE = "default"
+
+
+def guidance_base(name: str) -> GuidanceParams:
+    """The parameter set ``name`` of GUIDANCE_SETS (ConfigError naming ``--guidance``)."""
+    if name == "paper":
+        return GuidanceParams.paper()
+    if name == "default":
+        return GuidanceParams.defaults()
+    raise ConfigError(f"--guidance {name!r}: expected one of {', '.join(GUIDANCE_SETS)}")
+
 
 def mission_params(mission: Mission, base: GuidanceParams | None = None) -> GuidanceParams:
     """The service defaults (or ``base``) with the mission's v_r, final approach and overrides."""
