@@ -65,6 +65,20 @@ def cli_background(*args: str | Path) -> subprocess.Popen[str]:
     )
 
 
+def cli_pumped(rig: Any, *args: str | Path) -> tuple[int, str, str]:
+    """``geoavoid ARGS`` while the rig keeps reading its ground link: a blocking call would
+    leave the SITL's stream to pile up in the socket, and on a busy machine the buffer
+    overflows and drops the service's STATUSTEXTs sent meanwhile (FLYING among them)."""
+    proc = cli_background(*args)
+    deadline = time.monotonic() + CLI_TIMEOUT_S
+    while proc.poll() is None and time.monotonic() < deadline:
+        rig.pump(0.1)
+    if proc.poll() is None:
+        proc.kill()
+    out, err = proc.communicate()
+    return int(proc.returncode), out, err
+
+
 def cli_on_tty_stderr(*args: str | Path) -> tuple[int, str]:
     """``geoavoid ARGS`` with stderr on a pseudo-terminal; (exit code, what stderr showed)."""
     master, slave = pty.openpty()
@@ -181,9 +195,9 @@ def test_abort_mid_flight_holds_where_it_was_sent(rig_factory, tmp_path: Path) -
     rig = rig_factory("ardupilot", world_path, extra_ground=True)
     rig.start_up()
     url = f"udpin:{LOOPBACK}:{rig.cli_port}"
-    code, _, err = cli("mission", "upload", mission_path, "--connect", url)
+    code, _, err = cli_pumped(rig, "mission", "upload", mission_path, "--connect", url)
     assert code == 0, err
-    code, _, err = cli("mission", "start", "--connect", url)
+    code, _, err = cli_pumped(rig, "mission", "start", "--connect", url)
     assert code == 0, err
     rig.wait_text(r"geoavoid: FLYING", FLIGHT_TIMEOUT_S)
     abort = cli_background("mission", "abort", "--connect", url)
