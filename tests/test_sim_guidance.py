@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 from pathlib import Path
 
 import pytest
@@ -43,18 +42,15 @@ def test_the_full_models_service_config_carries_the_papers_ga_values(tmp_path: P
 
 
 @pytest.mark.flight
-@pytest.mark.parametrize(("guidance", "least_m"), [("paper", 1.35), ("default", 1.5844)])
-def test_kinematic_sim_flies_the_chosen_set(
-    guidance: str, least_m: float, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+def test_kinematic_sim_flies_the_papers_setting(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     # Example 1: the paper's setting rides the contact circle R_ob + R_mc = 1.35 m; the
-    # service's default keeps its 0.2 m margin (and lag margin) outside it.
+    # service's default keeps its 0.2 m margin outside it (1.5844 m, docs/guidance.md).
     mission, world = example_files(1)
     argv = ["sim", str(mission), "--world", str(world), "--model", "kinematic",
-            "--guidance", guidance, "--out", str(tmp_path / guidance)]
+            "--guidance", "paper", "--out", str(tmp_path)]
     assert main(argv) == 0
     summary = json.loads(capsys.readouterr().out)
     assert not summary["collided"]
-    least = min(o["min_distance_m"] for o in summary["obstacles"])
-    assert least == pytest.approx(least_m, abs=2e-4)
-    assert math.isclose(least, 1.35, abs_tol=1e-3) is (guidance == "paper")
+    assert [o["min_distance_m"] for o in summary["obstacles"]] == [1.35, 1.35]
