@@ -60,6 +60,7 @@ from sitl.control.setpoints import (
     Trajectory,
     VelocityYawRate,
 )
+from sitl.control.shaping import ShapingLimits, VelocityShaper
 from sitl.sensors import nav, status
 from sitl.sensors.nav import NavState
 from sitl.world import SimWorld
@@ -229,6 +230,7 @@ class Autopilot:
         profile: FlightProfile = FlightProfile(),
         capability_flags: int = 0,
         max_motor_rad_s: float = 0.0,
+        shaping: bool = False,
     ) -> None:
         self.personality = personality
         self.vehicle = vehicle
@@ -258,7 +260,8 @@ class Autopilot:
         self.schedule = MessageSchedule(
             clock, {STREAM_IDS[name]: spec for name, spec in rates.items()}
         )
-        for spec in personality.params():
+        self.shaping = shaping  # GUIDED velocity shaped as the real autopilot does
+        for spec in personality.params() + (personality.shaping_params() if shaping else ()):
             params.register(spec.name, spec.default, param_type=spec.param_type,
                             min_value=spec.min_value, max_value=spec.max_value)
 
@@ -267,6 +270,7 @@ class Autopilot:
         # _guided_setpoint's last (companion setpoint, held altitude) and its VelocityYawRate
         self._guided_key: tuple[CompanionSetpoint, float | None] | None = None
         self._guided: VelocityYawRate | Trajectory | None = None
+        self._shaper = VelocityShaper(ShapingLimits(2.5, 5.0), clock.step_us / 1e6)
         self.refused_setpoints = 0
         self.saturated_setpoints = 0
         self.lockstep_stamp_ms = -1  # largest time_boot_ms seen on a lockstep answer
@@ -1025,7 +1029,7 @@ class Autopilot:
     def step(self) -> None:
         """Advance one control period (see the module docstring)."""
         idle_before = self._ground_idle_steps
-        command = self._flight_setpoint()
+        command = self._shaped(self._flight_setpoint())
         if self._ground_idle_steps == idle_before:
             self._ground_idle_steps = 0  # not idle on the ground this step: the count restarts
         if command != self.last_command:  # frozen dataclasses: equal values, same set-point
@@ -1040,6 +1044,19 @@ class Autopilot:
         now_s = self.t_s
         for handler in self.handlers:
             handler.tick(now_s, send)
+
+    def _shaped(self, command: Setpoint) -> Setpoint:
+        """A GUIDED velocity through the personality's kinematic shaping (if it has one); the
+        shaped path starts afresh from the vehicle whenever another set-point intervened."""
+        limits = self.personality.velocity_shaping(self.params.get) if self.shaping else None
+        if limits is None or not isinstance(command, VelocityYawRate):
+            self._shaper.engaged = False
+            return command
+        if not self._shaper.engaged:
+            s = self.vehicle.state
+            self._shaper.reset(s.x_m, s.y_m, s.vx_mps, s.vy_mps)
+        self._shaper.set_limits(limits)
+        return self._shaper.step(command)
 
     def _emit_due(self) -> None:
         for msg_id in self.schedule.due(self.clock.step):

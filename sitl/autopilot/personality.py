@@ -7,7 +7,9 @@ branches on the autopilot.
 Parameters each personality registers (names and defaults as the real autopilot's):
 
 - ArduPilot: ``GUID_TIMEOUT`` 3 s (GUIDED velocity setpoints older than this are zeroed),
-  ``SYSID_THISMAV`` 1.
+  ``SYSID_THISMAV`` 1, ``WPNAV_ACCEL`` 250 cm/s^2 and ``PSC_JERK_XY`` 5 m/s^3 (the GUIDED
+  velocity shaping, ``sitl.control.shaping``, registered and applied when the vehicle's
+  ``control.autopilot_shaping`` is true).
 - PX4: ``COM_OF_LOSS_T`` 1 s (OFFBOARD left to AUTO.LOITER when setpoints stop this long),
   ``MIS_TAKEOFF_ALT`` 2.5 m (take-off altitude when MAV_CMD_NAV_TAKEOFF param7 is NaN),
   ``MAV_SYS_ID`` 1.
@@ -16,6 +18,7 @@ Parameters each personality registers (names and defaults as the real autopilot'
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import Enum
 from typing import Protocol
@@ -25,6 +28,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from geoavoid_mav.mavlink.modes import ARDUPILOT_MODES, PX4_MODES, FlightMode, ModeTable
 from sitl.autopilot.auto import AutoProfile
 from sitl.autopilot.guided import SetpointRules
+from sitl.control.shaping import ShapingLimits
 
 
 class Phase(Enum):
@@ -118,6 +122,15 @@ class Personality(Protocol):
         """Relative take-off altitude from MAV_CMD_NAV_TAKEOFF param7, and a warning or ''."""
         ...
 
+    def shaping_params(self) -> tuple[ParamSpec, ...]:
+        """The parameters of :meth:`velocity_shaping`, registered when the shaping is on."""
+        ...
+
+    def velocity_shaping(self, param: Callable[[str], float]) -> ShapingLimits | None:
+        """The kinematic limits a GUIDED velocity is shaped with (None: not shaped), from
+        the parameters (``param`` reads one)."""
+        ...
+
     def accepts_setpoints(self, view: FlightView) -> bool:
         """Are velocity setpoints applied in this state (else only counted toward the stream)?"""
         ...
@@ -175,6 +188,13 @@ class ArduPilotPersonality:
             ParamSpec("DISARM_DELAY", 10, mavlink.MAV_PARAM_TYPE_INT8, 0, 127),
         )
 
+    def shaping_params(self) -> tuple[ParamSpec, ...]:
+        # AC_PosControl's GUIDED velocity shaping (ArduCopter 4.6.2 defaults and ranges)
+        return (
+            ParamSpec("WPNAV_ACCEL", 250.0, mavlink.MAV_PARAM_TYPE_REAL32, 50.0, 500.0),
+            ParamSpec("PSC_JERK_XY", 5.0, mavlink.MAV_PARAM_TYPE_REAL32, 1.0, 20.0),
+        )
+
     def check_mode(self, mode: FlightMode, view: FlightView) -> ModeRequest:
         refused = _common_mode_check(mode, view)
         if refused is not None:
@@ -197,6 +217,10 @@ class ArduPilotPersonality:
         if not math.isfinite(param7):
             return default_alt_m, "Takeoff: param7 NaN; using default altitude"
         return param7, ""
+
+    def velocity_shaping(self, param: Callable[[str], float]) -> ShapingLimits | None:
+        # AC_PosControl::input_vel_accel_xy: WPNAV_ACCEL (cm/s^2) and PSC_JERK_XY (m/s^3)
+        return ShapingLimits(param("WPNAV_ACCEL") / 100.0, param("PSC_JERK_XY"))
 
     def accepts_setpoints(self, view: FlightView) -> bool:
         return view.armed and view.mode is FlightMode.GUIDED and view.phase is Phase.IN_AIR
@@ -271,6 +295,14 @@ class Px4Personality:
             # STATUSTEXT holds 50 characters
             return default_alt_m, "Takeoff: param7 is AMSL; using MIS_TAKEOFF_ALT"
         return relative, ""
+
+    def shaping_params(self) -> tuple[ParamSpec, ...]:
+        return ()
+
+    def velocity_shaping(self, param: Callable[[str], float]) -> ShapingLimits | None:  # noqa: ARG002
+        # not modelled: PX4 1.15 OFFBOARD hands a velocity to its velocity PID unshaped
+        # (MPC_XY_VEL_P_ACC 1.8 /s), which our cascade's velocity loop stands in for
+        return None
 
     def accepts_setpoints(self, view: FlightView) -> bool:
         return view.armed and view.mode is FlightMode.GUIDED

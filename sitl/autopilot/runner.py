@@ -166,6 +166,7 @@ class Sitl:
             truth=truth,
             capability_flags=params.capability_flag,
             max_motor_rad_s=options.vehicle.airframe.motor_max_rad_s,
+            shaping=options.vehicle.control.autopilot_shaping,
         )
         self.received = 0
         self._previous_lpn_ms: int | None = None  # the pipeline's wait: the LPN before the last

@@ -52,12 +52,13 @@ class Target:
     ``vy_ff`` (m/s) plus ``kxy`` (1/s, 0 = no position loop) times (``x_r``, ``y_r``) - p, capped
     at ``vxy_max`` (m/s). Vertical alike (``kz``, ``z_r``, ``vz_ff``, ``vz_min``, ``vz_max``).
     Yaw: rate ``r_ff`` (rad/s, CCW) plus ``kpsi`` (1/s) times wrap(``psi_r`` - psi).
+    ``ax_ff``, ``ay_ff`` (m/s^2): added to the velocity loop's horizontal acceleration.
     ``att`` 1: roll/pitch come from ``phi_c``, ``theta_c`` (rad) instead of the velocity loop.
     """
 
     __slots__ = (
-        "active", "att", "kpsi", "kxy", "kz", "phi_c", "psi_r", "r_ff", "theta_c", "vx_ff",
-        "vxy_max", "vy_ff", "vz_ff", "vz_max", "vz_min", "x_r", "y_r", "z_r",
+        "active", "att", "ax_ff", "ay_ff", "kpsi", "kxy", "kz", "phi_c", "psi_r", "r_ff",
+        "theta_c", "vx_ff", "vxy_max", "vy_ff", "vz_ff", "vz_max", "vz_min", "x_r", "y_r", "z_r",
     )
 
     def __init__(self, **values: Num) -> None:
@@ -100,6 +101,7 @@ def target_from_setpoint(setpoint: Setpoint, control: ControlParams) -> Target:
             vz_ff=setpoint.vz_mps, vz_min=-c.max_descent_mps, vz_max=c.max_climb_mps,
             kpsi=0.0 if setpoint.psi_rad is None else c.heading_p_per_s,
             psi_r=setpoint.psi_rad or 0.0, r_ff=setpoint.yaw_rate_rad_s,
+            ax_ff=setpoint.ax_mps2, ay_ff=setpoint.ay_mps2,
         )
     if isinstance(setpoint, Land):
         rate = min(setpoint.descent_rate_mps, c.max_descent_mps)
@@ -252,8 +254,8 @@ class Cascade:
         self.vz.integrate(ez, az_u, az)
         ex = vxr - vx
         ey = vyr - vy
-        ax_u = self.vx.compute(ex, vx)
-        ay_u = self.vy.compute(ey, vy)
+        ax_u = self.vx.compute(ex, vx) + t.ax_ff
+        ay_u = self.vy.compute(ey, vy) + t.ay_ff
         fz = g + az
         ah = sqrt(ax_u * ax_u + ay_u * ay_u)
         scale = minimum(1.0, fz * self._tan_tilt / maximum(ah, 1e-9))

@@ -55,6 +55,10 @@ class ControlParams(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_
     max_yaw_rate_rad_s: float = 3.0
     max_rp_accel_rad_s2: float = 80.0
     max_yaw_accel_rad_s2: float = 5.0
+    # Shape a companion's GUIDED velocity as the personality's real autopilot does
+    # (sitl.control.shaping; ArduCopter's AC_PosControl). Off by default: the service's
+    # figures against our SITL are tuned without it (docs/sitl.md).
+    autopilot_shaping: bool = False
 
 
 def control_problems(params: ControlParams) -> list[FieldProblem]:

@@ -83,7 +83,8 @@ class Trajectory:
     feed-forward (``vx_mps``, ``vy_mps``); vertically the altitude ``z_m`` (above the ground)
     plus ``vz_mps``, or only the climb rate ``vz_mps`` when ``z_m`` is None; the heading
     ``psi_rad`` (CCW from east) plus the yaw-rate feed-forward, or only the yaw rate when
-    ``psi_rad`` is None.
+    ``psi_rad`` is None; ``ax_mps2``, ``ay_mps2`` a horizontal acceleration feed-forward (the
+    shaped path of ``sitl.control.shaping``).
     """
 
     x_m: float | None = None
@@ -94,6 +95,8 @@ class Trajectory:
     vz_mps: float = 0.0
     psi_rad: float | None = None
     yaw_rate_rad_s: float = 0.0
+    ax_mps2: float = 0.0
+    ay_mps2: float = 0.0
 
     def __post_init__(self) -> None:
         _check_finite(self)
