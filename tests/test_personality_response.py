@@ -4,22 +4,27 @@ One scripted command sequence, flown over real UDP with pymavlink against our SI
 sitl --autopilot ardupilot``) and against the real ArduCopter SITL binary (skipped, saying so,
 when ``../shared/bin/arducopter`` is absent): GUIDED, arm, take off to 5 m, hold 2 s, then a
 companion velocity 2 m/s north (SET_POSITION_TARGET_LOCAL_NED, velocity + yaw rate 0, the
-service's type mask) at 10 Hz for 4 s, then zero velocity for 4 s. Everything is timed on the
-autopilot's clock (LOCAL_POSITION_NED.time_boot_ms), so the machine's load does not matter.
+service's type mask) at 10 Hz for 4 s, then zero velocity for 4 s, then a yaw rate of 0.5 rad/s
+(clockwise) at rest for 3 s. Everything is timed on the autopilot's clock
+(LOCAL_POSITION_NED.time_boot_ms), so the machine's load does not matter.
 
 Figures of one response: ``t90_s`` the time from the first command to 90 % of the step
 (1.8 m/s north), ``north_3s_m`` the distance covered 3 s after it, ``stop_m`` the distance
-covered after the zero command, and the whole north(t) curve.
+covered after the zero command, the whole north(t) curve, ``yaw_rate_rad_s`` the yaw rate
+reached (ATTITUDE.yawspeed, mean of the last second) and ``yaw_t90_s`` the time to 90 % of it.
 
 Tolerances (the real response is the reference):
 - ``t90_s`` within 0.3 s;
 - the north(t) curves within 0.4 m of each other over the 8 s (the position error);
-- ``north_3s_m`` within 0.4 m.
+- ``north_3s_m`` within 0.4 m;
+- ``yaw_rate_rad_s`` within 0.05 rad/s, ``yaw_t90_s`` within 0.25 s.
 
-Measured (2026-12-18): real t90 1.50 s, 4.16 m at 3 s, 1.89 m to stop; ours shaped 1.40 s,
-4.26 m, 1.79 m, curve error 0.14 m; ours unshaped (the default vehicle, as before
-the shaping) 0.65 s, 5.32 m, 0.72 m, curve error 1.17 m. The test flies the unshaped one too and
-checks it falls outside the tolerances, so the comparison can tell the two apart.
+Measured (2026-12-18, two real runs): real t90 1.45-1.50 s, 4.16-4.26 m at 3 s, 1.79-1.89 m to
+stop, yaw 0.507 rad/s reached in 0.45 s; ours shaped 1.35-1.40 s, 4.26-4.36 m, 1.69-1.79 m,
+curve error 0.13-0.14 m, yaw 0.508 rad/s in 0.30 s; ours unshaped (the default vehicle, as
+before the shaping) 0.60-0.65 s, 5.32-5.44 m, 0.59-0.72 m, curve error 1.17 m. The test flies
+the unshaped one too and checks it falls outside the tolerances, so the comparison can tell
+the two apart.
 """
 
 from __future__ import annotations
@@ -45,21 +50,24 @@ from tests.tools.autopilots import arducopter_binary, running_arducopter
 from tests.tools.net import free_udp_port
 from tests.tools.processes import REPO_ROOT, geoavoid
 
-pytestmark = [pytest.mark.flight]
-
 HOME = (47.397742, 8.545594, 488.0)
 VEHICLE = REPO_ROOT / "configs" / "vehicles" / "quad_table1.yaml"
 STEP_MPS = 2.0
 STEP_S = 4.0
 STOP_S = 4.0
 ALT_M = 5.0
+YAW_RATE_RAD_S = 0.5
+YAW_S = 3.0
 WALL_TIMEOUT_S = 180.0  # a loaded 2-core machine; the flight itself is judged in sim time
 T90_TOL_S = 0.3
 CURVE_TOL_M = 0.4
 NORTH_3S_TOL_M = 0.4
+YAW_RATE_TOL_RAD_S = 0.05
+YAW_T90_TOL_S = 0.25
 #: Real ArduCopter 4.6.2 SITL (speed-up 3), this sequence, 2026-12-18: the reference when the
 #: binary is absent. Its defaults: WPNAV_ACCEL 250 cm/s^2, PSC_JERK_XY 5 m/s^3.
-RECORDED_REAL = {"t90_s": 1.5, "north_3s_m": 4.163, "stop_m": 1.889}
+RECORDED_REAL = {"t90_s": 1.45, "north_3s_m": 4.262, "stop_m": 1.786, "yaw_rate_rad_s": 0.507,
+                 "yaw_t90_s": 0.45}
 SHAPING_DEFAULTS = {"WPNAV_ACCEL": 250.0, "PSC_JERK_XY": 5.0}
 
 
@@ -68,6 +76,17 @@ class Response:
     """The answer to the scripted step: (t_s from the first command, north_m, vn_mps) rows."""
 
     rows: tuple[tuple[float, float, float], ...]
+    yaw_rows: tuple[tuple[float, float], ...] = ()  # (t_s from the yaw command, yaw rate)
+
+    @property
+    def yaw_rate_reached_rad_s(self) -> float:
+        """The mean yaw rate over the last second of the yaw-rate step."""
+        last = [r for t, r in self.yaw_rows if t >= YAW_S - 1.0]
+        return sum(last) / len(last)
+
+    @property
+    def yaw_t90_s(self) -> float:
+        return next((t for t, r in self.yaw_rows if r >= 0.9 * YAW_RATE_RAD_S), math.inf)
 
     @property
     def t90_s(self) -> float:
@@ -91,7 +110,9 @@ class Response:
 
     def summary(self) -> dict[str, float]:
         return {"t90_s": round(self.t90_s, 3), "north_3s_m": round(self.north_3s_m, 3),
-                "stop_m": round(self.stop_m, 3)}
+                "stop_m": round(self.stop_m, 3),
+                "yaw_rate_rad_s": round(self.yaw_rate_reached_rad_s, 3),
+                "yaw_t90_s": round(self.yaw_t90_s, 3)}
 
 
 def curve_error_m(a: Response, b: Response) -> float:
@@ -109,6 +130,7 @@ class Driver:
         self.deadline = time.monotonic() + WALL_TIMEOUT_S
         self.lpn: mavlink.MAVLink_local_position_ned_message | None = None
         self.global_alt_m: float | None = None  # AMSL, from GLOBAL_POSITION_INT
+        self.yaw_rate_rad_s = 0.0  # ATTITUDE.yawspeed (NED: clockwise positive)
 
     def _recv(self) -> mavlink.MAVLink_message | None:
         if time.monotonic() > self.deadline:
@@ -116,6 +138,8 @@ class Driver:
         msg = self.conn.recv_match(blocking=True, timeout=0.5)
         if msg is not None and msg.get_type() == "LOCAL_POSITION_NED":
             self.lpn = msg
+        if msg is not None and msg.get_type() == "ATTITUDE":
+            self.yaw_rate_rad_s = float(msg.yawspeed)
         if msg is not None and msg.get_type() == "GLOBAL_POSITION_INT":
             self.global_alt_m = msg.alt / 1000.0
         return msg
@@ -171,15 +195,16 @@ class Driver:
             self._recv()
         return self.lpn
 
-    def velocity(self, vn_mps: float) -> None:
+    def velocity(self, vn_mps: float, yaw_rate_rad_s: float = 0.0) -> None:
         self.conn.mav.set_position_target_local_ned_send(
             0, *self.target, mavlink.MAV_FRAME_LOCAL_NED, TYPE_MASK_VELOCITY_YAW_RATE,
-            0, 0, 0, vn_mps, 0, 0, 0, 0, 0, 0, 0)
+            0, 0, 0, vn_mps, 0, 0, 0, 0, 0, 0, yaw_rate_rad_s)
 
     def fly_step(self, autopilot: str = "ardupilot") -> Response:
         """Take off, enter GUIDED / OFFBOARD and fly the scripted step (module docstring)."""
         # 20 Hz position; our SITL already streams it, the real one needs asking
         self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 32, 50_000)
+        self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 30, 50_000)
         z0 = self.next_lpn().z
         if autopilot == "ardupilot":
             assert self.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 4) == 0
@@ -220,7 +245,18 @@ class Driver:
                 self.velocity(STEP_MPS if t_s < STEP_S else 0.0)
                 last_sent_ms = lpn.time_boot_ms
             rows.append((t_s, lpn.x - n0, lpn.vx))
-        return Response(tuple(rows))
+        # then a yaw-rate step at rest: YAW_RATE_RAD_S clockwise for YAW_S
+        yaw_rows: list[tuple[float, float]] = []
+        t1_ms = self.next_lpn().time_boot_ms
+        last_sent_ms = -10_000
+        while (lpn := self.next_lpn()).time_boot_ms - t1_ms <= YAW_S * 1000:
+            if lpn.time_boot_ms - last_sent_ms >= 100:
+                self.velocity(0.0, YAW_RATE_RAD_S)
+                last_sent_ms = lpn.time_boot_ms
+            yaw_rows.append(((lpn.time_boot_ms - t1_ms) / 1000.0, self.yaw_rate_rad_s))
+        for _ in range(5):
+            self.velocity(0.0, 0.0)
+        return Response(tuple(rows), tuple(yaw_rows))
 
     def close(self) -> None:
         self.conn.close()
@@ -278,10 +314,13 @@ def _assert_close(ours: Response, real: dict[str, float], curve_m: float | None)
     got = ours.summary()
     assert abs(got["t90_s"] - real["t90_s"]) <= T90_TOL_S, (got, real)
     assert abs(got["north_3s_m"] - real["north_3s_m"]) <= NORTH_3S_TOL_M, (got, real)
+    assert abs(got["yaw_rate_rad_s"] - real["yaw_rate_rad_s"]) <= YAW_RATE_TOL_RAD_S, (got, real)
+    assert abs(got["yaw_t90_s"] - real["yaw_t90_s"]) <= YAW_T90_TOL_S, (got, real)
     if curve_m is not None:
         assert curve_m <= CURVE_TOL_M, (got, real, curve_m)
 
 
+@pytest.mark.unit
 def test_shaper_holds_arducopter_limits() -> None:
     """The shaping alone: a 2 m/s step never exceeds WPNAV_ACCEL or PSC_JERK_XY, reaches 90 %
     in the time a jerk-limited ramp needs, and settles without overshoot."""
@@ -323,6 +362,7 @@ def ours_unshaped() -> Response:
     return fly_ours(shaped=False)
 
 
+@pytest.mark.integration
 def test_our_arducopter_answers_as_recorded_real_one(
     ours_shaped: Response, ours_unshaped: Response
 ) -> None:
@@ -334,6 +374,7 @@ def test_our_arducopter_answers_as_recorded_real_one(
     assert RECORDED_REAL["t90_s"] - ours_unshaped.t90_s > T90_TOL_S, ours_unshaped.summary()
 
 
+@pytest.mark.integration
 @pytest.mark.real_autopilot
 @pytest.mark.slow
 def test_our_arducopter_answers_as_real_arducopter(
