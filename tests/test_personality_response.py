@@ -284,6 +284,10 @@ def our_sitl(autopilot: str, shaped: bool) -> Iterator[Driver]:
 
 def fly_ours(shaped: bool, autopilot: str = "ardupilot") -> Response:
     with our_sitl(autopilot, shaped) as driver:
+        if shaped:  # the shaping's parameters are registered, with ArduCopter's defaults
+            driver.wait_heartbeat()
+            assert {name: driver.get_param(name) for name in SHAPING_DEFAULTS} == (
+                SHAPING_DEFAULTS)
         return driver.fly_step(autopilot)
 
 
