@@ -31,6 +31,8 @@ from __future__ import annotations
 
 import itertools
 import math
+import os
+import subprocess
 import tempfile
 import time
 from collections.abc import Iterator
@@ -46,9 +48,15 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from geoavoid_mav.mavlink.messages import TYPE_MASK_VELOCITY_YAW_RATE
 from sitl.control.setpoints import VelocityYawRate
 from sitl.control.shaping import ShapingLimits, VelocityShaper
-from tests.tools.autopilots import arducopter_binary, running_arducopter
+from tests.tools.autopilots import (
+    PREARM_BIT,
+    arducopter_binary,
+    px4_tarball,
+    run_px4_shutdown,
+    running_arducopter,
+)
 from tests.tools.net import free_udp_port
-from tests.tools.processes import REPO_ROOT, geoavoid
+from tests.tools.processes import REPO_ROOT, Process, geoavoid
 
 HOME = (47.397742, 8.545594, 488.0)
 VEHICLE = REPO_ROOT / "configs" / "vehicles" / "quad_table1.yaml"
@@ -90,7 +98,7 @@ class Response:
 
     @property
     def t90_s(self) -> float:
-        return next(t for t, _n, v in self.rows if v >= 0.9 * STEP_MPS)
+        return next((t for t, _n, v in self.rows if v >= 0.9 * STEP_MPS), math.inf)
 
     def north_at(self, t_s: float) -> float:
         """North (m, from where the step began) at ``t_s``, linearly interpolated."""
@@ -314,14 +322,22 @@ def real_arducopter() -> RealFlight:
     return RealFlight(response, params)
 
 
+class ResponseMismatchError(AssertionError):
+    """Our response is outside a tolerance of the real one (not a failure of the rig)."""
+
+
 def _assert_close(ours: Response, real: dict[str, float], curve_m: float | None) -> None:
     got = ours.summary()
-    assert abs(got["t90_s"] - real["t90_s"]) <= T90_TOL_S, (got, real)
-    assert abs(got["north_3s_m"] - real["north_3s_m"]) <= NORTH_3S_TOL_M, (got, real)
-    assert abs(got["yaw_rate_rad_s"] - real["yaw_rate_rad_s"]) <= YAW_RATE_TOL_RAD_S, (got, real)
-    assert abs(got["yaw_t90_s"] - real["yaw_t90_s"]) <= YAW_T90_TOL_S, (got, real)
-    if curve_m is not None:
-        assert curve_m <= CURVE_TOL_M, (got, real, curve_m)
+    checks = [
+        ("t90_s", T90_TOL_S), ("north_3s_m", NORTH_3S_TOL_M),
+        ("yaw_rate_rad_s", YAW_RATE_TOL_RAD_S), ("yaw_t90_s", YAW_T90_TOL_S),
+    ]
+    off = [f"{name} {got[name]} vs real {real[name]} (tolerance {tol})"
+           for name, tol in checks if not abs(got[name] - real[name]) <= tol]
+    if curve_m is not None and not curve_m <= CURVE_TOL_M:
+        off.append(f"track error {curve_m:.3f} m (tolerance {CURVE_TOL_M})")
+    if off:
+        raise ResponseMismatchError("; ".join(off))
 
 
 @pytest.mark.unit
@@ -391,3 +407,70 @@ def test_our_arducopter_answers_as_real_arducopter(
     _assert_close(ours_shaped, real.summary(), curve)
     # and the comparison tells an unshaped response apart
     assert curve_error_m(ours_unshaped, real) > CURVE_TOL_M
+
+
+PX4_INSTANCE = 7  # not 0: other flights use instance 0's fixed ports
+PX4_SPEEDUP = 2
+
+
+@contextmanager
+def isolated_px4() -> Iterator[Driver]:
+    """Real PX4 1.15.4 SIH, instance 7, its GCS link sent to a free port of ours.
+
+    The harness's ``running_px4`` is for instance 0 (the service and the CLI know system 1);
+    every PX4 instance's GCS link sends to 14550, where another flight's CLI may listen, so the
+    temporary copy's ``px4-rc.mavlink`` gets an ``-o PORT`` on that link (the shipped package
+    is not touched)."""
+    tarball = px4_tarball()
+    assert tarball is not None  # the caller skips first
+    port = free_udp_port()
+    with tempfile.TemporaryDirectory(prefix="px4-response-") as tmp:
+        subprocess.run(["tar", "xzf", str(tarball), "-C", tmp], check=True)
+        package = next(Path(tmp).glob("px4-sih-*"))
+        rc = package / "etc" / "init.d-posix" / "px4-rc.mavlink"
+        gcs = "mavlink start -x -u $udp_gcs_port_local -r 4000000 -f\n"
+        text = rc.read_text(encoding="utf-8")
+        assert gcs in text, "PX4's px4-rc.mavlink changed: no GCS link line to redirect"
+        rc.write_text(text.replace(gcs, gcs[:-1] + f" -o {port}\n"), encoding="utf-8")
+        workdir = Path(tmp) / "work"
+        proc = Process([str(package / "run-sih.sh"), str(workdir), str(PX4_INSTANCE)],
+                       env=dict(os.environ, PX4_SIM_SPEED_FACTOR=str(PX4_SPEEDUP)))
+        driver = Driver(f"udpin:127.0.0.1:{port}")
+        try:
+            driver.wait_heartbeat()
+            while True:  # PX4 reports its pre-arm checks in SYS_STATUS health
+                msg = driver._recv()
+                if (msg is not None and msg.get_type() == "SYS_STATUS"
+                        and int(msg.onboard_control_sensors_health) & PREARM_BIT):
+                    break
+            yield driver
+        finally:
+            driver.close()
+            run_px4_shutdown(workdir, package, PX4_INSTANCE)
+            proc.stop()
+
+
+@pytest.mark.integration
+@pytest.mark.real_autopilot
+@pytest.mark.slow
+@pytest.mark.skipif(px4_tarball() is None, reason="PX4 SITL not found at "
+                    "../shared/bin/px4-sih-v1.15.4.tar.gz (or $PX4_SITL_TARBALL)")
+@pytest.mark.xfail(
+    strict=True, raises=ResponseMismatchError,
+    reason="not matched yet: real PX4 SIH creeps to 1.63 m/s in 4 s (velocity I gain against "
+    "SIH's drag), ours reaches 1.8 m/s in 0.6 s",
+)
+def test_our_px4_answers_as_real_px4() -> None:
+    """The same sequence in OFFBOARD; ours is the PX4 personality on the default vehicle.
+
+    Measured (2026-12-18, two runs): real 1.34 m/s at 1 s, 1.63 m/s at 4 s (no 90 % within
+    the step), 3.75-3.92 m at 3 s, 1.53-1.94 m to stop, yaw 0.46 rad/s reached, 90 % after
+    1.25 s; ours t90 0.60 s, 5.44 m, 0.59 m, 0.51 rad/s in 0.30 s; track error 1.88-2.18 m.
+    With PX4's velocity gains (MPC_XY_VEL_P/I/D_ACC 1.8 / 0.4 / 0.2) in our cascade: 4.74 m
+    at 3 s, track error 1.22 m: the difference is the SIH airframe's, not a setpoint shaping."""
+    with isolated_px4() as driver:
+        real = driver.fly_step("px4")
+    ours = fly_ours(shaped=False, autopilot="px4")
+    curve = curve_error_m(ours, real)
+    print(f"\nreal PX4 {real.summary()}, ours {ours.summary()}, curve error {curve:.3f} m")
+    _assert_close(ours, real.summary(), curve)
