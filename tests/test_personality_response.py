@@ -457,8 +457,8 @@ def isolated_px4() -> Iterator[Driver]:
                     "../shared/bin/px4-sih-v1.15.4.tar.gz (or $PX4_SITL_TARBALL)")
 @pytest.mark.xfail(
     strict=True, raises=ResponseMismatchError,
-    reason="not matched yet: real PX4 SIH creeps to 1.63 m/s in 4 s (velocity I gain against "
-    "SIH's drag), ours reaches 1.8 m/s in 0.6 s",
+    reason="not matched yet: real PX4 SIH creeps to 1.63 m/s in 4 s (likely its velocity I "
+    "gain against SIH's drag), ours reaches 1.8 m/s in 0.6 s",
 )
 def test_our_px4_answers_as_real_px4() -> None:
     """The same sequence in OFFBOARD; ours is the PX4 personality on the default vehicle.
@@ -467,7 +467,7 @@ def test_our_px4_answers_as_real_px4() -> None:
     the step), 3.75-3.92 m at 3 s, 1.53-1.94 m to stop, yaw 0.46 rad/s reached, 90 % after
     1.25 s; ours t90 0.60 s, 5.44 m, 0.59 m, 0.51 rad/s in 0.30 s; track error 1.88-2.18 m.
     With PX4's velocity gains (MPC_XY_VEL_P/I/D_ACC 1.8 / 0.4 / 0.2) in our cascade: 4.74 m
-    at 3 s, track error 1.22 m: the difference is the SIH airframe's, not a setpoint shaping."""
+    at 3 s, track error 1.22 m: most likely the SIH airframe, not a setpoint shaping."""
     with isolated_px4() as driver:
         real = driver.fly_step("px4")
     ours = fly_ours(shaped=False, autopilot="px4")
