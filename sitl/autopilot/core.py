@@ -270,6 +270,7 @@ class Autopilot:
         # _guided_setpoint's last (companion setpoint, held altitude) and its VelocityYawRate
         self._guided_key: tuple[CompanionSetpoint, float | None] | None = None
         self._guided: VelocityYawRate | Trajectory | None = None
+        # the limits are the personality's, set on every shaped step; these only start it
         self._shaper = VelocityShaper(ShapingLimits(2.5, 5.0), clock.step_us / 1e6)
         self.refused_setpoints = 0
         self.saturated_setpoints = 0
