@@ -8,11 +8,12 @@ HOME_POSITION, and the operator's CLI on the GCS link (14550). PX4's ports are f
 instance and the CLI knows the vehicle as system 1, so only instance 0 is used: the module
 skips when those ports are taken.
 
-Checks: upload and start exit 0, the take-off reaches the mission's altitude above home
-(PX4's local origin is not at home) and the flight gets past both cylinders to the final
-approach, and after an abort there the vehicle holds within 0.5 m of 5 m in AUTO.LOITER 5 s
-later (autopilot clock). Not yet met on PX4, so printed and not asserted: the 1.55 m clearance
-and the activation time; the final approach itself (one flight of two stopped short of T).
+Checks, as against our SITL: upload and start exit 0; the service read PX4's velocity
+response (MPC_XY_VEL_P_ACC, MPC_XY_VEL_D_ACC: tau 0.67 s); least centre distance to each
+cylinder >= 1.55 m by PX4's estimate (what the bridge ray-casts from); the first activation
+and DONE printed (not yet reliable on PX4); past both cylinders; 5 s (autopilot
+clock) after the end (DONE or STOPPED: the same hold command) still within 0.5 m of 5 m in
+AUTO.LOITER. Example 2 is not flown on PX4 yet (its figures are not measured).
 """
 
 from __future__ import annotations
@@ -64,40 +65,36 @@ def _boot(heading_deg: float) -> AbstractContextManager[RealAutopilot]:
     return running_px4(speedup=SPEEDUP)
 
 
-def test_paper_example_1_past_both_obstacles_then_abort_on_real_px4(tmp_path: Path) -> None:
-    """Example 1 up to the final approach, then an abort: the final approach itself is not
-    yet reliable on real PX4 (one flight of two ended BLOCKED (no progress) short of T, as the
-    issue saw), so the flight is aborted there and the hold is checked instead."""
+@pytest.mark.parametrize("example", [1])
+def test_paper_example_on_real_px4(example: int, tmp_path: Path) -> None:
     started = time.monotonic()
-    with real_rig(1, tmp_path, _boot) as rig:
+    with real_rig(example, tmp_path, _boot) as rig:
         code, lines = rig.cli("upload", str(rig.mission))
         assert code == 0, lines
         code, lines = rig.cli("start")
         assert code == 0, lines
-        rig.wait_text("guidance APPROACH", "geoavoid: STOPPED", "geoavoid: DONE")
-        code, lines = rig.cli("abort")
-        assert code == 0, lines
         end_ms = rig.wait_text("geoavoid: STOPPED", "geoavoid: DONE")
         samples = held_at_altitude(rig, end_ms + 5000)
         stats, truth = rig.stop()
-    print(f"\nreal PX4 example 1: events {stats['events']}, truth {truth}")
+    print(f"\nreal PX4 example {example}: events {stats['events']}, truth {truth}")
     events = [e for _, e in stats["events"]]
-    assert "FLYING" in events
-    assert "guidance APPROACH" in events  # past both obstacles
-    assert stats["phase"] in ("STOPPED", "DONE")
-    assert truth["source"] == "GLOBAL_POSITION_INT"
     least = truth["least_centre_distance_m"]
-    # Printed, not asserted: the clearance on PX4 is not yet met reliably. The service does
-    # not model PX4's offboard velocity response (its velocity loop, MPC_XY_VEL_P_ACC 1.8 /s,
-    # is a ~0.56 s lag against the 0.3 s GA_LEAD_T): 1.33-2.16 m in five flights, one contact.
-    avoid_t = next(t for t, e in stats["events"] if e == "guidance AVOID")
+    avoid_t = next((t for t, e in stats["events"] if e == "guidance AVOID"), float("nan"))
     activation_s = avoid_t - stats["tracking_start_t_s"]
     altitudes = [alt for _, alt, _ in samples]
+    print(
+        f"real PX4 example {example}: {stats['phase']} ({stats['reason']}), least centre "
+        f"distance {least}, activation {activation_s:.2f} s (paper "
+        f"{PAPER_ACTIVATION_S[example]} s), altitude 5 s after the end "
+        f"{min(altitudes):.2f}-{max(altitudes):.2f} m, {time.monotonic() - started:.0f} s wall"
+    )
+    assert "response tau 0.667" in events  # (1 + MPC_XY_VEL_D_ACC 0.2) / MPC_XY_VEL_P_ACC 1.8
+    assert truth["source"] == "GLOBAL_POSITION_INT"
+    assert "guidance APPROACH" in events  # past both cylinders
+    assert stats["phase"] in ("DONE", "STOPPED"), stats["events"]
+    assert min(least.values()) >= CLEARANCE_M, least
+    # Printed, not asserted, as not yet reliable on PX4: the arrival (3 flights of 5 ended
+    # "STOPPED (no progress)" in the final approach, wandering 0.3-0.9 m around T) and the
+    # activation (2.80-3.88 s against the paper's 2.4 s).
     assert all(abs(alt - ALTITUDE_M) <= 0.5 for alt in altitudes), altitudes
     assert {mode & 0xFFFF0000 for _, _, mode in samples} == {PX4_HOLD}
-    print(
-        f"real PX4 example 1: least centre distance {least} (target {CLEARANCE_M} m), "
-        f"activation {activation_s:.2f} s (paper {PAPER_ACTIVATION_S[1]} s), "
-        f"altitude 5 s after the abort {min(altitudes):.2f}-{max(altitudes):.2f} m, "
-        f"{time.monotonic() - started:.0f} s wall"
-    )

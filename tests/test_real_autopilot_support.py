@@ -25,13 +25,23 @@ pytestmark = [pytest.mark.unit]
 def test_arducopter_shaping_time_constant_is_accel_over_jerk() -> None:
     response = ArduPilotProfile().response
     assert response is not None
-    assert (response.accel_param, response.jerk_param) == ("WPNAV_ACCEL", "PSC_JERK_XY")
+    assert response.names == ("WPNAV_ACCEL", "PSC_JERK_XY")
     # ArduCopter 4.6.2 defaults: WPNAV_ACCEL 250 cm/s/s, PSC_JERK_XY 5 m/s/s/s -> 0.5 s.
     assert response.shaping_time_constant_s(250.0, 5.0) == pytest.approx(0.5)
     assert response.shaping_time_constant_s(500.0, 5.0) == pytest.approx(1.0)
     for accel, jerk in ((0.0, 5.0), (250.0, 0.0), (-1.0, 5.0), (math.nan, 5.0)):
         assert math.isnan(response.shaping_time_constant_s(accel, jerk))
-    assert Px4Profile().response is None  # not modelled: GA_LEAD_T alone
+
+
+def test_px4_response_time_constant_is_its_velocity_pd_loop() -> None:
+    response = Px4Profile().response
+    assert response is not None
+    assert response.names == ("MPC_XY_VEL_P_ACC", "MPC_XY_VEL_D_ACC")
+    # PX4 1.15.4 defaults: P 1.8 /s, D 0.2 -> (1 + 0.2) / 1.8 = 0.667 s.
+    assert response.shaping_time_constant_s(1.8, 0.2) == pytest.approx(1.2 / 1.8)
+    assert response.shaping_time_constant_s(3.6, 0.0) == pytest.approx(1.0 / 3.6)
+    for gain_p, gain_d in ((0.0, 0.2), (-1.8, 0.2), (1.8, -0.1), (math.nan, 0.2), (1.8, math.inf)):
+        assert math.isnan(response.shaping_time_constant_s(gain_p, gain_d))
 
 
 def test_allowance_grows_with_the_shaping_and_is_zero_when_unknown() -> None:

@@ -18,6 +18,8 @@ hold                        DO_SET_MODE (1, 4, 3) AUTO.LOITER            DO_SET_
                                                                          (LOITER (1, 5) needs RC)
 land                        DO_SET_MODE (1, 4, 6) AUTO.LAND              DO_SET_MODE LAND (1, 9)
 mission seq 0               first item                                   home
+velocity response tau       (1 + MPC_XY_VEL_D_ACC) / MPC_XY_VEL_P_ACC    WPNAV_ACCEL / PSC_JERK_XY
+                            (0.67 s by default)                          (0.5 s by default)
 ==========================  ===========================================  ===========================
 
 A mode counts only when a HEARTBEAT's custom_mode shows it (never because a command was
@@ -30,6 +32,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from enum import Enum
 from typing import Protocol
 
 from geoavoid_mav.errors import ConfigError, LinkError
@@ -51,29 +54,49 @@ Target = tuple[int, int]
 _AUTOPILOT = (SYSTEM_ID, AUTOPILOT_COMPONENT_ID)
 
 
+class ShapingLaw(Enum):
+    """How an autopilot's parameters set the time constant of its velocity-setpoint response."""
+
+    #: ArduCopter 4.6 GUIDED: AC_PosControl's ``shape_vel_accel_xy`` corrects the velocity
+    #: error with gain ``jerk / accel``, so tau = accel / jerk (WPNAV_ACCEL / PSC_JERK_XY).
+    ACCEL_OVER_JERK = "accel/jerk"
+    #: PX4 1.15 OFFBOARD velocity: PositionControl's velocity PID asks
+    #: ``a = P (v_sp - v) + I - D dv/dt`` (D on the measured acceleration), a first-order
+    #: answer ``(1 + D) dv/dt = P (v_sp - v)``, so tau = (1 + D) / P
+    #: (MPC_XY_VEL_P_ACC, MPC_XY_VEL_D_ACC; 1.2 / 1.8 = 0.67 s by default).
+    VELOCITY_PD = "(1+D)/P"
+
+
 @dataclass(frozen=True)
 class ResponseParams:
-    """The autopilot parameters that shape its answer to a companion's velocity setpoint.
+    """The two autopilot parameters that shape its answer to a companion's velocity setpoint.
 
-    ArduCopter 4.6 (GUIDED velocity): AC_PosControl's ``shape_vel_accel_xy`` corrects the
-    velocity error with gain ``jerk / accel`` (so a time constant ``accel / jerk``), the
-    acceleration limited to WPNAV_ACCEL (cm/s/s, the limit ModeGuided sets) and its change to
-    PSC_JERK_XY (m/s/s/s). With the defaults, 2.5 / 5 = 0.5 s, on top of the velocity and
-    attitude loops' own lag.
+    ``first`` / ``second`` are read before a flight and turned into one time constant by
+    ``law`` (:class:`ShapingLaw`): ArduCopter's acceleration limit (WPNAV_ACCEL, cm/s/s) and
+    jerk limit (PSC_JERK_XY, m/s/s/s); PX4's velocity-loop P and D gains. ``first_scale``
+    converts the first parameter's unit (WPNAV_ACCEL cm/s/s -> m/s/s).
     """
 
-    accel_param: str
-    accel_to_mps2: float  # the parameter's unit -> m/s/s
-    jerk_param: str
+    law: ShapingLaw
+    first: str
+    second: str
+    first_scale: float = 1.0
 
-    def shaping_time_constant_s(self, accel: float, jerk_mps3: float) -> float:
-        """``accel / jerk`` in seconds; NaN for a value that is not a positive limit."""
-        accel_mps2 = accel * self.accel_to_mps2
-        if not (math.isfinite(accel_mps2) and math.isfinite(jerk_mps3)):
+    @property
+    def names(self) -> tuple[str, str]:
+        """The parameters to read, in the order :meth:`shaping_time_constant_s` takes them."""
+        return (self.first, self.second)
+
+    def shaping_time_constant_s(self, first: float, second: float) -> float:
+        """The response time constant in seconds; NaN for values that do not make one."""
+        a = first * self.first_scale
+        b = second
+        if not (math.isfinite(a) and math.isfinite(b)):
             return math.nan
-        if accel_mps2 <= 0.0 or jerk_mps3 <= 0.0:
-            return math.nan
-        return accel_mps2 / jerk_mps3
+        if self.law is ShapingLaw.ACCEL_OVER_JERK:
+            return a / b if a > 0.0 and b > 0.0 else math.nan
+        # VELOCITY_PD: a = P, b = D (D >= 0; a negative D would be an unstable loop).
+        return (1.0 + b) / a if a > 0.0 and b >= 0.0 else math.nan
 
 
 class AutopilotProfile(Protocol):
@@ -216,8 +239,9 @@ class Px4Profile(_CommonProfile):
     hold_modes = frozenset({FlightMode.HOLD})
     offboard_loss_param = "COM_OF_LOSS_T"
     waypoint_params_kept = ("param1", "param2", "param3", "param4")
-    # Not yet read from PX4's source and flown: its offboard velocity shaping is not modelled.
-    response = None
+    # OFFBOARD velocity goes straight to mc_pos_control (no flight-task smoothing): its
+    # velocity PID is the response (ShapingLaw.VELOCITY_PD).
+    response = ResponseParams(ShapingLaw.VELOCITY_PD, "MPC_XY_VEL_P_ACC", "MPC_XY_VEL_D_ACC")
 
     def takeoff(
         self, altitude_m: float, home_alt_amsl_m: float | None = None, target: Target = _AUTOPILOT
@@ -242,7 +266,7 @@ class ArduPilotProfile(_CommonProfile):
     hold_modes = frozenset({FlightMode.HOLD, FlightMode.BRAKE})
     offboard_loss_param = "GUID_TIMEOUT"
     waypoint_params_kept = ("param1",)
-    response = ResponseParams("WPNAV_ACCEL", 0.01, "PSC_JERK_XY")
+    response = ResponseParams(ShapingLaw.ACCEL_OVER_JERK, "WPNAV_ACCEL", "PSC_JERK_XY", 0.01)
 
     def __init__(self, hold_mode: FlightMode = FlightMode.BRAKE) -> None:
         """``hold_mode`` BRAKE by default: it holds position and altitude with no pilot.

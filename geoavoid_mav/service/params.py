@@ -268,7 +268,8 @@ class ParamStore:
         return [], ""
 
 
-#: Lead added per second of the autopilot's velocity-shaping time constant (accel / jerk,
+#: Lead added per second of the autopilot's velocity-response time constant (ArduCopter
+#: accel / jerk, PX4 (1 + D) / P of its velocity loop:
 #: :class:`~geoavoid_mav.mavlink.profiles.ResponseParams`). GA_LEAD_T (0.3 s) is the lag of a
 #: velocity loop with no shaping (our personalities); real ArduCopter's default shaping of
 #: 0.5 s needs about 0.3 s more lead (flown: paper example 1, least centre distance to O1

@@ -1107,7 +1107,7 @@ class Service:
                 self.link, target, name, resend_s=cfg.command_timeout_s,
                 retries=cfg.command_retries, clock=self._wall,
             )
-            for name in (profile.response.accel_param, profile.response.jerk_param)
+            for name in profile.response.names
         )  # fmt: skip
         for read in self._response_reads:
             read.start(now_wall_s)
@@ -1121,12 +1121,12 @@ class Service:
         self._response_reads = ()
         response = profile.response
         assert response is not None  # reads exist only for a profile with response params
-        accel, jerk = reads
-        if accel.state is not CheckState.OK or jerk.state is not CheckState.OK:
+        first, second = reads
+        if first.state is not CheckState.OK or second.state is not CheckState.OK:
             why = "; ".join(r.reason for r in reads if r.reason)
             self._say(f"response unknown ({why}): GA_LEAD_T alone", mavlink.MAV_SEVERITY_WARNING)
             return
-        self._shaping_tau_s = response.shaping_time_constant_s(accel.value, jerk.value)
+        self._shaping_tau_s = response.shaping_time_constant_s(first.value, second.value)
         self._rebuild_params()
         # The margin follows at the mission's start, from its v_r (ResponseAllowance).
         self._say(
@@ -1180,7 +1180,11 @@ class Service:
         self._mission = mission
         self._rebuild_params()
         self._guidance = GuidanceState.initial(1)
-        self._psi_cmd = math.nan
+        # A multicopter hovering at S has no ground track: psi of the laws is free, and the
+        # paper starts along the path (example 1: atan2(15, 21)). The nose may point anywhere
+        # (PX4 SIH boots facing north, 35.5 degrees off example 1's path): psi from the yaw
+        # would first fly a detour the paper's start does not. The yaw follows psi (GA_YAW_KP).
+        self._psi_cmd = float(mission.reference.sample(0.0).psi_rad)
         self._last_mode = Mode.TRACK
         self.tracking_start_t_s = t_s
         self._last_t_s = math.nan

@@ -112,14 +112,6 @@ def real_rig(
             bridge.stop()
 
 
-def _held_at_altitude(rig: Rig, from_ms: int) -> list[tuple[int, float, int]]:
-    """Samples in the second from ``from_ms`` (autopilot clock), once it has passed."""
-    rig.wait_boot_ms(from_ms + 1000)
-    samples = [s for s in rig.ap.monitor.altitude_after(from_ms) if s[0] <= from_ms + 1000]
-    assert samples, "no GLOBAL_POSITION_INT in that second"
-    return samples
-
-
 def held_at_altitude(rig: Rig, from_ms: int) -> list[tuple[int, float, int]]:
     """Track samples in the second from ``from_ms`` (autopilot clock), once it has passed."""
     rig.wait_boot_ms(from_ms + 1000)
