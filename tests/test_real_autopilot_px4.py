@@ -76,7 +76,9 @@ def test_paper_example_on_real_px4(example: int, tmp_path: Path) -> None:
         end_ms = rig.wait_text("geoavoid: STOPPED", "geoavoid: DONE")
         samples = held_at_altitude(rig, end_ms + 5000)
         stats, truth = rig.stop()
+        tolerances = [line for line in rig.serve.lines if "arrival tolerance" in line]
     print(f"\nreal PX4 example {example}: events {stats['events']}, truth {truth}")
+    print("\n".join(tolerances))
     events = [e for _, e in stats["events"]]
     least = truth["least_centre_distance_m"]
     avoid_t = next((t for t, e in stats["events"] if e == "guidance AVOID"), float("nan"))
@@ -90,6 +92,8 @@ def test_paper_example_on_real_px4(example: int, tmp_path: Path) -> None:
     )
     assert "response tau 0.667" in events  # (1 + MPC_XY_VEL_D_ACC 0.2) / MPC_XY_VEL_P_ACC 1.8
     assert truth["source"] == "GLOBAL_POSITION_INT"
+    # PX4 reports its estimate's accuracy (ESTIMATOR_STATUS): arrival is judged no tighter.
+    assert tolerances, "the service never widened GA_ARR_TOL to PX4's pos_horiz_accuracy"
     assert "guidance APPROACH" in events  # past both cylinders
     assert stats["phase"] in ("DONE", "STOPPED"), stats["events"]
     assert min(least.values()) >= CLEARANCE_M, least

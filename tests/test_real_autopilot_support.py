@@ -157,3 +157,4 @@ def test_bridge_scans_at_the_sensor_rate_of_the_autopilot_clock(tmp_path: Path) 
     assert bridge.clearance.least_m["O1"] == pytest.approx(4.0, abs=0.01)
     bridge.write_truth(0.0, force=True)
     assert '"O1": 4.0' in (tmp_path / "truth.json").read_text()
+

@@ -127,6 +127,14 @@ RX_LOG_PERIOD_S = 5.0  # wall: the "rx dropped" log line, when the counts change
 #: steps), so a loaded machine's stall adds no wall-timed tick; the stop stream resumes after it.
 QUIET_CLOCK_S = 0.1
 HEADING_SPEED_MPS = 0.5  # below this the ground track's direction is not a heading
+#: The arrival tolerance follows the autopilot's own horizontal accuracy of its estimate
+#: (ESTIMATOR_STATUS.pos_horiz_accuracy, PX4) up to this: judging arrival to GA_ARR_TOL
+#: (0.1 m) on an estimate PX4 rates at 0.29 m judged its noise (the estimate jumped 0.3-0.5 m
+#: near T and the final approach ended "no progress" short of it). Beyond this the estimate is
+#: too poor to call an arrival at all: the tolerance stays here and the vehicle keeps trying.
+ARRIVE_TOL_MAX_M = 0.5
+#: A change of the accuracy smaller than this does not rebuild the guidance parameters.
+ARRIVE_TOL_STEP_M = 0.05
 #: Datagrams parsed per receive call: between two calls the loop checks its tick deadline, so
 #: a flood of other messages (2 000/s in the latency bench) never holds a setpoint back for
 #: more than this many parses (about 15 us each).
@@ -377,6 +385,8 @@ class Service:
         self._pending_scans: collections.deque[tuple] = collections.deque()
         self._last_mode = Mode.TRACK
         self._psi_cmd = math.nan
+        #: the autopilot's horizontal accuracy of its estimate (ESTIMATOR_STATUS; NaN: none)
+        self._pos_accuracy_m = math.nan
         self._yaw_rate_enu = 0.0
         self._cmd_v = (0.0, 0.0)
         self._blind = True
@@ -410,6 +420,9 @@ class Service:
             self.response = replace(self.response, extra_margin_m=0.0)
         lead_s = self.params.by_field()["lead_s"] + self.response.extra_lead_s
         fields["barrier_lag_s"] = lead_s
+        fields["arrive_tol_m"] = self._arrive_tol_m(
+            fields["arrive_tol_m"], fields["final_approach_m"]
+        )
         try:
             self._gparams = GuidanceParams.defaults(**fields)
         except Exception as error:  # a GA_* combination the core refuses (d_active > d_detect)
@@ -475,10 +488,39 @@ class Service:
             self._on_scan(msg, now_wall_s)
         elif kind == "LOCAL_POSITION_NED":
             self.on_position(msg, now_wall_s)
+        elif kind == "ESTIMATOR_STATUS":
+            self._on_estimator_status(msg)
         elif kind == "ATTITUDE" and self._position_overdue():
             # Positions stopped but the autopilot's clock runs on: tick on its time, so the
             # failsafe and the zero-velocity stream keep pace with it in lockstep too.
             self.timer_tick(now_wall_s)
+
+    def _arrive_tol_m(self, base_m: float, final_approach_m: float) -> float:
+        """GA_ARR_TOL, or the estimate's horizontal accuracy when the autopilot reports a
+        larger one (at most ARRIVE_TOL_MAX_M, and below the final approach radius, as the
+        guidance core requires)."""
+        accuracy_m = self._pos_accuracy_m
+        if not math.isfinite(accuracy_m) or accuracy_m <= base_m:
+            return base_m
+        widened_m = min(ARRIVE_TOL_MAX_M, accuracy_m)
+        return widened_m if widened_m < final_approach_m else base_m
+
+    def _on_estimator_status(self, msg: Message) -> None:
+        """PX4's ESTIMATOR_STATUS: the arrival tolerance follows pos_horiz_accuracy (changes
+        under ARRIVE_TOL_STEP_M leave the guidance parameters as they are)."""
+        accuracy_m = float(msg.pos_horiz_accuracy)
+        if not math.isfinite(accuracy_m) or accuracy_m < 0.0:
+            return
+        self._pos_accuracy_m = accuracy_m
+        gparams = self._gparams
+        if gparams is None:
+            return  # applied when the parameters are built
+        new_m = self._arrive_tol_m(self.params.by_field()["arrive_tol_m"], gparams.final_approach_m)
+        if abs(new_m - gparams.arrive_tol_m) < ARRIVE_TOL_STEP_M:
+            return
+        self._gparams = replace(gparams, arrive_tol_m=new_m)
+        _log.info("arrival tolerance %.2f m (the estimate's horizontal accuracy %.2f m)",
+                  new_m, accuracy_m)
 
     def _watch_auto(self, heartbeat: Message) -> None:
         """The mission the service's operators upload is plain NAV_WAYPOINT items: a ground
