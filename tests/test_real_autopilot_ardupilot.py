@@ -61,7 +61,7 @@ def _boot(heading_deg: float) -> AbstractContextManager[RealAutopilot]:
             marks=pytest.mark.skip(
                 reason="not yet passing: on real ArduCopter example 2 first activates 4.3 s "
                 "late (9.9 s, paper 5.6 s) and then dithers AVOID/ESCAPE at O1 until STOPPED "
-                "(no progress); its fillets are lost (ArduCopter stores no NAV_WAYPOINT param3)"
+                "(no progress); not the lost fillets (our SITL with sharp corners: 5.8 s)"
             ),
         ),
     ],

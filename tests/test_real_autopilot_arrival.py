@@ -1,20 +1,24 @@
-"""The service's arrival tolerance follows the autopilot's own accuracy of its estimate
-(PX4's ESTIMATOR_STATUS.pos_horiz_accuracy): a real service on a loopback socket, fed real
-pymavlink messages through ``handle``."""
+"""What the service takes from the autopilot's own judgement of its estimate (PX4's
+ESTIMATOR_STATUS): the arrival tolerance follows its horizontal accuracy, and a start waits
+for a settled estimate. A real service on a loopback socket, fed real pymavlink messages."""
 
 from __future__ import annotations
 
 import math
+import time
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from geoavoid_mav.mavlink.link import MavlinkLink
 from geoavoid_mav.service.app import build_service
 from geoavoid_mav.service.config import ServiceConfig
 from geoavoid_mav.service.runner import ARRIVE_TOL_MAX_M
 from tests.tools.net import free_udp_port
 
 pytestmark = [pytest.mark.integration]
+
+ESTIMATOR_POS_HORIZ_ABS = mavlink.ESTIMATOR_POS_HORIZ_ABS
 
 
 def _estimator_status(pos_horiz_accuracy_m: float) -> mavlink.MAVLink_message:
@@ -51,3 +55,75 @@ def test_arrival_tolerance_follows_the_estimates_reported_accuracy() -> None:
         assert service._gparams.arrive_tol_m == pytest.approx(base_m)
     finally:
         service.link.close()
+
+
+def _estimator_flags(flags: int, accuracy_m: float = 0.29) -> mavlink.MAVLink_message:
+    return mavlink.MAVLink_estimator_status_message(
+        0, flags, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1, accuracy_m, 0.1
+    )
+
+
+def _start_answer(service, autopilot) -> tuple[str, list[str]]:
+    """MISSION_START to the service: (its COMMAND_ACK result name, its STATUSTEXTs)."""
+    autopilot.send(
+        mavlink.MAVLink_command_long_message(
+            1, 191, mavlink.MAV_CMD_MISSION_START, 0, 0, 0, 0, 0, 0, 0, 0
+        )
+    )
+    deadline = time.monotonic() + 3.0
+    result, texts = "", []
+    while not result and time.monotonic() < deadline:
+        for msg in service.link.recv(0.05):
+            service.handle(msg, time.monotonic())
+        for msg in autopilot.recv(0.05):
+            if msg.get_type() == "COMMAND_ACK" and msg.command == mavlink.MAV_CMD_MISSION_START:
+                result = mavlink.enums["MAV_RESULT"][msg.result].name
+            elif msg.get_type() == "STATUSTEXT":
+                texts.append(msg.text)
+    return result, texts
+
+
+def _send_all(service, autopilot, *msgs: mavlink.MAVLink_message) -> None:
+    for msg in msgs:
+        autopilot.send(msg)
+    got: list = []
+    deadline = time.monotonic() + 3.0
+    while len(got) < len(msgs) and time.monotonic() < deadline:
+        got.extend(service.link.recv(0.05))
+    assert len(got) == len(msgs), got
+    for msg in got:
+        service.handle(msg, time.monotonic())
+
+
+def test_a_start_waits_for_a_settled_estimate_when_the_autopilot_reports_one() -> None:
+    port = free_udp_port()
+    service = build_service(ServiceConfig(), url=f"udpin:127.0.0.1:{port}")
+    autopilot = MavlinkLink.open(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1)
+    heartbeat = mavlink.MAVLink_heartbeat_message(
+        mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0, 0, mavlink.MAV_STATE_STANDBY, 3
+    )
+    settled = 0x37F  # what PX4 SIH reports once it flies on GPS
+    try:
+        # No ESTIMATOR_STATUS at all (ArduPilot, our personalities): not judged on it.
+        _send_all(service, autopilot, heartbeat)
+        result, texts = _start_answer(service, autopilot)
+        assert not any("estimate" in t for t in texts), texts
+        # No absolute horizontal position yet: refused, saying which flag is missing.
+        _send_all(service, autopilot, _estimator_flags(settled & ~ESTIMATOR_POS_HORIZ_ABS))
+        result, texts = _start_answer(service, autopilot)
+        assert result == "MAV_RESULT_TEMPORARILY_REJECTED"
+        assert any("estimate not settled" in t for t in texts), texts
+        # A GPS glitch, or an accuracy beyond ESTIMATE_ACCURACY_MAX_M: refused too.
+        for status in (_estimator_flags(settled | 1024), _estimator_flags(settled, 1.5)):
+            _send_all(service, autopilot, status)
+            result, texts = _start_answer(service, autopilot)
+            assert result == "MAV_RESULT_TEMPORARILY_REJECTED"
+            assert any("estimate not settled" in t for t in texts), texts
+        # Settled: the estimate no longer stands in the way (the start is judged on the rest).
+        _send_all(service, autopilot, _estimator_flags(settled, 0.29))
+        result, texts = _start_answer(service, autopilot)
+        assert result, "no COMMAND_ACK"
+        assert not any("estimate" in t for t in texts), texts
+    finally:
+        service.link.close()
+        autopilot.close()

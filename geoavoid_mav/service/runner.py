@@ -135,6 +135,25 @@ HEADING_SPEED_MPS = 0.5  # below this the ground track's direction is not a head
 ARRIVE_TOL_MAX_M = 0.5
 #: A change of the accuracy smaller than this does not rebuild the guidance parameters.
 ARRIVE_TOL_STEP_M = 0.05
+#: A start waits for the autopilot's estimate to be settled, when it says (PX4's
+#: ESTIMATOR_STATUS): these flags set (attitude, horizontal velocity, absolute horizontal and
+#: vertical position) ...
+ESTIMATE_FLAGS_NEEDED = (
+    mavlink.ESTIMATOR_ATTITUDE
+    | mavlink.ESTIMATOR_VELOCITY_HORIZ
+    | mavlink.ESTIMATOR_POS_HORIZ_ABS
+    | mavlink.ESTIMATOR_POS_VERT_ABS
+)
+#: ... none of these (a position held constant for want of aiding, a GPS glitch, an
+#: accelerometer fault) ...
+ESTIMATE_FLAGS_BAD = (
+    mavlink.ESTIMATOR_CONST_POS_MODE | mavlink.ESTIMATOR_GPS_GLITCH | mavlink.ESTIMATOR_ACCEL_ERROR
+)
+#: ... and the horizontal accuracy within this (PX4 SIH: 0.29 m once settled).
+ESTIMATE_ACCURACY_MAX_M = 1.0
+#: An ESTIMATOR_STATUS older than this (wall seconds) says nothing: PX4 streams it at 1 Hz or
+#: more, an autopilot that never sends it (ArduPilot, our personalities) is not judged.
+ESTIMATE_STATUS_MAX_AGE_S = 5.0
 #: Datagrams parsed per receive call: between two calls the loop checks its tick deadline, so
 #: a flood of other messages (2 000/s in the latency bench) never holds a setpoint back for
 #: more than this many parses (about 15 us each).
@@ -522,6 +541,26 @@ class Service:
         _log.info("arrival tolerance %.2f m (the estimate's horizontal accuracy %.2f m)",
                   new_m, accuracy_m)
 
+    def _estimate_unsettled(self, now_wall_s: float) -> str:
+        """Why the autopilot's own estimate is not yet one to start a flight on ("" if it is, or
+        if the autopilot does not say). PX4's local position is not at home after boot and
+        settles only later (20 s after boot, at rest: (-3.8, -13.1) m with home at (0, 0)); a
+        mission placed and judged on it would start from a wrong place."""
+        if self.dispatcher.age_s("ESTIMATOR_STATUS", now_wall_s) > ESTIMATE_STATUS_MAX_AGE_S:
+            return ""
+        status = self.dispatcher.latest("ESTIMATOR_STATUS")
+        if status is None:
+            return ""
+        flags = int(status.flags)
+        if flags & ESTIMATE_FLAGS_NEEDED != ESTIMATE_FLAGS_NEEDED:
+            return f"flags 0x{flags:x} lack 0x{ESTIMATE_FLAGS_NEEDED & ~flags:x}"
+        if flags & ESTIMATE_FLAGS_BAD:
+            return f"flags 0x{flags:x} have 0x{flags & ESTIMATE_FLAGS_BAD:x}"
+        accuracy_m = float(status.pos_horiz_accuracy)
+        if not accuracy_m <= ESTIMATE_ACCURACY_MAX_M:
+            return f"horizontal accuracy {accuracy_m:.2f} m > {ESTIMATE_ACCURACY_MAX_M:g} m"
+        return ""
+
     def _watch_auto(self, heartbeat: Message) -> None:
         """The mission the service's operators upload is plain NAV_WAYPOINT items: a ground
         station's "start mission" (AUTO) flies it with no avoidance. Said at once, CRITICAL."""
@@ -555,6 +594,10 @@ class Service:
                     "start refused: low rate: " + "; ".join(self.rate_problems),
                     mavlink.MAV_SEVERITY_WARNING,
                 )
+            elif unsettled := self._estimate_unsettled(self._wall()):
+                result = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+                self._say(f"start refused: estimate not settled: {unsettled}",
+                          mavlink.MAV_SEVERITY_WARNING)
             elif can_start(self.state, inputs):
                 self._start_requested = True
                 align = self.config.start_align_ms
