@@ -10,10 +10,10 @@ skips when those ports are taken.
 
 Checks, as against our SITL: upload and start exit 0; the service read PX4's velocity
 response (MPC_XY_VEL_P_ACC, MPC_XY_VEL_D_ACC: tau 0.67 s); least centre distance to each
-cylinder >= 1.55 m by PX4's estimate (what the bridge ray-casts from); the first activation
-and DONE printed (not yet reliable on PX4); past both cylinders; 5 s (autopilot
-clock) after the end (DONE or STOPPED: the same hold command) still within 0.5 m of 5 m in
-AUTO.LOITER. Example 2 is not flown on PX4 yet (its figures are not measured).
+cylinder >= 1.55 m by PX4's estimate (what the bridge ray-casts from); DONE (arrived); the
+first activation printed (not yet reliable on PX4); 5 s (autopilot clock) after arriving
+still within 0.5 m of 5 m in AUTO.LOITER (the hold after a STOPPED is the same command).
+Example 2 is not flown on PX4 yet (its figures are not measured).
 """
 
 from __future__ import annotations
@@ -95,10 +95,11 @@ def test_paper_example_on_real_px4(example: int, tmp_path: Path) -> None:
     # PX4 reports its estimate's accuracy (ESTIMATOR_STATUS): arrival is judged no tighter.
     assert tolerances, "the service never widened GA_ARR_TOL to PX4's pos_horiz_accuracy"
     assert "guidance APPROACH" in events  # past both cylinders
-    assert stats["phase"] in ("DONE", "STOPPED"), stats["events"]
+    # Judged to GA_ARR_TOL (0.1 m) on an estimate PX4 rates at 0.29 m, three flights of six
+    # ended "STOPPED (no progress)" wandering around T; on its accuracy, five of five arrived.
+    assert (stats["phase"], stats["reason"]) == ("DONE", "arrived"), stats["events"]
     assert min(least.values()) >= CLEARANCE_M, least
-    # Printed, not asserted, as not yet reliable on PX4: the arrival (3 flights of 5 ended
-    # "STOPPED (no progress)" in the final approach, wandering 0.3-0.9 m around T) and the
-    # activation (2.80-3.88 s against the paper's 2.4 s).
+    # Printed, not asserted, as not yet reliable on PX4: the activation (2.60-3.88 s against
+    # the paper's 2.4 s in eleven flights, one more than 1 s late, two within 0.1 s of that).
     assert all(abs(alt - ALTITUDE_M) <= 0.5 for alt in altitudes), altitudes
     assert {mode & 0xFFFF0000 for _, _, mode in samples} == {PX4_HOLD}
