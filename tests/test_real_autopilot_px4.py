@@ -13,7 +13,8 @@ response (MPC_XY_VEL_P_ACC, MPC_XY_VEL_D_ACC: tau 0.67 s); least centre distance
 cylinder >= 1.55 m by PX4's estimate (what the bridge ray-casts from); DONE (arrived); the
 first activation printed (not yet reliable on PX4); 5 s (autopilot clock) after arriving
 still within 0.5 m of 5 m in AUTO.LOITER (the hold after a STOPPED is the same command).
-Example 2 is not flown on PX4 yet (its figures are not measured).
+Example 2 (flown once by hand: DONE, 1.65 m, activation 6.36 s) is not in the suite yet: the
+time budget of the real-autopilot tests (PX4 flights take 45-60 s of wall clock).
 """
 
 from __future__ import annotations

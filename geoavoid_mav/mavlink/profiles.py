@@ -116,8 +116,8 @@ class AutopilotProfile(Protocol):
             default 1 s, then its failsafe mode; ArduPilot GUID_TIMEOUT, default 3 s, then the
             velocity is zeroed); the service checks it before a flight.
         waypoint_params_kept: the NAV_WAYPOINT params the autopilot stores (ArduCopter keeps
-            only param1, the delay: AP_Mission drops param2-4 outside ArduPlane), so the
-            read-back does not expect the others back.
+            only param1, the delay: AP_Mission drops param2-4 outside ArduPlane; PX4 drops
+            param3), so the read-back does not expect the others back.
         response: the parameters of its velocity-setpoint shaping, read before a flight so
             the service leads it (None: not known for this autopilot; GA_LEAD_T alone).
     """
@@ -238,7 +238,9 @@ class Px4Profile(_CommonProfile):
     hold_mode = FlightMode.HOLD
     hold_modes = frozenset({FlightMode.HOLD})
     offboard_loss_param = "COM_OF_LOSS_T"
-    waypoint_params_kept = ("param1", "param2", "param3", "param4")
+    # PX4 1.15.4 keeps a NAV_WAYPOINT's hold time (param1), acceptance radius (param2) and yaw
+    # (param4), not param3: example 2's fillet radius 1.5 m was read back 0.
+    waypoint_params_kept = ("param1", "param2", "param4")
     # OFFBOARD velocity goes straight to mc_pos_control (no flight-task smoothing): its
     # velocity PID is the response (ShapingLaw.VELOCITY_PD).
     response = ResponseParams(ShapingLaw.VELOCITY_PD, "MPC_XY_VEL_P_ACC", "MPC_XY_VEL_D_ACC")
