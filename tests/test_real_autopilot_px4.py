@@ -100,7 +100,7 @@ def test_paper_example_on_real_px4(example: int, tmp_path: Path) -> None:
     assert min(least.values()) >= CLEARANCE_M, least
     # Printed, not asserted, as not yet reliable on PX4: the arrival (judged to GA_ARR_TOL
     # 0.1 m, three flights of six ended "STOPPED (no progress)" wandering around T; on the
-    # estimate's accuracy, five of six arrived) and the activation (2.60-3.88 s against the
-    # paper's 2.4 s in twelve flights, one more than 1 s late, two within 0.1 s of that).
+    # estimate's accuracy, six of seven arrived) and the activation (2.60-3.88 s against the
+    # paper's 2.4 s in thirteen flights, two more than 1 s late).
     assert all(abs(alt - ALTITUDE_M) <= 0.5 for alt in altitudes), altitudes
     assert {mode & 0xFFFF0000 for _, _, mode in samples} == {PX4_HOLD}
