@@ -127,6 +127,33 @@ RX_LOG_PERIOD_S = 5.0  # wall: the "rx dropped" log line, when the counts change
 #: steps), so a loaded machine's stall adds no wall-timed tick; the stop stream resumes after it.
 QUIET_CLOCK_S = 0.1
 HEADING_SPEED_MPS = 0.5  # below this the ground track's direction is not a heading
+#: The arrival tolerance follows the autopilot's own horizontal accuracy of its estimate
+#: (ESTIMATOR_STATUS.pos_horiz_accuracy, PX4) up to this: judging arrival to GA_ARR_TOL
+#: (0.1 m) on an estimate PX4 rates at 0.29 m judged its noise (the estimate jumped 0.3-0.5 m
+#: near T and the final approach ended "no progress" short of it). Beyond this the estimate is
+#: too poor to call an arrival at all: the tolerance stays here and the vehicle keeps trying.
+ARRIVE_TOL_MAX_M = 0.5
+#: A change of the accuracy smaller than this does not rebuild the guidance parameters.
+ARRIVE_TOL_STEP_M = 0.05
+#: A start waits for the autopilot's estimate to be settled, when it says (PX4's
+#: ESTIMATOR_STATUS): these flags set (attitude, horizontal velocity, absolute horizontal and
+#: vertical position) ...
+ESTIMATE_FLAGS_NEEDED = (
+    mavlink.ESTIMATOR_ATTITUDE
+    | mavlink.ESTIMATOR_VELOCITY_HORIZ
+    | mavlink.ESTIMATOR_POS_HORIZ_ABS
+    | mavlink.ESTIMATOR_POS_VERT_ABS
+)
+#: ... none of these (a position held constant for want of aiding, a GPS glitch, an
+#: accelerometer fault) ...
+ESTIMATE_FLAGS_BAD = (
+    mavlink.ESTIMATOR_CONST_POS_MODE | mavlink.ESTIMATOR_GPS_GLITCH | mavlink.ESTIMATOR_ACCEL_ERROR
+)
+#: ... and the horizontal accuracy within this (PX4 SIH: 0.29 m once settled).
+ESTIMATE_ACCURACY_MAX_M = 1.0
+#: An ESTIMATOR_STATUS older than this (wall seconds) says nothing: PX4 streams it at 1 Hz or
+#: more, an autopilot that never sends it (ArduPilot, our personalities) is not judged.
+ESTIMATE_STATUS_MAX_AGE_S = 5.0
 #: Datagrams parsed per receive call: between two calls the loop checks its tick deadline, so
 #: a flood of other messages (2 000/s in the latency bench) never holds a setpoint back for
 #: more than this many parses (about 15 us each).
@@ -414,6 +441,8 @@ class Service:
         self._pending_scans: collections.deque[tuple] = collections.deque()
         self._last_mode = Mode.TRACK
         self._psi_cmd = math.nan
+        #: the autopilot's horizontal accuracy of its estimate (ESTIMATOR_STATUS; NaN: none)
+        self._pos_accuracy_m = math.nan
         self._yaw_rate_enu = 0.0
         self._cmd_v = (0.0, 0.0)
         self._blind = True
@@ -447,6 +476,9 @@ class Service:
             self.response = replace(self.response, extra_margin_m=0.0)
         lead_s = self.params.by_field()["lead_s"] + self.response.extra_lead_s
         fields["barrier_lag_s"] = lead_s
+        fields["arrive_tol_m"] = self._arrive_tol_m(
+            fields["arrive_tol_m"], fields["final_approach_m"]
+        )
         try:
             self._gparams = GuidanceParams.defaults(**fields)
         except Exception as error:  # a GA_* combination the core refuses (d_active > d_detect)
@@ -512,10 +544,59 @@ class Service:
             self._on_scan(msg, now_wall_s)
         elif kind == "LOCAL_POSITION_NED":
             self.on_position(msg, now_wall_s)
+        elif kind == "ESTIMATOR_STATUS":
+            self._on_estimator_status(msg)
         elif kind == "ATTITUDE" and self._position_overdue():
             # Positions stopped but the autopilot's clock runs on: tick on its time, so the
             # failsafe and the zero-velocity stream keep pace with it in lockstep too.
             self.timer_tick(now_wall_s)
+
+    def _arrive_tol_m(self, base_m: float, final_approach_m: float) -> float:
+        """GA_ARR_TOL, or the estimate's horizontal accuracy when the autopilot reports a
+        larger one (at most ARRIVE_TOL_MAX_M, and below the final approach radius, as the
+        guidance core requires)."""
+        accuracy_m = self._pos_accuracy_m
+        if not math.isfinite(accuracy_m) or accuracy_m <= base_m:
+            return base_m
+        widened_m = min(ARRIVE_TOL_MAX_M, accuracy_m)
+        return widened_m if widened_m < final_approach_m else base_m
+
+    def _on_estimator_status(self, msg: Message) -> None:
+        """PX4's ESTIMATOR_STATUS: the arrival tolerance follows pos_horiz_accuracy (changes
+        under ARRIVE_TOL_STEP_M leave the guidance parameters as they are)."""
+        accuracy_m = float(msg.pos_horiz_accuracy)
+        if not math.isfinite(accuracy_m) or accuracy_m < 0.0:
+            return
+        self._pos_accuracy_m = accuracy_m
+        gparams = self._gparams
+        if gparams is None:
+            return  # applied when the parameters are built
+        new_m = self._arrive_tol_m(self.params.by_field()["arrive_tol_m"], gparams.final_approach_m)
+        if abs(new_m - gparams.arrive_tol_m) < ARRIVE_TOL_STEP_M:
+            return
+        self._gparams = replace(gparams, arrive_tol_m=new_m)
+        _log.info("arrival tolerance %.2f m (the estimate's horizontal accuracy %.2f m)",
+                  new_m, accuracy_m)
+
+    def _estimate_unsettled(self, now_wall_s: float) -> str:
+        """Why the autopilot's own estimate is not yet one to start a flight on ("" if it is, or
+        if the autopilot does not say). PX4's local position is not at home after boot and
+        settles only later (20 s after boot, at rest: (-3.8, -13.1) m with home at (0, 0)); a
+        mission placed and judged on it would start from a wrong place."""
+        if self.dispatcher.age_s("ESTIMATOR_STATUS", now_wall_s) > ESTIMATE_STATUS_MAX_AGE_S:
+            return ""
+        status = self.dispatcher.latest("ESTIMATOR_STATUS")
+        if status is None:
+            return ""
+        flags = int(status.flags)
+        if flags & ESTIMATE_FLAGS_NEEDED != ESTIMATE_FLAGS_NEEDED:
+            return f"flags 0x{flags:x} lack 0x{ESTIMATE_FLAGS_NEEDED & ~flags:x}"
+        if flags & ESTIMATE_FLAGS_BAD:
+            return f"flags 0x{flags:x} have 0x{flags & ESTIMATE_FLAGS_BAD:x}"
+        accuracy_m = float(status.pos_horiz_accuracy)
+        if not accuracy_m <= ESTIMATE_ACCURACY_MAX_M:
+            return f"horizontal accuracy {accuracy_m:.2f} m > {ESTIMATE_ACCURACY_MAX_M:g} m"
+        return ""
 
     def _watch_auto(self, heartbeat: Message) -> None:
         """The mission the service's operators upload is plain NAV_WAYPOINT items: a ground
@@ -550,6 +631,10 @@ class Service:
                     "start refused: low rate: " + "; ".join(self.rate_problems),
                     mavlink.MAV_SEVERITY_WARNING,
                 )
+            elif unsettled := self._estimate_unsettled(self._wall()):
+                result = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+                self._say(f"start refused: estimate not settled: {unsettled}",
+                          mavlink.MAV_SEVERITY_WARNING)
             elif can_start(self.state, inputs):
                 self._start_requested = True
                 align = self.config.start_align_ms
@@ -1145,7 +1230,7 @@ class Service:
                 self.link, target, name, resend_s=cfg.command_timeout_s,
                 retries=cfg.command_retries, clock=self._wall,
             )
-            for name in (profile.response.accel_param, profile.response.jerk_param)
+            for name in profile.response.names
         )  # fmt: skip
         for read in self._response_reads:
             read.start(now_wall_s)
@@ -1159,12 +1244,12 @@ class Service:
         self._response_reads = ()
         response = profile.response
         assert response is not None  # reads exist only for a profile with response params
-        accel, jerk = reads
-        if accel.state is not CheckState.OK or jerk.state is not CheckState.OK:
+        first, second = reads
+        if first.state is not CheckState.OK or second.state is not CheckState.OK:
             why = "; ".join(r.reason for r in reads if r.reason)
             self._say(f"response unknown ({why}): GA_LEAD_T alone", mavlink.MAV_SEVERITY_WARNING)
             return
-        self._shaping_tau_s = response.shaping_time_constant_s(accel.value, jerk.value)
+        self._shaping_tau_s = response.shaping_time_constant_s(first.value, second.value)
         self._rebuild_params()
         # The margin follows at the mission's start, from its v_r (ResponseAllowance).
         self._say(
@@ -1218,7 +1303,11 @@ class Service:
         self._mission = mission
         self._rebuild_params()
         self._guidance = GuidanceState.initial(1)
-        self._psi_cmd = math.nan
+        # A multicopter hovering at S has no ground track: psi of the laws is free, and the
+        # paper starts along the path (example 1: atan2(15, 21)). The nose may point anywhere
+        # (PX4 SIH boots facing north, 35.5 degrees off example 1's path): psi from the yaw
+        # would first fly a detour the paper's start does not. The yaw follows psi (GA_YAW_KP).
+        self._psi_cmd = float(mission.reference.sample(0.0).psi_rad)
         self._last_mode = Mode.TRACK
         self.tracking_start_t_s = t_s
         self._last_t_s = math.nan
