@@ -38,6 +38,7 @@ pytestmark = [pytest.mark.flight, pytest.mark.slow]
 WAIT_S = 60.0  # wall-clock deadline of one step (the SITL at 3x: 180 simulated seconds)
 SPEEDUP = "3"
 REL_ALT = 6  # MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+MISSION_FRAME = 2  # MAV_FRAME_MISSION
 M_PER_DEG_LAT = 111_200.0  # near 47.4 N (the check tolerances are far wider than its error)
 
 
@@ -145,24 +146,39 @@ def mission_items(vehicle: Vehicle) -> list[MissionItem]:
     m_per_deg_lon = M_PER_DEG_LAT * math.cos(math.radians(lat0))
     north = round((lat0 + 12.0 / M_PER_DEG_LAT) * 1e7)
     east = round((lon0 + 6.0 / m_per_deg_lon) * 1e7)
-    rows: list[tuple[int, float, float, int, int, float]] = [
-        (22, 0.0, 0.0, 0, 0, 5.0),  # NAV_TAKEOFF
-        (178, 1.0, 3.0, 0, 0, 0.0),  # DO_CHANGE_SPEED ground speed 3 m/s
-        (16, 1.0, 0.0, north, round(lon0 * 1e7), 5.0),  # NAV_WAYPOINT, hold 1 s
-        (16, 0.0, 0.0, north, east, 5.0),
-        (21, 0.0, 0.0, north, east, 0.0),  # NAV_LAND
+    here = (round(lat0 * 1e7), round(lon0 * 1e7))
+    rows: list[tuple[int, int, float, float, int, int, float]] = [
+        (REL_ALT, 22, 0.0, 0.0, *here, 5.0),  # NAV_TAKEOFF here
+        # DO_CHANGE_SPEED ground speed 3 m/s: a command without a position goes in
+        # MAV_FRAME_MISSION (PX4 refuses it in a global frame: UNSUPPORTED)
+        (MISSION_FRAME, 178, 1.0, 3.0, 0, 0, 0.0),
+        (REL_ALT, 16, 1.0, 0.0, north, here[1], 5.0),  # NAV_WAYPOINT, hold 1 s
+        (REL_ALT, 16, 0.0, 0.0, north, east, 5.0),
+        (REL_ALT, 21, 0.0, 0.0, north, east, 0.0),  # NAV_LAND
     ]
     items = []  # MAVSDK wants exactly one current item: seq 0
     if vehicle.autopilot == "ardupilot":  # seq 0 is home on ArduPilot
-        items.append(MissionItem(0, 0, 16, 1, 1, 0, 0, 0, 0, round(lat0 * 1e7),
-                                 round(lon0 * 1e7), 488.0, 0))
-    for command, p1, p2, x, y, z in rows:
-        items.append(MissionItem(len(items), REL_ALT, command, int(not items), 1, p1, p2, 0.0,
+        items.append(MissionItem(0, 0, 16, 1, 1, 0, 0, 0, 0, *here,
+                                 vehicle.telemetry.home().absolute_altitude_m, 0))
+    for frame, command, p1, p2, x, y, z in rows:
+        items.append(MissionItem(len(items), frame, command, int(not items), 1, p1, p2, 0.0,
                                  0.0, x, y, z, 0))
     return items
 
 
-def test_mission_raw_upload_and_download(vehicle: Vehicle) -> None:
+def read_back_frame(autopilot: str, item: MissionItem) -> int:
+    """The frame an autopilot sends back for ``item``: PX4 echoes it; ArduCopter keeps only a
+    relative-altitude flag (GLOBAL_RELATIVE_ALT_INT 6 reads back as GLOBAL_RELATIVE_ALT 3) and
+    gives a command without a location MAV_FRAME_GLOBAL (0), as the real 4.6.2 does."""
+    if autopilot != "ardupilot":
+        return item.frame
+    if item.command == 178:  # DO_CHANGE_SPEED: no location
+        return 0
+    return {5: 0, 6: 3, 11: 10}.get(item.frame, item.frame)
+
+
+def assert_mission_read_back(vehicle: Vehicle) -> None:
+    """Upload the mission, download it: the items the autopilot stores come back."""
     items = mission_items(vehicle)
     vehicle.mission.upload_mission(items)
     down = vehicle.mission.download_mission()
@@ -170,9 +186,13 @@ def test_mission_raw_upload_and_download(vehicle: Vehicle) -> None:
     first = 1 if vehicle.autopilot == "ardupilot" else 0  # ArduPilot's seq 0 reads back home
     for sent, got in zip(items[first:], down[first:], strict=True):
         assert (got.seq, got.frame, got.command, got.x, got.y) == (
-            sent.seq, sent.frame, sent.command, sent.x, sent.y)
+            sent.seq, read_back_frame(vehicle.autopilot, sent), sent.command, sent.x, sent.y)
         assert (got.param1, got.param2, got.z) == pytest.approx((sent.param1, sent.param2,
                                                                   sent.z))
+
+
+def test_mission_raw_upload_and_download(vehicle: Vehicle) -> None:
+    assert_mission_read_back(vehicle)
 
 
 def test_takeoff_and_land(vehicle: Vehicle) -> None:

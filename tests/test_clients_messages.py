@@ -13,6 +13,10 @@ from tests.test_sitl_autopilot_core import Rig
 
 pytestmark = [pytest.mark.unit]
 C = mavlink
+#: COMMAND_ACK results of the real autopilots (measured by test_clients_real.py) for a message
+#: id they cannot send (REQUEST_MESSAGE) or stream (SET_MESSAGE_INTERVAL)
+UNKNOWN_ID_RESULT = {"ardupilot": C.MAV_RESULT_FAILED, "px4": C.MAV_RESULT_DENIED}
+INTERVAL_UNKNOWN_RESULT = {"ardupilot": C.MAV_RESULT_DENIED, "px4": C.MAV_RESULT_FAILED}
 ON_REQUEST = {
     "SYSTEM_TIME": C.MAVLINK_MSG_ID_SYSTEM_TIME,
     "BATTERY_STATUS": C.MAVLINK_MSG_ID_BATTERY_STATUS,
@@ -55,8 +59,13 @@ def test_every_client_message_answers_a_request_with_the_truth(autopilot: str) -
     encoding = (C.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE if autopilot == "px4"
                 else C.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST)
     assert caps & encoding
-    # PROTOCOL_VERSION (300): not in pymavlink's dialects; refused, as ArduPilot does
-    assert rig.command(C.MAV_CMD_REQUEST_MESSAGE, 300) == C.MAV_RESULT_DENIED
+    # an id it cannot send, and PROTOCOL_VERSION (300), which pymavlink's dialects lack: each
+    # personality answers what its real autopilot answers for an unknown id (measured on the
+    # real ones by test_clients_real; the real PX4 sends PROTOCOL_VERSION, ours cannot)
+    assert rig.command(C.MAV_CMD_REQUEST_MESSAGE, 9999) == UNKNOWN_ID_RESULT[autopilot]
+    assert rig.command(C.MAV_CMD_REQUEST_MESSAGE, 300) == UNKNOWN_ID_RESULT[autopilot]
+    assert rig.command(C.MAV_CMD_SET_MESSAGE_INTERVAL, 9999, 20_000) == (
+        INTERVAL_UNKNOWN_RESULT[autopilot])
     t = request(rig, "SYSTEM_TIME")
     assert t.time_boot_ms == 1000
     assert t.time_unix_usec == 1_767_225_600_000_000 + 1_000_000  # boot epoch + sim clock
@@ -109,4 +118,5 @@ def test_position_target_shows_the_setpoint_in_force_and_imu_streams_on_request(
     rig.wire.take("SYSTEM_TIME")
     rig.run(2.0)
     assert len(rig.wire.take("SYSTEM_TIME")) == 2  # 1 Hz
-    assert rig.command(C.MAV_CMD_SET_MESSAGE_INTERVAL, 9999, 20_000) == C.MAV_RESULT_DENIED
+    assert rig.command(C.MAV_CMD_SET_MESSAGE_INTERVAL, 9999, 20_000) == (
+        INTERVAL_UNKNOWN_RESULT["ardupilot"])

@@ -272,11 +272,15 @@ def _stored(vehicle: MissionVehicle) -> list[MissionItem]:
 
 def _same_fields(a: list[MissionItem], b: list[MissionItem], skip_seq0: bool) -> None:
     """Equal but for ``current`` (a download marks the current item), and for ArduPilot's
-    seq 0, which reads back as the vehicle's home whatever was written there."""
+    seq 0, which reads back as the vehicle's home whatever was written there; ArduPilot's
+    items as ArduCopter stores them (:func:`stored_alike`: frames and centimetres)."""
     start = 1 if skip_seq0 else 0
     assert len(a) == len(b)
     for x, y in zip(a[start:], b[start:], strict=True):
-        assert x == dataclasses.replace(y, current=x.current)
+        if skip_seq0:
+            assert stored_alike(y, x), (y, x)
+        else:
+            assert x == dataclasses.replace(y, current=x.current)
 
 
 def test_upload_download_round_trip(vehicle: MissionVehicle, link: MavlinkLink) -> None:

@@ -440,7 +440,8 @@ def test_ardupilot_keeps_seq_0_as_home() -> None:
     got = download(gcs)
     assert (got[0].x, got[0].y, got[0].z) == (HOME[0], HOME[1], HOME[2])
     for msg, sent in zip(got[1:], plan[1:], strict=True):
-        assert same_fields(MissionItem.from_message(msg), sent, ignore_current=True)
+        # as ArduCopter stores it: 6 reads back as 3, z in whole centimetres
+        assert mission_items.stored_alike(sent, MissionItem.from_message(msg))
     assert server.items[0].x == HOME[0]
     assert server.set_current(0) is False  # home is not a flyable item
     assert server.set_current(1) is True

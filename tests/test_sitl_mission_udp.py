@@ -7,6 +7,7 @@ import math
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from geoavoid_mav.mavlink.mission_items import MissionItem, stored_alike
 from tests.tools.ground import UdpGround
 from tests.tools.sitl import running_sitl
 
@@ -88,7 +89,10 @@ def test_upload_download_and_second_uploader_over_udp(autopilot: str) -> None:
         assert len(got) == 4
         first_mission_item = 1 if autopilot == "ardupilot" else 0
         for msg, sent in zip(got[first_mission_item:], items[first_mission_item:], strict=True):
-            assert same_item(msg, sent), (msg, sent)
+            if autopilot == "ardupilot":  # as ArduCopter stores it (frames, centimetres)
+                assert stored_alike(MissionItem.from_message(sent), MissionItem.from_message(msg))
+            else:
+                assert same_item(msg, sent), (msg, sent)
         # ArduPilot's item 0 is home: the in-process tests hold MissionServer.set_home to that;
         # here it is whatever the core has told the server (not compared).
 

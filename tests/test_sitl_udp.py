@@ -198,7 +198,8 @@ def test_every_command_is_acknowledged() -> None:
         assert version.capabilities & mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
         assert client.command(mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1) == 0
         client.wait("AUTOPILOT_VERSION", timeout_s=2.0)
-        assert client.command(mavlink.MAV_CMD_REQUEST_MESSAGE, 9999) == mavlink.MAV_RESULT_DENIED
+        # an id it cannot send: FAILED, as the real ArduCopter 4.6.2 answers (test_clients_real)
+        assert client.command(mavlink.MAV_CMD_REQUEST_MESSAGE, 9999) == mavlink.MAV_RESULT_FAILED
 
         # SET_MESSAGE_INTERVAL: LOCAL_POSITION_NED at 10 Hz, then back to the default
         lpn_id = mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED

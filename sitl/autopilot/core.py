@@ -24,6 +24,7 @@ altitude at which it was first asked for, as both autopilots' position controlle
 
 from __future__ import annotations
 
+import logging
 import math
 from collections import deque
 from collections.abc import Callable, Sequence
@@ -32,6 +33,7 @@ from typing import Any, Protocol
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from geoavoid_mav.logsetup import get_logger
 from geoavoid_mav.mavlink.messages import (
     AUTOPILOT_COMPONENT_ID,
     SERVICE_COMPONENT_ID,
@@ -64,6 +66,18 @@ from sitl.sensors import nav, status
 from sitl.sensors.nav import NavState
 from sitl.world import SimWorld
 
+#: the SITL's logger (``geoavoid sitl: ...``), and the log level of each STATUSTEXT severity
+_log = get_logger("sitl")
+_LOG_LEVEL_OF_SEVERITY: dict[int, int] = {
+    mavlink.MAV_SEVERITY_EMERGENCY: logging.CRITICAL,
+    mavlink.MAV_SEVERITY_ALERT: logging.CRITICAL,
+    mavlink.MAV_SEVERITY_CRITICAL: logging.CRITICAL,
+    mavlink.MAV_SEVERITY_ERROR: logging.ERROR,
+    mavlink.MAV_SEVERITY_WARNING: logging.WARNING,
+    mavlink.MAV_SEVERITY_NOTICE: logging.INFO,
+    mavlink.MAV_SEVERITY_INFO: logging.INFO,
+    mavlink.MAV_SEVERITY_DEBUG: logging.DEBUG,
+}
 FORCE_DISARM_MAGIC = 21196.0  # MAV_CMD_COMPONENT_ARM_DISARM param2: disarm even in flight
 IDLE = Idle()  # one instance: the vehicle is re-commanded only when the set-point changes
 _VELOCITY_KINDS = (VelocityYawRate, Trajectory)  # a companion velocity stream in force
@@ -111,7 +125,6 @@ class FlightProfile:
     climb_rate_mps: float = 1.5  # take-off climb
     takeoff_done_margin_m: float = 0.2  # take-off complete within this of the target
     descent_rate_mps: float = 0.7  # LAND
-    landed_hold_s: float = 0.5  # on the ground this long before disarming
     max_arming_tilt_rad: float = math.radians(25.0)
     default_takeoff_alt_m: float = 2.5
 
@@ -454,7 +467,13 @@ class Autopilot:
     def warn_once(self, key: str, text: str) -> None:
         if key not in self._warned:
             self._warned.add(key)
-            self.transport.send(statustext(text, mavlink.MAV_SEVERITY_WARNING))
+            self._say(text, mavlink.MAV_SEVERITY_WARNING)
+
+    def _say(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
+        """A STATUSTEXT to the clients and the same line in the SITL's log, at the level of
+        its severity (the log's rate limit holds back a warning a client makes repeat)."""
+        self.transport.send(statustext(text, severity))
+        _log.log(_LOG_LEVEL_OF_SEVERITY.get(severity, logging.INFO), text.replace("%", "%%"))
 
     def _set_mode(self, mode: FlightMode) -> None:
         changed = mode is not self.mode
@@ -468,6 +487,7 @@ class Autopilot:
         if mode in (FlightMode.HOLD, FlightMode.BRAKE, FlightMode.LAND):
             self._set(hold_target=self._hold_here())
         if changed:
+            _log.info("mode %s", mode.name)
             self.transport.send(self.heartbeat())
 
     def _set_armed(self, armed: bool) -> None:
@@ -480,7 +500,7 @@ class Autopilot:
             phase = Phase.ON_GROUND if self.vehicle.on_ground else self.phase
             self._set(phase=phase, hold_altitude_m=None)
         self.transport.send(self.heartbeat())
-        self.transport.send(statustext("Armed" if armed else "Disarmed"))
+        self._say("Armed" if armed else "Disarmed")
 
     def _hold_here(self) -> PositionHold:
         s = self.vehicle.state
@@ -624,7 +644,7 @@ class Autopilot:
 
     def _refuse(self, request: ModeRequest) -> int:
         if request.result != mavlink.MAV_RESULT_ACCEPTED and request.reason:
-            self.transport.send(statustext(request.reason, mavlink.MAV_SEVERITY_WARNING))
+            self._say(request.reason, mavlink.MAV_SEVERITY_WARNING)
         return request.result
 
     def _cmd_arm(self, p: tuple[float, ...]) -> tuple[int, list[Any]]:
@@ -765,7 +785,7 @@ class Autopilot:
                       hold_target=PositionHold(sp.x_m, sp.y_m, max(s.z_m, 0.0), sp.psi_rad))
             return Land(sp.x_m, sp.y_m, sp.psi_rad, self.profile.descent_rate_mps)
         if result.event is Event.DONE:
-            self.transport.send(statustext("Mission complete"))
+            self._say("Mission complete")
             if not self.personality.auto.hold_at_end:
                 self._set_mode(FlightMode.HOLD)  # PX4: AUTO.LOITER
             self._set(hold_target=result.setpoint)  # over the last item (both)
@@ -804,7 +824,7 @@ class Autopilot:
             p[6], self.world.home_alt_m, self._default_takeoff_alt()
         )
         if warning:
-            self.transport.send(statustext(warning, mavlink.MAV_SEVERITY_WARNING))
+            self._say(warning, mavlink.MAV_SEVERITY_WARNING)
         if not math.isfinite(alt_m) or alt_m < 0.5 or alt_m > 100.0:
             return self._refuse(ModeRequest(
                 mavlink.MAV_RESULT_DENIED, f"Takeoff: altitude {alt_m:.1f} m outside 0.5..100")), []
@@ -825,7 +845,7 @@ class Autopilot:
             self._set_mode(self.personality.takeoff_mode)
         self._set(takeoff_alt_m=alt_m, hold_target=takeoff_target, phase=Phase.TAKEOFF)
         self._auto_armed = True  # ArduPilot's do_user_takeoff sets auto_armed
-        self.transport.send(statustext(f"Takeoff to {alt_m:.1f} m"))
+        self._say(f"Takeoff to {alt_m:.1f} m")
         return mavlink.MAV_RESULT_ACCEPTED, []
 
     def _default_takeoff_alt(self) -> float:
@@ -837,7 +857,7 @@ class Autopilot:
     def _cmd_request_message(self, p: tuple[float, ...]) -> tuple[int, list[Any]]:
         msg_id = int(p[0]) if math.isfinite(p[0]) else -1
         if not self.can_send(msg_id):
-            return mavlink.MAV_RESULT_DENIED, []
+            return self.personality.request_unknown_result, []
         return mavlink.MAV_RESULT_ACCEPTED, self._message(msg_id)
 
     def _cmd_capabilities(self, p: tuple[float, ...]) -> tuple[int, list[Any]]:
@@ -847,8 +867,10 @@ class Autopilot:
 
     def _cmd_set_interval(self, p: tuple[float, ...]) -> tuple[int, list[Any]]:
         msg_id = int(p[0]) if math.isfinite(p[0]) else -1
-        if not math.isfinite(p[1]) or not self.schedule.streamable(msg_id):
+        if not math.isfinite(p[1]):
             return mavlink.MAV_RESULT_DENIED, []
+        if not self.schedule.streamable(msg_id):
+            return self.personality.interval_unknown_result, []
         self.schedule.set_interval_us(msg_id, p[1])
         return mavlink.MAV_RESULT_ACCEPTED, []
 
@@ -929,7 +951,7 @@ class Autopilot:
         if self.phase is Phase.TAKEOFF:
             if s.z_m >= self.takeoff_alt_m - self.profile.takeoff_done_margin_m:
                 self._set(phase=Phase.IN_AIR)
-                self.transport.send(statustext("Takeoff complete"))
+                self._say("Takeoff complete")
                 after = self.personality.mode_after_takeoff
                 if after is not None:
                     self._set_mode(after)
@@ -941,7 +963,7 @@ class Autopilot:
                 self._set(phase=Phase.LANDING)
             if self.vehicle.on_ground:
                 self._set(landed_steps=self.landed_steps + 1)
-                if self.landed_steps * self.clock.step_us >= self.profile.landed_hold_s * 1e6:
+                if self.landed_steps * self.clock.step_us >= self.personality.landed_disarm_s * 1e6:
                     self._set(landed_steps=0, phase=Phase.ON_GROUND)
                     self._set_armed(False)
                     return IDLE
@@ -992,13 +1014,13 @@ class Autopilot:
         self._ground_idle_steps += 1
         delay_s = float(self.params.get(self.personality.disarm_delay_param))
         if delay_s > 0 and self._ground_idle_steps * self.clock.step_us >= delay_s * 1e6:
-            self.transport.send(statustext("Auto-disarm: on the ground, not taking off"))
+            self._say("Auto-disarm: on the ground, not taking off")
             self._set_armed(False)
         return IDLE
 
     def _offboard_lost(self) -> None:
         """PX4: the stream stopped for COM_OF_LOSS_T: leave OFFBOARD for AUTO.LOITER."""
-        self.transport.send(statustext("Offboard lost: holding", mavlink.MAV_SEVERITY_WARNING))
+        self._say("Offboard lost: holding", mavlink.MAV_SEVERITY_WARNING)
         self._set(setpoint=None)
         self._set_mode(FlightMode.HOLD)
 
@@ -1102,9 +1124,8 @@ class Autopilot:
         """The wall-clock wait for an answer expired: free-run until a newer one arrives."""
         self._lockstep_given_up_ms = self.lockstep_stamp_ms
         self.lockstep_timeouts += 1
-        self.transport.send(statustext(
-            f"Lockstep: no answer for {time_boot_ms(self.t_us)} ms, free-running",
-            mavlink.MAV_SEVERITY_NOTICE))
+        self._say(f"Lockstep: no answer for {time_boot_ms(self.t_us)} ms, free-running",
+                  mavlink.MAV_SEVERITY_NOTICE)
 
 
 def _same(a: Sequence[float], b: Sequence[float]) -> bool:

@@ -55,9 +55,18 @@ from enum import Enum
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from geoavoid_mav.logsetup import get_logger
 from geoavoid_mav.mavlink.messages import statustext
-from geoavoid_mav.mavlink.mission_items import MissionItem, legacy_xy_int, legacy_xy_scale
+from geoavoid_mav.mavlink.mission_items import (
+    _FRAME_OF_INT,
+    MissionItem,
+    _has_location,
+    legacy_xy_int,
+    legacy_xy_scale,
+)
 from sitl.autopilot.handlers import SendFn
+
+_log = get_logger("sitl")
 
 MISSION = mavlink.MAV_MISSION_TYPE_MISSION
 _UINT16_MAX = 0xFFFF
@@ -72,6 +81,54 @@ _VALID_COMMANDS: frozenset[int] = frozenset(
     for value, entry in mavlink.enums["MAV_CMD"].items()
     if not entry.name.endswith("_ENUM_END")
 )
+
+#: PX4's MavlinkMissionManager::parse_mavlink_mission_item (v1.15): a global frame takes only
+#: these commands (navigation, ROI, fence and rally items), MAV_FRAME_MISSION the DO_ /
+#: CONDITION_ commands below; anything else is MAV_MISSION_UNSUPPORTED, and any other frame
+#: (terrain, local) MAV_MISSION_UNSUPPORTED_FRAME.
+_PX4_GLOBAL_FRAMES = frozenset({
+    mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+    mavlink.MAV_FRAME_GLOBAL_INT, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+})
+_PX4_GLOBAL_COMMANDS = frozenset({
+    mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD_NAV_LOITER_UNLIM,
+    mavlink.MAV_CMD_NAV_LOITER_TIME, mavlink.MAV_CMD_NAV_LAND, mavlink.MAV_CMD_NAV_TAKEOFF,
+    mavlink.MAV_CMD_NAV_LOITER_TO_ALT, mavlink.MAV_CMD_NAV_ROI, mavlink.MAV_CMD_DO_SET_ROI,
+    mavlink.MAV_CMD_DO_SET_ROI_LOCATION, mavlink.MAV_CMD_NAV_VTOL_TAKEOFF,
+    mavlink.MAV_CMD_NAV_VTOL_LAND, mavlink.MAV_CMD_CONDITION_GATE,
+    mavlink.MAV_CMD_NAV_FENCE_RETURN_POINT, mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
+    mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION, mavlink.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION,
+    mavlink.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION, mavlink.MAV_CMD_NAV_RALLY_POINT,
+})
+_PX4_MISSION_FRAME_COMMANDS = frozenset({
+    mavlink.MAV_CMD_DO_JUMP, mavlink.MAV_CMD_NAV_ROI, mavlink.MAV_CMD_DO_SET_ROI,
+    mavlink.MAV_CMD_DO_WINCH, mavlink.MAV_CMD_DO_GRIPPER, mavlink.MAV_CMD_DO_CHANGE_SPEED,
+    mavlink.MAV_CMD_DO_SET_HOME, mavlink.MAV_CMD_DO_LAND_START,
+    mavlink.MAV_CMD_DO_TRIGGER_CONTROL, mavlink.MAV_CMD_DO_DIGICAM_CONTROL,
+    mavlink.MAV_CMD_DO_MOUNT_CONFIGURE, mavlink.MAV_CMD_DO_MOUNT_CONTROL,
+    mavlink.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, mavlink.MAV_CMD_SET_CAMERA_FOCUS,
+    mavlink.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE, mavlink.MAV_CMD_IMAGE_START_CAPTURE,
+    mavlink.MAV_CMD_IMAGE_STOP_CAPTURE, mavlink.MAV_CMD_VIDEO_START_CAPTURE,
+    mavlink.MAV_CMD_VIDEO_STOP_CAPTURE, mavlink.MAV_CMD_DO_CONTROL_VIDEO,
+    mavlink.MAV_CMD_DO_SET_CAM_TRIGG_DIST, mavlink.MAV_CMD_OBLIQUE_SURVEY,
+    mavlink.MAV_CMD_DO_SET_CAM_TRIGG_INTERVAL, mavlink.MAV_CMD_SET_CAMERA_MODE,
+    mavlink.MAV_CMD_DO_VTOL_TRANSITION, mavlink.MAV_CMD_NAV_DELAY,
+    mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, mavlink.MAV_CMD_DO_SET_ROI_WPNEXT_OFFSET,
+    mavlink.MAV_CMD_DO_SET_ROI_NONE, mavlink.MAV_CMD_CONDITION_DELAY,
+    mavlink.MAV_CMD_CONDITION_DISTANCE, mavlink.MAV_CMD_DO_SET_ACTUATOR,
+})
+
+
+def px4_item_result(frame: int, command: int) -> int:
+    """What PX4 answers an uploaded item of ``frame`` and ``command`` (MAV_MISSION_RESULT)."""
+    if frame in _PX4_GLOBAL_FRAMES:
+        ok = command in _PX4_GLOBAL_COMMANDS
+    elif frame == mavlink.MAV_FRAME_MISSION:
+        ok = command in _PX4_MISSION_FRAME_COMMANDS
+    else:
+        return mavlink.MAV_MISSION_UNSUPPORTED_FRAME
+    return mavlink.MAV_MISSION_ACCEPTED if ok else mavlink.MAV_MISSION_UNSUPPORTED
+
 
 MissionChangedFn = Callable[[tuple[mavlink.MAVLink_mission_item_int_message, ...]], None]
 """Called with the new :attr:`MissionServer.items` after an upload completed or a clear."""
@@ -112,7 +169,8 @@ class _Upload:
 class MissionServer:
     """Mission protocol server; implements ``MessageHandler`` and ``MissionStore``.
 
-    ``home_item``: ArduPilot True (seq 0 is home), PX4 False. ``max_items``: larger uploads get
+    ``home_item``: ArduPilot True (seq 0 is home), PX4 False. ``px4_items``: refuse what PX4
+    refuses (:func:`px4_item_result`). ``max_items``: larger uploads get
     MISSION_ACK NO_SPACE. ``item_timeout_s``: simulated seconds before a MISSION_REQUEST_INT is
     sent again (the specification's default timeout, 1.5 s), ``max_retries`` times at most
     (specification: 5). ``current_interval_s``: MISSION_CURRENT period (1 Hz).
@@ -123,6 +181,7 @@ class MissionServer:
         self,
         *,
         home_item: bool,
+        px4_items: bool = False,
         max_items: int = 2000,
         item_timeout_s: float = 1.5,
         max_retries: int = 5,
@@ -141,6 +200,7 @@ class MissionServer:
             )
         self.home_item = home_item
         self.max_items = int(max_items)
+        self.px4_items = px4_items
         self.item_timeout_s = float(item_timeout_s)
         self.max_retries = int(max_retries)
         self.current_interval_s = float(current_interval_s)
@@ -336,6 +396,11 @@ class MissionServer:
         if item.command not in _VALID_COMMANDS:
             self._refuse_item(upload, mavlink.MAV_MISSION_UNSUPPORTED)
             return
+        if self.px4_items:
+            result = px4_item_result(item.frame, item.command)
+            if result != mavlink.MAV_MISSION_ACCEPTED:
+                self._refuse_item(upload, result)
+                return
         upload = replace(upload, received=(*upload.received, item), retries=0)
         if upload.expected_seq < upload.count:
             self._request(upload, now_s)
@@ -344,6 +409,7 @@ class MissionServer:
         self._end_upload(UploadEnd.ACCEPTED)
         self._commit(items)
         self._last_accepted = (peer, len(items) - 1)
+        _log.info("mission of %d items accepted from %d/%d", len(items), peer[0], peer[1])
         reply(self._ack(peer, mavlink.MAV_MISSION_ACCEPTED))
 
     def _on_request_list(self, msg: mavlink.MAVLink_message, reply: SendFn, now_s: float) -> None:  # noqa: ARG002
@@ -367,7 +433,7 @@ class MissionServer:
         if not 0 <= seq < len(records):
             reply(self._ack(peer, mavlink.MAV_MISSION_INVALID_SEQUENCE, mission_type))
             return
-        item = records[seq]
+        item = self._read_back(records[seq])
         current = 1 if seq == self._current_seq else 0
         if msg.get_msgId() == mavlink.MAVLINK_MSG_ID_MISSION_REQUEST:
             reply(item.to_legacy_message(peer, current=current))
@@ -429,6 +495,8 @@ class MissionServer:
         self._upload = replace(upload, last_request_s=now_s)
 
     def _refuse_item(self, upload: _Upload, result: int) -> None:
+        _log.warning("mission upload from %d/%d refused at item %d: %s", upload.peer[0],
+                     upload.peer[1], upload.expected_seq, _result_name(result))
         self._end_upload(UploadEnd.REFUSED_ITEM)
         upload.reply(self._ack(upload.peer, result))
 
@@ -451,6 +519,18 @@ class MissionServer:
             records = (self._home, *records[1:])
         self._records = records
         self._items = tuple(item.to_int_message() for item in records)
+
+    def _read_back(self, item: MissionItem) -> MissionItem:
+        """An item as the autopilot sends it back. ArduCopter (``home_item``) keeps only a
+        relative-altitude flag and centimetres (AP_Mission::mission_cmd_to_mavlink_int): a
+        ``_INT`` frame comes back as its float twin (6 as 3), a command without a location
+        as MAV_FRAME_GLOBAL, and z truncated to whole centimetres. PX4 echoes the item."""
+        if not self.home_item:
+            return item
+        frame = (_FRAME_OF_INT.get(item.frame, item.frame) if _has_location(item.command)
+                 else mavlink.MAV_FRAME_GLOBAL)
+        z = math.trunc(item.z * 100.0) / 100.0 if math.isfinite(item.z) else item.z
+        return replace(item, frame=frame, z=z)
 
     def _queue_current(self) -> None:
         self._next_current_s = None  # the next tick sends MISSION_CURRENT at once
@@ -488,3 +568,9 @@ def _invalid_xy_result(msg: mavlink.MAVLink_message) -> int:
     except ValueError:
         return mavlink.MAV_MISSION_INVALID_PARAM5_X
     return mavlink.MAV_MISSION_INVALID_PARAM6_Y
+
+
+def _result_name(result: int) -> str:
+    """MAV_MISSION_RESULT's name for a log line (the number if the dialect lacks it)."""
+    entry = mavlink.enums["MAV_MISSION_RESULT"].get(result)
+    return entry.name if entry is not None else str(result)

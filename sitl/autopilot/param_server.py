@@ -46,8 +46,11 @@ from dataclasses import dataclass, replace
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from geoavoid_mav.logsetup import get_logger
 from geoavoid_mav.mavlink.messages import float32, statustext
 from sitl.autopilot.handlers import ParamChangeFn, SendFn
+
+_log = get_logger("sitl")
 
 PARAM_ID_LEN = 16
 """``param_id`` is char[16]; NUL-terminated only when shorter."""
@@ -342,8 +345,10 @@ class ParamServer:
         changed = value != param.value
         self._params[param.name] = replace(param, value=value)
         self._queue_broadcast(param.name)
-        if changed and param.on_change is not None:
-            param.on_change(param.name, value)
+        if changed:
+            _log.info("parameter %s = %g (was %g)", param.name, value, param.value)
+            if param.on_change is not None:
+                param.on_change(param.name, value)
 
     def _queue_broadcast(self, name: str) -> None:
         if name not in self._broadcast:

@@ -99,6 +99,9 @@ class Personality(Protocol):
     pilot_throttle_modes: frozenset[FlightMode]  # follow the RC throttle (none: descend)
     no_rc_descent_mps: float  # the descent there with the throttle at its minimum
     disarm_delay_param: str  # armed on the ground and idle this long (s): disarm
+    landed_disarm_s: float  # a landing touched down this long ago (s): disarm
+    request_unknown_result: int  # MAV_RESULT of REQUEST_MESSAGE for a message it cannot send
+    interval_unknown_result: int  # ... and of SET_MESSAGE_INTERVAL for one it cannot stream
 
     def params(self) -> tuple[ParamSpec, ...]:
         """Parameters the core registers with the parameter server."""
@@ -166,6 +169,13 @@ class ArduPilotPersonality:
     pilot_throttle_modes = frozenset({FlightMode.HOLD, FlightMode.ALTITUDE})
     no_rc_descent_mps = 2.5
     disarm_delay_param = "DISARM_DELAY"
+    # LAND disarms once the land detector holds land_complete: LAND_DETECTOR_TRIGGER_SEC (1 s)
+    # of landed conditions, then ModeLand::run disarms at once
+    landed_disarm_s = 1.0
+    # GCS_MAVLINK::handle_command_request_message: no ap_message for the id -> FAILED; the
+    # real 4.6.2 answers SET_MESSAGE_INTERVAL for an unknown id DENIED
+    request_unknown_result = mavlink.MAV_RESULT_FAILED
+    interval_unknown_result = mavlink.MAV_RESULT_DENIED
 
     def params(self) -> tuple[ParamSpec, ...]:
         return (
@@ -230,6 +240,12 @@ class Px4Personality:
     pilot_throttle_modes: frozenset[FlightMode] = frozenset()  # AUTO.LOITER needs no RC
     no_rc_descent_mps = 0.0
     disarm_delay_param = "COM_DISARM_PRFLT"
+    # the land detector's landed state, then COM_DISARM_LAND (default 2 s) before disarming
+    landed_disarm_s = 2.0
+    # MavlinkReceiver: REQUEST_MESSAGE without a stream for the id -> DENIED; the real 1.15.4
+    # answers SET_MESSAGE_INTERVAL for an unknown id FAILED
+    request_unknown_result = mavlink.MAV_RESULT_DENIED
+    interval_unknown_result = mavlink.MAV_RESULT_FAILED
 
     def params(self) -> tuple[ParamSpec, ...]:
         return (

@@ -19,8 +19,8 @@ that reads the wall clock (``time.monotonic``):
 
 from __future__ import annotations
 
+import logging
 import math
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -30,6 +30,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from geoavoid_mav.errors import ConfigError
+from geoavoid_mav.logsetup import PACED, get_logger
 from geoavoid_mav.mavlink.messages import AUTOPILOT_COMPONENT_ID, SYSTEM_ID, new_encoder
 from geoavoid_mav.mavlink.signing import SignatureVerifier, configure_encoder
 from geoavoid_mav.util.rates import steps_per
@@ -53,7 +54,9 @@ PHYSICS_RATE_HZ = 1000
 INNER_CONTROL_RATE_HZ = 500
 MAX_LAG_S = 0.25
 RX_STATUS_PERIOD_S = 1.0  # wall: NAMED_VALUE_INT "RX_BAD" (dropped datagrams, all reasons)
-RX_LOG_PERIOD_S = 5.0  # wall: the stderr line of the drop counters, when they changed
+RX_LOG_PERIOD_S = 5.0  # wall: the log line of the drop counters, when they changed
+#: the SITL's logger: ``geoavoid sitl: ...`` lines (the CLI configures the one handler)
+_log = get_logger("sitl")
 
 
 @dataclass(frozen=True)
@@ -147,7 +150,8 @@ class Sitl:
         self.router = Router(endpoints)
         self.transport = UdpTransport(self.router, signing)
         params = ParamServer(bytewise_encoding=personality.bytewise_param_encoding)
-        self.mission = MissionServer(home_item=personality.mission_home_item)
+        self.mission = MissionServer(home_item=personality.mission_home_item,
+                                     px4_items=personality.name == "px4")
         # ArduPilot reports home as mission item 0; the world's home is the vehicle's home.
         self.mission.set_home(
             round(world.home_lat_deg * 1e7), round(world.home_lon_deg * 1e7), world.home_alt_m
@@ -226,7 +230,7 @@ class Sitl:
 
     def report_rx(self, now_wall_s: float) -> None:
         """The drop counters (hostile input, issue 6): NAMED_VALUE_INT ``RX_BAD`` once a wall
-        second, and a stderr line every RX_LOG_PERIOD_S when they changed."""
+        second, and a log line every RX_LOG_PERIOD_S when they changed."""
         if now_wall_s - self._rx_status_wall_s >= RX_STATUS_PERIOD_S:
             self._rx_status_wall_s = now_wall_s
             t_ms = int(self.autopilot.t_s * 1000.0) & 0xFFFFFFFF
@@ -237,7 +241,9 @@ class Sitl:
             line = self.rx.line()
             if line != self._rx_logged:
                 self._rx_logged = line
-                print(f"geoavoid sitl: rx dropped {line}", file=sys.stderr, flush=True)
+                # WARNING once anything was dropped (hostile or broken input); paced here already
+                level = logging.WARNING if self.rx.total else logging.INFO
+                _log.log(level, "rx dropped %s", line, extra={PACED: True})
 
     # --- the outer loop --------------------------------------------------------------------
 
@@ -320,12 +326,10 @@ class Sitl:
         return lpn_ms if previous is None else previous
 
     def close(self) -> None:
-        print(f"geoavoid sitl: rx dropped {self.rx.line()}", file=sys.stderr, flush=True)
-        print(
-            f"geoavoid sitl: setpoints refused={self.autopilot.refused_setpoints} "
-            f"saturated={self.autopilot.saturated_setpoints}",
-            file=sys.stderr, flush=True,
-        )
+        # The closing counters: tests and operators read these two lines (INFO, once a run).
+        _log.info("rx dropped %s", self.rx.line())
+        _log.info("setpoints refused=%d saturated=%d", self.autopilot.refused_setpoints,
+                  self.autopilot.saturated_setpoints)
         if self.truth is not None:
             self.truth.close()
         self.router.close()
