@@ -53,6 +53,7 @@ ARDUCOPTER_HOME = (47.397742, 8.545594, 488.0)  # our SITL's home, given to Ardu
 PX4_HOME_DEG = (45.4671, -73.7578)  # PX4 SIH's default (SIH_LOC_LAT0 / SIH_LOC_LON0)
 PX4_BUSY_WAIT_S = 400.0  # another module's PX4 flight (xdist's other worker) ends by then
 ARM_RETRY_S = 30.0  # PX4 refuses arming for its first seconds ("vertical velocity unstable")
+VZ0_HOLD_M = {"ardupilot": 0.5, "px4": 1.2}  # altitude change allowed over a vz = 0 leg
 
 
 def ask_for_telemetry(v: Vehicle) -> None:
@@ -244,7 +245,10 @@ def test_takeoff_offboard_velocity_and_land_real(real: Vehicle, record_property)
     real.wait("facing east", lambda: abs(angle_diff_deg(real.heading_deg(), 90.0)) < 5.0)
     n, e, d = real.ned()
     assert abs(e - e0) < 1.0  # straight north
-    assert d == pytest.approx(d0, abs=0.5)  # altitude held at vz = 0
+    # vz = 0: ArduCopter holds the altitude (its position target advances with the velocity);
+    # PX4 flies a velocity-only setpoint without position feedback, so its height drifts with
+    # the estimate (0.75 m in one 5 s leg measured on SIH)
+    assert d == pytest.approx(d0, abs=VZ0_HOLD_M[real.autopilot])
     assert t.velocity_ned().north_m_s == pytest.approx(2.0, abs=0.3)
     record_property("velocity_ned", {"north_m": n - n0, "east_drift_m": e - e0,
                                      "down_change_m": d - d0, "heading_deg": real.heading_deg(),
@@ -257,9 +261,8 @@ def test_takeoff_offboard_velocity_and_land_real(real: Vehicle, record_property)
 
     a.land()
     real.wait("landed and disarmed", lambda: not t.armed())
-    n, e, d = real.ned()
+    n, e, _ = real.ned()
     assert math.hypot(n - n_land, e - e_land) < 1.0  # straight down
-    assert d == pytest.approx(0.0, abs=0.5)
     real.wait("ON_GROUND (EXTENDED_SYS_STATE)",
               lambda: t.landed_state() == LandedState.ON_GROUND, timeout_s=10.0)
 
@@ -283,7 +286,7 @@ def test_mission_flown_in_auto_real(real: Vehicle, record_property) -> None:
         return not t.armed()
 
     real.wait("flown and landed", landed, timeout_s=150.0)
-    n, e, d = real.ned()
+    n, e, _ = real.ned()
     near_wp1_m = min(math.hypot(tn - 12.0, te) for tn, te, _ in track)
     record_property("mission", {"start_ned_m": (start_n, start_e), "top_m": top[0],
                                 "closest_to_wp1_m": near_wp1_m, "landed_at_ned_m": (n, e)})
@@ -291,4 +294,6 @@ def test_mission_flown_in_auto_real(real: Vehicle, record_property) -> None:
     assert near_wp1_m < 1.5  # over (12 N, 0 E) on the way
     assert max(te for _, te, _ in track) == pytest.approx(6.0, abs=1.0)
     assert (n, e) == pytest.approx((12.0, 6.0), abs=1.5)  # NAV_LAND's point
-    assert d == pytest.approx(0.0, abs=0.5)
+    # on the ground (the local z of PX4 SIH drifts by metres over a minute: not compared)
+    real.wait("ON_GROUND (EXTENDED_SYS_STATE)",
+              lambda: t.landed_state() == LandedState.ON_GROUND, timeout_s=10.0)

@@ -4,6 +4,7 @@ Fast enough to fly many seconds of simulated time per test."""
 
 from __future__ import annotations
 
+import logging
 import math
 
 import numpy as np
@@ -253,3 +254,38 @@ def test_disarmed_offboard_without_a_stream_falls_back_to_hold() -> None:
     rig.run(1.5)  # the stream stops: COM_OF_LOSS_T later, AUTO.LOITER even on the ground
     assert rig.ap.mode is FlightMode.HOLD
     assert rig.wire.take("HEARTBEAT")[-1].custom_mode == (4 << 16) | (3 << 24)
+
+
+@pytest.mark.parametrize(("autopilot", "disarm_after_s"), [("ardupilot", 1.0), ("px4", 2.0)])
+def test_landing_disarms_after_the_autopilots_delay_and_the_log_tells(
+    autopilot: str, disarm_after_s: float, caplog: pytest.LogCaptureFixture,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Touch-down to disarm as the real ones do it (ArduCopter: LAND_DETECTOR_TRIGGER_SEC, then
+    ModeLand disarms; PX4: COM_DISARM_LAND 2 s), and each state change is a log line."""
+    # (an in-process CLI run before this test may have installed the project's handler, which
+    # stops propagation at "geoavoid": let the records reach caplog all the same)
+    monkeypatch.setattr(logging.getLogger("geoavoid"), "propagate", True)
+    caplog.set_level(logging.INFO, logger="geoavoid.sitl")
+    rig = Rig(autopilot)
+    if autopilot == "ardupilot":
+        rig.take_off(3.0)
+    else:
+        assert rig.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
+        assert rig.command(mavlink.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 7)) == 0
+        rig.run(5.0)
+    assert rig.command(mavlink.MAV_CMD_NAV_LAND) == 0
+    touchdown_s = None
+    for _ in range(4000):  # 20 s at 5 ms
+        rig.run(0.005)
+        if touchdown_s is None and rig.vehicle.on_ground:
+            touchdown_s = rig.ap.t_s
+        if not rig.ap.armed:
+            break
+    assert touchdown_s is not None
+    assert not rig.ap.armed
+    assert rig.ap.t_s - touchdown_s == pytest.approx(disarm_after_s, abs=0.05)
+    lines = [(r.levelno, r.getMessage()) for r in caplog.records if r.name == "geoavoid.sitl"]
+    assert (logging.INFO, "Armed") in lines
+    assert (logging.INFO, "mode LAND") in lines
+    assert lines[-1] == (logging.INFO, "Disarmed")
