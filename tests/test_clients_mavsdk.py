@@ -102,20 +102,30 @@ def vehicle(request: pytest.FixtureRequest) -> Iterator[Vehicle]:
         assert system is not None, "MAVSDK discovered no autopilot"
         v = Vehicle(request.param, sitl, sdk, Telemetry(system), Action(system),
                     Offboard(system), MissionRaw(system), Param(system))
-        v.wait("healthy", lambda: v.telemetry.health().is_home_position_ok
-               and v.telemetry.health().is_global_position_ok)
+        wait_healthy(v)
         yield v
     finally:
         sdk.destroy()
         sitl.stop()
 
 
-def test_discovery_and_telemetry(vehicle: Vehicle) -> None:
-    t = vehicle.telemetry
-    system = vehicle.mavsdk.get_systems()[0]
-    expected = mavsdk.Autopilot.ARDUPILOT if vehicle.autopilot == "ardupilot" else (
+def wait_healthy(v: Vehicle) -> None:
+    """Home and global position known (MAVSDK's health), as a user waits before flying."""
+    v.wait("healthy", lambda: v.telemetry.health().is_home_position_ok
+           and v.telemetry.health().is_global_position_ok)
+
+
+def assert_autopilot_type(v: Vehicle) -> None:
+    """MAVSDK took the vehicle for the autopilot it stands for (from HEARTBEAT.autopilot)."""
+    system = v.mavsdk.get_systems()[0]
+    expected = mavsdk.Autopilot.ARDUPILOT if v.autopilot == "ardupilot" else (
         mavsdk.Autopilot.PX4)
     assert system.autopilot_type() == expected
+
+
+def test_discovery_and_telemetry(vehicle: Vehicle) -> None:
+    t = vehicle.telemetry
+    assert_autopilot_type(vehicle)
     home = t.home()
     assert (home.latitude_deg, home.longitude_deg) == pytest.approx((47.397742, 8.545594),
                                                                     abs=1e-6)

@@ -34,9 +34,11 @@ from mavsdk.plugins.telemetry import FlightMode, LandedState, Telemetry  # noqa:
 from tests.test_clients_mavsdk import (  # noqa: E402
     Vehicle,
     angle_diff_deg,
+    assert_autopilot_type,
     assert_mission_read_back,
     into_an_arming_mode,
     mission_items,
+    wait_healthy,
 )
 from tests.test_clients_messages import INTERVAL_UNKNOWN_RESULT, UNKNOWN_ID_RESULT  # noqa: E402
 from tests.tools.autopilots import (  # noqa: E402
@@ -148,8 +150,7 @@ def _mavsdk_on(ap: RealAutopilot) -> Iterator[Vehicle]:
         v = RealVehicle(ap.name, ap.process, sdk, Telemetry(system), Action(system),
                         Offboard(system), MissionRaw(system), Param(system), ap)
         ask_for_telemetry(v)
-        v.wait("healthy", lambda: v.telemetry.health().is_home_position_ok
-               and v.telemetry.health().is_global_position_ok)
+        wait_healthy(v)
         yield v
     finally:
         sdk.destroy()
@@ -157,10 +158,7 @@ def _mavsdk_on(ap: RealAutopilot) -> Iterator[Vehicle]:
 
 def test_discovery_and_telemetry_real(real: Vehicle) -> None:
     t = real.telemetry
-    system = real.mavsdk.get_systems()[0]
-    expected = mavsdk.Autopilot.ARDUPILOT if real.autopilot == "ardupilot" else (
-        mavsdk.Autopilot.PX4)
-    assert system.autopilot_type() == expected
+    assert_autopilot_type(real)
     home = t.home()
     want = ARDUCOPTER_HOME[:2] if real.autopilot == "ardupilot" else PX4_HOME_DEG
     assert (home.latitude_deg, home.longitude_deg) == pytest.approx(want, abs=1e-4)
