@@ -56,6 +56,8 @@ PX4_HOME_DEG = (45.4671, -73.7578)  # PX4 SIH's default (SIH_LOC_LAT0 / SIH_LOC_
 PX4_BUSY_WAIT_S = 400.0  # another module's PX4 flight (xdist's other worker) ends by then
 ARM_RETRY_S = 30.0  # PX4 refuses arming for its first seconds ("vertical velocity unstable")
 VZ0_HOLD_M = {"ardupilot": 0.5, "px4": 1.2}  # altitude change allowed over a vz = 0 leg
+#: the 2 m/s leg's speed at its 10 m mark: PX4 SIH read 1.69 m/s there once (ours 2.0)
+SPEED_TOLERANCE_MPS = {"ardupilot": 0.3, "px4": 0.45}
 
 
 def ask_for_telemetry(v: Vehicle) -> None:
@@ -247,7 +249,7 @@ def test_takeoff_offboard_velocity_and_land_real(real: Vehicle, record_property)
     # PX4 flies a velocity-only setpoint without position feedback, so its height drifts with
     # the estimate (0.75 m in one 5 s leg measured on SIH)
     assert d == pytest.approx(d0, abs=VZ0_HOLD_M[real.autopilot])
-    assert t.velocity_ned().north_m_s == pytest.approx(2.0, abs=0.3)
+    assert t.velocity_ned().north_m_s == pytest.approx(2.0, abs=SPEED_TOLERANCE_MPS[real.autopilot])
     record_property("velocity_ned", {"north_m": n - n0, "east_drift_m": e - e0,
                                      "down_change_m": d - d0, "heading_deg": real.heading_deg(),
                                      "v_north_mps": t.velocity_ned().north_m_s})

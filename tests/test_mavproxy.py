@@ -31,7 +31,8 @@ AUTO = 3
 # QGC WPL 110: seq, current, frame, command, p1..p4, lat, lon, alt, autocontinue (tab-separated).
 WAYPOINTS = [
     (0, 1, 0, 16, 0, 0, 0, 0, 47.397742, 8.545594, 488.0, 1),  # home (ArduPilot seq 0)
-    (1, 0, 3, 178, 1, 2.0, -1, 0, 0.0, 0.0, 0.0, 1),  # DO_CHANGE_SPEED 2 m/s
+    # DO_CHANGE_SPEED 2 m/s, in MAV_FRAME_MISSION (PX4 refuses it in a global frame)
+    (1, 0, 2, 178, 1, 2.0, -1, 0, 0.0, 0.0, 0.0, 1),
     (2, 0, 3, 16, 0, 0, 1.5, 0, 47.3978773, 8.5457672, 5.0, 1),
     (3, 0, 3, 16, 0, 0, 0, 0, 47.3979774, 8.5458300, 5.0, 1),
 ]
@@ -126,7 +127,9 @@ def test_mavproxy_params_arm_mode_takeoff_and_wp_load(tmp_path: Path) -> None:
         items = download(client)
         assert len(items) == 4
         for item, row in zip(items[1:], WAYPOINTS[1:], strict=True):
-            assert (item.seq, item.frame, item.command) == (row[0], row[2], row[3])
+            # ArduCopter reads a command without a location back in frame 0 (MAV_FRAME_GLOBAL)
+            frame = 0 if row[3] == mavlink.MAV_CMD_DO_CHANGE_SPEED else row[2]
+            assert (item.seq, item.frame, item.command) == (row[0], frame, row[3])
             assert (item.param1, item.param2, item.param3) == (row[4], row[5], row[6])
             if row[3] == mavlink.MAV_CMD_NAV_WAYPOINT:
                 assert abs(item.x - round(row[8] * 1e7)) <= 1
