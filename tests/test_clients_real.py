@@ -32,6 +32,7 @@ from mavsdk.plugins.param import Param  # noqa: E402
 from mavsdk.plugins.telemetry import FlightMode, LandedState, Telemetry  # noqa: E402
 
 from tests.test_clients_mavsdk import (  # noqa: E402
+    M_PER_DEG_LAT,
     Vehicle,
     angle_diff_deg,
     assert_autopilot_type,
@@ -268,31 +269,38 @@ def test_takeoff_offboard_velocity_and_land_real(real: Vehicle, record_property)
 
 
 def test_mission_flown_in_auto_real(real: Vehicle, record_property) -> None:
-    """The mission is laid out from the home at upload (the first flight's arming point, the
-    local origin); this flight starts where the previous one landed, about 10 m north."""
+    """The mission is laid out from the home at upload, and judged in metres from it (by
+    latitude / longitude): ArduCopter keeps the first arming's home until it arms again,
+    PX4 had moved home to where the previous flight landed (about 10 m north)."""
     t = real.telemetry
+    home = t.home()
     real.mission.upload_mission(mission_items(real))
     into_an_arming_mode(real)
-    start_n, start_e, _ = real.ned()
     arm(real)
     real.mission.start_mission()  # ArduPilot: AUTO + MISSION_START; PX4: AUTO.MISSION
     real.wait("in AUTO / MISSION", lambda: t.flight_mode() == FlightMode.MISSION)
+    m_per_deg_lon = M_PER_DEG_LAT * math.cos(math.radians(home.latitude_deg))
     top = [0.0]
-    track: list[tuple[float, float, float]] = []
+    track: list[tuple[float, float]] = []
+
+    def from_home() -> tuple[float, float]:
+        p = t.position()
+        return ((p.latitude_deg - home.latitude_deg) * M_PER_DEG_LAT,
+                (p.longitude_deg - home.longitude_deg) * m_per_deg_lon)
 
     def landed() -> bool:
         top[0] = max(top[0], t.position().relative_altitude_m)
-        track.append(real.ned())
+        track.append(from_home())
         return not t.armed()
 
     real.wait("flown and landed", landed, timeout_s=150.0)
-    n, e, _ = real.ned()
-    near_wp1_m = min(math.hypot(tn - 12.0, te) for tn, te, _ in track)
-    record_property("mission", {"start_ned_m": (start_n, start_e), "top_m": top[0],
-                                "closest_to_wp1_m": near_wp1_m, "landed_at_ned_m": (n, e)})
+    n, e = from_home()
+    near_wp1_m = min(math.hypot(tn - 12.0, te) for tn, te in track)
+    record_property("mission", {"top_m": top[0], "closest_to_wp1_m": near_wp1_m,
+                                "landed_from_home_m": (n, e)})
     assert top[0] == pytest.approx(5.0, abs=0.6)
     assert near_wp1_m < 1.5  # over (12 N, 0 E) on the way
-    assert max(te for _, te, _ in track) == pytest.approx(6.0, abs=1.0)
+    assert max(te for _, te in track) == pytest.approx(6.0, abs=1.0)
     assert (n, e) == pytest.approx((12.0, 6.0), abs=1.5)  # NAV_LAND's point
     # on the ground (the local z of PX4 SIH drifts by metres over a minute: not compared)
     real.wait("ON_GROUND (EXTENDED_SYS_STATE)",
