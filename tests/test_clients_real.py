@@ -59,6 +59,9 @@ ARM_RETRY_S = 30.0  # PX4 refuses arming for its first seconds ("vertical veloci
 VZ0_HOLD_M = {"ardupilot": 0.5, "px4": 1.2}  # altitude change allowed over a vz = 0 leg
 #: the 2 m/s leg's speed at its 10 m mark: PX4 SIH read 1.69 m/s there once (ours 2.0)
 SPEED_TOLERANCE_MPS = {"ardupilot": 0.3, "px4": 0.45}
+#: east drift over the 10 m north leg (yawing to east on the way): PX4 SIH drifted < 1 m in one
+#: run and 2.9 m in another on this loaded machine (its simulation runs on the wall clock)
+CROSS_DRIFT_M = {"ardupilot": 1.0, "px4": 3.5}
 
 
 def ask_for_telemetry(v: Vehicle) -> None:
@@ -245,7 +248,7 @@ def test_takeoff_offboard_velocity_and_land_real(real: Vehicle, record_property)
     real.wait("10 m north", lambda: real.ned()[0] - n0 > 10.0)
     real.wait("facing east", lambda: abs(angle_diff_deg(real.heading_deg(), 90.0)) < 5.0)
     n, e, d = real.ned()
-    assert abs(e - e0) < 1.0  # straight north
+    assert abs(e - e0) < CROSS_DRIFT_M[real.autopilot]  # north, not east
     # vz = 0: ArduCopter holds the altitude (its position target advances with the velocity);
     # PX4 flies a velocity-only setpoint without position feedback, so its height drifts with
     # the estimate (0.75 m in one 5 s leg measured on SIH)
