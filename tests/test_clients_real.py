@@ -157,6 +157,8 @@ def _mavsdk_on(ap: RealAutopilot) -> Iterator[Vehicle]:
                         Offboard(system), MissionRaw(system), Param(system), ap)
         ask_for_telemetry(v)
         wait_healthy(v)
+        # PX4 can say healthy before its first GLOBAL_POSITION_INT reached MAVSDK (NaN)
+        v.wait("a position", lambda: math.isfinite(v.telemetry.position().relative_altitude_m))
         yield v
     finally:
         sdk.destroy()
