@@ -50,7 +50,14 @@ from tests.tools.autopilots import (  # noqa: E402
     running_px4,
 )
 
-pytestmark = [pytest.mark.real_autopilot, pytest.mark.flight, pytest.mark.slow]
+pytestmark = [
+    pytest.mark.real_autopilot,
+    pytest.mark.flight,
+    pytest.mark.slow,
+    # Every module that boots PX4 SITL shares this group: xdist's loadgroup runs them on one
+    # worker, one after the other, so two PX4s never fight over instance 0's fixed ports.
+    pytest.mark.xdist_group("px4_sitl"),
+]
 
 ARDUCOPTER_HOME = (47.397742, 8.545594, 488.0)  # our SITL's home, given to ArduCopter
 PX4_HOME_DEG = (45.4671, -73.7578)  # PX4 SIH's default (SIH_LOC_LAT0 / SIH_LOC_LON0)

@@ -455,6 +455,7 @@ def isolated_px4() -> Iterator[Driver]:
 @pytest.mark.slow
 @pytest.mark.skipif(px4_tarball() is None, reason="PX4 SITL not found at "
                     "../shared/bin/px4-sih-v1.15.4.tar.gz (or $PX4_SITL_TARBALL)")
+@pytest.mark.xdist_group("px4_sitl")  # one PX4 at a time (test_real_autopilot_px4.py)
 @pytest.mark.xfail(
     strict=True, raises=ResponseMismatchError,
     reason="not matched yet: real PX4 SIH creeps to 1.63 m/s in 4 s (likely its velocity I "
