@@ -168,7 +168,9 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     xdist = config.pluginmanager.hasplugin("xdist")
     untiered = []
     for item in items:
-        if xdist and _has_module_fixture(item):
+        if xdist and _has_module_fixture(item) and item.get_closest_marker("xdist_group") is None:
+            # (a module that names its group, e.g. "px4_sitl", keeps it: xdist takes the
+            # closest xdist_group marker, which an added one would hide)
             item.add_marker(pytest.mark.xdist_group(item.path.name))
         tiers = _tiers_of(item)
         if len(tiers) != 1:
