@@ -1,6 +1,6 @@
 """The project's exception hierarchy and the exit codes of the external contract.
 
-Exit codes (``shared/spec/interface.md``): 0 success; 1 the flight or operation failed;
+Exit codes (the interface of README.md and docs/): 0 success; 1 the flight or operation failed;
 2 bad input (file, flag, value); 3 no link / vehicle not found in time.
 """
 

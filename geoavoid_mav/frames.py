@@ -9,7 +9,7 @@ Frames:
 - **Body FRD** (OBSTACLE_DISTANCE in MAV_FRAME_BODY_FRD): forward, right, down; a bearing in
   it is measured clockwise from the nose, as the MAVLink spec defines for sensor sectors.
 
-The relations (``shared/spec/interface.md``)::
+The relations (the project's frame convention, README.md)::
 
     x_enu = y_ned,  y_enu = x_ned,  z_enu = -z_ned
     psi_enu = pi/2 - yaw_ned,  omega_enu = -yawrate_ned

@@ -88,7 +88,7 @@ def test_example1_world_obstacles_sit_left_and_right_of_the_line() -> None:
     norm = math.hypot(21, 15)
     by_hand = [(21 * 4.0 - 15 * 6.5) / norm, (21 * 8.5 - 15 * 11.0) / norm]
     assert offsets == pytest.approx(by_hand, abs=1e-12)
-    assert by_hand == pytest.approx([-0.523, 0.523], abs=5e-4)  # paper-notes.md
+    assert by_hand == pytest.approx([-0.523, 0.523], abs=5e-4)  # the paper's example 1 angles
     assert world.start.psi_rad == pytest.approx(path.start_heading_rad, abs=1e-4)
 
 

@@ -106,7 +106,7 @@ def check_example(summary: Summary, record: FlightRecord, t2_s: float, r_m: floa
     assert sides == {"O1": "left", "O2": "right"}
     for o in summary.obstacles:
         assert o.min_distance_m >= r_m - 1e-3, o
-        assert o.min_distance_m <= r_m + 0.05, o  # it does ride the circle (paper-notes 1)
+        assert o.min_distance_m <= r_m + 0.05, o  # it does ride the circle (docs/guidance.md)
     episodes = summary.avoidance_episodes
     assert [(e.obstacle, e.side) for e in episodes] == [("O1", "left"), ("O2", "right")]
     assert abs(episodes[0].t_start_s - t2_s) <= 0.5
@@ -119,7 +119,7 @@ def check_example(summary: Summary, record: FlightRecord, t2_s: float, r_m: floa
 def test_paper_example1(example1_paper) -> None:
     record, summary = example1_paper
     check_example(summary, record, 2.4, 1.35)
-    # paper-notes yardstick: activations 2.33 s and 5.56 s, T after 17.2 s, path 26.3 m.
+    # reference yardstick: activations 2.33 s and 5.56 s, T after 17.2 s, path 26.3 m.
     assert summary.avoidance_episodes[0].t_start_s == pytest.approx(2.33, abs=0.02)
     assert summary.avoidance_episodes[1].t_start_s == pytest.approx(5.56, abs=0.05)
     assert summary.path_length_m == pytest.approx(26.3, abs=0.3)
@@ -140,7 +140,7 @@ def test_escape_on_the_paper_settings_keeps_the_episodes_side_and_counts_the_gra
 def test_paper_example2(example2_paper) -> None:
     record, summary = example2_paper
     check_example(summary, record, 5.6, 1.35)
-    # paper-notes yardstick: activations 5.58 s and 8.88 s, path 32.2 m.
+    # reference yardstick: activations 5.58 s and 8.88 s, path 32.2 m.
     assert summary.avoidance_episodes[0].t_start_s == pytest.approx(5.58, abs=0.05)
     assert summary.avoidance_episodes[1].t_start_s == pytest.approx(8.88, abs=0.05)
     assert summary.path_length_m == pytest.approx(32.2, abs=0.3)
@@ -177,7 +177,7 @@ def test_batch_study_gives_one_episode_per_obstacle() -> None:
 
 
 def test_clusters_are_passed_around_not_threaded() -> None:
-    # paper-notes 4. Two vehicles at once: a pair of overlapping risk circles straddling the
+    # docs/guidance.md. Two vehicles at once: a pair of overlapping risk circles straddling the
     # path (a saddle between them trapped the plain method: ESCAPE/AVOID thousands of times)
     # and a wall of three overlapping ones across it.
     params = GuidanceParams.defaults()

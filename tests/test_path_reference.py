@@ -10,7 +10,7 @@ import pytest
 from geoavoid_mav.errors import PathError
 from geoavoid_mav.path import ReferencePath, SegmentKind, WaypointPathError, fillet_problems
 
-# The paper's example 2 path (paper-notes.md): S, A, B, C, T with 1.5 m fillets.
+# The paper's example 2 path (the paper's Table 3): S, A, B, C, T with 1.5 m fillets.
 EX2_POINTS = [(-5.0, 1.0), (1.6, 1.0), (8.2, 16.0), (13.5, 16.0), (17.6, 14.6)]
 R = 1.5
 

@@ -8,7 +8,7 @@ Every function is written once against an :class:`~geoavoid_mav.util.ops.Ops` ba
   vehicle arrays as ``x[:, None]`` against obstacle arrays. This is the batch path.
 - :data:`SCALAR_OPS`: the arguments are Python floats and the result is a float (or bool /
   int): the single-vehicle path of :mod:`geoavoid_mav.guidance.scalar`, free of the per-call
-  overhead of tiny numpy arrays (perf-notes.md: about 11x at N = 1). A test holds the two
+  overhead of tiny numpy arrays (about 11x at N = 1, bench/README.md). A test holds the two
   backends to the same numbers.
 
 Angles are radians, wrapped to (-pi, pi] with :func:`geoavoid_mav.frames.wrap_pi` where the
@@ -189,7 +189,7 @@ def avoidance_denominator(
 
     With omega = omega_avoid the error obeys de/dt = -k e / sqrt(D^2 - R^2) (Eq. 29-30); a
     controller sampled every dt makes e(n+1) = (1 - k dt / sqrt(D^2 - R^2)) e(n), unstable once
-    sqrt(D^2 - R^2) < k dt / 2 (paper-notes 3). The bound k dt makes the step dead-beat at worst
+    sqrt(D^2 - R^2) < k dt / 2 (docs/guidance.md). The bound k dt makes the step dead-beat at worst
     (e(n+1) = 0) instead of divergent, and keeps the denominator away from zero at the tangent.
     """
     o = ops
@@ -251,7 +251,7 @@ def merge_circles(
     passes: int,
 ) -> tuple[Array, Array, Array]:
     """Grow the circles (cx, cy, cr), shape (N,), to enclose the candidate risk circles
-    (N, M) that come within gap_m of them (paper-notes 4: no threading between obstacles
+    (N, M) that come within gap_m of them (docs/guidance.md: no threading between obstacles
     whose risk circles nearly touch).
 
     Each pass encloses the one candidate reaching farthest out of the current circle
@@ -324,7 +324,7 @@ def segment_clear(
 ) -> NDArray[np.bool_]:
     """True where the straight segment M -> T stays outside the risk circle (O, R).
 
-    Guards the final approach of Eq. (31), which steers straight at T (paper-notes 5).
+    Guards the final approach of Eq. (31), which steers straight at T (docs/guidance.md).
     """
     o = ops
     sx = o.sub(x_t_m, x_m)

@@ -1,9 +1,10 @@
-"""Guidance parameters: the paper's gains and radii plus the answers to paper-notes.md.
+"""Guidance parameters: the paper's gains and radii plus the answers to what the paper leaves open
+(docs/guidance.md).
 
 Two constructors:
 
 - :meth:`GuidanceParams.paper` reproduces the paper's kinematic setting (Tables 1-2: R_safe =
-  R_mc, unbounded reference lead, |omega| <= 5 rad/s as in the paper-notes study; only
+  R_mc, unbounded reference lead, |omega| <= 5 rad/s as in the reference study; only
   overlapping risk circles are merged).
 - :meth:`GuidanceParams.defaults` is the service default: R_safe = R_mc + 0.2 m, bounded lead,
   |omega| <= 3 rad/s (the usual multicopter yaw-rate limit, about 170 deg/s).
@@ -56,7 +57,7 @@ class GuidanceParams:
         escape_speed_mps: speed straight away from the centre when inside the risk circle [m/s].
         merge_gap_m: the governing obstacle is merged with every sensed risk circle closer to
             it than this (overlapping ones always), and the enclosing circle is avoided: the
-            vehicle goes around a cluster instead of threading a gap (paper-notes 4) [m].
+            vehicle goes around a cluster instead of threading a gap (docs/guidance.md) [m].
         escape_near_m: ESCAPE flies away from every sensed risk circle closer than this (the
             one it is in included), each outward direction weighted by escape_near_m -
             clearance, so escaping one circle does not push it into a neighbour [m].

@@ -3,10 +3,10 @@
 The same steps, in the same order, as the batch path of
 :func:`geoavoid_mav.guidance.strategy.guidance_step` (read its module docstring for the
 rules: Eq. 7-8 tracking, Eq. 10-30 obstacle geometry and avoidance, Eq. 31-33 strategy,
-paper-notes 1-6), each equation taken from :mod:`geoavoid_mav.guidance.laws` with the
+docs/guidance.md), each equation taken from :mod:`geoavoid_mav.guidance.laws` with the
 :data:`~geoavoid_mav.guidance.laws.SCALAR_OPS` backend, and a Python loop over the M
 obstacles instead of (1, M) arrays. At N = 1 the per-call overhead of tiny numpy arrays cost
-more than the arithmetic (perf-notes.md); this path avoids it. tests/test_guidance_scalar.py
+more than the arithmetic (bench/README.md); this path avoids it. tests/test_guidance_scalar.py
 holds the two paths to the same commands, modes, sides, episodes and diagnostics.
 """
 
@@ -245,7 +245,7 @@ def step_one(
         or remaining <= 0.0 or stalled_s >= p.approach_after_s
     )
     if approach:
-        # Only the final approach needs the segment test (paper-notes 5).
+        # Only the final approach needs the segment test (docs/guidance.md).
         for k in range(m):
             if SENSED[k] and not laws.segment_clear(x, y, tx, ty, OX[k], OY[k], R[k], ops=_S):
                 approach = False
@@ -277,7 +277,7 @@ def step_one(
     if g_valid:
         g = j_in if mode == _ESCAPE else max(governing, 0)
         if m > 1:
-            # The governing obstacle stands for its cluster (paper-notes 4).
+            # The governing obstacle stands for its cluster (docs/guidance.md).
             cx, cy, r_g = cluster(g)
             dx_g = cx - x
             dy_g = cy - y

@@ -16,7 +16,7 @@ Per vehicle, in priority order (all vehicles at once, no Python loop over vehicl
    progress_step_m in to_go = (reference length left) + ||ref - M|| below its least so far
    (a deadlock, a stall, circling a ring whose gaps are too narrow).
 5. APPROACH (Eq. 31, saturated at v_r): the straight segment M -> T crosses no sensed risk
-   circle (paper-notes 5) and either ||T - M|| <= final_approach with less than final_approach
+   circle (docs/guidance.md) and either ||T - M|| <= final_approach with less than final_approach
    of reference left, or the reference has ended, or no progress for approach_after_s: the
    post-detour stall, where e1 = e3 = 0 is an equilibrium of Eq. (8) whatever e2.
    ARRIVED once ||T - M|| <= arrive_tol.
@@ -29,7 +29,7 @@ Per vehicle, in priority order (all vehicles at once, no Python loop over vehicl
    is turned out of the circle it violates most (barrier passes), then the speed is cut for
    whatever is left; never reversed, never faster. The answer to re-entry (docs/guidance.md).
 
-Avoidance episodes (paper-notes 2, 4, 6). Eq. (23) uses max(D_active, R + d_active_clear_m),
+Avoidance episodes (docs/guidance.md). Eq. (23) uses max(D_active, R + d_active_clear_m),
 so a large obstacle still leaves room to turn. The governing obstacle is the active one (Eq. 22-23)
 of least clearance ||D_t|| - R; a different governing obstacle starts a new episode, whose side
 is sign(alpha) at its start (alpha >= 0 -> LEFT) and stays latched. With no obstacle active the
@@ -44,12 +44,12 @@ avoidance law, except where the tracking law turns further away from the obstacl
 the cone, and using it lets the vehicle rejoin the path without leaving the episode -- so each
 obstacle gives one episode and omega does not chatter between the two laws' limits.
 
-Clusters (paper-notes 4, gaps): the governing obstacle's risk circle is merged with every sensed
+Clusters (gaps, docs/guidance.md): the governing obstacle's risk circle is merged with every sensed
 one that overlaps it or comes within merge_gap_m (laws.merge_circles), and Eq. (15)-(30) act on
 the enclosing circle; its centre decides the side; an active obstacle of the episode's own
 cluster continues the episode; inside the merged circle the vehicle ESCAPEs it.
 
-Reference time-scaling (paper-notes "reference running ahead"): the reference arc length moves
+Reference time-scaling ("reference running ahead", docs/guidance.md): the reference arc length moves
 at ds/dt = v_r * clip((L_max - lead) / L_ramp, r_min, 1), lead = the reference's along-path distance
 ahead of the vehicle ((ref - M) . t_ref). The scaled v_r and omega_r = curvature * v_r are the
 ones fed to Eq. (8), so Eq. (6) holds and Theorem 1 still applies. L_max = inf is the paper.
@@ -239,12 +239,12 @@ def guidance_step_batch(
     governing = np.zeros(n, dtype=np.int64) - 1
     episodes = state.episodes.copy()
     if m > 0:
-        # Governing obstacle (paper-notes 4): the active one of least clearance.
+        # Governing obstacle (docs/guidance.md): the active one of least clearance.
         act_clear = np.where(active, clearance, np.inf)
         j_act = np.argmin(act_clear, axis=1)
         any_active = np.isfinite(take(act_clear, j_act))
         # ESCAPE from the governing obstacle belongs to its episode (a lagging vehicle may
-        # graze R; that must not start a new episode, paper-notes 1).
+        # graze R; that must not start a new episode, docs/guidance.md).
         was_avoid = ((state.mode == _AVOID) | (state.mode == _ESCAPE)) & (state.governing >= 0)
         g_prev = np.minimum(np.maximum(state.governing, 0), m - 1)
         pcx, pcy, pcr = cluster(g_prev, was_avoid)
@@ -297,7 +297,7 @@ def guidance_step_batch(
     approach = ((dist_t <= p.final_approach_m) & (remaining <= p.final_approach_m)) | (
         remaining <= 0.0) | (stalled_s >= p.approach_after_s)
     if m > 0 and approach.any():
-        # Only the final approach needs the segment test (paper-notes 5).
+        # Only the final approach needs the segment test (docs/guidance.md).
         crosses = sensed & ~laws.segment_clear(
             x[:, None], y[:, None], tx[:, None], ty[:, None], ox, oy, r
         )

@@ -15,7 +15,7 @@ FloatArray = NDArray[np.float64]
 
 
 class Mode(IntEnum):
-    """Movement strategy (Eq. 32-33) plus the answers to paper-notes.md."""
+    """Movement strategy (Eq. 32-33) plus the answers to what the paper leaves open."""
 
     TRACK = 0  # Eq. (8): tracking law
     AVOID = 1  # Eq. (30): avoidance law, side latched for the episode

@@ -1,6 +1,6 @@
 """One MAVLink 2 link of the service or the CLI: open a pymavlink-style URL, send, receive.
 
-URLs (pymavlink's spelling, ``shared/spec/interface.md``):
+URLs (pymavlink's spelling, README.md):
 
 - ``udpin:HOST:PORT`` (also ``udp:``): bind and listen; answer the peer (see *peer pinning*).
   Port 0 binds an ephemeral port (tests read it back from :attr:`MavlinkLink.local_address`).

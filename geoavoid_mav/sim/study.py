@@ -6,7 +6,7 @@ two obstacles of random radius U(0.5, 1.5) m, at x ~ U(8, 10) and U(17, 20) m an
 U(-1.3, 1.3) m, and prints one JSON object: arrival rate, least clearance ||D_t|| - R, the
 share of runs crossing R by more than 1 mm, episodes per obstacle (max, mean, share > 1), peak
 speed, mean and worst time to ARRIVED. ``--lag-s`` puts a first-order lag on omega (a stand-in
-for the inner loop, as in paper-notes.md). ``name=value`` pairs override GuidanceParams fields;
+for the inner loop, docs/guidance.md). ``name=value`` pairs override GuidanceParams fields;
 ``--paper`` starts from GuidanceParams.paper() instead of the service defaults.
 """
 

@@ -1,4 +1,4 @@
-"""summary.json: the score of one simulated flight (shared/spec/interface.md, "summary.json").
+"""summary.json: the score of one simulated flight (its fields: docs/sitl.md and README.md).
 
 :func:`score_flight` turns a FlightRecord (truth time series + the guidance's episodes) into a
 :class:`Summary`; the kinematic flight and the full SITL flight use the same function.

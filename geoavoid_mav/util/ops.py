@@ -7,7 +7,7 @@ written once, with ``+ - * / < >`` and the functions of an :class:`Ops` backend 
 
 - :data:`SCALAR_OPS`: the arguments are Python floats and the result is a float (or bool /
   int). The single-vehicle paths (the service's guidance step, the SITL's vehicle) take it:
-  no per-call overhead of tiny arrays (perf-notes.md: about 11x faster than numpy at N = 1).
+  no per-call overhead of tiny arrays (about 11x faster than numpy at N = 1, bench/README.md).
 - :data:`NUMPY_OPS`: the arguments are float64 arrays that broadcast (vehicle quantities
   (N,), obstacle quantities (N, M)): the batch paths.
 
