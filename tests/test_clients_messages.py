@@ -9,14 +9,11 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl.autopilot.core import DEFAULT_RATES_HZ
+from tests.tools.ack_results import INTERVAL_UNKNOWN_RESULT, UNKNOWN_ID_RESULT
 from tests.tools.sitl_core import Rig
 
 pytestmark = [pytest.mark.unit]
 C = mavlink
-#: COMMAND_ACK results of the real autopilots (measured by test_clients_real.py) for a message
-#: id they cannot send (REQUEST_MESSAGE) or stream (SET_MESSAGE_INTERVAL)
-UNKNOWN_ID_RESULT = {"ardupilot": C.MAV_RESULT_FAILED, "px4": C.MAV_RESULT_DENIED}
-INTERVAL_UNKNOWN_RESULT = {"ardupilot": C.MAV_RESULT_DENIED, "px4": C.MAV_RESULT_FAILED}
 ON_REQUEST = {
     "SYSTEM_TIME": C.MAVLINK_MSG_ID_SYSTEM_TIME,
     "BATTERY_STATUS": C.MAVLINK_MSG_ID_BATTERY_STATUS,

@@ -31,7 +31,15 @@ from mavsdk.plugins.offboard import Offboard, VelocityNedYaw  # noqa: E402
 from mavsdk.plugins.param import Param  # noqa: E402
 from mavsdk.plugins.telemetry import FlightMode, LandedState, Telemetry  # noqa: E402
 
-from tests.test_clients_mavsdk import (  # noqa: E402
+from tests.tools.ack_results import INTERVAL_UNKNOWN_RESULT, UNKNOWN_ID_RESULT  # noqa: E402
+from tests.tools.autopilots import (  # noqa: E402
+    RealAutopilot,
+    arducopter_binary,
+    px4_tarball,
+    running_arducopter,
+    running_px4,
+)
+from tests.tools.mavsdk_client import (  # noqa: E402
     M_PER_DEG_LAT,
     Vehicle,
     angle_diff_deg,
@@ -40,14 +48,6 @@ from tests.test_clients_mavsdk import (  # noqa: E402
     into_an_arming_mode,
     mission_items,
     wait_healthy,
-)
-from tests.test_clients_messages import INTERVAL_UNKNOWN_RESULT, UNKNOWN_ID_RESULT  # noqa: E402
-from tests.tools.autopilots import (  # noqa: E402
-    RealAutopilot,
-    arducopter_binary,
-    px4_tarball,
-    running_arducopter,
-    running_px4,
 )
 
 pytestmark = [

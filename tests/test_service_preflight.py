@@ -106,7 +106,9 @@ def test_without_leave_to_set_it_the_start_is_refused_naming_the_parameter(
     assert refused == f"geoavoid: start refused: {name} {default:g} s > 0.5 s"
     rig.wait_text(r"geoavoid: STOPPED \(preflight refused\)", 10.0)
     deadline = time.monotonic() + 5.0
-    while not ga_stop_values(rig) and time.monotonic() < deadline:
+    # GA_STOP goes with every phase change (LOADING's says 0): wait for the one sent with
+    # STOPPED, right behind its STATUSTEXT, which may still be unread when that text is seen.
+    while (ga_stop_values(rig) or [0.0])[-1] == 0.0 and time.monotonic() < deadline:
         rig.pump(0.1)
     assert ga_stop_values(rig)[-1] == STOP_NUMBERS[StopReason.PREFLIGHT_REFUSED]
     assert autopilot_param(rig, name) == pytest.approx(default)  # untouched
