@@ -69,12 +69,7 @@ def _boot(heading_deg: float) -> AbstractContextManager[RealAutopilot]:
 def test_paper_example_on_real_arducopter(example: int, tmp_path: Path) -> None:
     started = time.monotonic()
     with real_rig(example, tmp_path, _boot) as rig:
-        code, lines = rig.cli("upload", str(rig.mission))
-        assert code == 0, lines
-        code, lines = rig.cli("start")
-        assert code == 0, lines
-        done_ms = rig.wait_text("geoavoid: DONE", "geoavoid: STOPPED")
-        samples = held_at_altitude(rig, done_ms + 5000)
+        samples = rig.fly_mission()
         stats, truth = rig.stop()
     print(f"\nreal ArduCopter example {example}: events {stats['events']}, truth {truth}")
     assert stats["phase"] == "DONE", stats["events"]

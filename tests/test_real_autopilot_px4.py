@@ -28,7 +28,7 @@ import pytest
 
 from tests.tools.autopilots import RealAutopilot, px4_tarball, running_px4
 from tests.tools.net import LOOPBACK
-from tests.tools.real_flight import held_at_altitude, real_rig
+from tests.tools.real_flight import real_rig
 
 pytestmark = [
     pytest.mark.real_autopilot,
@@ -73,12 +73,7 @@ def _boot(heading_deg: float) -> AbstractContextManager[RealAutopilot]:
 def test_paper_example_on_real_px4(example: int, tmp_path: Path) -> None:
     started = time.monotonic()
     with real_rig(example, tmp_path, _boot) as rig:
-        code, lines = rig.cli("upload", str(rig.mission))
-        assert code == 0, lines
-        code, lines = rig.cli("start")
-        assert code == 0, lines
-        end_ms = rig.wait_text("geoavoid: STOPPED", "geoavoid: DONE")
-        samples = held_at_altitude(rig, end_ms + 5000)
+        samples = rig.fly_mission()
         stats, truth = rig.stop()
         tolerances = [line for line in rig.serve.lines if "arrival tolerance" in line]
     print(f"\nreal PX4 example {example}: events {stats['events']}, truth {truth}")

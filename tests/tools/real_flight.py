@@ -55,6 +55,16 @@ class Rig:
     def wait_boot_ms(self, t_ms: int) -> None:
         self.ap.monitor.wait(lambda m: m.boot_ms >= t_ms, FLIGHT_TIMEOUT_S, f"autopilot t {t_ms}")
 
+    def fly_mission(self, hold_after_s: float = 5.0) -> list[tuple[int, float, int]]:
+        """Upload and start the rig's mission with the CLI (each must exit 0), wait for the
+        service's DONE or STOPPED, and return the track samples of the second that begins
+        ``hold_after_s`` later (autopilot clock): the hold the vehicle keeps at the end."""
+        for args in (("upload", str(self.mission)), ("start",)):
+            code, lines = self.cli(*args)
+            assert code == 0, lines
+        end_ms = self.wait_text("geoavoid: DONE", "geoavoid: STOPPED")
+        return held_at_altitude(self, end_ms + round(hold_after_s * 1000.0))
+
     def stop(self) -> tuple[dict, dict]:
         """Stop the service and the bridge: (the service's stats, the bridge's truth)."""
         self.serve.stop(timeout_s=10.0)
