@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import socket
+import struct
 import sys
 import time
 import uuid
@@ -27,29 +28,47 @@ _UNDER_MDWE = (
 )
 
 
+# The kernel stamps each datagram as it is queued (SO_TIMESTAMPNS, 35 on Linux's generic and
+# x86 ABIs): the gaps are then the service's, not this test's own scheduling on a busy machine.
+_SO_TIMESTAMPNS = 35
+_TIMESPEC = struct.Struct("qq")
+
+
+def _receive(sock: socket.socket, timeout_s: float) -> tuple[float, str] | None:
+    """One datagram and the wall time the kernel queued it; None on timeout."""
+    sock.settimeout(timeout_s)
+    try:
+        data, ancillary, _flags, _addr = sock.recvmsg(4096, socket.CMSG_SPACE(_TIMESPEC.size))
+    except TimeoutError:
+        return None
+    for level, kind, raw in ancillary:
+        if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS:
+            seconds, nanoseconds = _TIMESPEC.unpack(raw[: _TIMESPEC.size])
+            return seconds + nanoseconds * 1e-9, data.decode()
+    raise AssertionError("the kernel gave no SO_TIMESTAMPNS for a datagram")
+
+
 def _datagrams(sock: socket.socket, duration_s: float) -> list[tuple[float, str]]:
     out = []
     deadline = time.monotonic() + duration_s
     while (left := deadline - time.monotonic()) > 0:
-        sock.settimeout(left)
-        try:
-            out.append((time.monotonic(), sock.recv(4096).decode()))
-        except TimeoutError:
+        got = _receive(sock, left)
+        if got is None:
             break
+        out.append(got)
     return out
 
 
 def _wait_for(sock: socket.socket, text: str, timeout_s: float, seen: list[str]) -> float:
+    """Kernel time of the first datagram with the line ``text``."""
     deadline = time.monotonic() + timeout_s
     while (left := deadline - time.monotonic()) > 0:
-        sock.settimeout(left)
-        try:
-            message = sock.recv(4096).decode()
-        except TimeoutError:
+        got = _receive(sock, left)
+        if got is None:
             break
-        seen.append(message)
-        if text in message.split("\n"):
-            return time.monotonic()
+        seen.append(got[1])
+        if text in got[1].split("\n"):
+            return got[0]
     raise AssertionError(f"no {text!r} within {timeout_s} s; got {seen[-10:]}")
 
 
@@ -57,6 +76,7 @@ def test_serve_is_ready_only_with_a_link_and_keeps_the_watchdog_fed() -> None:
     name = f"geoavoid-notify-{os.getpid()}-{uuid.uuid4().hex[:8]}"
     sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
     sock.bind(b"\0" + name.encode())
+    sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
     port = free_udp_port()
     env = dict(os.environ)
     env["PYTHONPATH"] = str(REPO_ROOT) + os.pathsep + env.get("PYTHONPATH", "")
@@ -79,7 +99,7 @@ def test_serve_is_ready_only_with_a_link_and_keeps_the_watchdog_fed() -> None:
         after = _datagrams(sock, 5.0)
         pings = [t for t, m in after if "WATCHDOG=1" in m.split("\n")]
         assert len(pings) >= 3, after  # about one a second
-        # A loaded machine may stretch the gaps, but a gap past the deadline is a restart.
+        # Gaps between the kernel's stamps: a gap past the deadline is a restart.
         gaps = [b - a for a, b in zip([ready_at, *pings], pings, strict=False)]
         assert max(gaps) < 2.0, gaps
         assert "mdwe on" in serve.drain()
