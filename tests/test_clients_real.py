@@ -179,6 +179,9 @@ def test_discovery_and_telemetry_real(real: Vehicle) -> None:
     want = ARDUCOPTER_HOME[:2] if real.autopilot == "ardupilot" else PX4_HOME_DEG
     assert (home.latitude_deg, home.longitude_deg) == pytest.approx(want, abs=1e-4)
     assert t.position().relative_altitude_m == pytest.approx(0.0, abs=0.5)
+    # MAVSDK says UNKNOWN until its first EXTENDED_SYS_STATE: on a busy machine that can
+    # come after the position; wait for a landed state, then it must be on the ground.
+    real.wait("a landed state", lambda: t.landed_state() != LandedState.UNKNOWN)
     assert t.landed_state() == LandedState.ON_GROUND
     assert not t.armed()
     assert t.gps_info().num_satellites >= 6
