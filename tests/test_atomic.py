@@ -57,7 +57,9 @@ while True:
         data = text.encode()
         for i in range(0, len(data), 65536):
             os.write(fd, data[i:i + 65536])
-            time.sleep(0.001)  # a slow disk: the in-place write is open for ~30 ms
+            if i == 0:
+                print("open", flush=True)  # truncated and part written: a kill now tears it
+            time.sleep(0.005)  # a slow disk: the in-place write is open for ~150 ms
         os.close(fd)
     print(version, flush=True)
 """
@@ -90,8 +92,15 @@ def _kill_writers(path: Path, mode: str, kills: int, seed: int) -> list[int | No
             stdout=subprocess.PIPE, text=True, env=env,
         )
         assert proc.stdout is not None
-        proc.stdout.readline()  # one whole version written: the kill lands in a later one
-        time.sleep(rng.uniform(0.0, 0.05))
+        line = proc.stdout.readline()
+        if mode == "inplace":
+            # The control: kill inside an in-place write (after its first chunk, with ~150 ms
+            # of it left), not at a random moment that a busy machine may stretch past it.
+            while line and line.strip() != "open":
+                line = proc.stdout.readline()
+        else:
+            # One whole version written: the kill lands at a random moment of a later one.
+            time.sleep(rng.uniform(0.0, 0.05))
         proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=10.0)
         proc.stdout.close()
@@ -121,7 +130,7 @@ def test_the_same_kills_tear_a_file_written_in_place(tmp_path: Path) -> None:
     path = tmp_path / "state.json"
     write_text_atomic(path, "{}")
     versions = _kill_writers(path, "inplace", 15, seed=2)
-    assert versions.count(None) >= 3, versions  # the check can see a torn file
+    assert versions.count(None) >= 10, versions  # the check sees a torn file
 
 
 def test_replace_keeps_mode_and_content_and_cleans_up_on_error(tmp_path: Path) -> None:

@@ -73,10 +73,15 @@ class Monitor:
         while not self._stop.is_set():
             msg = self.conn.recv_match(blocking=True, timeout=0.2)
             now = time.monotonic()
-            if "HEARTBEAT" in self.latest and now - asked > 3.0 and "GLOBAL_POSITION_INT" not in \
-                    self.latest:
+            hb = self.latest.get("HEARTBEAT")
+            px4 = hb is not None and int(hb.autopilot) == 12  # MAV_AUTOPILOT_PX4: no EKF report
+            streaming = "GLOBAL_POSITION_INT" in self.latest and (
+                px4 or "EKF_STATUS_REPORT" in self.latest
+            )
+            if "HEARTBEAT" in self.latest and now - asked > 3.0 and not streaming:
                 asked = now
-                for msg_id, hz in ((33, 10.0), (1, 2.0)):  # GLOBAL_POSITION_INT, SYS_STATUS
+                # GLOBAL_POSITION_INT, SYS_STATUS, EKF_STATUS_REPORT (ArduPilot's readiness)
+                for msg_id, hz in ((33, 10.0), (1, 2.0), (193, 2.0)):
                     self.conn.mav.command_long_send(1, 1, 511, 0, msg_id, 1e6 / hz, 0, 0, 0, 0, 0)
             if msg is None or msg.get_srcSystem() != 1 or msg.get_srcComponent() not in (1, 191):
                 continue
@@ -185,9 +190,26 @@ def running_arducopter(
             process.stop()
 
 
+#: EKF_STATUS_REPORT flags: ArduCopter's position_ok() (mode.cpp refuses GUIDED, AUTO and
+#: LOITER with "requires position" without it) wants an absolute horizontal position and not
+#: the constant-position mode it sits in before GPS.
+EKF_POS_HORIZ_ABS = 16
+EKF_CONST_POS_MODE = 128
+
+
 def _ardupilot_ready(monitor: Monitor) -> bool:
+    """Pre-arm checks pass and the EKF has a position: arming alone passes sooner on a busy
+    machine, and the take-off's switch to GUIDED then fails."""
     status = monitor.latest.get("SYS_STATUS")
-    return status is not None and bool(int(status.onboard_control_sensors_health) & PREARM_BIT)
+    ekf = monitor.latest.get("EKF_STATUS_REPORT")
+    if status is None or ekf is None:
+        return False
+    flags = int(ekf.flags)
+    return (
+        bool(int(status.onboard_control_sensors_health) & PREARM_BIT)
+        and bool(flags & EKF_POS_HORIZ_ABS)
+        and not flags & EKF_CONST_POS_MODE
+    )
 
 
 def run_px4_shutdown(workdir: Path, package: Path, instance: int) -> None:
