@@ -11,6 +11,7 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from geoavoid_mav.errors import ConfigError
+from geoavoid_mav.mavlink.messages import SERVICE_COMPONENT_ID, new_encoder
 from geoavoid_mav.mavlink.modes import FlightMode
 from sitl.autopilot.clock import MessageSchedule, SimClock, steps_for_rate
 from sitl.autopilot.personality import Phase
@@ -119,17 +120,29 @@ def test_px4_hold_as_the_service_asks_for_it_and_refusals() -> None:
     assert rig.ap.phase is Phase.ON_GROUND
 
 
-def test_a_moving_obstacle_is_sensed_where_it_is_now() -> None:
+def test_a_moving_obstacle_waits_for_tracking_then_is_sensed_where_it_is_now() -> None:
     world = SimWorld(obstacles=(Cylinder("M", 6.0, 0.0, 0.5, vx_mps=-1.0),))
     rig = Rig(world=world)
     rig.wire.take("OBSTACLE_DISTANCE")
-    rig.run(1.0)  # the cylinder comes from 6 m east to 5 m east: 4.5 m from the surface
+    rig.run(1.0)  # no tracking yet: the cylinder waits at its t = 0 place, 5.5 m from its surface
     scans = rig.wire.take("OBSTACLE_DISTANCE")
     assert len(scans) == 10  # 10 Hz
+    assert {s.distances[0] for s in scans} == {501}  # free: beyond the 5 m range
+    assert rig.ap.track_start_s is None
+    # The companion starts tracking on the LOCAL_POSITION_NED of t = 1 s: its FLYING text,
+    # then that tick's answer stamped 1000 ms. World time 0 is that moment.
+    companion = new_encoder(1, SERVICE_COMPONENT_ID)
+    for msg in (mavlink.MAVLink_statustext_message(6, b"geoavoid: FLYING"),
+                mavlink.MAVLink_named_value_float_message(1000, b"GA_PHASE", 6.0)):
+        [parsed] = new_encoder(1, 1).parse_buffer(msg.pack(companion))
+        rig.ap.handle(parsed, 0)
+    assert rig.ap.track_start_s == 1.0
+    rig.run(1.0)  # world time 1 s: the cylinder has come from 6 m east to 5 m east
+    scans = rig.wire.take("OBSTACLE_DISTANCE")
     last = scans[-1]
-    assert last.time_usec == 1_000_000
+    assert last.time_usec == 2_000_000
     assert last.distances[0] == 450
-    assert scans[0].distances[0] == 501  # at 0.1 s it was 5.4 m away: beyond the 5 m range
+    assert scans[0].distances[0] == 501  # at world time 0.1 s it was 5.4 m away
 
 
 def test_ardupilot_needs_a_takeoff_px4_offboard_lifts_off_on_a_climb_setpoint() -> None:

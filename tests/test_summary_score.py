@@ -49,7 +49,8 @@ def test_distances_sides_attribution_and_flags() -> None:
     episodes = (
         EpisodeRecord((5.1, -1.45), Side.LEFT, 3.0, 4.5),  # nearest A
         EpisodeRecord((4.9, 2.1), Side.RIGHT, 4.0, 5.5),  # nearest B
-        EpisodeRecord((5.0, -1.05), Side.LEFT, 4.0, 4.2),  # D is at (5, -1.0) at t = 4
+        # D is at (5, -1.0) at t = 5 s: world time 4 s (it moves from tracking start, t = 1 s)
+        EpisodeRecord((5.0, -1.05), Side.LEFT, 5.0, 5.2),
     )
     summary = score(straight_record(episodes))
     by_id = {o.id: o for o in summary.obstacles}
@@ -57,9 +58,9 @@ def test_distances_sides_attribution_and_flags() -> None:
     assert by_id["A"].min_distance_m == pytest.approx(1.5)
     assert by_id["B"].min_distance_m == pytest.approx(2.0)
     assert by_id["C"].min_distance_m == pytest.approx(1.3)
-    # D crosses y = 0 at t = 6 s at x = 5, while the vehicle is at x = 6: least distance is
-    # min over t of hypot(t - 5, 0.5 t - 3) = sqrt(0.2) at t = 5.6.
-    assert by_id["D"].min_distance_m == pytest.approx(math.sqrt(0.2), abs=1e-4)
+    # D moves from tracking start (world time w = t - 1 s): the vehicle at x = w + 1, D at
+    # y = 0.5 w - 3; the least of hypot(w - 4, 0.5 w - 3) is sqrt(0.8) at w = 4.4 s.
+    assert by_id["D"].min_distance_m == pytest.approx(math.sqrt(0.8), abs=1e-4)
     assert (by_id["A"].side, by_id["B"].side, by_id["C"].side) == ("left", "right", "none")
     assert [(e.obstacle, e.side) for e in summary.avoidance_episodes] == [
         ("A", "left"), ("B", "right"), ("D", "left"),

@@ -15,10 +15,13 @@ from geoavoid_mav.files.mission import (
     load_mission_text,
 )
 from geoavoid_mav.files.world import (
+    Box,
     Home,
     Obstacle,
+    PathMotion,
     Sensor,
     Start,
+    Wall,
     Wind,
     World,
     load_world,
@@ -39,6 +42,7 @@ from geoavoid_mav.files.yaml_struct import (
 
 __all__ = [
     "MAX_FILE_BYTES",
+    "Box",
     "FieldPath",
     "Frame",
     "GuidanceOverrides",
@@ -46,9 +50,11 @@ __all__ = [
     "Mission",
     "Obstacle",
     "OnArrival",
+    "PathMotion",
     "SelfChecking",
     "Sensor",
     "Start",
+    "Wall",
     "Waypoint",
     "Wind",
     "World",

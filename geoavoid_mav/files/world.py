@@ -1,7 +1,10 @@
-"""The SITL's world file (interface.md, "World file"): home, start, obstacles, wind, sensor.
+"""The SITL's world file (interface.md, "World file"): home, start, obstacles, walls, boxes,
+wind, sensor.
 
 Positions are the paper's ENU frame in metres from ``home`` (x east, y north); ``start.yaw_deg``
-is the paper's heading psi, degrees counter-clockwise from east (not a compass yaw).
+is the paper's heading psi, degrees counter-clockwise from east (not a compass yaw). Times are
+seconds from t = 0 of summary.json (tracking starts). How obstacles move and what walls and
+boxes are: docs/sitl.md, "World file".
 """
 
 from __future__ import annotations
@@ -54,9 +57,29 @@ class Start(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=Tru
         return float(wrap_pi(math.radians(self.yaw_deg)))
 
 
+#: An ENU point [x, y] in metres, as a two-element list in the file.
+Point = Annotated[tuple[float, float], Meta(description="[x, y] ENU metres")]
+#: Obstacle speeds: a walking person to a fast multicopter.
+Speed = Annotated[float, Meta(gt=0.0, le=30.0, description="m/s")]
+
+
+class PathMotion(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    """A cylinder's path: from its (x, y) through ``waypoints`` (ENU metres) at ``speed_mps``.
+
+    As ``patrol`` the cylinder goes back and forth along that polyline for ever; as ``route``
+    (a second vehicle flying its own line) it flies it once and then hovers at its end.
+    """
+
+    waypoints: Annotated[tuple[Point, ...], Meta(min_length=1, max_length=64)]
+    speed_mps: Speed
+
+
 class Obstacle(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
-    """A vertical cylinder: centre (x, y) in ENU metres at t = 0, radius_m in metres, and a
-    constant velocity (vx, vy) in ENU m/s (0 for a fixed obstacle)."""
+    """A vertical cylinder: centre (x, y) in ENU metres at t = 0, radius_m in metres.
+
+    Its motion, one of: a constant velocity (vx, vy) in ENU m/s (0 for a fixed obstacle); a
+    ``patrol`` back and forth along a polyline; a ``route`` flown once (a second vehicle).
+    """
 
     id: Identifier
     x: float
@@ -64,6 +87,53 @@ class Obstacle(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=
     radius_m: Positive
     vx: float = 0.0
     vy: float = 0.0
+    patrol: PathMotion | None = None
+    route: PathMotion | None = None
+
+    def field_problems(self) -> Iterable[tuple[FieldPath, str]]:
+        """One motion per obstacle; no zero-length leg on a path."""
+        moving = [name for name in ("patrol", "route") if getattr(self, name) is not None]
+        if self.vx != 0.0 or self.vy != 0.0:
+            moving.insert(0, "vx/vy")
+        if len(moving) > 1:
+            got = " and ".join(moving)
+            yield ((moving[1],), f"one motion per obstacle, got {got}")
+        for name in ("patrol", "route"):
+            motion: PathMotion | None = getattr(self, name)
+            if motion is None:
+                continue
+            previous = (self.x, self.y)
+            for i, point in enumerate(motion.waypoints):
+                if math.dist(previous, point) < 1e-6:
+                    yield ((name, "waypoints", i), f"repeats the point before it {list(point)}")
+                previous = point
+
+
+class Wall(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    """A straight wall: a vertical slab from ``from`` to ``to`` (ENU metres, its centre line)
+    ``thickness_m`` thick (metres), fixed."""
+
+    id: Identifier
+    start: Point = msgspec.field(name="from")
+    end: Point = msgspec.field(name="to")
+    thickness_m: Annotated[float, Meta(gt=0.0, le=50.0)]
+
+    def field_problems(self) -> Iterable[tuple[FieldPath, str]]:
+        """A wall has a length."""
+        if math.dist(self.start, self.end) < 1e-6:
+            yield (("to",), f"equals from {list(self.start)}: a wall needs a length")
+
+
+class Box(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    """A fixed rectangular block: centre (x, y) in ENU metres, ``length_m`` along its own axis,
+    ``width_m`` across it, the axis at ``yaw_deg`` counter-clockwise from east (like psi)."""
+
+    id: Identifier
+    x: float
+    y: float
+    length_m: Annotated[float, Meta(gt=0.0, le=1000.0)]
+    width_m: Annotated[float, Meta(gt=0.0, le=1000.0)]
+    yaw_deg: Degrees = 0.0
 
 
 class Wind(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
@@ -93,28 +163,38 @@ class Sensor(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=Tr
 
 
 class World(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
-    """A SITL world: home, start, obstacles (file order kept), wind, sensor and an optional
-    random seed (for sensor noise, dropout and gusts)."""
+    """A SITL world: home, start, obstacles (cylinders), walls and boxes (file order kept),
+    wind, sensor and an optional random seed (for sensor noise, dropout and gusts)."""
 
     home: Home
     start: Start
     obstacles: tuple[Obstacle, ...] = ()
+    walls: tuple[Wall, ...] = ()
+    boxes: tuple[Box, ...] = ()
     wind: Wind = Wind()
     sensor: Sensor = Sensor()
     seed: Annotated[int, Meta(ge=0)] | None = None
 
     def field_problems(self) -> Iterable[tuple[FieldPath, str]]:
-        """Cross-field checks: unique obstacle ids, min range below max range."""
-        first_index: dict[str, int] = {}
-        for i, obstacle in enumerate(self.obstacles):
-            if obstacle.id in first_index:
+        """Cross-field checks: ids unique over obstacles, walls and boxes (they share
+        summary.json's list), each item's own checks, min range below max range."""
+        first: dict[str, str] = {}
+        items: list[tuple[str, int, Obstacle | Wall | Box]] = [
+            *(("obstacles", i, o) for i, o in enumerate(self.obstacles)),
+            *(("walls", i, w) for i, w in enumerate(self.walls)),
+            *(("boxes", i, b) for i, b in enumerate(self.boxes)),
+        ]
+        for key, i, item in items:
+            if item.id in first:
                 yield (
-                    ("obstacles", i, "id"),
-                    f"duplicate obstacle id {obstacle.id!r} "
-                    f"(already used by obstacles[{first_index[obstacle.id]}])",
+                    (key, i, "id"),
+                    f"duplicate obstacle id {item.id!r} (already used by {first[item.id]})",
                 )
             else:
-                first_index[obstacle.id] = i
+                first[item.id] = f"{key}[{i}]"
+            if isinstance(item, Obstacle | Wall):
+                for path, message in item.field_problems():
+                    yield ((key, i, *path), message)
         if self.sensor.min_range_m >= self.sensor.max_range_m:
             yield (
                 ("sensor", "min_range_m"),

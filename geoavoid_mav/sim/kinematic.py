@@ -5,8 +5,12 @@ integrated with the exact constant-(v, omega) step over dt (the chord v dt sinc(
 along the mean heading), so the only discretisation is the controller's zero-order hold. In
 ESCAPE and APPROACH the commanded ENU velocity vector is integrated directly and the heading
 by omega. Controller and integrator share one fixed step (1 ms by default) and one clock, the
-simulated time t_s. Obstacles are sensed perfectly within D_detect (the guidance core applies
-the D_detect cut); moving obstacles follow O(t) = O(0) + v t.
+simulated time t_s, which is also world time (tracking starts at t = 0). Obstacles are sensed
+perfectly within D_detect (the guidance core applies the D_detect cut), from the same world
+geometry the SITL's range sensor ray-casts (``sitl.world``): a cylinder where its motion
+(constant velocity, patrol, route: ``sitl.world.motion``) has it at t; a wall or a box, which
+the guidance does not yet take as a shape, as the circle on its point nearest the vehicle, of
+radius half the wall's thickness (0 for a box; ``sitl.world.shapes``).
 """
 
 from __future__ import annotations
@@ -31,6 +35,8 @@ from geoavoid_mav.guidance import (
 )
 from geoavoid_mav.sim.record import SERIES_NAMES, EpisodeTracker, FlightRecord, StopCause
 from geoavoid_mav.sim.summary import ObstacleLike
+from sitl.world import Cylinder, world_items
+from sitl.world.shapes import Shape
 
 DEFAULT_DT_S = 1e-3
 _AVOID = int(Mode.AVOID)
@@ -56,7 +62,7 @@ class KinematicScenario:
     """Everything one kinematic flight needs (paper frame, ENU metres, radians).
 
     reference: the path (length_m, sample). start_xy_m, start_psi_rad: the vehicle at t = 0.
-    target_xy_m: T. obstacles: the world's cylinders, in world-file order.
+    target_xy_m: T. obstacles: the world's cylinders, walls and boxes, in summary order.
     """
 
     name: str
@@ -89,13 +95,40 @@ def unicycle_step(
     return x_m + chord * np.cos(mid), y_m + chord * np.sin(mid), wrap_pi(psi_rad + dpsi)
 
 
-def _obstacle_arrays(
-    obstacles: Sequence[ObstacleLike],
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    xy0 = np.array([(o.x, o.y) for o in obstacles], dtype=np.float64).reshape(-1, 2)
-    vel = np.array([(o.vx, o.vy) for o in obstacles], dtype=np.float64).reshape(-1, 2)
-    radius = np.array([o.radius_m for o in obstacles], dtype=np.float64)
-    return xy0, vel, radius
+class _WorldView:
+    """The world's obstacles at time t as the guidance's circle arrays (module docstring).
+
+    Constant-velocity cylinders are one array operation per step; patrols, routes and shapes
+    are evaluated one by one (a world has a handful)."""
+
+    def __init__(self, obstacles: Sequence[ObstacleLike]) -> None:
+        items = world_items(obstacles)
+        m = len(items)
+        self.xy0 = np.zeros((m, 2))
+        self.vel = np.zeros((m, 2))
+        self.radius = np.array([item.radius_m for item in items], dtype=np.float64)
+        self._paths: list[tuple[int, Cylinder]] = []
+        self._shapes: list[tuple[int, Shape]] = []
+        for i, item in enumerate(items):
+            if isinstance(item, Cylinder):
+                motion = item.path
+                if motion.waypoints:
+                    self._paths.append((i, item))
+                else:
+                    self.xy0[i] = (motion.x0_m, motion.y0_m)
+                    self.vel[i] = (motion.vx_mps, motion.vy_mps)
+            else:
+                self._shapes.append((i, item))
+
+    def at(self, t_s: float, x_m: float, y_m: float) -> NDArray[np.float64]:
+        """Centres (M, 2) ENU at world time t_s, seen from the vehicle at (x_m, y_m)."""
+        xy = self.xy0 + self.vel * t_s
+        for i, cylinder in self._paths:
+            xy[i] = cylinder.position_at(t_s)
+        for i, shape in self._shapes:
+            nx, ny = shape.nearest_point(x_m, y_m)
+            xy[i] = (float(nx), float(ny))
+        return xy
 
 
 def fly_kinematic(
@@ -116,7 +149,8 @@ def fly_kinematic(
         raise ConfigError(f"t_max_s: must be a positive number of seconds, got {t_max_s!r}")
     params = scenario.params
     reference = scenario.reference
-    xy0, vel, radius = _obstacle_arrays(scenario.obstacles)
+    view = _WorldView(scenario.obstacles)
+    radius = view.radius
     m = radius.shape[0]
     valid = np.ones((1, m), dtype=bool)
     radius_nm = radius[None, :]
@@ -144,7 +178,7 @@ def fly_kinematic(
     k = 0
     for k in range(steps):
         t = k * dt_s
-        obstacle_xy = xy0 + vel * t
+        obstacle_xy = view.at(t, float(x[0]), float(y[0]))
         state, cmd, diag = guidance_step(
             state,
             VehicleState(x, y, psi, vx, vy),

@@ -68,7 +68,7 @@ def scenario_from_files(
         start_xy_m=(world.start.x, world.start.y),
         start_psi_rad=math.radians(world.start.yaw_deg),
         target_xy_m=reference.end_xy_m,
-        obstacles=tuple(world.obstacles),
+        obstacles=(*world.obstacles, *world.walls, *world.boxes),  # summary.json's order
         params=mission_params(mission, base),
     )
 

@@ -17,7 +17,14 @@ Decisions the contract leaves open, fixed here:
   at one sample: in ESCAPE it points away from the obstacle, tying the side. It is ``none``
   when no avoidance episode is attributed to that obstacle.
 - An episode is attributed to the world obstacle whose centre (at the episode's start time)
-  is nearest the sensed centre.
+  is nearest the sensed centre (for a wall or a box: its point nearest the sensed centre).
+- Obstacles are scored in the order given: the world's cylinders, then its walls, then its
+  boxes (``geoavoid_mav.sim.run.scenario_from_files``). A moving cylinder is measured where it
+  was at each sample (``sitl.world.motion``: world time = the record's time since
+  t_track_start_s, 0 before it, as the SITL moves them). A wall's ``min_distance_m`` is to its
+  centre line and its ``radius_m`` half its thickness (the contract); a box's is to the box
+  itself (0 inside) and its ``radius_m`` 0, so contact is still D < radius_m + R_mc
+  (``sitl.world.shapes``).
 - ``reached_target``: the last sample is within target_tol_m (0.2 m) of T and slower than
   stop_speed_mps (0.1 m/s). ``success`` also needs no collision and flight_time_s within the
   time limit.
@@ -39,6 +46,8 @@ import numpy as np
 
 from geoavoid_mav.guidance.types import Side
 from geoavoid_mav.sim.record import FlightRecord
+from sitl.world import Cylinder, world_items
+from sitl.world.motion import world_time_s
 
 TARGET_TOL_M = 0.2
 STOP_SPEED_MPS = 0.1
@@ -47,14 +56,13 @@ _TIME_DIGITS = 3
 
 
 class ObstacleLike(Protocol):
-    """A world obstacle: id, ENU centre at t = 0 (x, y metres), radius_m, velocity (vx, vy)."""
+    """A world obstacle of any kind, as ``sitl.world.world_item`` reads it: a cylinder (id, x,
+    y at t = 0, radius_m, optional vx, vy, patrol, route), a wall (id, from/start, to/end,
+    thickness_m) or a box (id, x, y, length_m, width_m, yaw_deg); or their sitl.world
+    geometry."""
 
-    id: str
-    x: float
-    y: float
-    radius_m: float
-    vx: float
-    vy: float
+    @property
+    def id(self) -> str: ...
 
 
 @dataclass(frozen=True)
@@ -176,7 +184,7 @@ def score_flight(
 
     Args:
         record: truth time series and the guidance's episodes.
-        obstacles: the world's obstacles in world-file order (positions at t = 0 and velocity).
+        obstacles: the world's obstacles, cylinders then walls then boxes (ObstacleLike).
         mission_name: the mission's name.
         vehicle_radius_m: R_mc [m].
         autopilot: "px4", "ardupilot", or "none" for the kinematic model.
@@ -198,23 +206,32 @@ def score_flight(
     final_speed = math.hypot(float(record.vx_mps[-1]), float(record.vy_mps[-1]))
     flight_time = t_end - t0
 
+    items = world_items(obstacles)
+    world_t = world_time_s(t, t0)
+
+    def nearest_xy(i: int, t_rec_s: float, px: float, py: float) -> tuple[float, float]:
+        """Obstacle i's centre (a cylinder) or its point nearest (px, py) at record time."""
+        item = items[i]
+        if isinstance(item, Cylinder):
+            return item.position_at(float(world_time_s(t_rec_s, t0)))
+        nx, ny = item.nearest_point(px, py)
+        return float(nx), float(ny)
+
     episodes: list[EpisodeResult] = []
     attributed: dict[int, set[str]] = {}  # obstacle index -> sides of its episodes
     for episode in record.episodes:
-        if not obstacles:
+        if not items:
             break
-        centres = [
-            (o.x + o.vx * episode.t_start_s, o.y + o.vy * episode.t_start_s) for o in obstacles
-        ]
         sx, sy = episode.sensed_xy_m
         nearest = min(
-            range(len(obstacles)), key=lambda i: math.hypot(centres[i][0] - sx, centres[i][1] - sy)
+            range(len(items)),
+            key=lambda i: math.dist(nearest_xy(i, episode.t_start_s, sx, sy), (sx, sy)),
         )
         side_name = _side_name(episode.side)
         attributed.setdefault(nearest, set()).add(side_name)
         episodes.append(
             EpisodeResult(
-                obstacles[nearest].id,
+                items[nearest].id,
                 side_name,
                 round(episode.t_start_s - t0, _TIME_DIGITS),
                 round(episode.t_end_s - t0, _TIME_DIGITS),
@@ -223,12 +240,14 @@ def score_flight(
 
     results: list[ObstacleResult] = []
     collided = False
-    for i, o in enumerate(obstacles):
-        ox = o.x + o.vx * t
-        oy = o.y + o.vy * t
+    for i, item in enumerate(items):
+        if isinstance(item, Cylinder):
+            ox, oy = item.positions(world_t)  # where it was at each sample
+        else:
+            ox, oy = item.nearest_point(x, y)
         dist = np.hypot(ox - x, oy - y)
         least_m = float(dist.min())
-        contact_m = float(o.radius_m) + float(vehicle_radius_m)
+        contact_m = float(item.radius_m) + float(vehicle_radius_m)
         collided |= least_m < contact_m
         side = "none"
         if i in attributed:
@@ -238,7 +257,8 @@ def score_flight(
             else:  # the side changed between episodes (or none was latched): the track says
                 side = _side_swept(x[span] - ox[span], y[span] - oy[span])
         results.append(
-            ObstacleResult(o.id, float(o.radius_m), _reported_distance(least_m, contact_m), side)
+            ObstacleResult(item.id, float(item.radius_m), _reported_distance(least_m, contact_m),
+                           side)
         )
 
     reached = arrival_error <= target_tol_m and final_speed <= stop_speed_mps

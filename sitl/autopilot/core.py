@@ -20,6 +20,14 @@ autopilots do); any other mask or frame, or a non-finite field, is refused (coun
 STATUSTEXT warning per reason). Accepted setpoints are saturated (``SetpointLimits``) and
 converted to the paper frame through ``geoavoid_mav.frames``. A zero climb rate holds the
 altitude at which it was first asked for, as both autopilots' position controllers do.
+
+World time (the clock that moves obstacles, ``sitl.world.motion``) is summary.json's: 0 when
+the vehicle starts tracking. The SITL learns that moment from the companion: its first
+STATUSTEXT ``geoavoid: FLYING``, then the lockstep answer of the same tick (the answer goes
+last and carries the answered LOCAL_POSITION_NED's time_boot_ms, the very time the service
+counts tracking from). Until then the obstacles wait at their t = 0 places (the SITL cannot
+know when tracking will start), so the encounter a world file writes happens as in the
+kinematic model.
 """
 
 from __future__ import annotations
@@ -63,6 +71,7 @@ from sitl.control.setpoints import (
     VelocityYawRate,
 )
 from sitl.control.shaping import ShapingLimits, VelocityShaper
+from sitl.netem import FLYING_TEXT
 from sitl.sensors import nav, status
 from sitl.sensors.nav import NavState
 from sitl.world import SimWorld
@@ -288,6 +297,9 @@ class Autopilot:
         self.refused_setpoints = 0
         self.saturated_setpoints = 0
         self.lockstep_stamp_ms = -1  # largest time_boot_ms seen on a lockstep answer
+        #: autopilot time [s] at which the companion started tracking (world time 0), or None
+        self.track_start_s: float | None = None
+        self._track_text_seen = False  # ``geoavoid: FLYING`` heard, its tick's answer not yet
         self._lockstep_given_up_ms = -1  # no waiting until an answer newer than this
         self.lockstep_timeouts = 0
         # The companion (component 191 of our system) answered a LOCAL_POSITION_NED with its
@@ -344,6 +356,13 @@ class Autopilot:
     @property
     def t_s(self) -> float:
         return self.clock.t_s
+
+    @property
+    def world_t_s(self) -> float:
+        """World time [s]: since tracking started, 0 before (module docstring)."""
+        if self.track_start_s is None:
+            return 0.0
+        return max(self.clock.t_s - self.track_start_s, 0.0)
 
     def stream_timeout_s(self) -> float:
         return float(self.params.get(self.personality.stream_timeout_param))
@@ -449,7 +468,8 @@ class Autopilot:
         if msg_id in (ids.MAVLINK_MSG_ID_OBSTACLE_DISTANCE, ids.MAVLINK_MSG_ID_DISTANCE_SENSOR):
             if self.range_sensor is None:
                 return []
-            msgs = self.range_sensor.messages(t_us, s, self.world.obstacle_positions(self.t_s))
+            where = self.world.obstacle_positions(self.world_t_s)
+            msgs = self.range_sensor.messages(t_us, s, where)
             return [m for m in msgs if m.get_msgId() == msg_id]
         return []
 
@@ -517,6 +537,10 @@ class Autopilot:
         """One received message addressed to the autopilot (or broadcast)."""
         reply = self.transport.reply_to(link)
         kind = msg.get_type()
+        if (kind == "STATUSTEXT" and self.track_start_s is None
+                and msg.get_srcComponent() == SERVICE_COMPONENT_ID
+                and str(msg.text).startswith(FLYING_TEXT.decode())):
+            self._track_text_seen = True  # world time starts with this tick's answer
         if kind in ("SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"):
             self._on_setpoint(msg)
         elif kind == "SET_ATTITUDE_TARGET":
@@ -569,6 +593,8 @@ class Autopilot:
     def _on_answer(self, stamp_ms: int, msg: mavlink.MAVLink_message) -> None:
         """A lockstep answer (a setpoint, or the companion's GA_PHASE) stamped ``stamp_ms``."""
         self.lockstep_stamp_ms = max(self.lockstep_stamp_ms, stamp_ms)
+        if self._track_text_seen and self.track_start_s is None:
+            self.track_start_s = stamp_ms / 1000.0
         if (
             not self.companion_heard
             # the stamp of a LOCAL_POSITION_NED sent, or of now (the boot-time one at t = 0,
@@ -1100,7 +1126,7 @@ class Autopilot:
         else:
             row += [sp.time_boot_ms, sp.vx_mps, sp.vy_mps, sp.vz_mps, sp.omega_rad_s]
         row.append(type(self.last_command).__name__)
-        for x, y in self.world.obstacle_positions(self.t_s):
+        for x, y in self.world.obstacle_positions(self.world_t_s):
             row += [x, y]
         self.truth.row(row)
 

@@ -48,6 +48,9 @@ class ObstacleSensor:
         )
         self.distance_sensor = spec.distance_sensor
         self._radii = np.array([ob.radius_m for ob in world.obstacles], dtype=np.float64)
+        # Walls and boxes are fixed: their polygons once, (K, 4, 2) ENU metres.
+        self._polygons = np.array([shape.corners_m for shape in world.shapes],
+                                  dtype=np.float64).reshape(-1, 4, 2)
         bearings = self.sensor.bearings_rad
         self._octants = [
             np.abs(np.angle(np.exp(1j * (bearings - k * math.pi / 4.0)))) <= _FOV_RAD / 2 + 1e-9
@@ -57,11 +60,12 @@ class ObstacleSensor:
     def messages(
         self, t_us: int, state: NavState, obstacles_xy: Sequence[tuple[float, float]]
     ) -> list[mavlink.MAVLink_message]:
-        """One scan at ``t_us`` from ``state`` against the obstacles where they are now."""
+        """One scan at ``t_us`` from ``state`` against the cylinders where they are now
+        (``obstacles_xy``, the world's order) and the world's walls and boxes."""
         ox = np.array([p[0] for p in obstacles_xy], dtype=np.float64)
         oy = np.array([p[1] for p in obstacles_xy], dtype=np.float64)
         scan = self.sensor.scan(t_us / 1e6, state.x_m, state.y_m, state.psi_rad, ox, oy,
-                                self._radii)
+                                self._radii, polygons_m=self._polygons)
         f = scan.to_obstacle_distance_fields(time_usec=int(t_us))
         out: list[mavlink.MAVLink_message] = [
             mavlink.MAVLink_obstacle_distance_message(

@@ -1,4 +1,4 @@
-"""The SITL's 2-D range sensor: a ray-cast of sector scans against vertical cylinders.
+"""The SITL's 2-D range sensor: a ray-cast of sector scans against cylinders and polygons.
 
 Geometry (ENU paper frame, circles in 2-D): the vehicle at (x, y) with heading psi (CCW from
 east), obstacles as circles (centre, radius). Sector ``i`` is centred on the bearing
@@ -11,6 +11,13 @@ along the sector centre. That is what a spinning 2-D lidar feeding OBSTACLE_DIST
 (its many beams are binned to the nearest per sector, as ArduPilot's proximity library does),
 and it is the safe choice: an obstacle thinner than a sector is never missed. The closed form
 (no beam sampling) is :func:`geoavoid_mav.perception.geometry.nearest_return_m`.
+
+Walls and boxes are convex polygons (``sitl.world.shapes``, corners counter-clockwise):
+:func:`cast_polygon_ranges`. The nearest point of a convex polygon within a sector's wedge is
+its nearest point overall when that lies inside the wedge, and otherwise lies on one of the
+wedge's two edges (a local minimum of the distance inside the open wedge would be the global
+one), where it is the first hit of that edge's ray: so again no beam sampling, two rays per
+sector. A sector's reading is the nearest over cylinders and polygons.
 
 A sensor inside an obstacle reads 0 in every sector. True ranges beyond ``max_range_m`` are
 ``inf`` (no obstacle). Noise (Gaussian, ``noise_std_m``) is added to hits; a noisy reading past
@@ -33,7 +40,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from geoavoid_mav.errors import ConfigError
 from geoavoid_mav.frames import (
+    bearing_ned_from_body_frd,
     body_frd_from_bearing_ned,
+    psi_enu_from_yaw_ned,
     wrap_pi,
     yaw_ned_from_psi_enu,
 )
@@ -200,6 +209,72 @@ def cast_nearest_ranges(
     return out
 
 
+def cast_polygon_ranges(
+    x_m: ArrayLike,
+    y_m: ArrayLike,
+    psi_rad: ArrayLike,
+    polygons_m: ArrayLike,
+    bearings_rad: ArrayLike,
+    half_width_rad: float,
+    max_range_m: float,
+    north_aligned: bool = False,
+) -> NDArray[np.float64]:
+    """True nearest-return range per sector from convex polygons, shape (B, N); ``inf`` free.
+
+    ``polygons_m``: shape (K, C, 2), K polygons of C corners each, counter-clockwise, ENU
+    metres, fixed. Vehicle and sectors as :func:`cast_nearest_ranges`. A sensor inside a
+    polygon reads 0.
+    """
+    x = np.atleast_1d(np.asarray(x_m, dtype=np.float64))
+    y = np.atleast_1d(np.asarray(y_m, dtype=np.float64))
+    psi = np.atleast_1d(np.asarray(psi_rad, dtype=np.float64))
+    poly = np.asarray(polygons_m, dtype=np.float64).reshape(-1, *np.shape(polygons_m)[-2:])
+    bearings = np.asarray(bearings_rad, dtype=np.float64)
+    batch = max(x.shape[0], y.shape[0], psi.shape[0])
+    x, y, psi = (np.broadcast_to(a, (batch,)) for a in (x, y, psi))
+    n = bearings.shape[0]
+    if poly.shape[0] == 0:
+        return np.full((batch, n), math.inf)
+    a = poly[None, :, :, :] - np.stack((x, y), axis=-1)[:, None, None, :]  # (B, K, C, 2)
+    b = np.roll(a, -1, axis=2)  # each edge a -> b, relative to the sensor
+    e = b - a
+    # Nearest point of each polygon: the nearest point of its nearest edge (B, K).
+    u = np.clip(-(a * e).sum(-1) / np.maximum((e * e).sum(-1), 1e-300), 0.0, 1.0)
+    near = a + u[..., None] * e
+    near_d = np.hypot(near[..., 0], near[..., 1])
+    k_edge = np.argmin(near_d, axis=2)
+    nearest = np.take_along_axis(near, k_edge[..., None, None], axis=2)[:, :, 0, :]  # (B, K, 2)
+    dist = np.take_along_axis(near_d, k_edge[..., None], axis=2)[..., 0]
+    inside = np.all(e[..., 0] * (-a[..., 1]) - e[..., 1] * (-a[..., 0]) >= 0.0, axis=2)
+    # The sector (centre bearing, clockwise) of that point (B, K) -> which sectors it is in.
+    bearing_ned = yaw_ned_from_psi_enu(np.arctan2(nearest[..., 1], nearest[..., 0]))
+    theta = (bearing_ned if north_aligned
+             else body_frd_from_bearing_ned(bearing_ned, yaw_ned_from_psi_enu(psi)[:, None]))
+    in_sector = np.abs(wrap_pi(bearings[None, None, :] - theta[..., None])) <= half_width_rad
+    ranges = np.where(in_sector, dist[..., None], math.inf)  # (B, K, N)
+    # Otherwise the first hit along each edge of the wedge: rays at centre -/+ half width.
+    edges_cw = np.concatenate((bearings - half_width_rad, bearings + half_width_rad))  # (2N,)
+    yaw_ned = np.zeros(batch) if north_aligned else yaw_ned_from_psi_enu(psi)
+    ray_psi = psi_enu_from_yaw_ned(bearing_ned_from_body_frd(edges_cw[None, :],
+                                                             yaw_ned[:, None]))  # (B, 2N)
+    dx = np.cos(ray_psi)[:, None, None, :]  # (B, 1, 1, 2N)
+    dy = np.sin(ray_psi)[:, None, None, :]
+    ax, ay = a[..., 0][..., None], a[..., 1][..., None]  # (B, K, C, 1)
+    ex, ey = e[..., 0][..., None], e[..., 1][..., None]
+    # Solve t d = a + s e: t = (a x e) / (d x e), s = (a x d) / (d x e).
+    denom = dx * ey - dy * ex
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (ax * ey - ay * ex) / denom
+        s = (ax * dy - ay * dx) / denom
+    hit = (np.abs(denom) > 1e-12) & (s >= 0.0) & (s <= 1.0) & (t >= 0.0)
+    first = np.where(hit, t, math.inf).min(axis=2)  # (B, K, 2N)
+    ranges = np.minimum(ranges, np.minimum(first[..., :n], first[..., n:]))
+    ranges = np.where(inside[..., None], 0.0, ranges)
+    out = ranges.min(axis=1)
+    out[out > max_range_m] = math.inf
+    return out
+
+
 def apply_sensor_effects(
     true_ranges_m: NDArray[np.float64],
     rng: np.random.Generator,
@@ -244,8 +319,11 @@ class RangeSensor:
         obstacles_y_m: ArrayLike,
         obstacles_radius_m: ArrayLike,
         obstacles_valid: ArrayLike | None = None,
+        polygons_m: ArrayLike | None = None,
     ) -> NDArray[np.float64]:
-        """Measured ranges, shape (B, N): metres, ``inf`` free, ``nan`` dropout."""
+        """Measured ranges, shape (B, N): metres, ``inf`` free, ``nan`` dropout.
+
+        ``polygons_m`` (K, C, 2): fixed walls and boxes besides the cylinders."""
         cfg = self.config
         true_m = cast_nearest_ranges(
             x_m,
@@ -260,6 +338,11 @@ class RangeSensor:
             north_aligned=cfg.frame is ScanFrame.NORTH_ALIGNED,
             obstacles_valid=obstacles_valid,
         )
+        if polygons_m is not None and np.size(polygons_m) > 0:
+            true_m = np.minimum(true_m, cast_polygon_ranges(
+                x_m, y_m, psi_rad, polygons_m, self._bearings_rad, self._half_width_rad,
+                cfg.max_range_m, north_aligned=cfg.frame is ScanFrame.NORTH_ALIGNED,
+            ))
         return apply_sensor_effects(
             true_m, self._rng, cfg.noise_std_m, cfg.dropout_prob, cfg.min_range_m, cfg.max_range_m
         )
@@ -274,10 +357,12 @@ class RangeSensor:
         obstacles_y_m: ArrayLike,
         obstacles_radius_m: ArrayLike,
         source_id: int = 0,
+        polygons_m: ArrayLike | None = None,
     ) -> RangeScan:
         """One vehicle's scan at ``t_s`` as a :class:`RangeScan` (ready to encode)."""
         distances = self.measure(
-            x_m, y_m, psi_rad, obstacles_x_m, obstacles_y_m, obstacles_radius_m
+            x_m, y_m, psi_rad, obstacles_x_m, obstacles_y_m, obstacles_radius_m,
+            polygons_m=polygons_m,
         )[0]
         cfg = self.config
         return RangeScan(
