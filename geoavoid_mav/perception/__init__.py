@@ -2,7 +2,8 @@
 
 Pure code, no I/O, no MAVLink import. :mod:`.scan` is the one decoder/encoder of the message
 fields; :mod:`.detect` turns one scan into circles; :mod:`.tracker` tracks them and reports
-unknown coverage. See docs/perception.md.
+unknown coverage; :mod:`.segments` turns one scan into straight segments (not tracked yet).
+See docs/perception.md.
 """
 
 from geoavoid_mav.perception.detect import CentreMethod, Detection, DetectionConfig, PoseEnu
@@ -13,6 +14,7 @@ from geoavoid_mav.perception.scan import (
     ScanFrame,
     ScanRejectedError,
 )
+from geoavoid_mav.perception.segments import Segment, SegmentConfig, extract_segments
 from geoavoid_mav.perception.tracker import (
     GUIDANCE_MAX_OBSTACLES,
     ObstacleSet,
@@ -35,5 +37,8 @@ __all__ = [
     "RejectReason",
     "ScanFrame",
     "ScanRejectedError",
+    "Segment",
+    "SegmentConfig",
     "TrackedObstacle",
+    "extract_segments",
 ]

@@ -96,6 +96,7 @@ from geoavoid_mav.sim.summary import Summary, score_flight, write_summary
 from geoavoid_mav.util.atomic import write_text_atomic
 from geoavoid_mav.util.net import LOOPBACK, free_udp_ports
 from sitl.netem import LinkFaults, Relay, faults_report, sitl_pace
+from sitl.world import obstacle_points, world_items
 
 AUTOPILOTS = ("px4", "ardupilot")
 START_TIMEOUT_S = 60.0  # wall: two interpreters starting on a loaded 2-core machine
@@ -602,6 +603,7 @@ def _episodes(
     vx: np.ndarray,
     vy: np.ndarray,
     obstacles: Sequence[Any],
+    t_track_start_s: float = 0.0,
 ) -> tuple[EpisodeRecord, ...]:
     """Avoidance episodes from the mode events and the telemetry (module docstring)."""
     spans: list[tuple[float, float]] = []
@@ -637,18 +639,19 @@ def _episodes(
             side = Side.LEFT if b > 0.0 else Side.RIGHT
         else:
             sensed = (float(x[k]), float(y[k]))
-            side = _truth_side(x, y, vx, vy, k, obstacles, t0)
+            side = _truth_side(x, y, vx, vy, k, obstacles, t0 - t_track_start_s)
         out.append(EpisodeRecord(sensed, side, t0, t1))
     return tuple(out)
 
 
 def _truth_side(
     x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray, k: int,
-    obstacles: Sequence[Any], t_s: float,
+    obstacles: Sequence[Any], t_world_s: float,
 ) -> Side:
     if not obstacles:
         return Side.NONE
-    centres = [(o.x + o.vx * t_s, o.y + o.vy * t_s) for o in obstacles]
+    # Where each obstacle was (world time: since tracking started, sitl.world.motion).
+    centres = obstacle_points(world_items(obstacles), max(t_world_s, 0.0), x[k], y[k])
     ox, oy = min(centres, key=lambda c: math.hypot(c[0] - x[k], c[1] - y[k]))
     cross = vx[k] * (oy - y[k]) - vy[k] * (ox - x[k])
     return Side.LEFT if cross < 0.0 else Side.RIGHT
@@ -692,7 +695,7 @@ def build_record(
     return FlightRecord(
         t_s=t, x_m=x, y_m=y, vx_mps=vx, vy_mps=vy, psi_rad=cols["psi_rad"], mode=mode,
         t_track_start_s=t0, t_stop_s=t_stop, target_xy_m=target_xy_m,
-        episodes=_episodes(events, arrays, t, x, y, vx, vy, obstacles),
+        episodes=_episodes(events, arrays, t, x, y, vx, vy, obstacles, t0),
         stop_cause=cause, series=series,
     )
 

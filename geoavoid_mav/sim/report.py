@@ -28,6 +28,7 @@ import numpy as np
 
 from geoavoid_mav.sim.kinematic import KinematicScenario
 from geoavoid_mav.sim.record import FlightRecord
+from sitl.world import Cylinder, world_items
 
 PATH_SAMPLES = 400
 
@@ -60,7 +61,7 @@ def write_report(
 
     matplotlib.use("Agg")  # files only: never a window, works without a display
     import matplotlib.pyplot as plt  # noqa: PLC0415
-    from matplotlib.patches import Circle  # noqa: PLC0415
+    from matplotlib.patches import Circle, Polygon  # noqa: PLC0415
 
     t0 = record.t_track_start_s
     t_end = record.t_stop_s if record.t_stop_s is not None else float(record.t_s[-1])
@@ -119,15 +120,24 @@ def write_report(
     ref = scenario.reference.sample(s)
     ax_g.plot(np.asarray(ref.x_m), np.asarray(ref.y_m), "k--", label="reference")
     ax_g.plot(record.x_m[span], record.y_m[span], label="vehicle")
-    for obstacle in scenario.obstacles:
-        ax_g.add_patch(Circle((obstacle.x, obstacle.y), obstacle.radius_m, color="0.5"))
+    items = world_items(scenario.obstacles)
+    for item in items:
+        if not isinstance(item, Cylinder):  # a wall or a box, where it stands
+            ax_g.add_patch(Polygon(item.corners_m, closed=True, color="0.5"))
+            cx, cy = np.mean(item.corners_m, axis=0)
+            ax_g.annotate(item.id, (float(cx), float(cy)), ha="center", va="center")
+            continue
+        # a cylinder where it was at t = 0 (a moving one also drawn at the end, hollow)
+        x0, y0 = item.position_at(0.0)
+        ax_g.add_patch(Circle((x0, y0), item.radius_m, color="0.5"))
         ax_g.add_patch(
-            Circle(
-                (obstacle.x, obstacle.y), obstacle.radius_m + params.r_safe_m,
-                fill=False, linestyle=":", color="r",
-            )
+            Circle((x0, y0), item.radius_m + params.r_safe_m, fill=False, linestyle=":",
+                   color="r")
         )
-        ax_g.annotate(obstacle.id, (obstacle.x, obstacle.y), ha="center", va="center")
+        if item.path.moves:
+            x1, y1 = item.position_at(float(t[-1]) if t.size else 0.0)
+            ax_g.add_patch(Circle((x1, y1), item.radius_m, fill=False, color="0.5"))
+        ax_g.annotate(item.id, (x0, y0), ha="center", va="center")
     sx, sy = float(record.x_m[span][0]), float(record.y_m[span][0])
     tx, ty = record.target_xy_m
     ax_g.plot([sx], [sy], "go", label="S")
@@ -136,13 +146,16 @@ def write_report(
     ax_g.set_title("(g) path in 2-D (x east, y north) [m]")
     ax_g.legend(loc="upper left")
 
-    for obstacle in scenario.obstacles:
-        ox = obstacle.x + obstacle.vx * record.t_s[span]
-        oy = obstacle.y + obstacle.vy * record.t_s[span]
+    for item in items:
+        # D_t to where the obstacle was at each sample (world time t: since tracking started)
+        if isinstance(item, Cylinder):
+            ox, oy = item.positions(t)
+        else:
+            ox, oy = item.nearest_point(record.x_m[span], record.y_m[span])
         d = np.hypot(ox - record.x_m[span], oy - record.y_m[span])
-        (line,) = ax_h.plot(t, d, label=f"D_t {obstacle.id}")
-        r = obstacle.radius_m + params.r_safe_m
-        ax_h.axhline(r, color=line.get_color(), linestyle=":", label=f"R {obstacle.id}")
+        (line,) = ax_h.plot(t, d, label=f"D_t {item.id}")
+        r = item.radius_m + params.r_safe_m
+        ax_h.axhline(r, color=line.get_color(), linestyle=":", label=f"R {item.id}")
     ax_h.axhline(params.d_active_m, color="k", linestyle="--", label="D_active")
     ax_h.set_ylim(0.0, max(params.d_detect_m * 1.5, 1.0))
     ax_h.set_title("(h) distance D_t against R [m]")

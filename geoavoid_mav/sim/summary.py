@@ -46,7 +46,7 @@ import numpy as np
 
 from geoavoid_mav.guidance.types import Side
 from geoavoid_mav.sim.record import FlightRecord
-from sitl.world import Cylinder, world_items
+from sitl.world import Cylinder, obstacle_points, world_items
 from sitl.world.motion import world_time_s
 
 TARGET_TOL_M = 0.2
@@ -209,24 +209,14 @@ def score_flight(
     items = world_items(obstacles)
     world_t = world_time_s(t, t0)
 
-    def nearest_xy(i: int, t_rec_s: float, px: float, py: float) -> tuple[float, float]:
-        """Obstacle i's centre (a cylinder) or its point nearest (px, py) at record time."""
-        item = items[i]
-        if isinstance(item, Cylinder):
-            return item.position_at(float(world_time_s(t_rec_s, t0)))
-        nx, ny = item.nearest_point(px, py)
-        return float(nx), float(ny)
-
     episodes: list[EpisodeResult] = []
     attributed: dict[int, set[str]] = {}  # obstacle index -> sides of its episodes
     for episode in record.episodes:
         if not items:
             break
         sx, sy = episode.sensed_xy_m
-        nearest = min(
-            range(len(items)),
-            key=lambda i: math.dist(nearest_xy(i, episode.t_start_s, sx, sy), (sx, sy)),
-        )
+        points = obstacle_points(items, float(world_time_s(episode.t_start_s, t0)), sx, sy)
+        nearest = min(range(len(items)), key=lambda i: math.dist(points[i], (sx, sy)))
         side_name = _side_name(episode.side)
         attributed.setdefault(nearest, set()).add(side_name)
         episodes.append(

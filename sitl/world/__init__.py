@@ -190,6 +190,20 @@ def world_items(items: Iterable[Any]) -> tuple[Cylinder | Shape, ...]:
     return tuple(world_item(item) for item in items)
 
 
+def obstacle_points(items: Iterable[Cylinder | Shape], t_world_s: float, x_m: float,
+                    y_m: float) -> list[tuple[float, float]]:
+    """Each obstacle's point that counts, seen from (x_m, y_m) at world time ``t_world_s``: a
+    cylinder's centre, a wall's or a box's nearest point (what distances are measured to)."""
+    out: list[tuple[float, float]] = []
+    for item in items:
+        if isinstance(item, Cylinder):
+            out.append(item.position_at(t_world_s))
+        else:
+            nx, ny = item.nearest_point(x_m, y_m)
+            out.append((float(nx), float(ny)))
+    return out
+
+
 def sim_world_from(world: Any) -> SimWorld:
     """Adapt a ``geoavoid_mav.files.World`` (already validated) to :class:`SimWorld`."""
     home = _get(world, "home")
