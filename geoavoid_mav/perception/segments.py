@@ -32,7 +32,8 @@ Accuracy on the SITL's ray-cast of a 0.1 m thick wall (72 sectors of 5 degrees, 
 1.5, 3 and 4 m, turned 0, 30 and 60 degrees from facing the sensor (held by
 tests/test_perception_segments.py): the direction within 1.1 degrees and the ends within 0.30 m
 (0.09 m where the wall faces the sensor), without noise and with 2 cm of range noise alike; a
-box's corner within 0.05 m.
+box's corner within 0.05 m. An end's error is bounded by the sector's span along the face, which
+grows as the face turns away from the sensor.
 """
 
 from __future__ import annotations
