@@ -1,7 +1,7 @@
 """One scan -> straight segments (walls, box faces): fitted lines with their end points, ENU.
 
 A pure function, :func:`extract_segments`, with typed output (:class:`Segment`); not yet fed
-to the tracker or the guidance (docs/perception.md). Steps, on one scan seen from the vehicle
+to the tracker or the guidance, which take circles today. Steps, on one scan seen from the vehicle
 pose at the scan's time:
 
 1. **Runs.** Sectors in clockwise order (wrapping round a full-circle scan); a run is a stretch

@@ -27,7 +27,8 @@ STATUSTEXT ``geoavoid: FLYING``, then the lockstep answer of the same tick (the 
 last and carries the answered LOCAL_POSITION_NED's time_boot_ms, the very time the service
 counts tracking from). Until then the obstacles wait at their t = 0 places (the SITL cannot
 know when tracking will start), so the encounter a world file writes happens as in the
-kinematic model.
+kinematic model. In the pipelined lockstep that answer comes one period after the moment it
+names: for that period a moving obstacle still waits, then it is on its line (docs/sitl.md).
 """
 
 from __future__ import annotations

@@ -4,11 +4,14 @@ World time is summary.json's clock: t = 0 when the vehicle, at altitude over S, 
 (the kinematic model's first step; in the SITL the companion's ``geoavoid: FLYING``, see
 ``sitl.autopilot.core``). Three motions, all piecewise linear in t:
 
-- ``CONSTANT``: O(t) = O(0) + v t (v = 0 for a fixed cylinder), for any t;
+- ``CONSTANT``: O(t) = O(0) + v t (v = 0 for a fixed cylinder);
 - ``PATROL``: along the polyline O(0), W1 ... Wn at ``speed_mps``, back and forth for ever
-  (at Wn it turns round, at O(0) again), the same for negative t (it is periodic);
+  (at Wn it turns round, at O(0) again);
 - ``ROUTE``: a second vehicle flying its own line: the same polyline once, then it hovers at
-  Wn; before t = 0 it waits at O(0).
+  Wn.
+
+World time is never negative: before tracking starts the obstacles wait at O(0)
+(:func:`world_time_s`).
 
 Every function takes scalars or numpy arrays of t (the scorer evaluates whole records at once).
 """

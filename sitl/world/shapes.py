@@ -8,8 +8,8 @@ the scorer measures :meth:`distance_m` (summary.json's ``min_distance_m``, again
 - A :class:`Slab` (a world file's wall) is the rectangle ``thickness_m`` wide around its centre
   line from ``start`` to ``end``. The contract scores it by the distance to the centre line with
   ``radius_m`` = half the thickness, so contact is still D < radius_m + R_mc (a capsule; at the
-  wall's ends it is rounder than the slab the sensor sees, by at most 29 % of the half
-  thickness at a corner).
+  wall's ends it is rounder than the slab the sensor sees: the slab's corners stand 0.41 x the
+  half thickness outside it).
 - A :class:`Block` (a box) is a rectangle of ``length_m`` x ``width_m`` around its centre, its
   length at ``yaw_rad`` counter-clockwise from east. It is scored by the distance to the
   rectangle itself (0 inside) with ``radius_m`` = 0, so contact is D < R_mc, exact at corners.
