@@ -160,8 +160,9 @@ def test_lockstep_is_deterministic_and_paced_by_the_client(
     flying = (t >= 5.5) & (t <= 9.9)
     age_ms = np.round(t[flying] * 1000.0) - a.columns["sp_time_ms"][:n][flying]
     assert (age_ms.min(), age_ms.max()) == ((25, 40) if pipeline else (5, 20))
-    # the moving obstacle moved at its velocity; the setpoint column is the ENU conversion
-    assert a.obstacle_xy("M1")[i10] == pytest.approx((-3.0 + 0.25 * t[i10], 0.1 * t[i10]))
+    # the moving obstacle waits at its t = 0 place: no companion said it started tracking
+    # (world time, docs/sitl.md); the setpoint column is the ENU conversion
+    assert a.obstacle_xy("M1")[i10] == pytest.approx((-3.0, 0.0))
     assert a.columns["sp_vy_mps"][i75 - 10] == pytest.approx(1.0)  # north is ENU +y
     assert a.columns["sp_omega_rad_s"][i75 - 10] == pytest.approx(-0.2)
     assert math.isclose(a.meta["control_rate_hz"], 200)
