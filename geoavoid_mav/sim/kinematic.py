@@ -120,14 +120,16 @@ class _WorldView:
             else:
                 self._shapes.append((i, item))
 
-    def at(self, t_s: float, x_m: float, y_m: float) -> NDArray[np.float64]:
-        """Centres (M, 2) ENU at world time t_s, seen from the vehicle at (x_m, y_m)."""
+    def at(self, t_s: float, x_m: NDArray[np.float64],
+           y_m: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Centres (M, 2) ENU at world time t_s, seen from the vehicle at (x_m[0], y_m[0])."""
         xy = self.xy0 + self.vel * t_s
-        for i, cylinder in self._paths:
-            xy[i] = cylinder.position_at(t_s)
-        for i, shape in self._shapes:
-            nx, ny = shape.nearest_point(x_m, y_m)
-            xy[i] = (float(nx), float(ny))
+        if self._paths or self._shapes:
+            for i, cylinder in self._paths:
+                xy[i] = cylinder.position_at(t_s)
+            for i, shape in self._shapes:
+                nx, ny = shape.nearest_point(float(x_m[0]), float(y_m[0]))
+                xy[i] = (float(nx), float(ny))
         return xy
 
 
@@ -178,7 +180,7 @@ def fly_kinematic(
     k = 0
     for k in range(steps):
         t = k * dt_s
-        obstacle_xy = view.at(t, float(x[0]), float(y[0]))
+        obstacle_xy = view.at(t, x, y)
         state, cmd, diag = guidance_step(
             state,
             VehicleState(x, y, psi, vx, vy),
