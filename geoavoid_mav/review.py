@@ -221,7 +221,7 @@ def replay_flight(
         clock[0] = now
         if math.isnan(next_tick):
             next_tick = now + period_s
-        service._recv_wall_s = now
+        service.recv_wall_s = now
         if kind == "ATTITUDE":
             attitude = msg
         service.handle(msg, now)
@@ -241,7 +241,7 @@ def replay_flight(
             service.timer_tick(now)
             next_tick = now + period_s
         service.commands.tick(now)
-        service._check_rates()
+        service.rates.check()
     replayed: dict[int, Setpoint] = {}
     for setpoint in link.setpoints:
         replayed.setdefault(setpoint.time_boot_ms, setpoint)
@@ -340,8 +340,8 @@ def review_report(replay: Replay, out_dir: Path, title: str) -> tuple[Path, Path
     from geoavoid_mav.sim.summary import score_flight, write_summary  # noqa: PLC0415
 
     service = replay.service
-    mission = service._mission
-    params = service._gparams
+    mission = service.mission
+    params = service.tuning.guidance
     if mission is None or not replay.track.t_s:
         raise ConfigError(f"{title}: the log holds no flight (no mission was flown)")
     stats = service.summary()

@@ -172,7 +172,7 @@ def test_a_refused_resend_is_left_to_the_vehicle_state_a_refused_first_send_fail
     first copy is one."""
     from geoavoid_mav.mavlink.command_spec import CommandSpec  # noqa: PLC0415
     from geoavoid_mav.service.machine import CommandStatus  # noqa: PLC0415
-    from geoavoid_mav.service.runner import _Sequence  # noqa: PLC0415
+    from geoavoid_mav.service.sequence import CommandSequence  # noqa: PLC0415
 
     link, peer = pair
 
@@ -186,7 +186,7 @@ def test_a_refused_resend_is_left_to_the_vehicle_state_a_refused_first_send_fail
     sender = CommandSender(link, resend_s=0.2, retries=5)
     for param1, status in ((1.0, CommandStatus.ACCEPTED), (2.0, CommandStatus.FAILED)):
         spec = CommandSpec.of(mavlink.MAV_CMD_NAV_TAKEOFF, (param1,))
-        sequence = _Sequence(sender, (spec,), "takeoff", time.monotonic())
+        sequence = CommandSequence(sender, (spec,), "takeoff", time.monotonic())
         deadline = time.monotonic() + 10.0
         while sequence.status is CommandStatus.PENDING and time.monotonic() < deadline:
             for msg in link.recv(0.02):

@@ -13,7 +13,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from geoavoid_mav.mavlink.link import MavlinkLink
 from geoavoid_mav.service.app import build_service
 from geoavoid_mav.service.config import ServiceConfig
-from geoavoid_mav.service.runner import ARRIVE_TOL_MAX_M
+from geoavoid_mav.service.tuning import ARRIVE_TOL_MAX_M
 from tests.tools.net import free_udp_port
 
 pytestmark = [pytest.mark.integration]
@@ -36,23 +36,23 @@ def test_arrival_tolerance_follows_the_estimates_reported_accuracy() -> None:
     port = free_udp_port()
     service = build_service(ServiceConfig(), url=f"udpin:127.0.0.1:{port}")
     try:
-        service._rebuild_params()
-        gparams = service._gparams
+        service.retune()
+        gparams = service.tuning.guidance
         assert gparams is not None
         base_m = service.params.value("GA_ARR_TOL")
         assert gparams.arrive_tol_m == pytest.approx(base_m)
         service.handle(_estimator_status(0.29), 0.0)
-        assert service._gparams.arrive_tol_m == pytest.approx(0.29)
+        assert service.tuning.guidance.arrive_tol_m == pytest.approx(0.29)
         service.handle(_estimator_status(0.31), 0.0)  # under ARRIVE_TOL_STEP_M: kept
-        assert service._gparams.arrive_tol_m == pytest.approx(0.29)
+        assert service.tuning.guidance.arrive_tol_m == pytest.approx(0.29)
         service.handle(_estimator_status(3.0), 0.0)  # too poor: capped
-        assert service._gparams.arrive_tol_m == pytest.approx(ARRIVE_TOL_MAX_M)
-        service._rebuild_params()  # a rebuild (a mission start) keeps the widened tolerance
-        assert service._gparams.arrive_tol_m == pytest.approx(ARRIVE_TOL_MAX_M)
+        assert service.tuning.guidance.arrive_tol_m == pytest.approx(ARRIVE_TOL_MAX_M)
+        service.retune()  # a rebuild (a mission start) keeps the widened tolerance
+        assert service.tuning.guidance.arrive_tol_m == pytest.approx(ARRIVE_TOL_MAX_M)
         service.handle(_estimator_status(0.02), 0.0)  # better than GA_ARR_TOL: GA_ARR_TOL
-        assert service._gparams.arrive_tol_m == pytest.approx(base_m)
+        assert service.tuning.guidance.arrive_tol_m == pytest.approx(base_m)
         service.handle(_estimator_status(math.nan), 0.0)
-        assert service._gparams.arrive_tol_m == pytest.approx(base_m)
+        assert service.tuning.guidance.arrive_tol_m == pytest.approx(base_m)
     finally:
         service.link.close()
 

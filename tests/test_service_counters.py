@@ -7,7 +7,7 @@ import tracemalloc
 
 import pytest
 
-from geoavoid_mav.service.runner import LATENCY_WINDOW, Counters
+from geoavoid_mav.service.health import LATENCY_WINDOW, Counters
 
 pytestmark = [pytest.mark.unit]
 

@@ -9,7 +9,7 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from geoavoid_mav.guidance import Diagnostics
-from geoavoid_mav.service.telemetry import altitude_hold_vz_up, named_values, statustext
+from geoavoid_mav.service.telemetry import named_values, statustext
 
 
 def roundtrip(msg: mavlink.MAVLink_message) -> mavlink.MAVLink_message:
@@ -58,19 +58,3 @@ def test_statustext_is_cut_to_fifty_characters() -> None:
     assert len(msg.text) == 50
     assert msg.text.startswith("geoavoid: xxx")
     assert msg.severity == mavlink.MAV_SEVERITY_WARNING
-
-
-@pytest.mark.parametrize(
-    ("z_ned", "h", "expected"),
-    [
-        (-5.0, 5.0, 0.0),  # at altitude
-        (-4.5, 5.0, 0.5),  # 0.5 m low: climb
-        (-5.2, 5.0, -0.2),  # 0.2 m high: descend
-        (0.0, 5.0, 1.0),  # far below: saturated at vz_max
-        (-20.0, 5.0, -1.0),
-        (math.nan, 5.0, 0.0),
-        (-5.0, math.inf, 0.0),
-    ],
-)
-def test_altitude_hold_is_a_saturated_p_term(z_ned: float, h: float, expected: float) -> None:
-    assert altitude_hold_vz_up(z_ned, h, 1.0, 1.0) == pytest.approx(expected)

@@ -11,7 +11,8 @@ from geoavoid_mav.mavlink.link import MavlinkLink
 from geoavoid_mav.service.config import ServiceConfig
 from geoavoid_mav.service.feeds import MavlinkMissionSource, PerceptionFeed, home_from_origin
 from geoavoid_mav.service.params import ParamStore
-from geoavoid_mav.service.runner import Notifier, Service, open_link
+from geoavoid_mav.service.ports import Notifier
+from geoavoid_mav.service.runner import Service, open_link
 from geoavoid_mav.state import PersistentParamStore
 
 _log = get_logger("serve")

@@ -195,6 +195,17 @@ def _field_problems(config: ServiceConfig) -> Iterable[tuple[tuple[str, ...], st
         yield ("log_backups",), f"expected 0..100, got {config.log_backups}"
     if config.command_retries < 0:
         yield ("command_retries",), f"expected >= 0, got {config.command_retries}"
+    yield from _link_problems(config)
+    yield from _perception_problems(config.perception)
+    try:
+        ParamStore(config.guidance)
+    except ConfigError as error:
+        for problem in error.problems:
+            key, _, message = problem.partition(": ")
+            yield ("guidance", key), message
+
+
+def _link_problems(config: ServiceConfig) -> Iterable[tuple[tuple[str, ...], str]]:
     if not 1 <= config.target_system <= 255:
         yield ("target_system",), f"expected 1..255, got {config.target_system}"
     if not 0 <= config.target_component <= 255:
@@ -207,13 +218,6 @@ def _field_problems(config: ServiceConfig) -> Iterable[tuple[tuple[str, ...], st
             yield ("signing", "link_id"), f"expected 0..255, got {config.signing.link_id}"
         if not config.signing.key_file.strip():
             yield ("signing", "key_file"), "expected the path of a key file, got ''"
-    yield from _perception_problems(config.perception)
-    try:
-        ParamStore(config.guidance)
-    except ConfigError as error:
-        for problem in error.problems:
-            key, _, message = problem.partition(": ")
-            yield ("guidance", key), message
 
 
 def _perception_problems(section: PerceptionSection) -> Iterable[tuple[tuple[str, ...], str]]:

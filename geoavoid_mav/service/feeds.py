@@ -5,7 +5,7 @@
   of the scan's time; obstacles come out as the guidance core's arrays (ENU, N = 1).
 - :class:`MavlinkMissionSource`: downloads the autopilot's mission with the MAVLink engineer's
   non-blocking :class:`~geoavoid_mav.mavlink.mission_client.MissionDownload` and turns it into
-  a :class:`~geoavoid_mav.service.runner.LoadedMission` (reference path of Eq. 6 in ENU metres
+  a :class:`~geoavoid_mav.service.ports.LoadedMission` (reference path of Eq. 6 in ENU metres
   from the local origin = the autopilot's GPS_GLOBAL_ORIGIN).
 """
 
@@ -30,7 +30,7 @@ from geoavoid_mav.perception import (
     PoseEnu,
 )
 from geoavoid_mav.service.machine import MissionStatus
-from geoavoid_mav.service.runner import LoadedMission
+from geoavoid_mav.service.ports import LoadedMission
 
 Message = mavlink.MAVLink_message
 
@@ -38,7 +38,7 @@ PATH_SAMPLE_STEP_M = 0.25  # the drawn path's resolution
 
 
 class PerceptionFeed:
-    """:class:`~geoavoid_mav.service.runner.ObstacleFeed` over the perception tracker."""
+    """:class:`~geoavoid_mav.service.ports.ObstacleFeed` over the perception tracker."""
 
     def __init__(self, config: PerceptionConfig | None = None) -> None:
         self._config = config
@@ -117,7 +117,7 @@ def home_from_origin(origin: Message) -> Home:
 
 
 class MavlinkMissionSource:
-    """:class:`~geoavoid_mav.service.runner.MissionSource` over the MAVLink mission protocol."""
+    """:class:`~geoavoid_mav.service.ports.MissionSource` over the MAVLink mission protocol."""
 
     def __init__(
         self,

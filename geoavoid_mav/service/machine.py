@@ -41,6 +41,7 @@ does (:func:`can_start`).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from enum import Enum
 
@@ -326,113 +327,15 @@ def step(state: MachineState, inputs: Inputs, config: MachineConfig) -> Step:
     if inputs.abort_requested:
         return _stop(inputs, StopReason.ABORTED)
 
-    if phase is Phase.LOADING:
-        if inputs.preflight is CommandStatus.FAILED:
-            return _stop(inputs, StopReason.PREFLIGHT_REFUSED)
-        ready = inputs.preflight is CommandStatus.ACCEPTED
-        if inputs.mission is MissionStatus.READY and ready:
-            if config.mode_before_arm:
-                return Step(
-                    _enter(Phase.ENTERING_MODE, inputs.t_s),
-                    SetpointKind.NONE,
-                    (Action.ENTER_OFFBOARD,),
-                )
-            return Step(_enter(Phase.ARMING, inputs.t_s), SetpointKind.NONE, (Action.ARM,))
-        if inputs.mission is MissionStatus.FAILED:
-            return _stop(inputs, StopReason.MISSION_FAILED)
-        return _hold_or_timeout(state, inputs, config, SetpointKind.NONE)
-
-    if phase is Phase.HELD:
-        return _held(state, inputs, config)
-    if phase is Phase.RESUMING:
-        return _resuming(state, inputs, config)
-
+    early = _BEFORE_FAILSAFE.get(phase)
+    if early is not None:
+        return early(state, inputs, config)
     reason = _failsafe(inputs)
     if reason is not StopReason.NONE:
         if phase is Phase.FLYING and config.resume_s > 0.0 and reason in RESUMABLE_REASONS:
             return _stop(inputs, reason, Phase.HELD)
         return _stop(inputs, reason)
-
-    if phase is Phase.ENTERING_MODE:
-        if inputs.in_offboard:
-            return Step(_enter(Phase.ARMING, inputs.t_s), SetpointKind.NONE, (Action.ARM,))
-        if inputs.command is CommandStatus.FAILED:
-            return _stop(inputs, StopReason.COMMAND_REFUSED)
-        return _hold_or_timeout(state, inputs, config, SetpointKind.NONE)
-
-    if phase is Phase.ARMING:
-        if inputs.armed:
-            return Step(_enter(Phase.TAKING_OFF, inputs.t_s), SetpointKind.NONE, (Action.TAKEOFF,))
-        if inputs.command is CommandStatus.FAILED:
-            return _stop(inputs, StopReason.COMMAND_REFUSED)
-        return _hold_or_timeout(state, inputs, config, SetpointKind.NONE)
-
-    if phase is Phase.TAKING_OFF:
-        if inputs.command is CommandStatus.FAILED:
-            return _stop(inputs, StopReason.COMMAND_REFUSED)
-        if inputs.altitude_m >= config.takeoff_alt_m - config.takeoff_tolerance_m:
-            if inputs.in_offboard:
-                return Step(
-                    _enter(Phase.FLYING, inputs.t_s),
-                    SetpointKind.GUIDANCE,
-                    (Action.START_GUIDANCE,),
-                )
-            return Step(_enter(Phase.ENTERING_OFFBOARD, inputs.t_s), SetpointKind.HOVER)
-        return _hold_or_timeout(state, inputs, config, SetpointKind.NONE)
-
-    if phase is Phase.ENTERING_OFFBOARD:
-        if inputs.in_offboard:
-            return Step(
-                _enter(Phase.FLYING, inputs.t_s),
-                SetpointKind.GUIDANCE,
-                (Action.START_GUIDANCE,),
-            )
-        if state.offboard_requested and inputs.command is CommandStatus.FAILED:
-            return _stop(inputs, StopReason.COMMAND_REFUSED)
-        if not state.offboard_requested and inputs.streaming_s >= config.stream_before_offboard_s:
-            return Step(
-                replace(state, offboard_requested=True),
-                SetpointKind.HOVER,
-                (Action.ENTER_OFFBOARD,),
-            )
-        return _hold_or_timeout(state, inputs, config, SetpointKind.HOVER)
-
-    if phase is Phase.FLYING:
-        if not inputs.in_offboard:
-            # The pilot (or the autopilot's own failsafe) changed mode: never fight it.
-            return Step(
-                _enter(Phase.STOOD_DOWN, inputs.t_s, StopReason.PILOT_TAKEOVER),
-                SetpointKind.NONE,
-            )
-        if not inputs.obstacles_fresh:
-            return _stop(inputs, StopReason.OBSTACLES_STALE)
-        if inputs.blind_ahead:
-            return _stop(inputs, StopReason.BLIND_AHEAD)
-        if inputs.blocked:
-            reason = StopReason.NO_PROGRESS if inputs.no_progress else StopReason.BLOCKED
-            return _stop(inputs, reason)
-        if inputs.arrived:
-            if config.on_arrival is OnArrival.LAND:
-                return Step(_enter(Phase.LANDING, inputs.t_s), SetpointKind.HOVER, (Action.LAND,))
-            return Step(_enter(Phase.HOLDING, inputs.t_s), SetpointKind.HOVER, (Action.HOLD,))
-        return Step(state, SetpointKind.GUIDANCE)
-
-    if phase is Phase.HOLDING:
-        if inputs.in_hold or not inputs.in_offboard:
-            return Step(_enter(Phase.DONE, inputs.t_s, StopReason.ARRIVED), SetpointKind.NONE)
-        if inputs.command is CommandStatus.FAILED:
-            return _stop(inputs, StopReason.COMMAND_REFUSED)
-        return _hold_or_timeout(state, inputs, config, SetpointKind.HOVER)
-
-    if phase is Phase.LANDING:
-        if not inputs.armed:
-            return Step(_enter(Phase.DONE, inputs.t_s, StopReason.ARRIVED), SetpointKind.NONE)
-        if inputs.command is CommandStatus.FAILED:
-            return _stop(inputs, StopReason.COMMAND_REFUSED)
-        setpoint = SetpointKind.HOVER if inputs.in_offboard else SetpointKind.NONE
-        return _hold_or_timeout(state, inputs, config, setpoint)
-
-    raise AssertionError(f"unhandled phase {phase}")  # pragma: no cover - exhaustive above
+    return _AIRBORNE[phase](state, inputs, config)
 
 
 def _hold_or_timeout(
@@ -523,3 +426,132 @@ def _resting(state: MachineState, inputs: Inputs) -> Step:
     if state.phase is not Phase.STOPPED:
         return Step(state, SetpointKind.NONE)
     return _keep_holding(state, inputs)
+
+
+def _loading(state: MachineState, inputs: Inputs, config: MachineConfig) -> Step:
+    """LOADING: the mission download and the pre-flight check, then ARM (or the mode first)."""
+    if inputs.preflight is CommandStatus.FAILED:
+        return _stop(inputs, StopReason.PREFLIGHT_REFUSED)
+    ready = inputs.preflight is CommandStatus.ACCEPTED
+    if inputs.mission is MissionStatus.READY and ready:
+        if config.mode_before_arm:
+            return Step(
+                _enter(Phase.ENTERING_MODE, inputs.t_s),
+                SetpointKind.NONE,
+                (Action.ENTER_OFFBOARD,),
+            )
+        return Step(_enter(Phase.ARMING, inputs.t_s), SetpointKind.NONE, (Action.ARM,))
+    if inputs.mission is MissionStatus.FAILED:
+        return _stop(inputs, StopReason.MISSION_FAILED)
+    return _hold_or_timeout(state, inputs, config, SetpointKind.NONE)
+
+
+def _entering_mode(state: MachineState, inputs: Inputs, config: MachineConfig) -> Step:
+    """ENTERING_MODE (ArduPilot: GUIDED on the ground), then ARM."""
+    if inputs.in_offboard:
+        return Step(_enter(Phase.ARMING, inputs.t_s), SetpointKind.NONE, (Action.ARM,))
+    if inputs.command is CommandStatus.FAILED:
+        return _stop(inputs, StopReason.COMMAND_REFUSED)
+    return _hold_or_timeout(state, inputs, config, SetpointKind.NONE)
+
+
+def _arming(state: MachineState, inputs: Inputs, config: MachineConfig) -> Step:
+    """ARMING, then TAKEOFF."""
+    if inputs.armed:
+        return Step(_enter(Phase.TAKING_OFF, inputs.t_s), SetpointKind.NONE, (Action.TAKEOFF,))
+    if inputs.command is CommandStatus.FAILED:
+        return _stop(inputs, StopReason.COMMAND_REFUSED)
+    return _hold_or_timeout(state, inputs, config, SetpointKind.NONE)
+
+
+def _taking_off(state: MachineState, inputs: Inputs, config: MachineConfig) -> Step:
+    """TAKING_OFF to h, then FLYING (or ENTERING_OFFBOARD first)."""
+    if inputs.command is CommandStatus.FAILED:
+        return _stop(inputs, StopReason.COMMAND_REFUSED)
+    if inputs.altitude_m >= config.takeoff_alt_m - config.takeoff_tolerance_m:
+        if inputs.in_offboard:
+            return Step(
+                _enter(Phase.FLYING, inputs.t_s),
+                SetpointKind.GUIDANCE,
+                (Action.START_GUIDANCE,),
+            )
+        return Step(_enter(Phase.ENTERING_OFFBOARD, inputs.t_s), SetpointKind.HOVER)
+    return _hold_or_timeout(state, inputs, config, SetpointKind.NONE)
+
+
+def _entering_offboard(state: MachineState, inputs: Inputs, config: MachineConfig) -> Step:
+    """ENTERING_OFFBOARD (PX4: setpoints first, then the mode), then FLYING."""
+    if inputs.in_offboard:
+        return Step(
+            _enter(Phase.FLYING, inputs.t_s),
+            SetpointKind.GUIDANCE,
+            (Action.START_GUIDANCE,),
+        )
+    if state.offboard_requested and inputs.command is CommandStatus.FAILED:
+        return _stop(inputs, StopReason.COMMAND_REFUSED)
+    if not state.offboard_requested and inputs.streaming_s >= config.stream_before_offboard_s:
+        return Step(
+            replace(state, offboard_requested=True),
+            SetpointKind.HOVER,
+            (Action.ENTER_OFFBOARD,),
+        )
+    return _hold_or_timeout(state, inputs, config, SetpointKind.HOVER)
+
+
+def _flying(state: MachineState, inputs: Inputs, config: MachineConfig) -> Step:
+    """FLYING: guidance until arrival, a stop, or the pilot takes over."""
+    if not inputs.in_offboard:
+        # The pilot (or the autopilot's own failsafe) changed mode: never fight it.
+        return Step(
+            _enter(Phase.STOOD_DOWN, inputs.t_s, StopReason.PILOT_TAKEOVER),
+            SetpointKind.NONE,
+        )
+    if not inputs.obstacles_fresh:
+        return _stop(inputs, StopReason.OBSTACLES_STALE)
+    if inputs.blind_ahead:
+        return _stop(inputs, StopReason.BLIND_AHEAD)
+    if inputs.blocked:
+        reason = StopReason.NO_PROGRESS if inputs.no_progress else StopReason.BLOCKED
+        return _stop(inputs, reason)
+    if inputs.arrived:
+        if config.on_arrival is OnArrival.LAND:
+            return Step(_enter(Phase.LANDING, inputs.t_s), SetpointKind.HOVER, (Action.LAND,))
+        return Step(_enter(Phase.HOLDING, inputs.t_s), SetpointKind.HOVER, (Action.HOLD,))
+    return Step(state, SetpointKind.GUIDANCE)
+
+
+def _holding(state: MachineState, inputs: Inputs, config: MachineConfig) -> Step:
+    """HOLDING at T (on_arrival hold) until the autopilot shows its hold: DONE."""
+    if inputs.in_hold or not inputs.in_offboard:
+        return Step(_enter(Phase.DONE, inputs.t_s, StopReason.ARRIVED), SetpointKind.NONE)
+    if inputs.command is CommandStatus.FAILED:
+        return _stop(inputs, StopReason.COMMAND_REFUSED)
+    return _hold_or_timeout(state, inputs, config, SetpointKind.HOVER)
+
+
+def _landing(state: MachineState, inputs: Inputs, config: MachineConfig) -> Step:
+    """LANDING at T (on_arrival land) until disarmed: DONE."""
+    if not inputs.armed:
+        return Step(_enter(Phase.DONE, inputs.t_s, StopReason.ARRIVED), SetpointKind.NONE)
+    if inputs.command is CommandStatus.FAILED:
+        return _stop(inputs, StopReason.COMMAND_REFUSED)
+    setpoint = SetpointKind.HOVER if inputs.in_offboard else SetpointKind.NONE
+    return _hold_or_timeout(state, inputs, config, setpoint)
+
+
+#: Phases whose own rules come before the airborne failsafes.
+_BEFORE_FAILSAFE: dict[Phase, Callable[[MachineState, Inputs, MachineConfig], Step]] = {
+    Phase.LOADING: _loading,
+    Phase.HELD: _held,
+    Phase.RESUMING: _resuming,
+}
+#: The other non-resting phases, after the failsafes.
+_AIRBORNE: dict[Phase, Callable[[MachineState, Inputs, MachineConfig], Step]] = {
+    Phase.ENTERING_MODE: _entering_mode,
+    Phase.ARMING: _arming,
+    Phase.TAKING_OFF: _taking_off,
+    Phase.ENTERING_OFFBOARD: _entering_offboard,
+    Phase.FLYING: _flying,
+    Phase.HOLDING: _holding,
+    Phase.LANDING: _landing,
+}

@@ -1,4 +1,8 @@
-"""What the service tells the ground, and the altitude hold of its setpoints.
+"""What the service tells the ground.
+
+- :class:`Announcer`: one STATUSTEXT, the systemd status and one log line (same level) per
+  event, and the event list of the stats line;
+- :class:`Telemetry`: the GA_TLM_HZ gate of the periodic values below;
 
 - STATUSTEXT on every state change (``geoavoid: FLYING``, ``geoavoid: STOPPED (position
   stale)``), severity by kind;
@@ -12,22 +16,23 @@
   LOCAL_POSITION_NED instead, stamped with its time_boot_ms;
 - NAMED_VALUE_FLOAT ``GA_STOP`` (:func:`stop_answer`) with each phase change: the stop
   reason's number (:data:`STOP_NUMBERS`: NONE 0 ... NO_PROGRESS 14), so a ground tool tells
-  a deadlock (no progress) from a blocked target without parsing text;
-- :func:`altitude_hold_vz_up`: the vertical velocity that holds the flight altitude h, a
-  saturated P term, since the paper's laws are planar (Section 5.1: constant altitude h).
+  a deadlock (no progress) from a blocked target without parsing text.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Protocol
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from geoavoid_mav.guidance import Diagnostics
+from geoavoid_mav.logsetup import get_logger
 from geoavoid_mav.mavlink.messages import PHASE_ANSWER_NAME, statustext
 from geoavoid_mav.service.machine import Phase, StopReason
 
 NAMED_VALUE_MAX_LEN = 10
+_log = get_logger("serve")
 
 #: NAMED_VALUE_FLOAT names, in the order they are sent, and the Diagnostics field of each.
 NAMED_VALUES: tuple[tuple[str, str], ...] = (
@@ -95,21 +100,96 @@ def named_values(
     return out
 
 
-def altitude_hold_vz_up(
-    z_ned_m: float, altitude_m: float, kp_per_s: float, vz_max_mps: float
-) -> float:
-    """vz (ENU, up positive) = kp (h - altitude), clipped to +/- vz_max; 0 if unknown.
+#: STATUSTEXT severity -> logging level of the same line in the journal
+_LOG_LEVEL_OF_SEVERITY: dict[int, int] = {
+    mavlink.MAV_SEVERITY_EMERGENCY: 50,
+    mavlink.MAV_SEVERITY_ALERT: 50,
+    mavlink.MAV_SEVERITY_CRITICAL: 50,
+    mavlink.MAV_SEVERITY_ERROR: 40,
+    mavlink.MAV_SEVERITY_WARNING: 30,
+    mavlink.MAV_SEVERITY_NOTICE: 20,
+}
 
-    ``z_ned_m`` is LOCAL_POSITION_NED.z (down), ``altitude_m`` the flight altitude h above home
-    (up). A NaN or infinite input gives 0 (no vertical motion), never a NaN setpoint.
-    """
-    error_up_m = altitude_m + z_ned_m  # h - (-z)
-    if not math.isfinite(error_up_m) or not math.isfinite(kp_per_s):
-        return 0.0
-    return max(-vz_max_mps, min(vz_max_mps, kp_per_s * error_up_m))
+
+class MessageSink(Protocol):
+    """Where the service's messages go (the link)."""
+
+    def send(self, msg: mavlink.MAVLink_message) -> None: ...
+
+
+class StatusSink(Protocol):
+    """The systemd status line (the sd_notify client)."""
+
+    def status(self, text: str) -> None: ...
+
+
+class Announcer:
+    """Says what happened: to the ground, the journal and systemd; keeps the event list."""
+
+    def __init__(self, link: MessageSink, notifier: StatusSink | None) -> None:
+        self._link = link
+        self._notifier = notifier
+        #: (autopilot t_s, text) of each state change, for the stats line
+        self.events: list[tuple[float, str]] = []
+
+    def say(
+        self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO, *, log_key: str = ""
+    ) -> None:
+        """A STATUSTEXT to the ground, the systemd status and one log line (same level).
+
+        The log line's template is the text (the rate limit tells one repeating warning from
+        another), or ``log_key: text`` with one template for a family of texts."""
+        full = f"geoavoid: {text}"
+        self._link.send(statustext(full, severity))
+        level = _LOG_LEVEL_OF_SEVERITY.get(severity, 20)
+        if log_key:
+            _log.log(level, f"{log_key}: %s", text)
+        else:
+            _log.log(level, text.replace("%", "%%"))
+        if self._notifier is not None:
+            self._notifier.status(full)
+
+    def event(self, t_s: float, text: str) -> None:
+        """One entry of the stats line's ``events``."""
+        self.events.append((t_s, text))
+
+
+class Telemetry:
+    """The periodic values to the ground at GA_TLM_HZ of autopilot time (the budget)."""
+
+    def __init__(self, link: MessageSink) -> None:
+        self._link = link
+        self.period_s = 0.5  # 1 / GA_TLM_HZ (set with the tuning)
+        self._values_t_s = -math.inf
+        self._phase_t_s = -math.inf  # autopilot s of the last GA_PHASE sent
+        self._governed = False  # an obstacle governed at the last sample
+
+    def _due(self, t_s: float, last_t_s: float) -> bool:
+        return not 0.0 <= t_s - last_t_s < self.period_s - 1e-6
+
+    def guidance(self, t_ms: int, t_s: float, diag: Diagnostics) -> None:
+        """The tracking errors (and the governing obstacle's values) when due."""
+        if not self._due(t_s, self._values_t_s):
+            return
+        self._values_t_s = t_s
+        for msg in named_values(t_ms, diag, governed_before=self._governed):
+            self._link.send(msg)
+        self._governed = bool(diag.obstacle_valid[0])
+
+    def phase(self, t_ms: int, t_s: float, phase: Phase, *, every_time: bool) -> None:
+        """GA_PHASE while no setpoint streams: every time (lockstep's answer), else when due
+        or at once after a change (:meth:`phase_changed`)."""
+        if every_time or self._due(t_s, self._phase_t_s):
+            self._link.send(phase_answer(t_ms, phase))
+            self._phase_t_s = t_s
+
+    def phase_changed(self, t_ms: int, reason: StopReason) -> None:
+        """GA_STOP with the change; the next GA_PHASE goes at once."""
+        self._link.send(stop_answer(t_ms, reason))
+        self._phase_t_s = -math.inf
 
 
 __all__ = [
     "NAMED_VALUES", "PHASE_ANSWER_NAME", "PHASE_NUMBERS", "STOP_ANSWER_NAME", "STOP_NUMBERS",
-    "altitude_hold_vz_up", "named_values", "phase_answer", "statustext", "stop_answer",
+    "Announcer", "Telemetry", "named_values", "phase_answer", "statustext", "stop_answer",
 ]

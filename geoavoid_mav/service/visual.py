@@ -25,6 +25,7 @@ import numpy as np
 import rerun as rr
 
 from geoavoid_mav.errors import ConfigError
+from geoavoid_mav.guidance import Diagnostics, Obstacles
 from geoavoid_mav.logsetup import get_logger
 from geoavoid_mav.util.paths import check_output_file
 
@@ -115,6 +116,55 @@ class RerunSink:
         self._trail.clear()
         self._rec.log("world/path", rr.LineStrips2D([list(path_xy_m)]), static=True)
         self._rec.log("world/target", rr.Points2D([target_xy_m], radii=0.1), static=True)
+
+    def log_guidance(
+        self,
+        t_s: float,
+        x_m: float,
+        y_m: float,
+        psi_rad: float,
+        ref_xy_m: tuple[float, float],
+        obstacles: Obstacles,
+        diag: Diagnostics,
+        r_safe_m: float,
+    ) -> None:
+        """One guidance tick of vehicle 0: its pose, the reference point, the obstacles the
+        laws were served and the governing one's quantities (NaN when none governs)."""
+        obs = tuple(
+            (float(ox), float(oy), float(r))
+            for ox, oy, r, ok in zip(
+                obstacles.x_m[0], obstacles.y_m[0], obstacles.radius_m[0], obstacles.valid[0],
+                strict=True,
+            )
+            if ok
+        )
+        governed = bool(diag.obstacle_valid[0])
+
+        def governing(values: np.ndarray) -> float:
+            return float(values[0]) if governed else math.nan
+
+        alpha = governing(diag.alpha_rad)
+        self.log(
+            FrameLog(
+                t_s=t_s,
+                x_m=x_m,
+                y_m=y_m,
+                psi_rad=psi_rad,
+                ref_x_m=ref_xy_m[0],
+                ref_y_m=ref_xy_m[1],
+                obstacles=obs,
+                r_safe_m=r_safe_m,
+                D_t_m=governing(diag.d_m),
+                R_m=governing(diag.r_m),
+                alpha_rad=alpha,
+                beta_rad=governing(diag.beta_rad),
+                e_rad=governing(diag.e_rad),
+                psi_mo_rad=psi_rad - alpha,  # Eq. (17): alpha = psi - psi_mo (NaN with alpha)
+                e1_m=float(diag.e1_m[0]),
+                e2_m=float(diag.e2_m[0]),
+                e3_rad=float(diag.e3_rad[0]),
+            )
+        )
 
     def log(self, frame: FrameLog) -> None:
         rec = self._rec
