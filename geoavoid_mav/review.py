@@ -221,7 +221,6 @@ def replay_flight(
         clock[0] = now
         if math.isnan(next_tick):
             next_tick = now + period_s
-        service.recv_wall_s = now
         if kind == "ATTITUDE":
             attitude = msg
         service.handle(msg, now)
@@ -249,7 +248,7 @@ def replay_flight(
         {k: v for k, v in logged.items() if k in answered_ms},
         {k: v for k, v in replayed.items() if k in answered_ms},
     )
-    profile = getattr(service, "profile", None)
+    profile = service.flight.profile
     return Replay(
         service=service,
         result=result,
@@ -340,8 +339,8 @@ def review_report(replay: Replay, out_dir: Path, title: str) -> tuple[Path, Path
     from geoavoid_mav.sim.summary import score_flight, write_summary  # noqa: PLC0415
 
     service = replay.service
-    mission = service.mission
-    params = service.tuning.guidance
+    mission = service.flight.mission
+    params = service.flight.tuning.guidance
     if mission is None or not replay.track.t_s:
         raise ConfigError(f"{title}: the log holds no flight (no mission was flown)")
     stats = service.summary()

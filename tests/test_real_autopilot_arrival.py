@@ -36,23 +36,23 @@ def test_arrival_tolerance_follows_the_estimates_reported_accuracy() -> None:
     port = free_udp_port()
     service = build_service(ServiceConfig(), url=f"udpin:127.0.0.1:{port}")
     try:
-        service.retune()
-        gparams = service.tuning.guidance
+        service.flight.retune()
+        gparams = service.flight.tuning.guidance
         assert gparams is not None
         base_m = service.params.value("GA_ARR_TOL")
         assert gparams.arrive_tol_m == pytest.approx(base_m)
         service.handle(_estimator_status(0.29), 0.0)
-        assert service.tuning.guidance.arrive_tol_m == pytest.approx(0.29)
+        assert service.flight.tuning.guidance.arrive_tol_m == pytest.approx(0.29)
         service.handle(_estimator_status(0.31), 0.0)  # under ARRIVE_TOL_STEP_M: kept
-        assert service.tuning.guidance.arrive_tol_m == pytest.approx(0.29)
+        assert service.flight.tuning.guidance.arrive_tol_m == pytest.approx(0.29)
         service.handle(_estimator_status(3.0), 0.0)  # too poor: capped
-        assert service.tuning.guidance.arrive_tol_m == pytest.approx(ARRIVE_TOL_MAX_M)
-        service.retune()  # a rebuild (a mission start) keeps the widened tolerance
-        assert service.tuning.guidance.arrive_tol_m == pytest.approx(ARRIVE_TOL_MAX_M)
+        assert service.flight.tuning.guidance.arrive_tol_m == pytest.approx(ARRIVE_TOL_MAX_M)
+        service.flight.retune()  # a rebuild (a mission start) keeps the widened tolerance
+        assert service.flight.tuning.guidance.arrive_tol_m == pytest.approx(ARRIVE_TOL_MAX_M)
         service.handle(_estimator_status(0.02), 0.0)  # better than GA_ARR_TOL: GA_ARR_TOL
-        assert service.tuning.guidance.arrive_tol_m == pytest.approx(base_m)
+        assert service.flight.tuning.guidance.arrive_tol_m == pytest.approx(base_m)
         service.handle(_estimator_status(math.nan), 0.0)
-        assert service.tuning.guidance.arrive_tol_m == pytest.approx(base_m)
+        assert service.flight.tuning.guidance.arrive_tol_m == pytest.approx(base_m)
     finally:
         service.link.close()
 

@@ -123,7 +123,7 @@ def test_guidance_rules_default_to_the_core_and_reach_it() -> None:
             set_msg = mavlink.MAVLink_param_set_message(
                 1, 191, name.encode(), value, mavlink.MAV_PARAM_TYPE_REAL32)
             service.handle(set_msg, 0.0)
-        gparams = service.tuning.guidance  # what the core is handed
+        gparams = service.flight.tuning.guidance  # what the core is handed
         assert gparams is not None
         assert gparams.no_progress_s == pytest.approx(7.5)
         assert gparams.barrier_rate_per_s == pytest.approx(1.25)

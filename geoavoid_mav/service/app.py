@@ -43,7 +43,7 @@ def build_service(
         return home_from_origin(origin) if origin is not None else None
 
     def with_home_item() -> bool:
-        profile = holder[0].profile if holder else None
+        profile = holder[0].flight.profile if holder else None
         return bool(profile and profile.home_item_at_seq0)
 
     source = MavlinkMissionSource(

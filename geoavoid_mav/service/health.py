@@ -37,16 +37,14 @@ class LatencyPercentiles:
 
 @dataclass
 class Counters:
-    """What the service counted since start (read by tests and the final log line)."""
+    """What the service counted since start (read by tests and the final log line; the
+    scans' counts are the ScanQueue's)."""
 
     setpoints: int = 0
     guidance_steps: int = 0
     timer_setpoints: int = 0
-    scans_rejected: int = 0
-    commands_refused: int = 0
     frames_logged: int = 0
     setpoints_link_down: int = 0  # must stay 0: no setpoint while the heartbeat is lost
-    scans_dropped: int = 0  # pending scans dropped unprocessed (MAX_PENDING_SCANS)
     resumes: int = 0  # flights resumed after a blip (HELD -> RESUMING -> FLYING)
     #: Wall seconds from the receive call's return to the setpoint's send, per answered
     #: LOCAL_POSITION_NED: the newest LATENCY_WINDOW only, so months of flight hold no more.

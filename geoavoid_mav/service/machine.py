@@ -1,6 +1,6 @@
 """The service's mission state machine as a pure function: ``step(state, inputs, config)``.
 
-No sockets, no clock of its own: the I/O shell (:mod:`geoavoid_mav.service.runner`) gathers
+No sockets, no clock of its own: the I/O shell (:mod:`geoavoid_mav.service.flight`) gathers
 :class:`Inputs` from the link (the autopilot's time ``t_s``, freshness flags measured by the
 dispatcher, the autopilot's mode from its HEARTBEAT, the outcome of the last command) and carries
 out the returned :class:`Action` s and :class:`SetpointKind`. So every transition, failsafe
