@@ -39,6 +39,16 @@ class StartRequests:
         """A start is requested and its aligned time (``start_align_ms``) has come."""
         return self.start_requested and round(t_s * 1000.0) >= self._start_at_ms
 
+    def request(self, t_s: float) -> None:
+        """A start accepted at autopilot time ``t_s``: it begins at the next whole multiple
+        of ``start_align_ms`` (at once with 0)."""
+        self.start_requested = True
+        if self._align_ms > 0:
+            t_ms = round(t_s * 1000.0)
+            self._start_at_ms = (t_ms // self._align_ms + 1) * self._align_ms
+        else:
+            self._start_at_ms = -math.inf
+
     def taken(self, started: bool) -> None:
         """A tick read both: the start is over when it began or an abort cancelled it."""
         if started or self.abort_requested:
@@ -101,12 +111,7 @@ class StartRequests:
             self._say(f"start refused: estimate not settled: {unsettled}", warning)
             return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
         if can_start(state, inputs):
-            self.start_requested = True
-            if self._align_ms > 0:
-                t_ms = round(inputs.t_s * 1000.0)
-                self._start_at_ms = (t_ms // self._align_ms + 1) * self._align_ms
-            else:
-                self._start_at_ms = -math.inf
+            self.request(inputs.t_s)
             _log.info("mission start accepted from %d/%d",
                       msg.get_srcSystem(), msg.get_srcComponent())
             return mavlink.MAV_RESULT_ACCEPTED
