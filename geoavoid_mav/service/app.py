@@ -11,7 +11,8 @@ from geoavoid_mav.mavlink.link import MavlinkLink
 from geoavoid_mav.service.config import ServiceConfig
 from geoavoid_mav.service.feeds import MavlinkMissionSource, PerceptionFeed, home_from_origin
 from geoavoid_mav.service.params import ParamStore
-from geoavoid_mav.service.runner import Notifier, Service, open_link
+from geoavoid_mav.service.ports import Notifier
+from geoavoid_mav.service.runner import Service, open_link
 from geoavoid_mav.state import PersistentParamStore
 
 _log = get_logger("serve")
@@ -42,7 +43,7 @@ def build_service(
         return home_from_origin(origin) if origin is not None else None
 
     def with_home_item() -> bool:
-        profile = holder[0].profile if holder else None
+        profile = holder[0].flight.profile if holder else None
         return bool(profile and profile.home_item_at_seq0)
 
     source = MavlinkMissionSource(
