@@ -36,6 +36,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from geoavoid_mav.logsetup import get_logger
 from geoavoid_mav.mavlink.messages import (
     AUTOPILOT_COMPONENT_ID,
+    PHASE_ANSWER_NAME,
     SERVICE_COMPONENT_ID,
     SYSTEM_ID,
     statustext,
@@ -217,10 +218,6 @@ class RangeSensor(Protocol):
     def messages(
         self, t_us: int, state: Any, obstacles_xy: Sequence[tuple[float, float]]
     ) -> list[mavlink.MAVLink_message]: ...
-
-
-#: NAMED_VALUE_FLOAT.name of the companion's lockstep answer outside the setpoint stream.
-LOCKSTEP_NAME = "GA_PHASE"
 
 
 class Autopilot:
@@ -531,7 +528,7 @@ class Autopilot:
                 reply(mavlink.MAVLink_timesync_message(self.t_us * 1000, int(msg.ts1)))
         elif kind == "HEARTBEAT":
             return
-        elif kind == "NAMED_VALUE_FLOAT" and str(msg.name).rstrip("\0") == LOCKSTEP_NAME:
+        elif kind == "NAMED_VALUE_FLOAT" and str(msg.name).rstrip("\0") == PHASE_ANSWER_NAME:
             # The companion's answer while it streams no setpoint (IDLE, arming, take-off...).
             if msg.get_srcComponent() == SERVICE_COMPONENT_ID:
                 self._on_answer(int(msg.time_boot_ms), msg)
