@@ -1,4 +1,4 @@
-"""Speed of the batch simulator (sitl/batch.py); prints one JSON object.
+"""Speed of the batch simulator (geoavoid_mav/sim/batch.py); prints one JSON object.
 
     python bench/bench_batch.py                     # N = 1, 100, 10 000 for 2 s of flight
     python bench/bench_batch.py --campaign 10000    # + 10 000 whole paper-example flights
@@ -33,10 +33,10 @@ import numpy as np
 
 from geoavoid_mav.files import load_mission, load_world
 from geoavoid_mav.path import ReferencePath
+from geoavoid_mav.sim.batch import BatchScenarios, run_batch
 from geoavoid_mav.sim.fullstack import service_params
 from geoavoid_mav.sim.kinematic import KinematicScenario, WorldObstacle
 from geoavoid_mav.sim.run import scenario_from_files
-from sitl.batch import BatchScenarios, run_batch
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -8,7 +8,7 @@ import numpy as np
 
 from geoavoid_mav.files import load_mission, load_world
 from geoavoid_mav.path import ReferencePath
-from sitl.batch import BatchScenarios, run_batch
+from geoavoid_mav.sim.batch import BatchScenarios, run_batch
 from sitl.control.batch import BatchVehicles, FusedRk4Dynamics, batch_target
 from sitl.control.setpoints import PositionHold, VelocityYawRate
 from sitl.dynamics.batch import BatchDynamics

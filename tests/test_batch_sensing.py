@@ -1,4 +1,5 @@
-"""The batch simulator's fast perception (sitl/batch_sensing.py) against the service's tracker.
+"""The batch simulator's fast perception (geoavoid_mav/sim/batch_sensing.py) against the
+service's tracker.
 
 Both are fed the same noisy scans (the SITL's noise model, the wire's centimetres): the fast
 mode's vectorised estimate must give the tracker's centre and radius errors, scan by scan and
@@ -17,8 +18,8 @@ import pytest
 from geoavoid_mav.files import load_mission, load_world
 from geoavoid_mav.perception import Perception, PoseEnu, RangeScan
 from geoavoid_mav.perception.detect import DetectionConfig, detect
-from sitl.batch import BatchScenarios, run_batch
-from sitl.batch_sensing import BatchTracks, estimate_scan, noisy_returns, owned_returns
+from geoavoid_mav.sim.batch import BatchScenarios, run_batch
+from geoavoid_mav.sim.batch_sensing import BatchTracks, estimate_scan, noisy_returns, owned_returns
 from sitl.dynamics.wind import VehicleStreams
 from sitl.sensors.range import RangeSensorConfig, cast_nearest_ranges
 from tests.tools.configs import MISSION1 as MISSION

@@ -1,4 +1,5 @@
-"""The batch simulator (sitl/batch.py) against the real full stack, and its padded inputs.
+"""The batch simulator (geoavoid_mav/sim/batch.py) against the real full stack, and its
+padded inputs.
 
 The agreement test flies paper example 1 twice: ``geoavoid sim --model full`` (SITL and
 service as subprocesses over UDP, lockstep) and the batch simulator, in one batch with a copy
@@ -12,7 +13,7 @@ at their true centres: both flights graze O1's risk circle and ESCAPE for
 about 0.3 s (a discontinuity of the movement strategy), and the millimetres between the
 service tracker's estimate of O1's centre and the true centre then shifted the rest of the
 flight by tens of centimetres. The batch now estimates the centres from the returns with the
-tracker's own arithmetic (sitl/batch_sensing.py), so the two see the same estimates.
+tracker's own arithmetic (geoavoid_mav/sim/batch_sensing.py), so the two see the same estimates.
 The full stack runs in its own process while the batch flies, so the test costs about one
 flight of the slower of the two.
 """
@@ -33,8 +34,8 @@ import pytest
 from geoavoid_mav.errors import ConfigError
 from geoavoid_mav.files import load_mission, load_world
 from geoavoid_mav.path import ReferencePath
+from geoavoid_mav.sim.batch import BatchReference, BatchScenarios, run_batch
 from geoavoid_mav.sim.summary import Summary
-from sitl.batch import BatchReference, BatchScenarios, run_batch
 from tests.tools.configs import MISSION1 as MISSION
 from tests.tools.configs import WORLD1 as WORLD
 

@@ -26,8 +26,8 @@ from geoavoid_mav.guidance.scalar import step_one
 from geoavoid_mav.guidance.strategy import guidance_step_batch
 from geoavoid_mav.path import ReferencePath
 from geoavoid_mav.sim import kinematic
+from geoavoid_mav.sim.batch import BatchReference
 from geoavoid_mav.sim.run import example_files, scenario_from_files
-from sitl.batch import BatchReference
 
 DT_S = 0.02
 PATH = ReferencePath.from_waypoints([(0.0, 0.0), (10.0, 0.0), (14.0, 6.0)], [0.0, 1.5, 0.0])

@@ -1,7 +1,9 @@
 """The architecture's arrows, read from the source with ast (every import counts: module level,
 inside functions and under TYPE_CHECKING alike, since each one ties the modules together).
 
-- ``sitl/`` (the vehicle emulator) never imports the service or the simulations built on it;
+- ``sitl/`` (the vehicle emulator) never imports the service or the simulations built on it,
+  with no exception: the batch simulator lives in ``geoavoid_mav.sim`` and imports sitl's
+  batched dynamics and cascade (sim -> sitl is the allowed direction);
 - ``geoavoid_mav.sim`` never imports the CLI (ground-station operations live in
   ``geoavoid_mav.ground``, which both use);
 - no import cycle inside ``geoavoid_mav.mavlink``.
@@ -17,21 +19,6 @@ import pytest
 from tests.tools.processes import REPO_ROOT
 
 pytestmark = [pytest.mark.unit]
-
-#: Known violations, to be removed, not added to: the batch simulator still lives in sitl/
-#: (issue 15 moves it under geoavoid_mav/sim/). The test fails once the file is clean, so the
-#: entry leaves with the violation.
-KNOWN_SITL_IMPORTS: dict[str, set[str]] = {
-    "sitl/batch.py": {
-        "geoavoid_mav.service.config",
-        "geoavoid_mav.sim.fullstack",
-        "geoavoid_mav.sim.kinematic",
-        "geoavoid_mav.sim.record",
-        "geoavoid_mav.sim.run",
-        "geoavoid_mav.sim.summary",
-    },
-}
-
 
 def _module_name(path: Path) -> str:
     parts = list(path.relative_to(REPO_ROOT).with_suffix("").parts)
@@ -106,8 +93,8 @@ def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
 
 def test_sitl_never_imports_the_service_or_the_simulations() -> None:
     files = sorted((REPO_ROOT / "sitl").rglob("*.py"))
-    found = _violations(files, ("geoavoid_mav.service", "geoavoid_mav.sim"))
-    assert found == KNOWN_SITL_IMPORTS
+    assert len(files) >= 20  # the package's modules were found
+    assert _violations(files, ("geoavoid_mav.service", "geoavoid_mav.sim")) == {}
 
 
 def test_the_simulations_never_import_the_cli() -> None:
@@ -141,5 +128,7 @@ def test_the_checks_see_what_they_look_for() -> None:
     commands = imports_of(REPO_ROOT / "geoavoid_mav" / "mavlink" / "commands.py")
     assert "geoavoid_mav.mavlink.link" in commands  # under TYPE_CHECKING
     assert "geoavoid_mav.mavlink.command_spec" in commands
-    batch = imports_of(REPO_ROOT / "sitl" / "batch.py")
+    batch = imports_of(REPO_ROOT / "geoavoid_mav" / "sim" / "batch.py")
     assert "geoavoid_mav.sim.fullstack" in batch  # inside a function
+    assert "geoavoid_mav.service.config" in batch  # inside a method
+    assert "sitl.control.batch" in batch  # the direction sim -> sitl is seen too

@@ -24,7 +24,7 @@ from geoavoid_mav.service.config import (
     load_service_config,
 )
 from geoavoid_mav.service.feeds import PerceptionFeed
-from sitl.batch import ServiceLoop
+from geoavoid_mav.sim.batch import ServiceLoop
 from sitl.sensors.range import RangeSensor, RangeSensorConfig
 from tests.tools.net import free_udp_port
 

@@ -21,14 +21,14 @@ import numpy as np
 from geoavoid_mav.campaign import scenarios as dist
 from geoavoid_mav.campaign.runner import Outcome, ScenarioResult
 from geoavoid_mav.campaign.scenarios import ScenarioClass
-from sitl.batch_sensing import SENSOR_NOISE_MODELLED, SENSOR_NOISE_NOTE
+from geoavoid_mav.sim.batch_sensing import SENSOR_NOISE_MODELLED, SENSOR_NOISE_NOTE
 
 PERCENTILES = (0, 1, 5, 10, 25, 50, 75, 90, 95, 99, 100)
 # Histogram bin edges [m]: 5 cm bins over the interesting range, open-ended outer bins.
 HISTOGRAM_EDGES_M = tuple(round(-0.5 + 0.05 * k, 2) for k in range(61))  # -0.5 .. 2.5
 
 SIMULATOR = {
-    "name": "sitl.batch.run_batch",
+    "name": "geoavoid_mav.sim.batch.run_batch",
     "what": ("Eq. (1)-(2) physics at 1 kHz, the SITL's inner cascade at 500 Hz, the ray-cast "
              "range sensor, the service's 50 Hz guidance tick (guidance_step, Eq. 7-33), "
              "scored by geoavoid_mav.sim.summary.score_flight; no MAVLink"),

@@ -173,7 +173,7 @@ def fly_scenarios(scenarios: Sequence[CampaignScenario]) -> list[ScenarioResult]
     the batch simulator take their scalar paths, which agree with the vectorised ones to
     1e-9, not bit for bit, and a replay or a chunk of one must give the campaign's numbers.
     """
-    from sitl.batch import BatchScenarios, run_batch  # noqa: PLC0415 - heavy, worker-side
+    from geoavoid_mav.sim.batch import BatchScenarios, run_batch  # noqa: PLC0415 - heavy, worker-side
 
     flown = list(scenarios) * 2 if len(scenarios) == 1 else list(scenarios)
     batch = BatchScenarios.from_files([(sc.mission, sc.world) for sc in flown])

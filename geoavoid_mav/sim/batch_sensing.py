@@ -58,7 +58,7 @@ SENSOR_NOISE_MODELLED = True
 SENSOR_NOISE_NOTE = (
     "each scenario's range noise (noise_std_m) and dropout from its own seed; the obstacles "
     "the guidance gets are estimated from the noisy returns by the tracker's FIT estimate and "
-    "track filter, vectorised (sitl/batch_sensing.py; the tracker's clustering and "
+    "track filter, vectorised (geoavoid_mav/sim/batch_sensing.py; the tracker's clustering and "
     "association are not redone: a cluster is one obstacle's returns)"
 )
 

@@ -7,9 +7,9 @@ vehicles at once, on one simulated clock:
   held to the SITL's 1 kHz within 1e-7 m, see :func:`run_batch`) and the inner cascade at
   500 Hz (:class:`sitl.control.batch.BatchVehicles`, the same equations as ``SimVehicle``),
   steady wind and each scenario's own gusts (:class:`sitl.dynamics.wind.BatchGustProcess`);
-- the SITL's range sensor: the ray-cast's closed form (:mod:`sitl.batch_sensing`) at the
-  world's sensor rate, with the world's sectors and range, each scenario's range noise and
-  dropout, and the wire's centimetres;
+- the SITL's range sensor: the ray-cast's closed form (:mod:`geoavoid_mav.sim.batch_sensing`)
+  at the world's sensor rate, with the world's sectors and range, each scenario's range noise
+  and dropout, and the wire's centimetres;
 - the service's guidance tick at 50 Hz of simulated time (one per LOCAL_POSITION_NED, as the
   SITL streams them): the heading psi of Eq. (5) is the ground track once faster than
   ``HEADING_SPEED_MPS`` (else the last commanded heading), obstacles grown by the lag margin,
@@ -29,15 +29,16 @@ Simplifications against the full stack, and why they stay within the tolerances 
 
 - Flights start hovering at the flight altitude h over S, heading as the world's start: the
   take-off is not flown (summary times count from the start of tracking in both).
-- Perception, by default (``tracker=False``, vectorised, :mod:`sitl.batch_sensing`): each
-  obstacle's returns in a scan (the ray-cast says which obstacle a return is from) give the
-  tracker's own FIT estimate of its centre and radius, from the noisy readings, and the
-  tracker's filter (smoothing, evidence rules, alpha-beta velocity, 2 s timeout) tracks it;
-  the tracker's clustering and association are not redone (a cluster is one obstacle's
-  returns: no merged or ghost tracks). With ``tracker=True`` each vehicle's scan goes, as
-  OBSTACLE_DISTANCE's fields (centimetres), through its own
-  :class:`geoavoid_mav.perception.Perception` -- the service's tracker -- at about 3 ms per
-  vehicle-scan: the faithful mode for small batches and for holding the fast mode to it.
+- Perception, by default (``tracker=False``, vectorised,
+  :mod:`geoavoid_mav.sim.batch_sensing`): each obstacle's returns in a scan (the ray-cast says
+  which obstacle a return is from) give the tracker's own FIT estimate of its centre and
+  radius, from the noisy readings, and the tracker's filter (smoothing, evidence rules,
+  alpha-beta velocity, 2 s timeout) tracks it; the tracker's clustering and association are
+  not redone (a cluster is one obstacle's returns: no merged or ghost tracks). With
+  ``tracker=True`` each vehicle's scan goes, as OBSTACLE_DISTANCE's fields (centimetres),
+  through its own :class:`geoavoid_mav.perception.Perception` -- the service's tracker -- at
+  about 3 ms per vehicle-scan: the faithful mode for small batches and for holding the fast
+  mode to it.
 - Randomness: a scenario's gusts, range noise and dropout come from streams seeded by its own
   seed (the world's ``seed``) and the run's, one generator per vehicle
   (:class:`sitl.dynamics.wind.VehicleStreams`): a flight does not depend on its batch.
@@ -81,6 +82,14 @@ from geoavoid_mav.perception import (
     RangeScan,
     ScanFrame,
 )
+from geoavoid_mav.sim.batch_sensing import (
+    SENSOR_NOISE_MODELLED,
+    SENSOR_NOISE_NOTE,
+    BatchTracks,
+    estimate_scan,
+    noisy_returns,
+    owned_returns,
+)
 from geoavoid_mav.sim.kinematic import KinematicScenario, default_time_limit_s
 from geoavoid_mav.sim.record import EpisodeTracker, FlightRecord, StopCause
 from geoavoid_mav.sim.run import scenario_from_files
@@ -92,14 +101,6 @@ from sitl.autopilot.runner import (
     INNER_CONTROL_RATE_HZ,
     PHYSICS_RATE_HZ,
     wind_model,
-)
-from sitl.batch_sensing import (
-    SENSOR_NOISE_MODELLED,
-    SENSOR_NOISE_NOTE,
-    BatchTracks,
-    estimate_scan,
-    noisy_returns,
-    owned_returns,
 )
 from sitl.control.batch import BatchVehicles
 from sitl.control.cascade import Target
@@ -504,9 +505,9 @@ def run_batch(
     (tests/test_batch_physics.py) at half the cost.
 
     ``tracker``: sense through the service's perception tracker per vehicle (faithful, slow)
-    instead of its vectorised arithmetic (:mod:`sitl.batch_sensing`). ``scan_phase_ticks``:
-    the first scan comes this many guidance ticks after the start of tracking (the SITL scans
-    on its own clock).
+    instead of its vectorised arithmetic (:mod:`geoavoid_mav.sim.batch_sensing`).
+    ``scan_phase_ticks``: the first scan comes this many guidance ticks after the start of
+    tracking (the SITL scans on its own clock).
 
     ``t_max_s`` caps the simulated time of the whole batch (None: the longest time limit).
     """
