@@ -28,6 +28,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import msgspec
 import numpy as np
 import pytest
 
@@ -168,3 +169,23 @@ def test_tracker_mode_flies_the_same_first_half_second() -> None:
         np.testing.assert_allclose(a.x_m, b.x_m, atol=1e-3)
         np.testing.assert_allclose(a.y_m, b.y_m, atol=1e-3)
         assert a.x_m[-1] > a.x_m[0] + 0.2  # and it did fly along the path (east-north-east)
+
+
+def test_the_commanded_heading_starts_along_the_path_whatever_the_nose() -> None:
+    # The service's rule on entering FLYING: a hovering vehicle has no ground track, so the
+    # shaping's stand-in heading is the path's at S, not the nose. With the nose 90 deg left
+    # of the path or 120 deg right of it, the vehicle still sets off along the path (the nose
+    # as stand-in flew off towards the nose at first, or barely moved in 0.5 s).
+    mission, world = load_mission(MISSION), load_world(WORLD)
+    path_deg = math.degrees(math.atan2(15.0, 21.0))
+    worlds = [
+        msgspec.structs.replace(world, start=msgspec.structs.replace(
+            world.start, yaw_deg=path_deg + offset_deg))
+        for offset_deg in (90.0, -120.0)
+    ]
+    result = run_batch(BatchScenarios.from_files([(mission, w) for w in worlds]), t_max_s=0.5)
+    for record in result.records:
+        track_deg = math.degrees(math.atan2(record.y_m[-1] - record.y_m[0],
+                                            record.x_m[-1] - record.x_m[0]))
+        assert abs(track_deg - path_deg) < 6.0, track_deg
+        assert math.hypot(record.vx_mps[-1], record.vy_mps[-1]) > 1.5

@@ -11,12 +11,12 @@ vehicles at once, on one simulated clock:
   at the world's sensor rate, with the world's sectors and range, each scenario's range noise
   and dropout, and the wire's centimetres;
 - the service's guidance tick at 50 Hz of simulated time (one per LOCAL_POSITION_NED, as the
-  SITL streams them): the heading psi of Eq. (5) is the ground track once faster than
-  ``HEADING_SPEED_MPS`` (else the last commanded heading), obstacles grown by the lag margin,
-  :func:`geoavoid_mav.guidance.guidance_step` (Eq. 7-33) over all N at once, the velocity
-  command led by ``lead_s`` along omega, yaw rate = omega + yaw_kp wrap(direction - psi),
-  vz from the altitude hold, each saturated as the service's SetpointWriter does, then as
-  the SITL does (its ``SetpointLimits``);
+  SITL streams them): :func:`geoavoid_mav.guidance.guidance_step` (Eq. 7-33) over all N at
+  once between the service's own setpoint shaping, :mod:`geoavoid_mav.shaping` on (N,)
+  arrays (the heading psi of Eq. (5), obstacles grown by the lag margin, the velocity led
+  along omega, the yaw P, the altitude hold, the SetpointWriter's saturation), with the
+  commanded heading starting as the path's at S, as the service's does on entering FLYING;
+  then the SITL's own saturation (its ``SetpointLimits``);
 - after ARRIVED the vehicle holds position (the service's HOLD) for ``settle_s``, then its
   record ends; BLOCKED ends it at once; the time limit is the kinematic model's.
 
@@ -82,6 +82,14 @@ from geoavoid_mav.perception import (
     RangeScan,
     ScanFrame,
 )
+from geoavoid_mav.shaping import (
+    ShapingParams,
+    altitude_hold_vz,
+    grown_radius_m,
+    heading_rad,
+    hover,
+    shape_guidance,
+)
 from geoavoid_mav.sim.batch_sensing import (
     SENSOR_NOISE_MODELLED,
     SENSOR_NOISE_NOTE,
@@ -94,6 +102,7 @@ from geoavoid_mav.sim.kinematic import KinematicScenario, default_time_limit_s
 from geoavoid_mav.sim.record import EpisodeTracker, FlightRecord, StopCause
 from geoavoid_mav.sim.run import scenario_from_files
 from geoavoid_mav.sim.summary import ObstacleLike, Summary, score_flight
+from geoavoid_mav.util.ops import NUMPY_OPS
 from geoavoid_mav.util.rates import positive_rate_hz, steps_per
 from sitl.autopilot.core import SetpointLimits
 from sitl.autopilot.runner import (
@@ -111,7 +120,6 @@ from sitl.vehicle import VehicleParams
 
 FloatArray = NDArray[np.float64]
 
-HEADING_SPEED_MPS = 0.5  # the service's: below this the ground track is not a heading
 BATCH_AUTOPILOT = "batch"  # summary.json's "autopilot" of a batch flight
 __all__ = ["SENSOR_NOISE_MODELLED", "SENSOR_NOISE_NOTE", "BatchReference", "BatchResult",
            "BatchScenarios", "ServiceLoop", "run_batch"]
@@ -128,21 +136,17 @@ class ServiceLoop:
     """The service's parameters around the guidance core (configs/service.yaml, GA_*).
 
     guidance_rate_hz: guidance ticks per simulated second (one per LOCAL_POSITION_NED).
-    yaw_kp_per_s: nose-to-heading P gain [1/s]. lead_s: velocity-loop lag led along omega [s].
-    lag_margin_m: obstacles grown by this for the laws [m]. alt_kp_per_s: altitude hold P gain
-    [1/s]. vz_max_mps: vertical speed limit [m/s]. v_max_mps: horizontal speed limit [m/s].
-    omega_max_rad_s: yaw-rate limit of the setpoint [rad/s]. perception: the tracker's settings
-    (service.yaml's ``perception:``; its ``max_obstacles`` cuts the tracker mode's arrays).
+    shaping: the setpoint shaping's gains and limits (:class:`geoavoid_mav.shaping.
+    ShapingParams`: GA_YAW_KP, GA_LEAD_T, GA_LAG_MARG, GA_ALT_KP, GA_VZ_MAX, GA_V_MAX,
+    GA_W_MAX). The batch's vehicle flies the setpoint without an autopilot's velocity shaping,
+    so the service's response allowance (extra lead and margin for a measured shaping time
+    constant) is zero here, as the service finds it on the bundled SITL. perception: the
+    tracker's settings (service.yaml's ``perception:``; its ``max_obstacles`` cuts the tracker
+    mode's arrays).
     """
 
     guidance_rate_hz: float = 50.0
-    yaw_kp_per_s: float = 2.0
-    lead_s: float = 0.3
-    lag_margin_m: float = 0.15
-    alt_kp_per_s: float = 1.0
-    vz_max_mps: float = 1.0
-    v_max_mps: float = 4.0
-    omega_max_rad_s: float = 3.0
+    shaping: ShapingParams = field(default_factory=ShapingParams)
     perception: PerceptionConfig = field(default_factory=PerceptionConfig)
 
     @classmethod
@@ -158,11 +162,12 @@ class ServiceLoop:
             return cls()
         config = load_service_config(path)
         g = config.guidance
-        names = ("yaw_kp_per_s", "lead_s", "lag_margin_m", "alt_kp_per_s", "vz_max_mps",
-                 "v_max_mps", "omega_max_rad_s")
-        values: dict[str, float] = {n: float(g[n]) for n in names if n in g}
+        # The GA_* fields share ShapingParams' names; heading_speed_mps is no parameter.
+        values: dict[str, float] = {
+            f.name: float(g[f.name]) for f in dataclasses.fields(ShapingParams) if f.name in g
+        }
         return cls(guidance_rate_hz=float(config.guidance_rate_hz),
-                   perception=config.perception.to_config(), **values)
+                   shaping=ShapingParams(**values), perception=config.perception.to_config())
 
 
 class BatchReference:
@@ -459,11 +464,11 @@ def _track(
 
 
 def _tracked(
-    perceptions: Sequence[Perception], t_s: float, x: FloatArray, y: FloatArray, margin_m: float
+    perceptions: Sequence[Perception], t_s: float, x: FloatArray, y: FloatArray
 ) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.bool_]]:
     """The trackers' obstacles nearest to each vehicle (ENU ``x``, ``y``) as padded
-    (N, max_obstacles) arrays, radii grown by the lag margin (what the service's feed hands its
-    guidance)."""
+    (N, max_obstacles) arrays (what the service's feed hands its guidance, before the lag
+    margin)."""
     rows = [
         p.guidance_obstacles(t_s, PoseEnu(t_s, float(x[i]), float(y[i]), math.nan))
         for i, p in enumerate(perceptions)
@@ -476,13 +481,19 @@ def _tracked(
         m = r.x_m.shape[1]
         ox[i, :m], oy[i, :m] = r.x_m[0], r.y_m[0]
         rad[i, :m], valid[i, :m] = r.radius_m[0], r.valid[0]
-    return ox, oy, rad + margin_m, valid
+    return ox, oy, rad, valid
 
 
-def _saturate_xy(vx: FloatArray, vy: FloatArray, limit: float) -> tuple[FloatArray, FloatArray]:
+def _sitl_saturate(
+    vx: FloatArray, vy: FloatArray, vz: FloatArray, yaw_rate: FloatArray, lim: SetpointLimits
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The SITL autopilot's saturation of an accepted setpoint (``Autopilot._saturate``'s
+    arithmetic over N; the inputs are finite, the service's shaping saw to that)."""
     speed = np.hypot(vx, vy)
-    scale = np.where(speed > limit, limit / np.maximum(speed, 1e-300), 1.0)
-    return vx * scale, vy * scale
+    scale = np.where(speed > lim.max_speed_xy_mps,
+                     lim.max_speed_xy_mps / np.maximum(speed, 1e-300), 1.0)
+    return (vx * scale, vy * scale, np.clip(vz, -lim.max_descent_mps, lim.max_climb_mps),
+            np.clip(yaw_rate, -lim.max_yaw_rate_rad_s, lim.max_yaw_rate_rad_s))
 
 
 def run_batch(
@@ -579,7 +590,10 @@ def run_batch(
     perceptions = [Perception(lp.perception) for _ in range(n)] if tracker else []
 
     gstate = GuidanceState.initial(n)
-    psi_cmd = np.full(n, np.nan)
+    sp = lp.shaping
+    # The service enters FLYING with the path's own heading at S as the commanded heading (a
+    # hovering vehicle has no ground track; the nose may point anywhere).
+    psi_cmd = np.array(batch.reference.sample(np.zeros(n)).psi_rad, dtype=np.float64)
     first_tick = True  # the service's hover tick on entering FLYING
     hold = np.zeros(n, dtype=bool)
     hold_x = np.zeros(n)
@@ -676,14 +690,12 @@ def run_batch(
                     math.radians(batch.sensor.angle_offset_deg),
                     math.radians(batch.sensor.increment_deg), max_range))
         if tracker:
-            sensed_x, sensed_y, grown, sensed = _tracked(perceptions, t, x, y, lp.lag_margin_m)
+            sensed_x, sensed_y, sensed_r, sensed = _tracked(perceptions, t, x, y)
         else:
             sensed_x, sensed_y, sensed_r, sensed = tracks.obstacles(t)
-            grown = sensed_r + lp.lag_margin_m
+        grown = grown_radius_m(sensed_r, sp)
 
-        speed = np.hypot(vx, vy)
-        psi_cmd = np.where(np.isfinite(psi_cmd), psi_cmd, psi_meas)
-        psi = np.where(speed >= HEADING_SPEED_MPS, np.arctan2(vy, vx), psi_cmd)
+        psi = heading_rad(vx, vy, psi_cmd, psi_meas, sp, ops=NUMPY_OPS)
         guide = ~hold & live & (not first_tick)
         # The service's first guided tick already has the hover tick before it: dt = a period.
         dt = tick_s
@@ -702,27 +714,20 @@ def run_batch(
             for f in dataclasses.fields(GuidanceState)
         })
         mode = cmd.mode.astype(np.int64)
-        omega = cmd.omega_rad_s
-        unicycle = mode <= _AVOID
-        direction = psi + omega * lp.lead_s
-        cvx = np.where(unicycle, cmd.speed_mps * np.cos(direction), cmd.vx_mps)
-        cvy = np.where(unicycle, cmd.speed_mps * np.sin(direction), cmd.vy_mps)
-        yaw_rate = omega + lp.yaw_kp_per_s * wrap_pi(direction - psi_meas)
-        psi_cmd = np.where(guide, wrap_pi(psi + omega * dt), psi_cmd)
-        # The service's hover tick on entering FLYING: zero horizontal velocity and yaw rate.
-        cvx = np.where(guide, cvx, 0.0)
-        cvy = np.where(guide, cvy, 0.0)
-        yaw_rate = np.where(guide, yaw_rate, 0.0)
-        vz = np.clip(lp.alt_kp_per_s * (h - z), -lp.vz_max_mps, lp.vz_max_mps)
-        # Saturation: the service's SetpointWriter, then the SITL's SetpointLimits.
-        cvx, cvy = _saturate_xy(cvx, cvy, lp.v_max_mps)
-        yaw_rate = np.clip(yaw_rate, -lp.omega_max_rad_s, lp.omega_max_rad_s)
-        cvx, cvy = _saturate_xy(cvx, cvy, sp_limits.max_speed_xy_mps)
-        vz = np.clip(vz, -sp_limits.max_descent_mps, sp_limits.max_climb_mps)
-        yaw_rate = np.clip(yaw_rate, -sp_limits.max_yaw_rate_rad_s,
-                           sp_limits.max_yaw_rate_rad_s)
-        finite = np.isfinite(cvx) & np.isfinite(cvy) & np.isfinite(yaw_rate) & np.isfinite(vz)
-        cvx, cvy, yaw_rate, vz = (np.where(finite, a, 0.0) for a in (cvx, cvy, yaw_rate, vz))
+        vz = altitude_hold_vz(z, h, sp, ops=NUMPY_OPS)
+        if first_tick:
+            # The service's hover tick on entering FLYING: no horizontal motion, no yaw rate.
+            out = hover(vz, psi_cmd, sp, ops=NUMPY_OPS)
+        else:
+            # The service's setpoint shaping (lead, yaw P, its SetpointWriter's saturation).
+            # A row not guided is holding (its PositionHold target ignores the velocity) or
+            # has ended (its record is closed; it leaves at the next cut): it may fly this.
+            out = shape_guidance(psi, psi_meas, mode, cmd.speed_mps, cmd.omega_rad_s,
+                                 cmd.vx_mps, cmd.vy_mps, vz, dt, sp, ops=NUMPY_OPS)
+            psi_cmd = np.where(guide, out.psi_cmd_rad, psi_cmd)
+        # Then the SITL's own saturation of what it accepts.
+        cvx, cvy, vz, yaw_rate = _sitl_saturate(out.vx_enu_mps, out.vy_enu_mps, out.vz_enu_mps,
+                                                out.yaw_rate_enu_rad_s, sp_limits)
 
         # Avoidance episodes, fed to each vehicle's tracker only when its state changes.
         g = gstate.governing
