@@ -1,4 +1,5 @@
-"""The batch simulator (sitl/batch.py) against the real full stack, and its padded inputs.
+"""The batch simulator (geoavoid_mav/sim/batch.py) against the real full stack, and its
+padded inputs.
 
 The agreement test flies paper example 1 twice: ``geoavoid sim --model full`` (SITL and
 service as subprocesses over UDP, lockstep) and the batch simulator, in one batch with a copy
@@ -12,7 +13,7 @@ at their true centres: both flights graze O1's risk circle and ESCAPE for
 about 0.3 s (a discontinuity of the movement strategy), and the millimetres between the
 service tracker's estimate of O1's centre and the true centre then shifted the rest of the
 flight by tens of centimetres. The batch now estimates the centres from the returns with the
-tracker's own arithmetic (sitl/batch_sensing.py), so the two see the same estimates.
+tracker's own arithmetic (geoavoid_mav/sim/batch_sensing.py), so the two see the same estimates.
 The full stack runs in its own process while the batch flies, so the test costs about one
 flight of the slower of the two.
 """
@@ -27,14 +28,15 @@ import subprocess
 import sys
 from pathlib import Path
 
+import msgspec
 import numpy as np
 import pytest
 
 from geoavoid_mav.errors import ConfigError
 from geoavoid_mav.files import load_mission, load_world
 from geoavoid_mav.path import ReferencePath
+from geoavoid_mav.sim.batch import BatchReference, BatchScenarios, run_batch
 from geoavoid_mav.sim.summary import Summary
-from sitl.batch import BatchReference, BatchScenarios, run_batch
 from tests.tools.configs import MISSION1 as MISSION
 from tests.tools.configs import WORLD1 as WORLD
 
@@ -167,3 +169,23 @@ def test_tracker_mode_flies_the_same_first_half_second() -> None:
         np.testing.assert_allclose(a.x_m, b.x_m, atol=1e-3)
         np.testing.assert_allclose(a.y_m, b.y_m, atol=1e-3)
         assert a.x_m[-1] > a.x_m[0] + 0.2  # and it did fly along the path (east-north-east)
+
+
+def test_the_commanded_heading_starts_along_the_path_whatever_the_nose() -> None:
+    # The service's rule on entering FLYING: a hovering vehicle has no ground track, so the
+    # shaping's stand-in heading is the path's at S, not the nose. With the nose 90 deg left
+    # of the path or 120 deg right of it, the vehicle still sets off along the path (the nose
+    # as stand-in flew off towards the nose at first, or barely moved in 0.5 s).
+    mission, world = load_mission(MISSION), load_world(WORLD)
+    path_deg = math.degrees(math.atan2(15.0, 21.0))
+    worlds = [
+        msgspec.structs.replace(world, start=msgspec.structs.replace(
+            world.start, yaw_deg=path_deg + offset_deg))
+        for offset_deg in (90.0, -120.0)
+    ]
+    result = run_batch(BatchScenarios.from_files([(mission, w) for w in worlds]), t_max_s=0.5)
+    for record in result.records:
+        track_deg = math.degrees(math.atan2(record.y_m[-1] - record.y_m[0],
+                                            record.x_m[-1] - record.x_m[0]))
+        assert abs(track_deg - path_deg) < 6.0, track_deg
+        assert math.hypot(record.vx_mps[-1], record.vy_mps[-1]) > 1.5
