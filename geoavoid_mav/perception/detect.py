@@ -49,7 +49,6 @@ from numpy.typing import NDArray
 
 from geoavoid_mav.frames import (
     TWO_PI,
-    bearing_ned_from_body_frd,
     enu_from_ned,
     psi_enu_from_yaw_ned,
     wrap_pi,
@@ -143,12 +142,12 @@ RawDetection = tuple[
 def world_directions_rad(scan: RangeScan, pose: PoseEnu) -> NDArray[np.float64]:
     """ENU direction angles (CCW from east) of the scan's sector centres, shape (N,)."""
     if scan.frame is ScanFrame.BODY_FRD:
-        bearing_ned = bearing_ned_from_body_frd(
-            scan.bearings_rad, yaw_ned_from_psi_enu(pose.psi_rad)
-        )
+        # bearing_ned_from_body_frd(bearings, yaw) less its wrap to (-pi, pi]: the wrap of
+        # psi_enu_from_yaw_ned covers it (one whole-array wrap fewer per scan)
+        bearing_ned = scan.bearings_rad + yaw_ned_from_psi_enu(pose.psi_rad)
     else:
         bearing_ned = scan.bearings_rad
-    return np.asarray(psi_enu_from_yaw_ned(np.asarray(bearing_ned)), dtype=np.float64)
+    return psi_enu_from_yaw_ned(bearing_ned)
 
 
 @dataclass(frozen=True)
@@ -254,8 +253,9 @@ def sector_view(scan: RangeScan, pose: PoseEnu) -> SectorView:
     if ring.order is not None:
         ranges = ranges[ring.order_array]
         directions = directions[ring.order_array]
-    codes = np.isfinite(ranges).astype(np.uint8)
-    codes[np.isposinf(ranges)] = FREE
+    # HIT (1) where finite, FREE (2) where +inf, UNKNOWN (0) where nan: two ufuncs, no
+    # fancy indexing (np.isposinf is a Python-level wrapper)
+    codes = np.isfinite(ranges).view(np.uint8) | ((ranges == math.inf).view(np.uint8) << 1)
     return SectorView(ring, ranges.tolist(), directions.tolist(), codes.tobytes())
 
 

@@ -182,10 +182,8 @@ class RangeScan:
                 RejectReason.BAD_LENGTH,
                 f"distances: {len(raw)} elements, expected 1..{OBSTACLE_DISTANCE_SECTORS}",
             )
-        if set(map(type, raw)) == {int} and min(raw) >= 0 and max(raw) <= UINT16_MAX:
-            # What pymavlink gives: plain ints in range (the per-element check cost ~1 us each).
-            values = np.array(raw, dtype=np.int64)
-        else:  # the per-element check, which names the first bad element
+        values = _plain_uint16(raw)
+        if values is None:  # the per-element check, which names the first bad element
             values = np.array(
                 [
                     _int_field(v, f"distances[{i}]", RejectReason.BAD_DISTANCE, 0, UINT16_MAX)
@@ -349,6 +347,25 @@ class RangeScan:
             max_distance_cm=int(max_cm),
             frame=frame,
         )
+
+
+def _plain_uint16(raw: list[object]) -> NDArray[np.int64] | None:
+    """``raw`` as an int64 array when every element is a plain int (what pymavlink gives) in
+    0..UINT16_MAX, else None (the caller's per-element check then names the bad one). One
+    numpy conversion and a range check instead of a Python check per element (~1 us each)."""
+    if type(raw[0]) is not int:
+        return None
+    try:
+        values = np.array(raw)
+    except (OverflowError, ValueError, TypeError):
+        return None
+    # dtype int64 only when every element is an int (a float, bool, str or None mixes in as
+    # another dtype); bools alone give bool, past int64 object
+    if values.dtype != np.int64 or values.ndim != 1:
+        return None
+    if min(raw) < 0 or max(raw) > UINT16_MAX:  # type: ignore[operator]  # all ints here
+        return None
+    return values
 
 
 def _frame_from_mav(frame: object) -> ScanFrame:
