@@ -68,6 +68,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
@@ -716,6 +717,28 @@ def _upload(flight: _Flight, mission: Any, params: Any) -> None:
             _say(f"upload failed over the faulty link; attempt {attempt + 2} of {attempts}")
 
 
+def _preload_report() -> threading.Thread:
+    """Import matplotlib for report.png in a background thread while the vehicle flies.
+
+    The import is ~0.7 s of CPU that would otherwise come after the flight, on the command's
+    critical path; during a lockstep flight the SITL and the service leave part of the
+    second core idle (they take turns within each period), and this process only waits for
+    datagrams. The Agg backend is chosen before pyplot's import, as write_report does."""
+
+    def load() -> None:
+        with contextlib.suppress(ImportError):  # no ``plot`` extra: write_report says so
+            import matplotlib  # noqa: PLC0415 - optional and heavy: only for the report
+
+            matplotlib.use("Agg")
+            import matplotlib.pyplot  # noqa: PLC0415
+
+            import geoavoid_mav.sim.report  # noqa: F401, PLC0415
+
+    thread = threading.Thread(target=load, name="report-preload", daemon=True)
+    thread.start()
+    return thread
+
+
 def _say(text: str) -> None:
     """Progress of a full-stack run on stderr (stdout carries summary.json)."""
     print(f"geoavoid sim: {text}", file=sys.stderr, flush=True)
@@ -740,12 +763,14 @@ def run_fullstack(
         world_for_sitl = seeded_world(options.world_path, options.seed, Path(scratch))
         flight = _Flight(options, world_for_sitl)
         wall_track = wall_stop = math.nan
+        preload: threading.Thread | None = None
         try:
             flight.wait_ready()
             _say(f"SITL ({options.autopilot}) and service up; uploading {mission.name}")
             _upload(flight, mission, params)
             flight.start_mission()
             _say(f"mission started; flying (time limit {limit_s:.0f} s from tracking start)")
+            preload = _preload_report() if options.report else None
             finished = flight.fly(limit_s)
             _say("service done" if finished else "time limit: aborted")
             flying = flight.log.first_text(re.escape(FLYING_TEXT))
@@ -781,6 +806,8 @@ def run_fullstack(
     )
     report_path = None
     if options.report:
+        if preload is not None:
+            preload.join()  # an import of the same modules would wait for it anyway
         from geoavoid_mav.sim.report import write_report  # noqa: PLC0415 - matplotlib is heavy
 
         report_path = write_report(

@@ -53,6 +53,7 @@ CONTROL_RATE_HZ = 200  # the core's step: LOCAL_POSITION_NED every 4th, truth ev
 PHYSICS_RATE_HZ = 1000
 INNER_CONTROL_RATE_HZ = 500
 MAX_LAG_S = 0.25
+STOP_POLL_S = 0.1  # wall: the longest a lockstep wait goes without looking at stop()
 RX_STATUS_PERIOD_S = 1.0  # wall: NAMED_VALUE_INT "RX_BAD" (dropped datagrams, all reasons)
 RX_LOG_PERIOD_S = 5.0  # wall: the log line of the drop counters, when they changed
 #: the SITL's logger: ``geoavoid sitl: ...`` lines (the CLI configures the one handler)
@@ -287,7 +288,10 @@ class Sitl:
                         self._previous_lpn_ms = None
                         self._waited = False
                         break
-                    self.poll(left, hold_after_ms=wait_stamp)
+                    # In slices: a signal's stop() interrupts select() only for it to be
+                    # retried with the time left (PEP 475), so a SIGTERM while the companion
+                    # is gone would wait out the whole lockstep timeout.
+                    self.poll(min(left, STOP_POLL_S), hold_after_ms=wait_stamp)
                 anchor_wall, anchor_sim = time.monotonic(), ap.t_s
             elif opts.lockstep and (ap.lockstep_engaged() or self._previous_lpn_ms is not None):
                 # Between two LOCAL_POSITION_NED the companion has nothing to answer: no
