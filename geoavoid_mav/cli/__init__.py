@@ -31,7 +31,38 @@ SUBCOMMAND_MODULES: tuple[str, ...] = (
 )
 
 
-def build_parser() -> argparse.ArgumentParser:
+#: The commands whose module registers only that one command: ``geoavoid sitl`` and
+#: ``geoavoid serve`` (the children of every ``geoavoid sim``) then import their own module
+#: alone, not all seven with their dependencies (~0.1 s of start-up each).
+_COMMAND_MODULES: dict[str, str] = {
+    "serve": "geoavoid_mav.cli.serve_cmd",
+    "sitl": "geoavoid_mav.cli.sitl_cmd",
+    "sim": "geoavoid_mav.cli.sim_cmd",
+    "campaign": "geoavoid_mav.cli.campaign_cmd",
+}
+
+
+def _command_of(argv: Sequence[str] | None) -> str | None:
+    """The subcommand named on the command line (the first word after the global options),
+    or None (no command, ``--help``/``--version``, or an option the parser must judge)."""
+    words = list(sys.argv[1:] if argv is None else argv)
+    i = 0
+    while i < len(words):
+        word = words[i]
+        if word == "--log-level":
+            i += 2
+        elif word.startswith("--log-level="):
+            i += 1
+        elif word.startswith("-"):
+            return None
+        else:
+            return word
+    return None
+
+
+def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """The parser; given the command line, only what its command needs (``_COMMAND_MODULES``:
+    the usage and errors of that command are the same, the other commands are not listed)."""
     parser = argparse.ArgumentParser(
         prog="geoavoid",
         description="Path tracking with geometric collision avoidance over MAVLink.",
@@ -42,7 +73,9 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"least level logged to stderr (default {DEFAULT_LEVEL})",
     )
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for name in SUBCOMMAND_MODULES:
+    command = _command_of(argv) if argv is not None else None
+    modules = (_COMMAND_MODULES[command],) if command in _COMMAND_MODULES else SUBCOMMAND_MODULES
+    for name in modules:
         importlib.import_module(name).register(subparsers)
     return parser
 
@@ -59,7 +92,8 @@ def report_error(error: GeoavoidError) -> ExitCode:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    words = sys.argv[1:] if argv is None else list(argv)
+    args = build_parser(words).parse_args(words)
     configure(args.log_level)
     try:
         return int(args.func(args))

@@ -246,10 +246,15 @@ class _Child:
         text = self.log_path.read_text(encoding="utf-8", errors="replace").splitlines()
         return "\n".join(text[-lines:])
 
-    def stop(self, timeout_s: float = STOP_TIMEOUT_S) -> int:
+    def terminate(self) -> None:
+        """SIGTERM, without waiting (:meth:`stop` waits)."""
         if self.proc.poll() is None:
             with contextlib.suppress(ProcessLookupError):
                 self.proc.send_signal(signal.SIGTERM)
+
+    def stop(self, timeout_s: float = STOP_TIMEOUT_S) -> int:
+        if self.proc.poll() is None:
+            self.terminate()
             try:
                 self.proc.wait(timeout=timeout_s)
             except subprocess.TimeoutExpired:
@@ -515,7 +520,11 @@ class _Flight:
             self.pump(0.1)
 
     def close(self) -> dict[str, Any]:
-        """Stop the service (its stats line is read), then the SITL; close the link."""
+        """Stop the service (its stats line is read) and the SITL; close the link. Both get
+        SIGTERM at once: the flight is over and each takes a tenth of a second or more to exit
+        (the SITL's lockstep wait notices within sitl.autopilot.runner.STOP_POLL_S)."""
+        self.service.terminate()
+        self.sitl.terminate()
         try:
             self.service.stop()
         finally:
