@@ -2,9 +2,11 @@
 
     python bench/bench_campaign.py                   # the 1000-scenario campaign, seed 1
     python bench/bench_campaign.py --n 40 --jobs 2   # a smaller one
+    python bench/bench_campaign.py --n 1000 --jobs 2 --executor dask   # a Dask LocalCluster
 
 The same code path as ``geoavoid campaign --n N --seed S``: scenarios flown on the batch
-simulator in chunks over ``--jobs`` worker processes, the report written to ``--out``.
+simulator in chunks over ``--jobs`` worker processes (``--executor dask``: a LocalCluster of
+``--jobs`` workers, or the scheduler at ``--address``), the report written to ``--out``.
 ``scenarios_per_s`` is per wall second; ``scenarios_per_cpu_s`` per CPU second of this process
 and its workers (the machine is shared, so the wall figure also counts waiting for a core).
 """
@@ -18,7 +20,13 @@ import time
 from pathlib import Path
 
 from geoavoid_mav.campaign.report import build_report, write_report
-from geoavoid_mav.campaign.runner import Progress, default_chunk, default_jobs, run_scenarios
+from geoavoid_mav.campaign.runner import (
+    Executor,
+    Progress,
+    default_chunk,
+    default_jobs,
+    run_scenarios,
+)
 
 
 def _cpu_s() -> float:
@@ -34,13 +42,16 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=None)
     parser.add_argument("--chunk", type=int, default=None)
     parser.add_argument("--out", default="geoavoid-campaign/bench-report.json")
+    parser.add_argument("--executor", choices=[e.value for e in Executor], default="local")
+    parser.add_argument("--address", default=None, help="Dask scheduler (--executor dask)")
     args = parser.parse_args()
     jobs = args.jobs or default_jobs()
     chunk = args.chunk or default_chunk(args.n, jobs)
     cpu0 = _cpu_s()
     t0 = time.monotonic()
     results = run_scenarios(args.seed, args.n, jobs=jobs, chunk=chunk,
-                            on_progress=Progress(args.n).update)  # on stderr
+                            on_progress=Progress(args.n).update,  # on stderr
+                            executor=Executor(args.executor), address=args.address)
     wall = time.monotonic() - t0
     cpu = _cpu_s() - cpu0
     report = build_report(results, n=args.n, seed=args.seed, jobs=jobs, chunk=chunk,
@@ -51,6 +62,7 @@ def main() -> None:
         "bench": "campaign",
         "n": args.n,
         "seed": args.seed,
+        "executor": args.executor,
         "jobs": jobs,
         "chunk": chunk,
         "wall_s": round(wall, 2),

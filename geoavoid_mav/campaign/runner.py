@@ -20,6 +20,8 @@ Expected: ``success`` for a feasible scenario, ``safe_stop`` for an infeasible-b
 
 from __future__ import annotations
 
+import contextlib
+import logging
 import math
 import multiprocessing
 import os
@@ -33,10 +35,11 @@ from typing import Any, TextIO
 import numpy as np
 
 from geoavoid_mav.campaign.scenarios import CampaignScenario, ScenarioClass, generate_scenario
-from geoavoid_mav.errors import ConfigError
+from geoavoid_mav.errors import ConfigError, FlightError, LinkError
 from geoavoid_mav.guidance import Mode
 from geoavoid_mav.sim.record import FlightRecord, StopCause
 from geoavoid_mav.sim.summary import Summary
+from geoavoid_mav.util.net import LOOPBACK
 
 MAX_DEFAULT_CHUNK = 500
 MIN_DEFAULT_CHUNK = 50
@@ -243,6 +246,18 @@ class Progress:
         self.stream.flush()
 
 
+class Executor(Enum):
+    """Where the chunks run (``geoavoid campaign --executor``; docs/campaign.md, Executors)."""
+
+    LOCAL = "local"  # a process pool on this machine (fork)
+    DASK = "dask"  # Dask distributed: a scheduler's workers, or a LocalCluster
+    RAY = "ray"  # named by the contract, not supported: a clear error
+
+
+#: Seconds to reach a Dask scheduler given by ``--address`` before exit 3.
+DASK_CONNECT_TIMEOUT_S = 10.0
+
+
 def run_scenarios(
     campaign_seed: int,
     n: int,
@@ -250,11 +265,23 @@ def run_scenarios(
     jobs: int,
     chunk: int,
     on_progress: Callable[[int, int], None] | None = None,
+    executor: Executor = Executor.LOCAL,
+    address: str | None = None,
 ) -> list[ScenarioResult]:
     """Fly scenarios 0..n-1 of the campaign; results in index order.
 
-    ``on_progress(done, unexpected)`` is called after each chunk.
+    ``on_progress(done, unexpected)`` is called after each chunk. ``executor`` DASK sends
+    the chunks to the Dask scheduler at ``address`` (its workers must have this package
+    installed), or without one to a LocalCluster of ``jobs`` single-threaded worker
+    processes on 127.0.0.1. A scenario's result depends on its seed alone, so every
+    executor gives the same results.
     """
+    if executor is Executor.RAY:
+        raise ConfigError(
+            "--executor ray: not supported; use --executor dask (docs/campaign.md, Executors)"
+        )
+    if address is not None and executor is not Executor.DASK:
+        raise ConfigError(f"--address: only with --executor dask, not {executor.value}")
     if n < 1:
         raise ConfigError(f"--n: expected at least 1 scenario, got {n}")
     if jobs < 1:
@@ -273,7 +300,9 @@ def run_scenarios(
         if on_progress is not None:
             on_progress(len(results), bad)
 
-    if jobs == 1 or len(work) == 1:
+    if executor is Executor.DASK:
+        _run_dask(work, jobs, address, collect)
+    elif jobs == 1 or len(work) == 1:
         for job in work:
             collect(_fly_chunk(job))
     else:
@@ -282,3 +311,41 @@ def run_scenarios(
                 collect(part)
     results.sort(key=lambda r: r.index)
     return results
+
+
+def _run_dask(
+    work: list[tuple[int, tuple[int, ...]]],
+    jobs: int,
+    address: str | None,
+    collect: Callable[[list[ScenarioResult]], None],
+) -> None:
+    """The chunks on Dask distributed: one task per chunk, collected as they finish."""
+    try:
+        from distributed import Client, LocalCluster, as_completed  # noqa: PLC0415 - optional
+    except ImportError:
+        raise ConfigError(
+            "--executor dask: Dask distributed is not installed "
+            "(pip install 'geoavoid-mav[cluster]')"
+        ) from None
+    with contextlib.ExitStack() as stack:
+        if address is None:
+            # Loopback only, no dashboard; one thread a worker: a chunk is CPU-bound numpy.
+            cluster = stack.enter_context(LocalCluster(
+                n_workers=jobs, threads_per_worker=1, processes=True, host=LOOPBACK,
+                dashboard_address=None, silence_logs=logging.ERROR,
+            ))
+            target: Any = cluster
+        else:
+            target = address
+        try:
+            client = stack.enter_context(Client(target, timeout=DASK_CONNECT_TIMEOUT_S))
+        except (OSError, TimeoutError, ValueError) as error:
+            raise LinkError(f"--address {address}: no Dask scheduler there ({error})") from None
+        # pure=False: two campaigns with the same chunks are two runs, not a cached result.
+        futures = client.map(_fly_chunk, work, pure=False)
+        for future in as_completed(futures):
+            try:
+                part = future.result()
+            except Exception as error:  # a worker lost or a task failed on it
+                raise FlightError(f"--executor dask: a chunk failed: {error!r}") from error
+            collect(part)

@@ -1,10 +1,12 @@
 """``geoavoid campaign --n N --seed S``: the safety campaign on the batch simulator.
 
 ``--n N --seed S`` flies scenarios 0..N-1 (geoavoid_mav.campaign.scenarios) in ``--jobs``
-processes, writes the JSON report (``--out``, default ./geoavoid-campaign/report.json) and the
-mission/world files of every scenario that did not end as expected (next to the report, in
+processes (``--executor dask``: on a Dask cluster, the scheduler at ``--address`` or a
+LocalCluster), writes the JSON report (``--out``, default ./geoavoid-campaign/report.json) and
+the mission/world files of every scenario that did not end as expected (next to the report, in
 failures/scenario-<i>/), and exits 0 when there was no collision and every feasible scenario
-succeeded, else 1 (the report is written either way).
+succeeded, else 1 (the report is written either way); 3 when the Dask scheduler cannot be
+reached.
 
 ``--seed S --replay I`` flies scenario I alone: writes its mission.yaml and world.yaml
 (``--out DIR``, default ./geoavoid-campaign/scenario-<I>/), flies them as read back from the
@@ -23,6 +25,7 @@ from pathlib import Path
 
 from geoavoid_mav.campaign.report import build_report, sim_command, write_report
 from geoavoid_mav.campaign.runner import (
+    Executor,
     Progress,
     ScenarioResult,
     default_chunk,
@@ -94,7 +97,8 @@ def _campaign(args: argparse.Namespace) -> int:
         raise ConfigError(f"--out {out}: is a directory, expected the report's file name")
     check_output_dir(out.parent, f"--out {out}")
     progress = Progress(n)
-    results = run_scenarios(args.seed, n, jobs=jobs, chunk=chunk, on_progress=progress.update)
+    results = run_scenarios(args.seed, n, jobs=jobs, chunk=chunk, on_progress=progress.update,
+                            executor=Executor(args.executor), address=args.address)
     failure_files = {
         r.index: write_scenario_files(generate_scenario(args.seed, r.index),
                                       out.parent / "failures" / f"scenario-{r.index}")
@@ -148,6 +152,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help=("report file (default ./geoavoid-campaign/report.json); with --replay the "
               "scenario's directory (default ./geoavoid-campaign/scenario-<I>)"),
     )
+    parser.add_argument(
+        "--executor", choices=[e.value for e in Executor], default=Executor.LOCAL.value,
+        help=("where the chunks run: local worker processes (default), dask (Dask "
+              "distributed: the scheduler at --address, else a LocalCluster of --jobs "
+              "workers; the 'cluster' extra), ray (not supported)"),
+    )
+    parser.add_argument("--address", metavar="URL",
+                        help="Dask scheduler, e.g. tcp://10.0.0.5:8786 (with --executor dask)")
     parser.add_argument("--replay", type=int, metavar="I",
                         help="fly scenario I of campaign S alone and write its files")
     parser.set_defaults(func=_run)
