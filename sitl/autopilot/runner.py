@@ -13,8 +13,8 @@ that reads the wall clock (``time.monotonic``):
   after a timeout it free-runs until a newer setpoint arrives, so a stopped client costs one
   timeout, not one per period). Otherwise it free-runs at ``free_run_speedup`` (20x).
   Before the first message from any peer arrives, the clock stays at 0 and a HEARTBEAT goes
-  out every wall second: the flight starts when its peers are there, so the same world, seed
-  and command sequence give the same truth, bit for bit.
+  out every ``PRESTART_HEARTBEAT_S`` (0.1 s) of wall time: the flight starts when its peers
+  are there, so the same world, seed and command sequence give the same truth, bit for bit.
 """
 
 from __future__ import annotations
@@ -54,6 +54,11 @@ PHYSICS_RATE_HZ = 1000
 INNER_CONTROL_RATE_HZ = 500
 MAX_LAG_S = 0.25
 STOP_POLL_S = 0.1  # wall: the longest a lockstep wait goes without looking at stop()
+#: wall: the HEARTBEAT period of a lockstep SITL before any peer has spoken. A udpin peer
+#: (``geoavoid serve``) learns the SITL's address from its first datagram, so one that binds
+#: just after a heartbeat would wait out the period (0.5 s on average at 1 s); these few
+#: datagrams stop at the first one received.
+PRESTART_HEARTBEAT_S = 0.1
 RX_STATUS_PERIOD_S = 1.0  # wall: NAMED_VALUE_INT "RX_BAD" (dropped datagrams, all reasons)
 RX_LOG_PERIOD_S = 5.0  # wall: the log line of the drop counters, when they changed
 #: the SITL's logger: ``geoavoid sitl: ...`` lines (the CLI configures the one handler)
@@ -263,7 +268,7 @@ class Sitl:
         if opts.lockstep:
             while not stopping() and self.received == 0:
                 ap.transport.send(ap.heartbeat())
-                deadline = time.monotonic() + 1.0
+                deadline = time.monotonic() + PRESTART_HEARTBEAT_S
                 while not stopping() and self.received == 0 and time.monotonic() < deadline:
                     self.poll(min(0.05, deadline - time.monotonic()))
         ap.start()
