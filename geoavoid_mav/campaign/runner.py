@@ -329,10 +329,11 @@ def _run_dask(
         ) from None
     with contextlib.ExitStack() as stack:
         if address is None:
-            # Loopback only, no dashboard; one thread a worker: a chunk is CPU-bound numpy.
+            # Loopback only, the scheduler's HTTP routes on a free port (its default 8787 may
+            # be another cluster's); one thread a worker: a chunk is CPU-bound numpy.
             cluster = stack.enter_context(LocalCluster(
-                n_workers=jobs, threads_per_worker=1, processes=True, host=LOOPBACK,
-                dashboard_address=None, silence_logs=logging.ERROR,
+                n_workers=min(jobs, len(work)), threads_per_worker=1, processes=True,
+                host=LOOPBACK, dashboard_address=f"{LOOPBACK}:0", silence_logs=logging.ERROR,
             ))
             target: Any = cluster
         else:
@@ -340,6 +341,8 @@ def _run_dask(
         try:
             client = stack.enter_context(Client(target, timeout=DASK_CONNECT_TIMEOUT_S))
         except (OSError, TimeoutError, ValueError) as error:
+            if address is None:
+                raise FlightError(f"--executor dask: the LocalCluster failed ({error})") from None
             raise LinkError(f"--address {address}: no Dask scheduler there ({error})") from None
         # pure=False: two campaigns with the same chunks are two runs, not a cached result.
         futures = client.map(_fly_chunk, work, pure=False)
