@@ -13,8 +13,8 @@ that reads the wall clock (``time.monotonic``):
   after a timeout it free-runs until a newer setpoint arrives, so a stopped client costs one
   timeout, not one per period). Otherwise it free-runs at ``free_run_speedup`` (20x).
   Before the first message from any peer arrives, the clock stays at 0 and a HEARTBEAT goes
-  out every wall second: the flight starts when its peers are there, so the same world, seed
-  and command sequence give the same truth, bit for bit.
+  out every ``PRESTART_HEARTBEAT_S`` (0.1 s) of wall time: the flight starts when its peers
+  are there, so the same world, seed and command sequence give the same truth, bit for bit.
 """
 
 from __future__ import annotations
@@ -53,6 +53,12 @@ CONTROL_RATE_HZ = 200  # the core's step: LOCAL_POSITION_NED every 4th, truth ev
 PHYSICS_RATE_HZ = 1000
 INNER_CONTROL_RATE_HZ = 500
 MAX_LAG_S = 0.25
+STOP_POLL_S = 0.1  # wall: the longest a lockstep wait goes without looking at stop()
+#: wall: the HEARTBEAT period of a lockstep SITL before any peer has spoken. A udpin peer
+#: (``geoavoid serve``) learns the SITL's address from its first datagram, so one that binds
+#: just after a heartbeat would wait out the period (0.5 s on average at 1 s); these few
+#: datagrams stop at the first one received.
+PRESTART_HEARTBEAT_S = 0.1
 RX_STATUS_PERIOD_S = 1.0  # wall: NAMED_VALUE_INT "RX_BAD" (dropped datagrams, all reasons)
 RX_LOG_PERIOD_S = 5.0  # wall: the log line of the drop counters, when they changed
 #: the SITL's logger: ``geoavoid sitl: ...`` lines (the CLI configures the one handler)
@@ -262,7 +268,7 @@ class Sitl:
         if opts.lockstep:
             while not stopping() and self.received == 0:
                 ap.transport.send(ap.heartbeat())
-                deadline = time.monotonic() + 1.0
+                deadline = time.monotonic() + PRESTART_HEARTBEAT_S
                 while not stopping() and self.received == 0 and time.monotonic() < deadline:
                     self.poll(min(0.05, deadline - time.monotonic()))
         ap.start()
@@ -287,7 +293,10 @@ class Sitl:
                         self._previous_lpn_ms = None
                         self._waited = False
                         break
-                    self.poll(left, hold_after_ms=wait_stamp)
+                    # In slices: a signal's stop() interrupts select() only for it to be
+                    # retried with the time left (PEP 475), so a SIGTERM while the companion
+                    # is gone would wait out the whole lockstep timeout.
+                    self.poll(min(left, STOP_POLL_S), hold_after_ms=wait_stamp)
                 anchor_wall, anchor_sim = time.monotonic(), ap.t_s
             elif opts.lockstep and (ap.lockstep_engaged() or self._previous_lpn_ms is not None):
                 # Between two LOCAL_POSITION_NED the companion has nothing to answer: no
