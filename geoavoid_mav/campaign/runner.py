@@ -1,10 +1,10 @@
 """Fly campaign scenarios on the batch simulator, in parallel chunks, and judge each outcome.
 
-Each chunk is one :func:`geoavoid_mav.sim.batch.run_batch` over many vehicles (vectorisation is where the
-speed is); chunks go to ``jobs`` worker processes. A scenario's result does not depend on its
-chunk: its seed is its own, the batch simulator draws its range noise, dropout and gusts from
-streams seeded by that seed alone (``sitl.dynamics.wind.VehicleStreams``), and it ends each
-vehicle's record at its own stop or time limit.
+Each chunk is one :func:`geoavoid_mav.sim.batch.run_batch` over many vehicles (vectorisation
+is where the speed is); chunks go to ``jobs`` worker processes. A scenario's result does not
+depend on its chunk: its seed is its own, the batch simulator draws its range noise, dropout
+and gusts from streams seeded by that seed alone (``sitl.dynamics.wind.VehicleStreams``), and
+it ends each vehicle's record at its own stop or time limit.
 
 Outcome rules (the summary is the shared scorer's, geoavoid_mav.sim.batch -> score_flight):
 
