@@ -35,6 +35,7 @@ from geoavoid_mav.frames import enu_from_ned, omega_enu_from_yawrate_ned, psi_en
 from geoavoid_mav.mavlink.link import LinkStats
 from geoavoid_mav.mavlink.messages import SERVICE_COMPONENT_ID, SYSTEM_ID
 from geoavoid_mav.mavlink.mission_items import f32
+from geoavoid_mav.mavlink.typed import Message
 from geoavoid_mav.service.config import ServiceConfig
 from geoavoid_mav.sim.kinematic import WorldObstacle
 from geoavoid_mav.tlog import TlogRecord, read_tlog
@@ -43,7 +44,6 @@ if TYPE_CHECKING:
     from geoavoid_mav.guidance import Obstacles
     from geoavoid_mav.service.runner import Service
 
-Message = mavlink.MAVLink_message
 #: the fields compared, in the order a disagreement names them
 SETPOINT_FIELDS: tuple[str, ...] = ("vx", "vy", "vz", "yaw_rate")
 PERCEIVED_SAMPLE_S = 0.2  # autopilot s between samples of the perceived obstacles

@@ -26,11 +26,11 @@ from typing import TYPE_CHECKING
 from geoavoid_mav.errors import LinkError, ProtocolError
 from geoavoid_mav.mavlink.command_spec import CommandSpec
 from geoavoid_mav.mavlink.messages import AUTOPILOT_COMPONENT_ID, SYSTEM_ID, mavlink
+from geoavoid_mav.mavlink.typed import Message
 
 if TYPE_CHECKING:
     from geoavoid_mav.mavlink.link import MessageLink
 
-Message = mavlink.MAVLink_message
 
 DEFAULT_RESEND_S = 0.5
 DEFAULT_RETRIES = 3

@@ -51,11 +51,10 @@ from geoavoid_mav.mavlink.messages import (
     AUTOPILOT_COMPONENT_ID,
     SERVICE_COMPONENT_ID,
     SYSTEM_ID,
-    mavlink,
     target_of,
 )
+from geoavoid_mav.mavlink.typed import Message
 
-Message = mavlink.MAVLink_message
 Callback = Callable[[Message], None]
 
 #: Sensor messages accepted from any component of the vehicle's system.

@@ -56,9 +56,9 @@ from geoavoid_mav.mavlink.messages import (
 )
 from geoavoid_mav.mavlink.profiles import AutopilotProfile, profile_for_autopilot
 from geoavoid_mav.mavlink.signing import SignatureFailure, SignatureVerifier, configure_encoder
+from geoavoid_mav.mavlink.typed import Message
 
 Address = tuple[str, int]
-Message = mavlink.MAVLink_message
 
 _UDP_MAX_DATAGRAM = 65535
 _MAX_READS_PER_CALL = 2048  # bounds one drain so a flood cannot starve the caller's loop

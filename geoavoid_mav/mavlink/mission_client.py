@@ -37,11 +37,11 @@ from typing import TYPE_CHECKING
 from geoavoid_mav.errors import ConfigError, LinkError, ProtocolError
 from geoavoid_mav.mavlink.messages import AUTOPILOT_COMPONENT_ID, SYSTEM_ID, mavlink
 from geoavoid_mav.mavlink.mission_items import MISSION_TYPE_MISSION, MissionItem
+from geoavoid_mav.mavlink.typed import Message
 
 if TYPE_CHECKING:
     from geoavoid_mav.mavlink.link import MessageLink
 
-Message = mavlink.MAVLink_message
 Progress = Callable[[int, int], None]
 
 DEFAULT_TIMEOUT_S = 1.0

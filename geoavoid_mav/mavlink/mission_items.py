@@ -58,8 +58,7 @@ from geoavoid_mav.frames import (
     ned_from_enu,
 )
 from geoavoid_mav.mavlink.messages import mavlink
-
-Message = mavlink.MAVLink_message
+from geoavoid_mav.mavlink.typed import Message
 
 MISSION_TYPE_MISSION = mavlink.MAV_MISSION_TYPE_MISSION
 FRAME_GLOBAL = mavlink.MAV_FRAME_GLOBAL

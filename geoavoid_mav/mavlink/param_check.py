@@ -28,8 +28,7 @@ from enum import Enum
 
 from geoavoid_mav.mavlink.link import MessageLink
 from geoavoid_mav.mavlink.messages import float32, mavlink, param_id_text
-
-Message = mavlink.MAVLink_message
+from geoavoid_mav.mavlink.typed import Message
 
 
 class CheckState(Enum):

@@ -48,8 +48,8 @@ from geoavoid_mav.mavlink.modes import (
     ModeTable,
     is_armed,
 )
+from geoavoid_mav.mavlink.typed import Message
 
-Message = mavlink.MAVLink_message
 Target = tuple[int, int]
 _AUTOPILOT = (SYSTEM_ID, AUTOPILOT_COMPONENT_ID)
 

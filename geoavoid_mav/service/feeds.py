@@ -21,9 +21,9 @@ from geoavoid_mav.files import Home
 from geoavoid_mav.files.mission import Frame
 from geoavoid_mav.guidance import Obstacles
 from geoavoid_mav.mavlink.link import MessageLink
-from geoavoid_mav.mavlink.messages import mavlink
 from geoavoid_mav.mavlink.mission_client import MissionDownload, TransferState
 from geoavoid_mav.mavlink.mission_items import mission_from_items
+from geoavoid_mav.mavlink.typed import Message
 from geoavoid_mav.perception import (
     Perception,
     PerceptionConfig,
@@ -31,8 +31,6 @@ from geoavoid_mav.perception import (
 )
 from geoavoid_mav.service.machine import MissionStatus
 from geoavoid_mav.service.ports import LoadedMission
-
-Message = mavlink.MAVLink_message
 
 PATH_SAMPLE_STEP_M = 0.25  # the drawn path's resolution
 

@@ -8,11 +8,11 @@ import math
 
 from geoavoid_mav.logsetup import get_logger
 from geoavoid_mav.mavlink.messages import SERVICE_COMPONENT_ID, SYSTEM_ID, mavlink, param_id_text
+from geoavoid_mav.mavlink.typed import Message
 from geoavoid_mav.service.machine import RESTING_PHASES, Inputs, MachineState, can_start
 from geoavoid_mav.service.params import PARAM_SPECS, ParamSpec, ParamStore
 from geoavoid_mav.service.telemetry import Announcer, MessageSink
 
-Message = mavlink.MAVLink_message
 _log = get_logger("serve")
 _PARAM_BY_NAME: dict[str, ParamSpec] = {spec.name: spec for spec in PARAM_SPECS}
 

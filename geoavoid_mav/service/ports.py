@@ -7,11 +7,9 @@ from dataclasses import dataclass
 from typing import Protocol
 
 from geoavoid_mav.guidance import Obstacles
-from geoavoid_mav.mavlink.messages import mavlink
+from geoavoid_mav.mavlink.typed import Message
 from geoavoid_mav.path import ReferencePath
 from geoavoid_mav.service.machine import MissionStatus, OnArrival
-
-Message = mavlink.MAVLink_message
 
 
 class Notifier(Protocol):

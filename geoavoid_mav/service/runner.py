@@ -27,6 +27,7 @@ from geoavoid_mav.mavlink.messages import mavlink
 from geoavoid_mav.mavlink.modes import FlightMode
 from geoavoid_mav.mavlink.profiles import profile_for_autopilot
 from geoavoid_mav.mavlink.signing import load_signing_key
+from geoavoid_mav.mavlink.typed import Message
 from geoavoid_mav.service.config import ServiceConfig
 from geoavoid_mav.service.flight import Flight
 from geoavoid_mav.service.ground import for_me, on_param
@@ -41,7 +42,6 @@ from geoavoid_mav.service.telemetry import Announcer
 if TYPE_CHECKING:
     from geoavoid_mav.service.visual import RerunSink
 
-Message = mavlink.MAVLink_message
 SHUTDOWN_GRACE_S = 1.5  # SIGTERM: hold, then exit within 2 s
 #: Datagrams parsed per receive call: between two calls the loop checks its tick deadline, so
 #: a flood of other messages (2 000/s in the latency bench) never holds a setpoint back for

@@ -12,10 +12,8 @@ from __future__ import annotations
 import collections
 from dataclasses import dataclass
 
-from geoavoid_mav.mavlink.messages import mavlink
+from geoavoid_mav.mavlink.typed import Message
 from geoavoid_mav.service.ports import ObstacleFeed
-
-Message = mavlink.MAVLink_message
 
 #: Scans of one sender (system, component) received but not yet through perception (each
 #: waits at most for the next answer); beyond this that sender's oldest is dropped and counted

@@ -18,11 +18,11 @@ from geoavoid_mav.mavlink.link import MavlinkLink
 from geoavoid_mav.mavlink.messages import mavlink
 from geoavoid_mav.mavlink.param_check import CheckState, ParamCeilingCheck
 from geoavoid_mav.mavlink.profiles import AutopilotProfile
+from geoavoid_mav.mavlink.typed import Message
 from geoavoid_mav.service.config import ServiceConfig
 from geoavoid_mav.service.machine import Action, CommandStatus
 from geoavoid_mav.service.telemetry import Announcer
 
-Message = mavlink.MAVLink_message
 Target = tuple[int, int]
 
 

@@ -12,9 +12,7 @@ import math
 from dataclasses import dataclass, replace
 
 from geoavoid_mav.frames import enu_from_ned, psi_enu_from_yaw_ned
-from geoavoid_mav.mavlink.messages import mavlink
-
-Message = mavlink.MAVLink_message
+from geoavoid_mav.mavlink.typed import Message
 
 
 @dataclass(frozen=True, slots=True)
