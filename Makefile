@@ -22,17 +22,20 @@ demo: $(STAMP)
 # (pytest-xdist), tests dealt one by one, a module with a module-scoped fixture kept together.
 test: $(STAMP)
 	$(PY) -m ruff check .
+	$(PY) -m mypy
 	$(PY) -m pytest -q -n 2 --dist loadgroup
 
 # The unit tier alone: pure, no sockets or processes; under a minute on 2 cores.
 test-fast: $(STAMP)
 	$(PY) -m pytest -q -m unit
 
+# ruff, then mypy on geoavoid_mav/ (pyproject.toml [tool.mypy]).
 lint: $(STAMP)
 	$(PY) -m ruff check .
+	$(PY) -m mypy
 
 bench: $(STAMP)
 	@for script in bench/bench_*.py; do $(PY) $$script; done
 
 clean:
-	rm -rf $(VENV) geoavoid-demo geoavoid-campaign .pytest_cache .ruff_cache
+	rm -rf $(VENV) geoavoid-demo geoavoid-campaign .pytest_cache .ruff_cache .mypy_cache

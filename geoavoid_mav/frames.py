@@ -47,7 +47,7 @@ def wrap_pi(angle_rad: FloatOrArray) -> FloatOrArray:
             wrapped -= TWO_PI
         elif wrapped <= -math.pi:
             wrapped += TWO_PI
-        return wrapped  # type: ignore[return-value]
+        return wrapped
     return math.pi - np.mod(math.pi - np.asarray(angle_rad, dtype=np.float64), TWO_PI)
 
 
@@ -135,6 +135,8 @@ def local_ned_from_geodetic(
     dlon_deg = (np.asarray(lon_deg) - home_lon_deg + 180.0) % 360.0 - 180.0
     y_ned = np.radians(dlon_deg) * r_east
     z_ned = home_alt_m - np.asarray(alt_m)
+    # mypy checks the body once per constraint of FloatOrArray, and each return is right for
+    # one of them only (np.ndim says which at run time): hence one ignore per return.
     if np.ndim(x_ned) == 0:
         return float(x_ned), float(y_ned), float(z_ned)  # type: ignore[return-value]
     return x_ned, y_ned, z_ned  # type: ignore[return-value]
@@ -154,6 +156,7 @@ def geodetic_from_local_ned(
     lon = home_lon_deg + np.degrees(np.asarray(y_ned_m) / r_east)
     lon = (lon + 180.0) % 360.0 - 180.0
     alt = home_alt_m - np.asarray(z_ned_m)
+    # As in local_ned_from_geodetic: each return fits one constraint of FloatOrArray.
     if np.ndim(lat) == 0:
         return float(lat), float(lon), float(alt)  # type: ignore[return-value]
     return lat, lon, alt  # type: ignore[return-value]

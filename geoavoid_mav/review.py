@@ -25,7 +25,7 @@ import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -35,7 +35,12 @@ from geoavoid_mav.frames import enu_from_ned, omega_enu_from_yawrate_ned, psi_en
 from geoavoid_mav.mavlink.link import LinkStats
 from geoavoid_mav.mavlink.messages import SERVICE_COMPONENT_ID, SYSTEM_ID
 from geoavoid_mav.mavlink.mission_items import f32
-from geoavoid_mav.mavlink.typed import Message
+from geoavoid_mav.mavlink.typed import (
+    Attitude,
+    LocalPositionNed,
+    Message,
+    SetPositionTargetLocalNed,
+)
 from geoavoid_mav.service.config import ServiceConfig
 from geoavoid_mav.sim.kinematic import WorldObstacle
 from geoavoid_mav.tlog import TlogRecord, read_tlog
@@ -63,7 +68,7 @@ class Setpoint:
     yaw_rate: float
 
     @classmethod
-    def of(cls, msg: Message) -> Setpoint:
+    def of(cls, msg: SetPositionTargetLocalNed) -> Setpoint:
         return cls(
             int(msg.time_boot_ms), f32(msg.vx), f32(msg.vy), f32(msg.vz), f32(msg.yaw_rate)
         )
@@ -84,7 +89,8 @@ class ReplayLink:
 
     def send(self, msg: Message) -> None:
         if msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
-            self.setpoints.append(Setpoint.of(msg))
+            # cast: its type name was checked just above
+            self.setpoints.append(Setpoint.of(cast(SetPositionTargetLocalNed, msg)))
 
     def heartbeat_due(self, now_s: float) -> bool:
         return now_s - self._heartbeat_s >= 1.0
@@ -183,6 +189,9 @@ def replay_flight(
 
     clock = [0.0]
     link = ReplayLink()
+    # ReplayLink stands in for the MavlinkLink build_service takes (mav, ids, stats, send,
+    # recv, heartbeat: what the service uses) without subclassing it; the service has no
+    # link Protocol of its own yet, so the nominal type does not match.
     service = build_service(
         config, link=link, wall_clock=lambda: clock[0]  # type: ignore[arg-type]
     )
@@ -207,7 +216,7 @@ def replay_flight(
     named: list[tuple[int, str, float]] = []
     clusters: list[_Cluster] = []
     sampled_t_s = -math.inf
-    attitude: Message | None = None
+    attitude: Attitude | None = None
     for record in records:
         msg = record.msg
         kind = msg.get_type()
@@ -259,7 +268,7 @@ def replay_flight(
     )
 
 
-def _track(track: Track, lpn: Message, attitude: Message | None) -> None:
+def _track(track: Track, lpn: LocalPositionNed, attitude: Attitude | None) -> None:
     x, y, _ = enu_from_ned(float(lpn.x), float(lpn.y), float(lpn.z))
     vx, vy, _ = enu_from_ned(float(lpn.vx), float(lpn.vy), float(lpn.vz))
     track.t_s.append(int(lpn.time_boot_ms) / 1000.0)
@@ -350,7 +359,9 @@ def review_report(replay: Replay, out_dir: Path, title: str) -> tuple[Path, Path
     )
     scenario = KinematicScenario(
         name=title,
-        reference=mission.reference,
+        # ignore: as in service/guide.py (guidance.types.Reference is narrower than
+        # ReferencePath's read-only length_m and overloaded sample()).
+        reference=mission.reference,  # type: ignore[arg-type]
         start_xy_m=(float(columns["x_m"][0]), float(columns["y_m"][0])),
         start_psi_rad=float(columns["psi_rad"][0]),
         target_xy_m=mission.target_xy_m,

@@ -46,6 +46,7 @@ class CommandSpec:
         if len(values) > 7:
             raise ValueError(f"{command_name(command_id)}: {len(values)} params, at most 7")
         values.extend([0.0] * (7 - len(values)))
+        # padded to exactly seven just above: mypy cannot count the list into the 7-tuple
         return cls(int(command_id), tuple(values), target)  # type: ignore[arg-type]
 
     @property

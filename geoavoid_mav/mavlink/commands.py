@@ -21,12 +21,12 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from enum import IntEnum
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, cast
 
 from geoavoid_mav.errors import LinkError, ProtocolError
 from geoavoid_mav.mavlink.command_spec import CommandSpec
 from geoavoid_mav.mavlink.messages import AUTOPILOT_COMPONENT_ID, SYSTEM_ID, mavlink
-from geoavoid_mav.mavlink.typed import Message
+from geoavoid_mav.mavlink.typed import CommandAck, Message
 
 if TYPE_CHECKING:
     from geoavoid_mav.mavlink.link import MessageLink
@@ -261,6 +261,7 @@ class CommandSender:
         """Feed any received message; a matching COMMAND_ACK updates its command (returned)."""
         if msg.get_type() != "COMMAND_ACK":
             return None
+        msg = cast(CommandAck, msg)  # its type name was checked just above
         # MAVLink 2 ACKs name who they answer; 0 (a MAVLink 1 sender) means anyone.
         ack_system = int(getattr(msg, "target_system", 0))
         ack_component = int(getattr(msg, "target_component", 0))

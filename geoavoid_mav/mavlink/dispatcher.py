@@ -46,6 +46,7 @@ import statistics
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from enum import Enum
+from typing import Literal, cast, overload
 
 from geoavoid_mav.mavlink.messages import (
     AUTOPILOT_COMPONENT_ID,
@@ -53,7 +54,17 @@ from geoavoid_mav.mavlink.messages import (
     SYSTEM_ID,
     target_of,
 )
-from geoavoid_mav.mavlink.typed import Message
+from geoavoid_mav.mavlink.typed import (
+    Attitude,
+    EstimatorStatus,
+    GlobalPositionInt,
+    GpsGlobalOrigin,
+    Heartbeat,
+    HomePosition,
+    LocalPositionNed,
+    Message,
+    ObstacleDistance,
+)
 
 Callback = Callable[[Message], None]
 
@@ -127,6 +138,7 @@ def _check_attitude(msg: Message) -> str | None:
 
 
 def _check_global_position(msg: Message) -> str | None:
+    msg = cast(GlobalPositionInt, msg)  # _VALIDATORS calls it for this type only
     if not -900_000_000 <= int(msg.lat) <= 900_000_000:
         return "lat out of range"
     if not -1_800_000_000 <= int(msg.lon) <= 1_800_000_000:
@@ -135,6 +147,7 @@ def _check_global_position(msg: Message) -> str | None:
 
 
 def _check_obstacle_distance(msg: Message) -> str | None:
+    msg = cast(ObstacleDistance, msg)  # _VALIDATORS calls it for this type only
     if int(msg.max_distance) <= int(msg.min_distance):
         return "max_distance <= min_distance"
     increment = float(msg.increment_f) if msg.increment_f else float(msg.increment)
@@ -350,6 +363,25 @@ class Dispatcher:
     @property
     def out_of_order_total(self) -> int:
         return sum(self._out_of_order.values())
+
+    # The message types the code reads fields of, typed by name (geoavoid_mav/mavlink/typed.py):
+    # the dispatcher keys the newest message by its get_type(), so the name is its type.
+    @overload
+    def latest(self, msg_type: Literal["HEARTBEAT"]) -> Heartbeat | None: ...
+    @overload
+    def latest(self, msg_type: Literal["LOCAL_POSITION_NED"]) -> LocalPositionNed | None: ...
+    @overload
+    def latest(self, msg_type: Literal["ATTITUDE"]) -> Attitude | None: ...
+    @overload
+    def latest(self, msg_type: Literal["GLOBAL_POSITION_INT"]) -> GlobalPositionInt | None: ...
+    @overload
+    def latest(self, msg_type: Literal["HOME_POSITION"]) -> HomePosition | None: ...
+    @overload
+    def latest(self, msg_type: Literal["GPS_GLOBAL_ORIGIN"]) -> GpsGlobalOrigin | None: ...
+    @overload
+    def latest(self, msg_type: Literal["ESTIMATOR_STATUS"]) -> EstimatorStatus | None: ...
+    @overload
+    def latest(self, msg_type: str) -> Message | None: ...
 
     def latest(self, msg_type: str) -> Message | None:
         """The newest accepted message of a type, or None."""

@@ -45,7 +45,7 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from enum import Enum
-from typing import Any, Protocol
+from typing import Any, Protocol, cast
 
 from geoavoid_mav.errors import ConfigError, LinkError
 from geoavoid_mav.mavlink.messages import (
@@ -56,7 +56,7 @@ from geoavoid_mav.mavlink.messages import (
 )
 from geoavoid_mav.mavlink.profiles import AutopilotProfile, profile_for_autopilot
 from geoavoid_mav.mavlink.signing import SignatureFailure, SignatureVerifier, configure_encoder
-from geoavoid_mav.mavlink.typed import Message
+from geoavoid_mav.mavlink.typed import Heartbeat, Message
 
 Address = tuple[str, int]
 
@@ -670,6 +670,7 @@ class MavlinkLink:
                         and msg.get_srcComponent() == self.target_component
                     ):
                         kept.append(msg)
+                        msg = cast(Heartbeat, msg)  # its type name was checked just above
                         return AutopilotInfo(
                             system_id=msg.get_srcSystem(),
                             component_id=msg.get_srcComponent(),

@@ -32,12 +32,18 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Sequence
 from enum import Enum
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, cast
 
 from geoavoid_mav.errors import ConfigError, LinkError, ProtocolError
 from geoavoid_mav.mavlink.messages import AUTOPILOT_COMPONENT_ID, SYSTEM_ID, mavlink
 from geoavoid_mav.mavlink.mission_items import MISSION_TYPE_MISSION, MissionItem
-from geoavoid_mav.mavlink.typed import Message
+from geoavoid_mav.mavlink.typed import (
+    Message,
+    MissionAck,
+    MissionCount,
+    MissionItemMessage,
+    MissionRequest,
+)
 
 if TYPE_CHECKING:
     from geoavoid_mav.mavlink.link import MessageLink
@@ -210,6 +216,7 @@ class MissionDownload(_Transfer):
             return False
         now = self._now(now_s)
         if kind == "MISSION_ACK":
+            msg = cast(MissionAck, msg)  # its type name was checked just above
             if int(msg.type) != MISSION_ACCEPTED:
                 where = "before MISSION_COUNT" if self._count is None else (
                     f"at seq {len(self._items)} of {self._count}"
@@ -218,12 +225,12 @@ class MissionDownload(_Transfer):
             return True
         if kind == "MISSION_COUNT":
             if self._count is None:
-                self._count = int(msg.count)
+                self._count = int(cast(MissionCount, msg).count)  # type name checked above
                 self._next(now)
             return True
         if self._count is None:
             return True
-        seq = int(msg.seq)
+        seq = int(cast(MissionItemMessage, msg).seq)  # the two item types are what is left
         if seq == len(self._items) and seq < self._count:
             try:
                 item = MissionItem.from_message(msg)
@@ -328,7 +335,7 @@ class MissionUpload(_Transfer):
         now = self._now(now_s)
         self._last_activity_s = now
         if kind == "MISSION_ACK":
-            result = int(msg.type)
+            result = int(cast(MissionAck, msg).type)  # its type name was checked just above
             if result != MISSION_ACCEPTED and self._last_item_resends:
                 self._fail(
                     f"no MISSION_ACK for the last item; the repeated item got "
@@ -345,7 +352,7 @@ class MissionUpload(_Transfer):
             else:
                 self.state = TransferState.DONE
             return True
-        seq = int(msg.seq)
+        seq = int(cast(MissionRequest, msg).seq)  # MISSION_REQUEST(_INT): what is left
         if not 0 <= seq < len(self._items):
             self._fail(f"vehicle asked for seq {seq}, the mission has {len(self._items)} items")
             self._send_ack(MISSION_OPERATION_CANCELLED)
@@ -478,9 +485,10 @@ def clear_mission(
                     and msg.get_srcSystem() == target[0]
                     and int(getattr(msg, "mission_type", 0)) == mission_type
                 ):
-                    if int(msg.type) != MISSION_ACCEPTED:
+                    ack = cast(MissionAck, msg)  # its type name was checked just above
+                    if int(ack.type) != MISSION_ACCEPTED:
                         raise ProtocolError(
-                            f"mission clear refused: {mission_result_name(msg.type)}"
+                            f"mission clear refused: {mission_result_name(ack.type)}"
                         )
                     return
     raise LinkError(f"mission clear: no MISSION_ACK from {target} after {retries + 1} tries")

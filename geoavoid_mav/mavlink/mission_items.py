@@ -38,6 +38,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, fields, replace
+from typing import Any, cast
 
 import numpy as np
 
@@ -58,7 +59,7 @@ from geoavoid_mav.frames import (
     ned_from_enu,
 )
 from geoavoid_mav.mavlink.messages import mavlink
-from geoavoid_mav.mavlink.typed import Message
+from geoavoid_mav.mavlink.typed import HomePosition, Message, MissionItemMessage
 
 MISSION_TYPE_MISSION = mavlink.MAV_MISSION_TYPE_MISSION
 FRAME_GLOBAL = mavlink.MAV_FRAME_GLOBAL
@@ -154,13 +155,17 @@ def stored_alike(
     params outside ``waypoint_params_kept`` (the autopilot profile's) are not compared: see
     :func:`waypoint_params_lost` for what that loses."""
     if sent.command == mavlink.MAV_CMD_NAV_WAYPOINT:
-        dropped = {n: getattr(sent, n) for n in _PARAMS if n not in waypoint_params_kept}
+        # Any: replace() cannot see that the names are only the float fields param1..param4.
+        dropped: dict[str, Any] = {
+            n: getattr(sent, n) for n in _PARAMS if n not in waypoint_params_kept
+        }
         read = replace(read, **dropped)
     if not _has_location(sent.command) or _FRAME_OF_INT.get(sent.frame, sent.frame) == read.frame:
         read = replace(read, frame=sent.frame)
     for name in _PARAMS:
         if math.isnan(getattr(sent, name)) and getattr(read, name) == 0.0:
-            read = replace(read, **{name: math.nan})
+            nan_param: dict[str, Any] = {name: math.nan}  # Any: as `dropped` above
+            read = replace(read, **nan_param)
     if abs(sent.z - read.z) < ALTITUDE_STEP_M + _ALTITUDE_FLOAT_SLACK_M or _same(sent.z, read.z):
         read = replace(read, z=sent.z)
     return sent == replace(read, current=sent.current)
@@ -262,6 +267,7 @@ class MissionItem:
         Raises ValueError naming the field when a legacy x/y is not finite or overflows int32.
         """
         kind = msg.get_type()
+        msg = cast(MissionItemMessage, msg)  # both item types are; any other is refused below
         if kind == "MISSION_ITEM_INT":
             x, y = int(msg.x), int(msg.y)
         elif kind == "MISSION_ITEM":
@@ -352,6 +358,7 @@ def home_from_message(msg: Message) -> Home:
     kind = msg.get_type()
     if kind not in ("HOME_POSITION", "GPS_GLOBAL_ORIGIN"):
         raise ValueError(f"{kind} carries no home position")
+    msg = cast(HomePosition, msg)  # HOME_POSITION, or GPS_GLOBAL_ORIGIN with the same fields
     lat, lon, alt_m = int(msg.latitude) / 1e7, int(msg.longitude) / 1e7, int(msg.altitude) / 1e3
     if not -90.0 <= lat <= 90.0:
         raise ConfigError(f"{kind}.latitude: {lat:g} degrees out of range")

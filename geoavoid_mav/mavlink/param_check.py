@@ -25,10 +25,11 @@ import math
 import time
 from collections.abc import Callable
 from enum import Enum
+from typing import cast
 
 from geoavoid_mav.mavlink.link import MessageLink
 from geoavoid_mav.mavlink.messages import float32, mavlink, param_id_text
-from geoavoid_mav.mavlink.typed import Message
+from geoavoid_mav.mavlink.typed import Message, ParamValue
 
 
 class CheckState(Enum):
@@ -140,6 +141,7 @@ class ParamCeilingCheck:
             return False
         if self._target[1] not in (0, msg.get_srcComponent()):
             return False
+        msg = cast(ParamValue, msg)  # its type name was checked above
         if param_id_text(msg.param_id) != self.name:
             return False
         value = float(msg.param_value)

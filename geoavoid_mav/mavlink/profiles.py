@@ -33,7 +33,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import Enum
-from typing import Protocol
+from typing import Protocol, cast
 
 from geoavoid_mav.errors import ConfigError, LinkError
 from geoavoid_mav.mavlink.command_spec import CommandSpec
@@ -48,7 +48,7 @@ from geoavoid_mav.mavlink.modes import (
     ModeTable,
     is_armed,
 )
-from geoavoid_mav.mavlink.typed import Message
+from geoavoid_mav.mavlink.typed import Heartbeat, Message
 
 Target = tuple[int, int]
 _AUTOPILOT = (SYSTEM_ID, AUTOPILOT_COMPONENT_ID)
@@ -167,7 +167,10 @@ class _CommonProfile:
 
     def _custom_mode(self, heartbeat: Message) -> int | None:
         """custom_mode of a heartbeat from this autopilot type with custom modes enabled."""
-        if heartbeat.get_type() != "HEARTBEAT" or int(heartbeat.autopilot) != self.autopilot:
+        if heartbeat.get_type() != "HEARTBEAT":
+            return None
+        heartbeat = cast(Heartbeat, heartbeat)  # its type name was checked just above
+        if int(heartbeat.autopilot) != self.autopilot:
             return None
         if not int(heartbeat.base_mode) & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             return None
@@ -184,7 +187,10 @@ class _CommonProfile:
         return "UNKNOWN" if word is None else self.modes.name(word)
 
     def is_armed(self, heartbeat: Message) -> bool:
-        return heartbeat.get_type() == "HEARTBEAT" and is_armed(int(heartbeat.base_mode))
+        # cast: the type name is checked first (the `and` reads base_mode only for a HEARTBEAT)
+        return heartbeat.get_type() == "HEARTBEAT" and is_armed(
+            int(cast(Heartbeat, heartbeat).base_mode)
+        )
 
     def is_offboard(self, heartbeat: Message) -> bool:
         """PX4 OFFBOARD / ArduPilot GUIDED, as the heartbeat shows it."""
@@ -240,10 +246,12 @@ class Px4Profile(_CommonProfile):
     offboard_loss_param = "COM_OF_LOSS_T"
     # PX4 1.15.4 keeps a NAV_WAYPOINT's hold time (param1), acceptance radius (param2) and yaw
     # (param4), not param3: example 2's fillet radius 1.5 m was read back 0.
-    waypoint_params_kept = ("param1", "param2", "param4")
+    waypoint_params_kept: tuple[str, ...] = ("param1", "param2", "param4")
     # OFFBOARD velocity goes straight to mc_pos_control (no flight-task smoothing): its
     # velocity PID is the response (ShapingLaw.VELOCITY_PD).
-    response = ResponseParams(ShapingLaw.VELOCITY_PD, "MPC_XY_VEL_P_ACC", "MPC_XY_VEL_D_ACC")
+    response: ResponseParams | None = ResponseParams(
+        ShapingLaw.VELOCITY_PD, "MPC_XY_VEL_P_ACC", "MPC_XY_VEL_D_ACC"
+    )
 
     def takeoff(
         self, altitude_m: float, home_alt_amsl_m: float | None = None, target: Target = _AUTOPILOT
@@ -267,8 +275,10 @@ class ArduPilotProfile(_CommonProfile):
     home_item_at_seq0 = True
     hold_modes = frozenset({FlightMode.HOLD, FlightMode.BRAKE})
     offboard_loss_param = "GUID_TIMEOUT"
-    waypoint_params_kept = ("param1",)
-    response = ResponseParams(ShapingLaw.ACCEL_OVER_JERK, "WPNAV_ACCEL", "PSC_JERK_XY", 0.01)
+    waypoint_params_kept: tuple[str, ...] = ("param1",)
+    response: ResponseParams | None = ResponseParams(
+        ShapingLaw.ACCEL_OVER_JERK, "WPNAV_ACCEL", "PSC_JERK_XY", 0.01
+    )
 
     def __init__(self, hold_mode: FlightMode = FlightMode.BRAKE) -> None:
         """``hold_mode`` BRAKE by default: it holds position and altitude with no pilot.

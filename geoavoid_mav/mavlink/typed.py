@@ -98,8 +98,11 @@ class GpsGlobalOrigin(Message, Protocol):
 
 
 class HomePosition(Message, Protocol):
-    """HOME_POSITION (#242): degE7, millimetres AMSL."""
+    """HOME_POSITION (#242): degE7, millimetres AMSL; x, y, z metres in the local NED frame."""
 
+    x: float
+    y: float
+    z: float
     latitude: int
     longitude: int
     altitude: int
@@ -109,6 +112,7 @@ class EstimatorStatus(Message, Protocol):
     """ESTIMATOR_STATUS (#230): accuracies in metres."""
 
     time_usec: int
+    flags: int
     pos_horiz_accuracy: float
 
 
@@ -200,8 +204,9 @@ class MissionAck(Message, Protocol):
     mission_type: int
 
 
-class MissionItemInt(Message, Protocol):
-    """MISSION_ITEM_INT (#73): x, y in degE7 for global frames (MISSION_ITEM: float degrees)."""
+class MissionItemMessage(Message, Protocol):
+    """MISSION_ITEM_INT (#73) or the legacy MISSION_ITEM (#39): x, y are int32 (degE7 for global
+    frames) in the first, float (degrees) in the second; the code converts either way."""
 
     seq: int
     frame: int
@@ -212,8 +217,8 @@ class MissionItemInt(Message, Protocol):
     param2: float
     param3: float
     param4: float
-    x: int
-    y: int
+    x: float
+    y: float
     z: float
     mission_type: int
 

@@ -159,20 +159,20 @@ def fillet_problems(
     pts = np.asarray(points_xy_m, dtype=np.float64).reshape(n, 2)
     radii = np.asarray(turn_radii_m, dtype=np.float64).reshape(n)
     finite = np.all(np.isfinite(pts), axis=1)
-    for i in np.flatnonzero(~finite):
-        problems.append((int(i), f"coordinates must be finite numbers, got {tuple(pts[i])}"))
+    for bad in np.flatnonzero(~finite):
+        problems.append((int(bad), f"coordinates must be finite numbers, got {tuple(pts[bad])}"))
     far = finite & np.any(np.abs(pts) > MAX_COORDINATE_M, axis=1)
-    for i in np.flatnonzero(far):
+    for bad in np.flatnonzero(far):
         problems.append(
-            (int(i), f"coordinates must be within {MAX_COORDINATE_M:.0e} m of the origin, "
-             f"got ({pts[i, 0]:g}, {pts[i, 1]:g})")
+            (int(bad), f"coordinates must be within {MAX_COORDINATE_M:.0e} m of the origin, "
+             f"got ({pts[bad, 0]:g}, {pts[bad, 1]:g})")
         )
     if problems:
         return problems
     seg = np.diff(pts, axis=0)
     seg_len = np.hypot(seg[:, 0], seg[:, 1])
-    for j in np.flatnonzero(seg_len < _MIN_SEGMENT_M):
-        problems.append((int(j) + 1, f"is the same point as waypoint {int(j)}"))
+    for dup in np.flatnonzero(seg_len < _MIN_SEGMENT_M):
+        problems.append((int(dup) + 1, f"is the same point as waypoint {int(dup)}"))
     for i in range(1, n - 1):
         if not math.isfinite(radii[i]) or radii[i] < 0.0:
             problems.append((i, f"turn radius must be >= 0 m, got {radii[i]:g}"))
@@ -372,9 +372,9 @@ class ReferencePath:
         s = np.minimum(np.maximum(s, 0.0), self.length_m)
         index = self._segment_index(s)
         ds = np.minimum(np.maximum(s - self._s0[index], 0.0), self._len[index])
-        kappa = self._kappa[index]
-        x, y, psi = _evaluate(self._x0[index], self._y0[index], self._psi0[index], kappa, ds)
-        return PathPoint(x, y, psi, kappa)
+        kappas = self._kappa[index]
+        xs, ys, psis = _evaluate(self._x0[index], self._y0[index], self._psi0[index], kappas, ds)
+        return PathPoint(xs, ys, psis, kappas)
 
     def _sample_one(self, s: float) -> tuple[float, float, float, float]:
         """``sample`` for one arc length, in plain floats: the same clamp, segment choice and

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import cast
 
 import numpy as np
 
@@ -23,7 +24,7 @@ from geoavoid_mav.guidance import Obstacles
 from geoavoid_mav.mavlink.link import MessageLink
 from geoavoid_mav.mavlink.mission_client import MissionDownload, TransferState
 from geoavoid_mav.mavlink.mission_items import mission_from_items
-from geoavoid_mav.mavlink.typed import Message
+from geoavoid_mav.mavlink.typed import DistanceSensor, GpsGlobalOrigin, Message, ObstacleDistance
 from geoavoid_mav.perception import (
     Perception,
     PerceptionConfig,
@@ -52,7 +53,9 @@ class PerceptionFeed:
         """Take one scan seen from the pose (ENU) at autopilot time ``t_s``."""
         pose = PoseEnu(t_s=t_s, x_m=x_m, y_m=y_m, psi_rad=psi_rad)
         source = msg.get_srcSystem() * 256 + msg.get_srcComponent()
+        # The casts: the type name is checked here; ScanQueue holds only the two scan types.
         if msg.get_type() == "OBSTACLE_DISTANCE":
+            msg = cast(ObstacleDistance, msg)
             reason = self._perception.add_obstacle_distance(
                 pose,
                 list(msg.distances),
@@ -66,6 +69,7 @@ class PerceptionFeed:
                 source,
             )
         else:
+            msg = cast(DistanceSensor, msg)
             reason = self._perception.add_distance_sensor(
                 pose,
                 int(msg.current_distance),
@@ -105,7 +109,7 @@ class PerceptionFeed:
         """Keep scans (coverage) but forget nothing: tracks time out on their own."""
 
 
-def home_from_origin(origin: Message) -> Home:
+def home_from_origin(origin: GpsGlobalOrigin) -> Home:
     """GPS_GLOBAL_ORIGIN (1e-7 degrees, millimetres AMSL) -> the files module's Home."""
     return Home(
         lat=int(origin.latitude) / 1e7,

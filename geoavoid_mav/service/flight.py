@@ -26,7 +26,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, cast
 
 from geoavoid_mav.guidance import Mode
 from geoavoid_mav.guidance import StopReason as GuidanceStop
@@ -70,6 +70,9 @@ from geoavoid_mav.service.tuning import Tuning, build_tuning
 from geoavoid_mav.shaping import ShapedSetpoint, altitude_hold_vz, hover
 
 if TYPE_CHECKING:
+    import numpy as np
+    from numpy.typing import NDArray
+
     from geoavoid_mav.service.visual import RerunSink
 
 _log = get_logger("serve")
@@ -215,8 +218,12 @@ class Flight:
         if kind is SetpointKind.NONE:
             self.sender.pause()
         else:
-            guided = kind is SetpointKind.GUIDANCE and out is not None
-            self.sender.send(t_ms, out.setpoint if guided else self._hover(snap.altitude_m))
+            self.sender.send(
+                t_ms,
+                out.setpoint
+                if kind is SetpointKind.GUIDANCE and out is not None
+                else self._hover(snap.altitude_m),
+            )
         if received:
             if kind is SetpointKind.NONE:
                 # Lockstep: the answer to every position. Else status at GA_TLM_HZ.
@@ -259,8 +266,11 @@ class Flight:
         assert self.sink is not None
         assert self.mission is not None
         ref = self.mission.reference.sample(self.guide.state.s_m)
+        # cast: sampled at the guidance state's s_m, an array of shape (1,), so arrays come back
+        x_ref = cast("NDArray[np.float64]", ref.x_m)
+        y_ref = cast("NDArray[np.float64]", ref.y_m)
         self.sink.log_guidance(
-            t_s, x_m, y_m, out.psi_rad, (float(ref.x_m[0]), float(ref.y_m[0])), out.obstacles,
+            t_s, x_m, y_m, out.psi_rad, (float(x_ref[0]), float(y_ref[0])), out.obstacles,
             out.diag, self.tuning.guidance.r_safe_m,
         )  # fmt: skip
         self.counters.frames_logged += 1

@@ -5,10 +5,11 @@ begins it at the next aligned tick)."""
 from __future__ import annotations
 
 import math
+from typing import cast
 
 from geoavoid_mav.logsetup import get_logger
 from geoavoid_mav.mavlink.messages import SERVICE_COMPONENT_ID, SYSTEM_ID, mavlink, param_id_text
-from geoavoid_mav.mavlink.typed import Message
+from geoavoid_mav.mavlink.typed import CommandLong, Message, ParamRequest
 from geoavoid_mav.service.machine import RESTING_PHASES, Inputs, MachineState, can_start
 from geoavoid_mav.service.params import PARAM_SPECS, ParamSpec, ParamStore
 from geoavoid_mav.service.telemetry import Announcer, MessageSink
@@ -57,7 +58,7 @@ class StartRequests:
 
     def on_command(
         self,
-        msg: Message,
+        msg: CommandLong,
         state: MachineState,
         inputs: Inputs,
         rate_problems: tuple[str, ...],
@@ -129,7 +130,8 @@ def on_param(params: ParamStore, msg: Message, link: MessageSink, announcer: Ann
     """A PARAM_* request to component 191: answered, a change logged with who made it."""
     spec = None
     if msg.get_type() == "PARAM_SET":
-        spec = _PARAM_BY_NAME.get(param_id_text(msg.param_id))
+        # cast: the type name was checked just above
+        spec = _PARAM_BY_NAME.get(param_id_text(cast(ParamRequest, msg).param_id))
     before = params.value(spec.name) if spec is not None else math.nan
     replies, reason = params.handle(msg)
     if spec is not None:

@@ -103,7 +103,10 @@ class GuidanceStage:
             self.state,
             VehicleState.of(snap.x_m, snap.y_m, psi, snap.vx_mps, snap.vy_mps),
             obstacles,
-            mission.reference,
+            # ignore: guidance.types.Reference declares length_m settable and sample() on arrays
+            # only; ReferencePath has a read-only length_m and overloaded sample() (the Protocol
+            # is fixed with the guidance rewrite: mypy then reports this ignore as unused).
+            mission.reference,  # type: ignore[arg-type]
             mission.target_xy_m,
             tuning.guidance,
             dt,

@@ -5,8 +5,9 @@ freshness on both clocks, home, the estimate's state, and the machine's
 from __future__ import annotations
 
 import math
+from typing import cast
 
-from geoavoid_mav.mavlink.dispatcher import Dispatcher
+from geoavoid_mav.mavlink.dispatcher import Dispatcher, Received
 from geoavoid_mav.mavlink.messages import mavlink
 from geoavoid_mav.mavlink.profiles import AutopilotProfile
 from geoavoid_mav.service.config import ServiceConfig
@@ -175,5 +176,9 @@ class Observer:
             preflight=preflight,
             scan_t_s=feed.last_scan_t_s(),
             pose_t_s=self.pose_t_s(),
-            mode_t_s=d.received("HEARTBEAT").autopilot_s if heartbeat is not None else -math.inf,
+            # cast: a latest HEARTBEAT means it was received (latest reads the same entry)
+            mode_t_s=(
+                cast(Received, d.received("HEARTBEAT")).autopilot_s
+                if heartbeat is not None else -math.inf
+            ),
         )

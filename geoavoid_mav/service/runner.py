@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, cast
 
 from geoavoid_mav.errors import LinkError
 from geoavoid_mav.mavlink.commands import CommandSender
@@ -27,7 +27,13 @@ from geoavoid_mav.mavlink.messages import mavlink
 from geoavoid_mav.mavlink.modes import FlightMode
 from geoavoid_mav.mavlink.profiles import profile_for_autopilot
 from geoavoid_mav.mavlink.signing import load_signing_key
-from geoavoid_mav.mavlink.typed import Message
+from geoavoid_mav.mavlink.typed import (
+    CommandLong,
+    EstimatorStatus,
+    Heartbeat,
+    LocalPositionNed,
+    Message,
+)
 from geoavoid_mav.service.config import ServiceConfig
 from geoavoid_mav.service.flight import Flight
 from geoavoid_mav.service.ground import for_me, on_param
@@ -116,7 +122,9 @@ class Service:
         if kind == "COMMAND_LONG" and for_me(msg):
             inputs = flight.inputs(flight.observer.t_now(), self._wall())
             unsettled = flight.observer.estimate_unsettled(self._wall())
-            flight.ground.on_command(msg, flight.state, inputs, self.rates.problems, unsettled)
+            command = cast(CommandLong, msg)  # its type name was checked just above
+            flight.ground.on_command(command, flight.state, inputs, self.rates.problems,
+                                     unsettled)
             return True
         if kind.startswith("PARAM_") and kind != "PARAM_VALUE" and for_me(msg):
             on_param(self.params, msg, self.link, self.announcer)
@@ -128,23 +136,24 @@ class Service:
     def _from_autopilot(self, msg: Message, kind: str, now_wall_s: float) -> None:
         """A valid message of the autopilot's (the dispatcher kept it as the newest)."""
         flight = self.flight
+        # Each cast below: the type name of the branch was checked (the dispatcher keys by it).
         if kind == "HEARTBEAT":
-            self._on_heartbeat(msg)
+            self._on_heartbeat(cast(Heartbeat, msg))
         elif kind in _SCAN_KINDS and (snap := flight.observer.latest()) is not None:
             # Perceived after the next answer went out (geoavoid_mav/service/scans.py).
             flight.scans.push(PendingScan(msg, (msg.get_srcSystem(), msg.get_srcComponent()),
                                           self.dispatcher.autopilot_time_s, snap.x_m, snap.y_m,
                                           snap.psi_meas_rad, now_wall_s))
         elif kind == "LOCAL_POSITION_NED":
-            self.on_position(msg, now_wall_s)
+            self.on_position(cast(LocalPositionNed, msg), now_wall_s)
         elif kind == "ESTIMATOR_STATUS":
-            flight.on_accuracy(float(msg.pos_horiz_accuracy))
+            flight.on_accuracy(float(cast(EstimatorStatus, msg).pos_horiz_accuracy))
         elif kind == "ATTITUDE" and flight.position_overdue():
             # Positions stopped but the autopilot's clock runs on: tick on its time, so the
             # failsafe and the zero-velocity stream keep pace with it in lockstep too.
             self.timer_tick(now_wall_s)
 
-    def _on_heartbeat(self, msg: Message) -> None:
+    def _on_heartbeat(self, msg: Heartbeat) -> None:
         """The profile from the first; AUTO said at once, CRITICAL: the uploaded mission is
         plain NAV_WAYPOINT items, which AUTO flies with no avoidance."""
         flight = self.flight
@@ -158,7 +167,7 @@ class Service:
             self.announcer.event(flight.observer.t_now(), "autopilot AUTO")
         self._in_auto = in_auto
 
-    def on_position(self, msg: Message, now_wall_s: float) -> None:
+    def on_position(self, msg: LocalPositionNed, now_wall_s: float) -> None:
         """Guidance, machine and exactly one setpoint for one LOCAL_POSITION_NED."""
         self.flight.tick(PositionSample.of(msg), now_wall_s)
 

@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass, replace
 
 from geoavoid_mav.frames import enu_from_ned, psi_enu_from_yaw_ned
-from geoavoid_mav.mavlink.typed import Message
+from geoavoid_mav.mavlink.typed import LocalPositionNed
 
 
 @dataclass(frozen=True, slots=True)
@@ -29,7 +29,7 @@ class PositionSample:
     vz: float
 
     @classmethod
-    def of(cls, msg: Message) -> PositionSample:
+    def of(cls, msg: LocalPositionNed) -> PositionSample:
         return cls(
             int(msg.time_boot_ms),
             float(msg.x),
