@@ -8,12 +8,13 @@ value is converted or checked, a pymavlink message simply *is* one of these stru
 
 How code gets a typed message:
 
-- :meth:`geoavoid_mav.mavlink.dispatcher.Dispatcher.latest` and ``subscribe`` are overloaded on
-  the message type name (``latest("LOCAL_POSITION_NED")`` is a :class:`LocalPositionNed`);
+- :meth:`geoavoid_mav.mavlink.dispatcher.Dispatcher.latest` is overloaded on the message type
+  name (``latest("LOCAL_POSITION_NED")`` is a :class:`LocalPositionNed` or None);
 - where code has a plain :class:`Message` and has checked ``msg.get_type()`` itself, it uses
   ``typing.cast`` to the Protocol of that type, next to the check (the type name is the proof).
 
 Add a field here when code starts reading it; a field read that is not declared is a type error.
+tests/test_mavlink_typed.py checks every declared field against pymavlink's own field lists.
 """
 
 from __future__ import annotations
