@@ -200,16 +200,17 @@ EKF_CONST_POS_MODE = 128
 def _ardupilot_ready(monitor: Monitor) -> bool:
     """Pre-arm checks pass and the EKF has a position: arming alone passes sooner on a busy
     machine, and the take-off's switch to GUIDED then fails."""
-    status = monitor.latest.get("SYS_STATUS")
     ekf = monitor.latest.get("EKF_STATUS_REPORT")
-    if status is None or ekf is None:
+    if not _prearm_passed(monitor) or ekf is None:
         return False
     flags = int(ekf.flags)
-    return (
-        bool(int(status.onboard_control_sensors_health) & PREARM_BIT)
-        and bool(flags & EKF_POS_HORIZ_ABS)
-        and not flags & EKF_CONST_POS_MODE
-    )
+    return bool(flags & EKF_POS_HORIZ_ABS) and not flags & EKF_CONST_POS_MODE
+
+
+def _prearm_passed(monitor: Monitor) -> bool:
+    """SYS_STATUS says the pre-arm checks pass (both autopilots set that bit)."""
+    status = monitor.latest.get("SYS_STATUS")
+    return status is not None and bool(int(status.onboard_control_sensors_health) & PREARM_BIT)
 
 
 def run_px4_shutdown(workdir: Path, package: Path, instance: int) -> None:
@@ -284,4 +285,4 @@ def _px4_extra_link(package: Path, workdir: Path, instance: int, remote_port: in
 
 def _px4_ready(monitor: Monitor) -> bool:
     """PX4 reports its pre-arm checks in SYS_STATUS like ArduPilot, and a home position."""
-    return _ardupilot_ready(monitor) and "GLOBAL_POSITION_INT" in monitor.latest
+    return _prearm_passed(monitor) and "GLOBAL_POSITION_INT" in monitor.latest
