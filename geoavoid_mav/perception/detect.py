@@ -347,111 +347,153 @@ def _estimate(
     truncated: bool,
 ) -> RawDetection:
     """One cluster (its ranges and ENU directions, in clockwise order) -> a circle."""
-    # Plain floats: a cluster holds a handful of sectors, where numpy's per-call overhead
-    # costs more than the arithmetic.
+    # Plain floats in one pass, the small steps written out: a cluster holds a handful of
+    # sectors, where numpy's per-call overhead, and even a Python call's, costs more than the
+    # arithmetic. The float operations and their order are the step-by-step form's, so the
+    # results are the same to the last bit.
     w = scan.sector_width_rad
-    a = _unwrap(directions)  # ENU angles, decreasing along the clockwise walk
+    half = w / 2.0
     n_idx = len(r)
-    span = abs(a[0] - a[-1]) + w  # angular width of the cluster, bridged gaps included
-    middle = float(wrap_pi((a[0] + a[-1]) / 2.0))
+    sx, sy = pose.x_m, pose.y_m
+    far_m = 0.9 * scan.max_range_m
+    radius_min, radius_max = cfg.radius_min_m, cfg.radius_max_m
+    if n_idx == 1:
+        # One sector says only "something within this width at r_min": take the largest
+        # circle that fits it (a wide single beam becomes a wide obstacle, never a thin one),
+        # on the sector's axis (its span is w, its middle its own direction).
+        direction, r_min = directions[0], r[0]
+        radius = min(max(_radius_from_half_width(r_min, half), radius_min), radius_max)
+        reach = r_min + radius
+        return (
+            scan.t_s,
+            sx + reach * math.cos(direction),
+            sy + reach * math.sin(direction),
+            radius,
+            r_min,
+            1,
+            False,
+            sx,
+            sy,
+            float(wrap_pi(direction)),
+            w,
+            truncated or r_min >= far_m,
+            scan.source_id,
+        )
+    a = _unwrap(directions)  # ENU angles, decreasing along the clockwise walk
+    a_first, a_last = a[0], a[-1]
+    span = abs(a_first - a_last) + w  # angular width of the cluster, bridged gaps included
+    middle = float(wrap_pi((a_first + a_last) / 2.0))
     r_min = min(r)
     m = r.index(r_min)  # the first nearest, as np.argmin
     # Sectors within the range tolerance of the nearest one may each hold the true nearest
     # point (centimetre rounding makes ties): the block of them bounds the centre's bearing,
     # and their inner edges are unknown, so they give no boundary point.
     near_m = r_min + cfg.range_tolerance_m
+    last = n_idx - 1
     m_lo = m
     while m_lo > 0 and r[m_lo - 1] <= near_m:
         m_lo -= 1
     m_hi = m
-    while m_hi < n_idx - 1 and r[m_hi + 1] <= near_m:
+    while m_hi < last and r[m_hi + 1] <= near_m:
         m_hi += 1
     # A bridged dropout next to the nearest block hides the true nearest point: every visible
     # sector then has its inner edge towards the gap, and r_min is unknown.
     gap_w = 1.5 * w
-    gaps = [
-        g for g in range(max(m_lo - 1, 0), min(m_hi, n_idx - 2) + 1) if abs(a[g + 1] - a[g]) > gap_w
-    ]
-    hidden_nearest = bool(gaps)
-    if hidden_nearest:
-        m_hi, m_lo = gaps[0], gaps[0] + 1  # the walk crosses the gap between them
+    for g in range(m_lo - 1 if m_lo > 0 else 0, (m_hi if m_hi < last - 1 else last - 1) + 1):
+        if abs(a[g + 1] - a[g]) > gap_w:
+            hidden = _hidden_nearest(r, a, g, scan, pose, cfg, middle, span)
+            if hidden is not None:
+                return hidden
+            m_lo = m_hi = m  # too few points for a free circle: the visible nearest
+            break
     # Inner edges: a sector clockwise of the nearest block (smaller ENU angle) has its inner
-    # edge at +w/2, one counter-clockwise of it at -w/2.
-    sx, sy = pose.x_m, pose.y_m
-    px, py = _edge_points(sx, sy, r, a, w, m_lo, m_hi)
-    if hidden_nearest:
-        circle = _kasa_circle(px, py)
-        if circle is not None and circle[2] > 0.0:
-            cx, cy, radius = circle
-            radius_c = min(max(radius, cfg.radius_min_m), cfg.radius_max_m)
-            theta = math.atan2(cy - sy, cx - sx)
-            reach = math.hypot(cx - sx, cy - sy) - radius + radius_c
-            return (
-                scan.t_s,
-                sx + reach * math.cos(theta),
-                sy + reach * math.sin(theta),
-                radius_c,
-                max(reach - radius_c, 0.0),
-                n_idx,
-                n_idx >= 3 and cfg.radius_min_m <= radius <= cfg.radius_max_m,
-                sx,
-                sy,
-                middle,
-                span,
-                True,
-                scan.source_id,
-            )
-        m_lo = m_hi = m  # too few points for a free circle: fall back to the visible nearest
-        px, py = _edge_points(sx, sy, r, a, w, m, m)
-    theta_bounds = (a[max(m_hi, m_lo)] - w / 2.0, a[min(m_lo, m_hi)] + w / 2.0)
+    # edge at +w/2, one counter-clockwise of it at -w/2 (a - w/2 is the float a + (-w/2)).
+    cos, sin = math.cos, math.sin
+    px: list[float] = []
+    py: list[float] = []
+    for k in range(m_lo):
+        edge = a[k] - half
+        px.append(sx + r[k] * cos(edge))
+        py.append(sy + r[k] * sin(edge))
+    for k in range(m_hi + 1, n_idx):
+        edge = a[k] + half
+        px.append(sx + r[k] * cos(edge))
+        py.append(sy + r[k] * sin(edge))
+    theta_lo, theta_hi = a[m_hi] - half, a[m_lo] + half
     # The cluster's width bounds the true angular half-width phi: every hit sector touches the
     # circle, so over a span of n sectors 2 phi lies in [(n - 2) w, n w]; an end against an
     # unknown sector or near the maximum range may hide more of it, lifting the upper bound.
-    far_m = 0.9 * scan.max_range_m
     open_end = truncated or r[0] >= far_m or r[-1] >= far_m
-    # span >= w: (span - w) / 2 >= 0; (span - 2 w) / 2 may not be
-    phi = (span - w) / 2.0
-    phi_lo = (span - 2.0 * w) / 2.0 if span > 2.0 * w else 0.0
-    phi_hi = _PHI_MAX if open_end or span / 2.0 > _PHI_MAX else span / 2.0
-    if n_idx == 1:
-        # One sector says only "something within this width at r_min": take the largest
-        # circle that fits it (a wide single beam becomes a wide obstacle, never a thin one).
-        radius = _radius_from_half_width(r_min, span / 2.0)
-    else:
-        radius = _radius_from_half_width(r_min, phi)
+    # span >= w: (span - w) / 2 >= 0
+    radius = _radius_from_half_width(r_min, (span - w) / 2.0)
     # ARC's middle bearing from the ends; the true one lies within the nearest sector.
-    theta = (a[0] + a[-1]) / 2.0
-    theta = theta_bounds[0] if theta < theta_bounds[0] else min(theta, theta_bounds[1])
-    if cfg.method is CentreMethod.FIT and len(px) >= 2:
+    theta = (a_first + a_last) / 2.0
+    theta = theta_lo if theta < theta_lo else min(theta, theta_hi)
+    if len(px) >= 2 and cfg.method is CentreMethod.FIT:
+        phi_lo = (span - 2.0 * w) / 2.0 if span > 2.0 * w else 0.0
+        phi_hi = _PHI_MAX if open_end or span / 2.0 > _PHI_MAX else span / 2.0
         radius_lo = max(_radius_from_half_width(r_min, phi_lo), 1e-3)
-        radius_hi = max(min(_radius_from_half_width(r_min, phi_hi), cfg.radius_max_m), 1e-3)
-        fitted = _fit(
-            sx,
-            sy,
-            r_min,
-            px,
-            py,
-            theta,
-            min(max(radius, radius_lo), radius_hi),
-            theta_bounds,
-            (radius_lo, radius_hi),
-            cfg.fit_iterations,
-            seeded=not open_end or len(px) == 2,
-            seed_radius_hi=(
-                _radius_from_half_width(r_min, span / 2.0)
-                if open_end
-                else math.inf
-            ),
+        radius_hi = max(min(_radius_from_half_width(r_min, phi_hi), radius_max), 1e-3)
+        radius0 = min(max(radius, radius_lo), radius_hi)
+        # A cluster that may be cut short takes the two-point circle only within its closed
+        # width bound; else it starts from ARC (another circle through the same points is
+        # often the wrong one there).
+        seed_hi = (
+            min(radius_hi, _radius_from_half_width(r_min, span / 2.0)) if open_end else radius_hi
         )
+        fitted: tuple[float, float] | None
+        if len(px) == 2:
+            # The exact circle through both points, the fit's optimum, when inside the bounds.
+            fitted = _two_point_circle(
+                px[0] - sx,
+                py[0] - sy,
+                px[1] - sx,
+                py[1] - sy,
+                r_min,
+                radius0,
+                theta_lo,
+                theta_hi,
+                radius_lo,
+                seed_hi,
+            )
+            if fitted is None:
+                fitted = _fit(
+                    sx,
+                    sy,
+                    r_min,
+                    px,
+                    py,
+                    theta,
+                    radius0,
+                    (theta_lo, theta_hi),
+                    (radius_lo, radius_hi),
+                    cfg.fit_iterations,
+                    seeded=False,
+                )
+        else:
+            fitted = _fit(
+                sx,
+                sy,
+                r_min,
+                px,
+                py,
+                theta,
+                radius0,
+                (theta_lo, theta_hi),
+                (radius_lo, radius_hi),
+                cfg.fit_iterations,
+                seeded=not open_end,
+                seed_radius_hi=seed_hi,
+            )
         if fitted is not None:
             theta, radius = fitted
-    shaped = n_idx >= 3 and cfg.radius_min_m <= radius <= cfg.radius_max_m
-    radius = min(max(radius, cfg.radius_min_m), cfg.radius_max_m)
+    shaped = n_idx >= 3 and radius_min <= radius <= radius_max
+    radius = min(max(radius, radius_min), radius_max)
     reach = r_min + radius
     return (
         scan.t_s,
-        sx + reach * math.cos(theta),
-        sy + reach * math.sin(theta),
+        sx + reach * cos(theta),
+        sy + reach * sin(theta),
         radius,
         r_min,
         n_idx,
@@ -461,6 +503,47 @@ def _estimate(
         middle,
         span,
         open_end,
+        scan.source_id,
+    )
+
+
+def _hidden_nearest(
+    r: list[float],
+    a: list[float],
+    gap: int,
+    scan: RangeScan,
+    pose: PoseEnu,
+    cfg: DetectionConfig,
+    middle: float,
+    span: float,
+) -> RawDetection | None:
+    """A cluster whose nearest point a bridged dropout hides (between positions ``gap`` and
+    ``gap + 1``): every visible sector's inner edge faces the gap, and r_min is unknown, so a
+    free algebraic circle through them; None when they give none (fewer than three points,
+    collinear)."""
+    sx, sy = pose.x_m, pose.y_m
+    px, py = _edge_points(sx, sy, r, a, scan.sector_width_rad, gap + 1, gap)
+    circle = _kasa_circle(px, py)
+    if circle is None or not circle[2] > 0.0:
+        return None
+    cx, cy, radius = circle
+    radius_c = min(max(radius, cfg.radius_min_m), cfg.radius_max_m)
+    theta = math.atan2(cy - sy, cx - sx)
+    reach = math.hypot(cx - sx, cy - sy) - radius + radius_c
+    n_idx = len(r)
+    return (
+        scan.t_s,
+        sx + reach * math.cos(theta),
+        sy + reach * math.sin(theta),
+        radius_c,
+        max(reach - radius_c, 0.0),
+        n_idx,
+        n_idx >= 3 and cfg.radius_min_m <= radius <= cfg.radius_max_m,
+        sx,
+        sy,
+        middle,
+        span,
+        True,
         scan.source_id,
     )
 
@@ -542,6 +625,58 @@ def _edge_points(
     return px, py
 
 
+def _two_point_circle(
+    q1x: float,
+    q1y: float,
+    q2x: float,
+    q2y: float,
+    r_min: float,
+    radius0: float,
+    theta_lo: float,
+    theta_hi: float,
+    radius_lo: float,
+    radius_hi: float,
+) -> tuple[float, float] | None:
+    """The circle through two points ``q1``, ``q2`` (relative to the sensor) whose nearest range
+    is ``r_min``: (theta, R) within the bounds, the root nearest ``radius0`` if both are, else
+    None (see :func:`_constrained_seed`). Both points are on it: no iteration improves on it."""
+    det = q1x * q2y - q1y * q2x
+    if abs(det) <= 1e-9 * (q1x * q1x + q1y * q1y + q2x * q2x + q2y * q2y):
+        return None
+    r2 = r_min * r_min
+    a1 = (q1x * q1x + q1y * q1y - r2) / 2.0
+    a2 = (q2x * q2x + q2y * q2y - r2) / 2.0
+    # c = c0 + D c1 solves both point equations for any D.
+    c0x = (q2y * a1 - q1y * a2) / det
+    c0y = (q1x * a2 - q2x * a1) / det
+    c1x = r_min * (q2y - q1y) / det
+    c1y = r_min * (q1x - q2x) / det
+    qa = c1x * c1x + c1y * c1y - 1.0
+    qb = c0x * c1x + c0y * c1y
+    qc = c0x * c0x + c0y * c0y
+    if abs(qa) < 1e-12:
+        roots: tuple[float, ...] = (-qc / (2.0 * qb),) if qb != 0.0 else ()
+    else:
+        disc = qb * qb - qa * qc
+        if disc < 0.0:
+            return None
+        root = math.sqrt(disc)
+        roots = ((-qb + root) / qa, (-qb - root) / qa)
+    best: tuple[float, float] | None = None
+    for d in roots:
+        radius = d - r_min
+        if not radius_lo <= radius <= radius_hi:
+            continue
+        theta = math.atan2(c0y + d * c1y, c0x + d * c1x)
+        # the theta bounds may sit a turn away from atan2's (-pi, pi]
+        theta += TWO_PI * round((theta_lo - theta) / TWO_PI)
+        if not theta_lo - 1e-9 <= theta <= theta_hi + 1e-9:
+            continue
+        if best is None or abs(radius - radius0) < abs(best[1] - radius0):
+            best = (theta, radius)
+    return best
+
+
 def _constrained_seed(
     sx: float,
     sy: float,
@@ -564,42 +699,19 @@ def _constrained_seed(
     circle, which fits both points exactly, so no iteration can improve on it.
     """
     if len(px) == 2:
-        q1x, q1y, q2x, q2y = px[0] - sx, py[0] - sy, px[1] - sx, py[1] - sy
-        det = q1x * q2y - q1y * q2x
-        if abs(det) <= 1e-9 * (q1x * q1x + q1y * q1y + q2x * q2x + q2y * q2y):
-            return None
-        r2 = r_min * r_min
-        a1 = (q1x * q1x + q1y * q1y - r2) / 2.0
-        a2 = (q2x * q2x + q2y * q2y - r2) / 2.0
-        # c = c0 + D c1 solves both point equations for any D.
-        c0x = (q2y * a1 - q1y * a2) / det
-        c0y = (q1x * a2 - q2x * a1) / det
-        c1x = r_min * (q2y - q1y) / det
-        c1y = r_min * (q1x - q2x) / det
-        qa = c1x * c1x + c1y * c1y - 1.0
-        qb = c0x * c1x + c0y * c1y
-        qc = c0x * c0x + c0y * c0y
-        if abs(qa) < 1e-12:
-            roots = (-qc / (2.0 * qb),) if qb != 0.0 else ()
-        else:
-            disc = qb * qb - qa * qc
-            if disc < 0.0:
-                return None
-            root = math.sqrt(disc)
-            roots = ((-qb + root) / qa, (-qb - root) / qa)
-        best: tuple[float, float, bool] | None = None
-        for d in roots:
-            radius = d - r_min
-            if not radius_bounds[0] <= radius <= radius_bounds[1]:
-                continue
-            theta = math.atan2(c0y + d * c1y, c0x + d * c1x)
-            # theta_bounds may sit a turn away from atan2's (-pi, pi]
-            theta += TWO_PI * round((theta_bounds[0] - theta) / TWO_PI)
-            if not theta_bounds[0] - 1e-9 <= theta <= theta_bounds[1] + 1e-9:
-                continue
-            if best is None or abs(radius - radius0) < abs(best[1] - radius0):
-                best = (theta, radius, True)
-        return best
+        two = _two_point_circle(
+            px[0] - sx,
+            py[0] - sy,
+            px[1] - sx,
+            py[1] - sy,
+            r_min,
+            radius0,
+            theta_bounds[0],
+            theta_bounds[1],
+            radius_bounds[0],
+            radius_bounds[1],
+        )
+        return None if two is None else (two[0], two[1], True)
     qs = [(x - sx, y - sy) for x, y in zip(px, py, strict=True)]
     rhs = [(qx * qx + qy * qy - r_min * r_min) / 2.0 for qx, qy in qs]
     # Normal equations of the rows (q_x, q_y, -r_min) . (c_x, c_y, D) = A_k.
