@@ -362,7 +362,10 @@ def _estimate(
         # circle that fits it (a wide single beam becomes a wide obstacle, never a thin one),
         # on the sector's axis (its span is w, its middle its own direction).
         direction, r_min = directions[0], r[0]
-        radius = min(max(_radius_from_half_width(r_min, half), radius_min), radius_max)
+        radius = _radius_from_half_width(r_min, half)
+        radius = (
+            radius_min if radius_min > radius else (radius_max if radius_max < radius else radius)
+        )
         reach = r_min + radius
         return (
             scan.t_s,
@@ -428,13 +431,17 @@ def _estimate(
     radius = _radius_from_half_width(r_min, (span - w) / 2.0)
     # ARC's middle bearing from the ends; the true one lies within the nearest sector.
     theta = (a_first + a_last) / 2.0
-    theta = theta_lo if theta < theta_lo else min(theta, theta_hi)
+    theta = theta_lo if theta < theta_lo else (theta_hi if theta_hi < theta else theta)
     if len(px) >= 2 and cfg.method is CentreMethod.FIT:
         phi_lo = (span - 2.0 * w) / 2.0 if span > 2.0 * w else 0.0
         phi_hi = _PHI_MAX if open_end or span / 2.0 > _PHI_MAX else span / 2.0
-        radius_lo = max(_radius_from_half_width(r_min, phi_lo), 1e-3)
-        radius_hi = max(min(_radius_from_half_width(r_min, phi_hi), radius_max), 1e-3)
-        radius0 = min(max(radius, radius_lo), radius_hi)
+        radius_lo = _radius_from_half_width(r_min, phi_lo)
+        radius_lo = 1e-3 if radius_lo < 1e-3 else radius_lo
+        radius_hi = _radius_from_half_width(r_min, phi_hi)
+        radius_hi = radius_max if radius_max < radius_hi else radius_hi
+        radius_hi = 1e-3 if radius_hi < 1e-3 else radius_hi
+        radius0 = radius_lo if radius_lo > radius else radius
+        radius0 = radius_hi if radius_hi < radius0 else radius0
         # A cluster that may be cut short takes the two-point circle only within its closed
         # width bound; else it starts from ARC (another circle through the same points is
         # often the wrong one there).
@@ -488,7 +495,8 @@ def _estimate(
         if fitted is not None:
             theta, radius = fitted
     shaped = n_idx >= 3 and radius_min <= radius <= radius_max
-    radius = min(max(radius, radius_min), radius_max)
+    # the clamps as conditionals: the builtins' call costs more than the comparison
+    radius = radius_min if radius_min > radius else (radius_max if radius_max < radius else radius)
     reach = r_min + radius
     return (
         scan.t_s,
@@ -826,9 +834,15 @@ def _fit(
         if not det > 0.0 or det == math.inf:
             return None
         new_theta = theta + (b1 * a22 - b2 * a12) / det
-        new_theta = theta_lo if new_theta < theta_lo else min(new_theta, theta_hi)
+        new_theta = (
+            theta_lo if new_theta < theta_lo else (theta_hi if theta_hi < new_theta else new_theta)
+        )
         new_radius = radius + (a11 * b2 - a12 * b1) / det
-        new_radius = radius_lo if new_radius < radius_lo else min(new_radius, radius_hi)
+        new_radius = (
+            radius_lo
+            if new_radius < radius_lo
+            else (radius_hi if radius_hi < new_radius else new_radius)
+        )
         step_theta, step_radius = new_theta - theta, new_radius - radius
         theta, radius = new_theta, new_radius
         if -1e-5 < step_theta < 1e-5 and -1e-5 < step_radius < 1e-5:
