@@ -191,6 +191,11 @@ def ring_of(scan: RangeScan) -> Ring:
 
 def _split_runs(ranges: list[float], cfg: DetectionConfig) -> list[tuple[int, int]]:
     """Split one run of hit ranges into single-obstacle pieces, [start, stop) indices."""
+    n = len(ranges)
+    if n < 3:  # no interior peak: at most a jump
+        if n == 2 and abs(ranges[1] - ranges[0]) > cfg.jump_m:
+            return [(0, 1), (1, 2)]
+        return [(0, n)]
     cuts = [0]
     jump_m = cfg.jump_m
     for i in range(1, len(ranges)):
@@ -320,7 +325,14 @@ def detect_raw(
         runs.append((current, crossed))
     detections: list[RawDetection] = []
     for run, crossed in runs:
-        run_ranges = [dist[k] for k in run]
+        # A run without a bridged gap or a wrap is one slice of the lists.
+        run_first, run_last = run[0], run[-1]
+        if run_last - run_first + 1 == len(run):
+            run_ranges = dist[run_first : run_last + 1]
+            run_dirs = dirs[run_first : run_last + 1]
+        else:
+            run_ranges = [dist[k] for k in run]
+            run_dirs = [dirs[k] for k in run]
         for a, b in _split_runs(run_ranges, cfg):
             idx = run[a:b]
             first, last = idx[0], idx[-1]
@@ -332,9 +344,7 @@ def detect_raw(
                     if nb is None or math.isnan(dist[nb]) or (dist[nb] < inf and nb not in idx):
                         truncated = True
                         break
-            detections.append(
-                _estimate(run_ranges[a:b], [dirs[k] for k in idx], scan, pose, cfg, truncated)
-            )
+            detections.append(_estimate(run_ranges[a:b], run_dirs[a:b], scan, pose, cfg, truncated))
     return detections
 
 

@@ -467,17 +467,23 @@ class Perception:
             # tracks in a window of x (tracks sorted by centre x) rather than with all of them:
             # a centre distance within the gate (the gate plus the blob's radius for an
             # unshaped track) needs an x difference at most that.
-            by_x = sorted(range(len(tracks)), key=lambda j: tracks[j].x_m)
-            xs = [tracks[j].x_m for j in by_x]
-            reach_x = gate + max((tr.radius_m for tr in tracks if not tr.shaped), default=0.0)
+            track_x = [tr.x_m for tr in tracks]
+            by_x = sorted(range(len(tracks)), key=track_x.__getitem__)
+            xs = [track_x[j] for j in by_x]
+            blob_m = 0.0  # the largest unshaped track's radius (radii are clamped positive)
+            for tr in tracks:
+                if not tr.shaped and tr.radius_m > blob_m:
+                    blob_m = tr.radius_m
+            reach_x = gate + blob_m
+            hypot = math.hypot
             for i, det in enumerate(detections):
-                x, y, range_m, shaped, sx, sy = det[1], det[2], det[4], det[6], det[7], det[8]
+                _, x, y, _, range_m, _, shaped, sx, sy, _, _, _, _ = det
                 if shaped:
                     lo = bisect_left(xs, x - reach_x)
                     hi = bisect_right(xs, x + reach_x)
                     for j in by_x[lo:hi]:
                         tr = tracks[j]
-                        centres = math.hypot(x - tr.x_m, y - tr.y_m)
+                        centres = hypot(x - tr.x_m, y - tr.y_m)
                         # A shaped detection inside a beam's blob is that blob, seen properly.
                         gap = centres if tr.shaped else max(0.0, centres - tr.radius_m)
                         if gap <= gate:
@@ -531,7 +537,8 @@ class Perception:
     def _update(self, track: _Track, det: RawDetection, t_s: float) -> None:
         _, det_x, det_y, det_radius, _, _, det_shaped, _, _, _, det_width, det_truncated, _ = det
         previous_s = track.last_seen_s
-        track.last_seen_s = max(track.last_seen_s, t_s)
+        if t_s > previous_s:  # max(previous_s, t_s), without the call
+            track.last_seen_s = t_s
         track.n_hits += 1
         if track.shaped and not det_shaped:
             return  # a single beam confirms the obstacle but says nothing of its shape
@@ -551,14 +558,17 @@ class Perception:
         px = track.x_m + track.vx_mps * dt
         py = track.y_m + track.vy_mps * dt
         res_x, res_y = det_x - px, det_y - py
-        weight = max(self.config.smoothing, 1.0 / track.n_hits)
+        config = self.config
+        weight = 1.0 / track.n_hits
+        if not weight > config.smoothing:  # max(smoothing, 1 / n_hits), without the call
+            weight = config.smoothing
         track.x_m = px + weight * res_x
         track.y_m = py + weight * res_y
         track.radius_m += weight * (det_radius - track.radius_m)
         # Only a fully seen obstacle teaches velocity: a cluster cut by the range limit grows
         # as the vehicle nears it, which is not motion.
-        if det_shaped and not det_truncated and dt > 1e-6 and self.config.velocity_gain > 0:
-            gain = self.config.velocity_gain / dt
+        if det_shaped and not det_truncated and dt > 1e-6 and config.velocity_gain > 0:
+            gain = config.velocity_gain / dt
             vx = track.vx_mps + gain * res_x
             vy = track.vy_mps + gain * res_y
             speed = math.hypot(vx, vy)
