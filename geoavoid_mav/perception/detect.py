@@ -324,6 +324,7 @@ def detect_raw(
     if current:
         runs.append((current, crossed))
     detections: list[RawDetection] = []
+    uneven = not view.ring.uniform  # adjacent sectors may lie more than a width apart
     for run, crossed in runs:
         # A run without a bridged gap or a wrap is one slice of the lists.
         run_first, run_last = run[0], run[-1]
@@ -344,7 +345,11 @@ def detect_raw(
                     if nb is None or math.isnan(dist[nb]) or (dist[nb] < inf and nb not in idx):
                         truncated = True
                         break
-            detections.append(_estimate(run_ranges[a:b], run_dirs[a:b], scan, pose, cfg, truncated))
+            detections.append(
+                _estimate(
+                    run_ranges[a:b], run_dirs[a:b], scan, pose, cfg, truncated, crossed or uneven
+                )
+            )
     return detections
 
 
@@ -355,8 +360,13 @@ def _estimate(
     pose: PoseEnu,
     cfg: DetectionConfig,
     truncated: bool,
+    may_gap: bool = True,
 ) -> RawDetection:
-    """One cluster (its ranges and ENU directions, in clockwise order) -> a circle."""
+    """One cluster (its ranges and ENU directions, in clockwise order) -> a circle.
+
+    ``may_gap``: the cluster may hold a gap (it bridges a dropout, or the sensor's sectors do
+    not touch); without one, no gap can hide the nearest point and the search is skipped.
+    """
     # Plain floats in one pass, the small steps written out: a cluster holds a handful of
     # sectors, where numpy's per-call overhead, and even a Python call's, costs more than the
     # arithmetic. The float operations and their order are the step-by-step form's, so the
@@ -395,7 +405,7 @@ def _estimate(
     a = _unwrap(directions)  # ENU angles, decreasing along the clockwise walk
     a_first, a_last = a[0], a[-1]
     span = abs(a_first - a_last) + w  # angular width of the cluster, bridged gaps included
-    middle = float(wrap_pi((a_first + a_last) / 2.0))
+    middle = wrap_pi((a_first + a_last) / 2.0)
     r_min = min(r)
     m = r.index(r_min)  # the first nearest, as np.argmin
     # Sectors within the range tolerance of the nearest one may each hold the true nearest
@@ -412,7 +422,8 @@ def _estimate(
     # A bridged dropout next to the nearest block hides the true nearest point: every visible
     # sector then has its inner edge towards the gap, and r_min is unknown.
     gap_w = 1.5 * w
-    for g in range(m_lo - 1 if m_lo > 0 else 0, (m_hi if m_hi < last - 1 else last - 1) + 1):
+    gaps = range(m_lo - 1 if m_lo > 0 else 0, (m_hi if m_hi < last - 1 else last - 1) + 1)
+    for g in gaps if may_gap else ():
         if abs(a[g + 1] - a[g]) > gap_w:
             hidden = _hidden_nearest(r, a, g, scan, pose, cfg, middle, span)
             if hidden is not None:
