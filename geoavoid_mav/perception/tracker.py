@@ -326,9 +326,13 @@ class Perception:
             )
             rows = [rows[i] for i in sorted(nearest[:slots])]
         n = len(rows)
-        table = np.zeros((3, slots))
         if n:
-            table[:, :n] = np.array(rows).T
+            # one conversion of the padded columns (C-ordered (3, slots), as zeros filled in)
+            pad = (0.0,) * (slots - n)
+            xs, ys, rs = zip(*rows, strict=True)
+            table = np.array((xs + pad, ys + pad, rs + pad), dtype=np.float64)
+        else:
+            table = np.zeros((3, slots))
         valid = np.zeros((1, slots), dtype=bool)
         valid[0, :n] = True
         return Obstacles(x_m=table[0:1], y_m=table[1:2], radius_m=table[2:3], valid=valid)
