@@ -10,6 +10,7 @@ import pytest
 
 from geoavoid_mav.guidance.laws import SCALAR_OPS
 from geoavoid_mav.perception import (
+    DetectionConfig,
     Perception,
     PoseEnu,
     RangeScan,
@@ -17,8 +18,10 @@ from geoavoid_mav.perception import (
     ScanFrame,
     ScanRejectedError,
 )
+from geoavoid_mav.perception import detect as detect_module
 from geoavoid_mav.perception.detect import _unwrap, world_directions_rad
 from geoavoid_mav.perception.geometry import nearest_return_m
+from sitl.sensors.range import RangeSensor, RangeSensorConfig
 
 
 def _decode(distances: object) -> RangeScan:
@@ -139,3 +142,49 @@ def test_coverage_bit_masks_equal_the_per_bin_geometry(layout: str) -> None:
             assert perception.unknown_fraction(direction, half, 0.0) == pytest.approx(
                 expected, abs=1e-12
             )
+
+
+def test_a_cluster_that_holds_no_gap_skips_the_hidden_nearest_search_safely(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """detect_raw tells the estimate when a cluster cannot hold a gap (no bridged dropout,
+    touching sectors); the full search for a gap hiding the nearest point must find none in
+    those clusters, so both give the same detections, while clusters that bridge a dropout
+    are still searched (and some hide their nearest)."""
+    rng = np.random.default_rng(17)
+    sensor = RangeSensor(RangeSensorConfig(noise_std_m=0.01, dropout_prob=0.08), rng)
+    cfg = DetectionConfig()
+    cases = []
+    for _ in range(40):
+        x, y, psi = (float(v) for v in rng.uniform(-3.0, 3.0, 3))
+        ox, oy = x + rng.uniform(-4.0, 4.0, 6), y + rng.uniform(-4.0, 4.0, 6)
+        scan = sensor.scan(0.0, x, y, psi, ox, oy, rng.uniform(0.2, 1.5, 6))
+        cases.append((scan, PoseEnu(0.0, x, y, psi)))
+    original = detect_module._estimate
+    skipped: list[bool] = []
+
+    def counting(*args: object) -> object:
+        skipped.append(not args[6])
+        return original(*args)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(detect_module, "_estimate", counting)
+    fast = [detect_module.detect(scan, pose, cfg) for scan, pose in cases]
+
+    def searching(*args: object) -> object:
+        return original(*args[:6], True)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(detect_module, "_estimate", searching)
+    hidden_original = detect_module._hidden_nearest
+    hidden: list[object] = []
+
+    def hiding(*args: object) -> object:
+        found = hidden_original(*args)  # type: ignore[arg-type]
+        hidden.append(found)
+        return found
+
+    monkeypatch.setattr(detect_module, "_hidden_nearest", hiding)
+    full = [detect_module.detect(scan, pose, cfg) for scan, pose in cases]
+    assert fast == full
+    assert sum(skipped) >= 40  # clusters without a gap skip the search
+    assert len(skipped) - sum(skipped) >= 40  # the others are still searched
+    assert any(found is not None for found in hidden)  # and some gaps hide the nearest
