@@ -89,7 +89,13 @@ class PoseEnu:
         )
 
     def is_finite(self) -> bool:
-        return all(math.isfinite(v) for v in (self.t_s, self.x_m, self.y_m, self.psi_rad))
+        isfinite = math.isfinite  # a chain, not all() over a generator: once per scan
+        return (
+            isfinite(self.t_s)
+            and isfinite(self.x_m)
+            and isfinite(self.y_m)
+            and isfinite(self.psi_rad)
+        )
 
 
 @dataclass(frozen=True)
