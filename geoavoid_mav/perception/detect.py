@@ -375,8 +375,7 @@ def _estimate(
     """
     # Plain floats in one pass, the small steps written out: a cluster holds a handful of
     # sectors, where numpy's per-call overhead, and even a Python call's, costs more than the
-    # arithmetic. The float operations and their order are the step-by-step form's, so the
-    # results are the same to the last bit.
+    # arithmetic.
     w = scan.sector_width_rad
     half = w / 2.0
     n_idx = len(r)
@@ -403,7 +402,7 @@ def _estimate(
             False,
             sx,
             sy,
-            float(wrap_pi(direction)),
+            wrap_pi(direction),
             w,
             truncated or r_min >= far_m,
             scan.source_id,
