@@ -777,25 +777,31 @@ def run_batch(
     last_k = k
     end_k = np.where(end_k < 0, last_k, end_k)
     t_all = np.arange(last_k + 1) * tick_s
-    cols = np.full((6, last_k + 1, n), np.nan, dtype=np.float32)
-    for kk, (rows_k, sample_k) in enumerate(hist):
-        cols[:, kk, rows_k] = sample_k
+    # Each vehicle's samples side by side: a vehicle is in the active set from tick 0 until it
+    # leaves (after its record's end), so its j-th sample is tick j's. One stable sort of the
+    # samples by vehicle instead of a (6, ticks, N) matrix: memory is what was flown.
+    owner = np.concatenate([rows_k for rows_k, _ in hist])
+    order = np.argsort(owner, kind="stable")
+    cols = np.concatenate([sample_k for _, sample_k in hist], axis=1)[:, order]
+    del hist
+    first = np.searchsorted(owner[order], np.arange(n))
     records: list[FlightRecord] = []
     summaries: list[Summary] = []
     per_vehicle_wall = wall / n
     all_targets = np.array([sc.target_xy_m for sc in batch.scenarios], dtype=np.float64)
     for i, sc in enumerate(batch.scenarios):
         e = int(end_k[i]) + 1
+        own = cols[:, first[i]:first[i] + e]
         episodes = trackers[i].finish()
         t_stop = float(stop_t[i]) if math.isfinite(stop_t[i]) else None
         record = FlightRecord(
             t_s=t_all[:e].copy(),
-            x_m=cols[0, :e, i].astype(np.float64),
-            y_m=cols[1, :e, i].astype(np.float64),
-            vx_mps=cols[2, :e, i].astype(np.float64),
-            vy_mps=cols[3, :e, i].astype(np.float64),
-            psi_rad=cols[4, :e, i].astype(np.float64),
-            mode=cols[5, :e, i].astype(np.int8),
+            x_m=own[0].astype(np.float64),
+            y_m=own[1].astype(np.float64),
+            vx_mps=own[2].astype(np.float64),
+            vy_mps=own[3].astype(np.float64),
+            psi_rad=own[4].astype(np.float64),
+            mode=own[5].astype(np.int8),
             t_track_start_s=0.0,
             t_stop_s=t_stop,
             target_xy_m=(float(all_targets[i, 0]), float(all_targets[i, 1])),

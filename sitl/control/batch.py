@@ -16,9 +16,11 @@ step were half the batch physics.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 
 import numpy as np
+from numpy._core import umath
 from numpy.typing import NDArray
 
 from geoavoid_mav.errors import ConfigError
@@ -32,6 +34,11 @@ from sitl.dynamics.model import Motors, make_ground_contact
 from sitl.dynamics.params import AirframeParams, validate_airframe
 from sitl.dynamics.state import STATE_SIZE
 from sitl.dynamics.wind import BatchGustProcess
+
+# The cascade's numpy backend with the clip ufunc called directly: ``np.clip`` is that same
+# ufunc behind two Python wrappers (argument dispatch, the method lookup), 7 us a call against
+# 3 us at N = 250, and the cascade clips 26 times a control step. Same ufunc, same bits.
+BATCH_OPS = dataclasses.replace(NUMPY_OPS, name="numpy-batch", clip=umath.clip)
 
 
 def batch_target(setpoints: Sequence[Setpoint], control: ControlParams) -> Target:
@@ -221,7 +228,7 @@ class BatchVehicles:
                                 positive_rate_hz("control_rate_hz", control_rate_hz))
         self.physics_rate_hz = physics_rate_hz
         n = self.dynamics.n
-        self.cascade = Cascade(airframe, control, 1.0 / control_rate_hz, NUMPY_OPS, np.zeros(n))
+        self.cascade = Cascade(airframe, control, 1.0 / control_rate_hz, BATCH_OPS, np.zeros(n))
         self.target = target
         zero = np.zeros(n)
         self.w_cmd = (zero, zero, zero, zero)
