@@ -41,8 +41,7 @@ from geoavoid_mav.sim.record import FlightRecord, StopCause
 from geoavoid_mav.sim.summary import Summary
 from geoavoid_mav.util.net import LOOPBACK
 
-MAX_DEFAULT_CHUNK = 500
-MIN_DEFAULT_CHUNK = 50
+MAX_DEFAULT_CHUNK = 2000
 # Fields of summary.json that are wall-clock times: left out of the campaign's scenario
 # records so the same seed gives the same report.
 WALL_FIELDS = ("wall_time_s", "total_wall_time_s")
@@ -208,11 +207,14 @@ def default_jobs() -> int:
 
 
 def default_chunk(n: int, jobs: int) -> int:
-    """Vehicles per run_batch: big enough to vectorise, small enough for progress and balance
-    (about two chunks per worker, 50 to 500 vehicles, never more than n / jobs). A chunk runs
-    until its last flight ends, so its cost is about chunk x the longest time limit."""
-    chunk = min(MAX_DEFAULT_CHUNK, max(MIN_DEFAULT_CHUNK, math.ceil(n / (2 * jobs))))
-    return max(1, min(chunk, math.ceil(n / jobs)))
+    """Vehicles per run_batch: n / jobs (one chunk per worker), at most ``MAX_DEFAULT_CHUNK``.
+
+    A chunk pays a fixed cost per tick (numpy's per-call overhead over the physics, cascade,
+    sensing and guidance arrays) for as long as its longest flight, whatever its width, so
+    wider chunks are cheaper per scenario: 0.107 CPU s at 250, 0.042 at 1000, 0.033 at 2000
+    (docs/campaign.md). Chunks of one size cost about the same, so one per worker balances;
+    the cap bounds a worker's memory (the flown samples: about 290 MB at 2000)."""
+    return max(1, min(MAX_DEFAULT_CHUNK, math.ceil(n / jobs)))
 
 
 class Progress:
