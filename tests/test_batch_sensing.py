@@ -214,3 +214,31 @@ def test_owned_returns_are_the_ray_casts() -> None:
         own = cast_nearest_ranges(x, y, psi, ox, oy, rad, BEARINGS, HALF_WIDTH,
                                   SENSOR.max_range_m, obstacles_valid=one)
         np.testing.assert_allclose(own[owner == j], full[owner == j], atol=1e-12)
+
+
+def test_a_vehicles_scan_estimate_does_not_depend_on_its_batch() -> None:
+    # The sector window is as wide as the batch's widest obstacle in view: a vehicle close to
+    # a big cylinder widens every other vehicle's window with zeros; the fit's sums must not
+    # round differently for that (a campaign's report would depend on its chunking).
+    rng = np.random.default_rng(5)
+    n = 40
+    psi = rng.uniform(-math.pi, math.pi, 2 * n)
+    a = rng.uniform(-math.pi, math.pi, 2 * n)
+    dist = np.r_[np.full(n, 3.5), np.full(n, 1.7)]
+    rad = np.r_[np.full(n, 0.4), np.full(n, 1.5)][:, None]
+    ox, oy = (dist * np.cos(a))[:, None], (dist * np.sin(a))[:, None]
+    x = y = np.zeros(2 * n)
+    valid = np.ones((2 * n, 1), dtype=bool)
+    full, owner = owned_returns(x, y, psi, ox, oy, rad, valid, BEARINGS, HALF_WIDTH,
+                                SENSOR.max_range_m)
+    readings = noisy_returns(full, np.full(2 * n, 0.03), np.zeros(2 * n),
+                             rng.standard_normal(full.shape), None, SENSOR.min_range_m,
+                             SENSOR.max_range_m)
+    inc = math.radians(SENSOR.increment_deg)
+    both = estimate_scan(x, y, psi, readings, owner, ox, oy, rad, 0.0, inc, SENSOR.max_range_m)
+    k = slice(0, n)
+    alone = estimate_scan(x[k], y[k], psi[k], readings[k], owner[k], ox[k], oy[k], rad[k], 0.0,
+                          inc, SENSOR.max_range_m)
+    assert alone.seen.all()
+    for name in ("x_m", "y_m", "radius_m", "width_rad"):
+        assert np.array_equal(getattr(alone, name), getattr(both, name)[k]), name

@@ -268,6 +268,18 @@ def estimate_scan(
     return out
 
 
+def _row_sum(a: FloatArray) -> FloatArray:
+    """Each row's sum (P, K) -> (P,), added in column order.
+
+    The window's width K is the batch's (its widest obstacle in view), so a row's terms sit
+    among a batch-dependent number of zeros; numpy's pairwise sum along a row groups the
+    terms by position and would round differently in another batch. Summed down the columns
+    of the transpose, each row is a plain running sum, and adding zeros is exact: a
+    scenario's fit, and so its flight, does not depend on its chunk.
+    """
+    return np.add.reduce(np.ascontiguousarray(a.T), axis=0)
+
+
 def _fit(
     px: FloatArray, py: FloatArray, edge: BoolArray, r_min: FloatArray, theta0: FloatArray,
     radius0: FloatArray, radius_lo: FloatArray, radius_hi: FloatArray, t_lo: FloatArray,
@@ -298,11 +310,11 @@ def _fit(
         e = np.where(ed, rho - rad[:, None], 0.0)
         j_t = np.where(ed, -reach[:, None] * (ny * ux[:, None] - nx * uy[:, None]), 0.0)
         j_r = np.where(ed, -(nx * ux[:, None] + ny * uy[:, None]) - 1.0, 0.0)
-        a11 = (j_t * j_t).sum(axis=1) + damping
-        a12 = (j_t * j_r).sum(axis=1)
-        a22 = (j_r * j_r).sum(axis=1) + damping
-        b1 = -(j_t * e).sum(axis=1)
-        b2 = -(j_r * e).sum(axis=1)
+        a11 = _row_sum(j_t * j_t) + damping
+        a12 = _row_sum(j_t * j_r)
+        a22 = _row_sum(j_r * j_r) + damping
+        b1 = -_row_sum(j_t * e)
+        b2 = -_row_sum(j_r * e)
         det = a11 * a22 - a12 * a12
         ok = np.isfinite(det) & (det > 0.0)
         failed[live[~ok]] = True
