@@ -41,7 +41,7 @@ from geoavoid_mav.sim.record import FlightRecord, StopCause
 from geoavoid_mav.sim.summary import Summary
 from geoavoid_mav.util.net import LOOPBACK
 
-MAX_DEFAULT_CHUNK = 2000
+MAX_DEFAULT_CHUNK = 4000
 # Fields of summary.json that are wall-clock times: left out of the campaign's scenario
 # records so the same seed gives the same report.
 WALL_FIELDS = ("wall_time_s", "total_wall_time_s")
@@ -211,9 +211,10 @@ def default_chunk(n: int, jobs: int) -> int:
 
     A chunk pays a fixed cost per tick (numpy's per-call overhead over the physics, cascade,
     sensing and guidance arrays) for as long as its longest flight, whatever its width, so
-    wider chunks are cheaper per scenario: 0.107 CPU s at 250, 0.042 at 1000, 0.033 at 2000
-    (docs/campaign.md). Chunks of one size cost about the same, so one per worker balances;
-    the cap bounds a worker's memory (the flown samples: about 290 MB at 2000)."""
+    wider chunks are cheaper per scenario: 0.107 CPU s at 250, 0.042 at 1000, 0.033 at 2000,
+    0.027 at 4000 (docs/campaign.md). Chunks of one size cost about the same, so one per
+    worker balances; the cap bounds a worker's memory (its peak RSS: 290 MB at 2000, 500 MB
+    at 4000, mostly the flown samples)."""
     return max(1, min(MAX_DEFAULT_CHUNK, math.ceil(n / jobs)))
 
 

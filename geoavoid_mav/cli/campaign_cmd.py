@@ -146,7 +146,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--jobs", type=int, metavar="J",
                         help="worker processes (default: the usable cores)")
     parser.add_argument("--chunk", type=int, metavar="K",
-                        help="scenarios per batch run (default: N / J, at most 2000)")
+                        help="scenarios per batch run (default: N / J, at most 4000)")
     parser.add_argument(
         "--out", metavar="PATH",
         help=("report file (default ./geoavoid-campaign/report.json); with --replay the "
