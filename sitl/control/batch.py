@@ -36,8 +36,9 @@ from sitl.dynamics.state import STATE_SIZE
 from sitl.dynamics.wind import BatchGustProcess
 
 # The cascade's numpy backend with the clip ufunc called directly: ``np.clip`` is that same
-# ufunc behind two Python wrappers (argument dispatch, the method lookup), 7 us a call against
-# 3 us at N = 250, and the cascade clips 26 times a control step. Same ufunc, same bits.
+# ufunc behind two Python wrappers (argument dispatch, the method lookup), 11 us a call against
+# 4 us at N = 250 on this loaded machine, and the cascade clips 24 times a control step. Same
+# ufunc, same bits (numpy >= 2 keeps it in numpy._core.umath).
 BATCH_OPS = dataclasses.replace(NUMPY_OPS, name="numpy-batch", clip=umath.clip)
 
 
