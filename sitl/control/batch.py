@@ -20,7 +20,6 @@ import dataclasses
 from collections.abc import Sequence
 
 import numpy as np
-from numpy._core import umath
 from numpy.typing import NDArray
 
 from geoavoid_mav.errors import ConfigError
@@ -38,8 +37,12 @@ from sitl.dynamics.wind import BatchGustProcess
 # The cascade's numpy backend with the clip ufunc called directly: ``np.clip`` is that same
 # ufunc behind two Python wrappers (argument dispatch, the method lookup), 11 us a call against
 # 4 us at N = 250 on this loaded machine, and the cascade clips 24 times a control step. Same
-# ufunc, same bits (numpy >= 2 keeps it in numpy._core.umath).
-BATCH_OPS = dataclasses.replace(NUMPY_OPS, name="numpy-batch", clip=umath.clip)
+# ufunc, same bits.
+try:
+    from numpy._core.umath import clip as _clip_ufunc  # numpy >= 2
+except ImportError:  # numpy 1.26 (pyproject's floor)
+    from numpy.core.umath import clip as _clip_ufunc
+BATCH_OPS = dataclasses.replace(NUMPY_OPS, name="numpy-batch", clip=_clip_ufunc)
 
 
 def batch_target(setpoints: Sequence[Setpoint], control: ControlParams) -> Target:
