@@ -16,6 +16,7 @@ step were half the batch physics.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 
 import numpy as np
@@ -32,6 +33,16 @@ from sitl.dynamics.model import Motors, make_ground_contact
 from sitl.dynamics.params import AirframeParams, validate_airframe
 from sitl.dynamics.state import STATE_SIZE
 from sitl.dynamics.wind import BatchGustProcess
+
+# The cascade's numpy backend with the clip ufunc called directly: ``np.clip`` is that same
+# ufunc behind two Python wrappers (argument dispatch, the method lookup), 11 us a call against
+# 4 us at N = 250 on this loaded machine, and the cascade clips 24 times a control step. Same
+# ufunc, same bits.
+try:
+    from numpy._core.umath import clip as _clip_ufunc  # numpy >= 2
+except ImportError:  # numpy 1.26 (pyproject's floor)
+    from numpy.core.umath import clip as _clip_ufunc
+BATCH_OPS = dataclasses.replace(NUMPY_OPS, name="numpy-batch", clip=_clip_ufunc)
 
 
 def batch_target(setpoints: Sequence[Setpoint], control: ControlParams) -> Target:
@@ -221,7 +232,7 @@ class BatchVehicles:
                                 positive_rate_hz("control_rate_hz", control_rate_hz))
         self.physics_rate_hz = physics_rate_hz
         n = self.dynamics.n
-        self.cascade = Cascade(airframe, control, 1.0 / control_rate_hz, NUMPY_OPS, np.zeros(n))
+        self.cascade = Cascade(airframe, control, 1.0 / control_rate_hz, BATCH_OPS, np.zeros(n))
         self.target = target
         zero = np.zeros(n)
         self.w_cmd = (zero, zero, zero, zero)
