@@ -103,6 +103,10 @@ AUTOPILOTS = ("px4", "ardupilot")
 START_TIMEOUT_S = 60.0  # wall: two interpreters starting on a loaded 2-core machine
 STARTUP_LIMIT_S = 120.0  # simulated: mission start to tracking (arming, take-off, mode)
 STOP_TIMEOUT_S = 5.0
+#: The service's exit is waited for longer: a SIGKILL loses its stats line, and with it the
+#: flight's events and final phase (it exits within SHUTDOWN_GRACE_S plus its interpreter's
+#: teardown, which a loaded machine can stretch past STOP_TIMEOUT_S).
+SERVICE_STOP_TIMEOUT_S = 20.0
 LOCKSTEP_TIMEOUT_S = 2.0
 #: The service begins the mission on a whole second of autopilot time, where every SITL
 #: schedule repeats (docs/service.md, start alignment): the flight is a function of the clock.
@@ -527,7 +531,7 @@ class _Flight:
         self.service.terminate()
         self.sitl.terminate()
         try:
-            self.service.stop()
+            self.service.stop(SERVICE_STOP_TIMEOUT_S)
         finally:
             self.sitl.stop()
             self.link.close()
