@@ -129,7 +129,7 @@ def _run(args: argparse.Namespace) -> int:
     return _campaign(args)
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add ``campaign``."""
     parser = subparsers.add_parser(
         "campaign",

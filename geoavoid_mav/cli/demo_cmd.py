@@ -30,7 +30,7 @@ PAPER_FIGURES: dict[int, dict[str, object]] = {
 }
 
 
-def results_table(example: int, result: SimResult) -> str:
+def results_table(example: int, result: SimResult | FullStackResult) -> str:
     """A small plain-text table: this flight next to the paper's figures."""
     paper = PAPER_FIGURES[example]
     summary = result.summary
@@ -59,6 +59,7 @@ def results_table(example: int, result: SimResult) -> str:
 def _run(args: argparse.Namespace) -> int:
     started = time.monotonic()
     mission, world = example_files(args.example)
+    result: SimResult | FullStackResult
     if getattr(args, "model", "kinematic") == "full":
         result = run_full_demo(mission, world, started)
     else:
@@ -69,7 +70,7 @@ def _run(args: argparse.Namespace) -> int:
     return int(ExitCode.OK if result.summary.success else ExitCode.FAILED)
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add ``demo``."""
     parser = subparsers.add_parser(
         "demo",

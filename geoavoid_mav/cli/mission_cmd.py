@@ -35,7 +35,7 @@ def _validate(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``mission`` group with ``validate`` and every action of MISSION_EXTENSIONS."""
     parser = subparsers.add_parser(
         "mission",

@@ -71,7 +71,9 @@ def _abort(args: argparse.Namespace) -> int:
     return 0
 
 
-def register_control(mission_subparsers: argparse._SubParsersAction) -> None:
+def register_control(
+    mission_subparsers: argparse._SubParsersAction[argparse.ArgumentParser],
+) -> None:
     """Add ``start`` and ``abort`` to the ``mission`` group's subparsers."""
     for name, func, text in (
         ("start", _start, "tell the service (component 191) to fly the vehicle's mission"),

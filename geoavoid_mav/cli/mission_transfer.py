@@ -84,7 +84,9 @@ def _download(args: argparse.Namespace) -> int:
     return 0
 
 
-def register_transfer(mission_subparsers: argparse._SubParsersAction) -> None:
+def register_transfer(
+    mission_subparsers: argparse._SubParsersAction[argparse.ArgumentParser],
+) -> None:
     """Add ``upload`` and ``download`` to the ``mission`` group's subparsers."""
     upload = mission_subparsers.add_parser(
         "upload",

@@ -89,7 +89,7 @@ def run_replay(args: argparse.Namespace) -> int:
     return int(ExitCode.OK if result.agrees else ExitCode.FAILED)
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     for name, func, text in (
         ("report", run_report, "summary.json and report.png of a flight from its .tlog"),
         ("replay", run_replay, "replay a .tlog through the guidance; exit 0 when it agrees"),

@@ -77,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
     return code
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     parser = subparsers.add_parser(
         "serve",
         help="run the offboard guidance service",

@@ -48,7 +48,7 @@ def _run(args: argparse.Namespace) -> int:
     return int(ExitCode.OK if result.summary.success else ExitCode.FAILED)
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add ``sim``."""
     parser = subparsers.add_parser(
         "sim",

@@ -19,7 +19,7 @@ from geoavoid_mav.logsetup import get_logger
 from geoavoid_mav.mavlink.signing import add_signing_arguments, load_signing_key
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     parser = subparsers.add_parser(
         "sitl",
         help="run the bundled SITL vehicle (MAVLink over UDP)",
