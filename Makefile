@@ -25,9 +25,9 @@ test: $(STAMP)
 	$(PY) -m mypy
 	$(PY) -m pytest -q -n 2 --dist loadgroup
 
-# The unit tier alone: pure, no sockets or processes; under a minute on 2 cores.
+# The unit tier alone: pure, no sockets or processes; under a minute on two workers.
 test-fast: $(STAMP)
-	$(PY) -m pytest -q -m unit
+	$(PY) -m pytest -q -m unit -n 2
 
 # ruff, then mypy on geoavoid_mav/ (pyproject.toml [tool.mypy]).
 lint: $(STAMP)
