@@ -484,18 +484,6 @@ def _tracked(
     return ox, oy, rad, valid
 
 
-def _sitl_saturate(
-    vx: FloatArray, vy: FloatArray, vz: FloatArray, yaw_rate: FloatArray, lim: SetpointLimits
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """The SITL autopilot's saturation of an accepted setpoint (``Autopilot._saturate``'s
-    arithmetic over N; the inputs are finite, the service's shaping saw to that)."""
-    speed = np.hypot(vx, vy)
-    scale = np.where(speed > lim.max_speed_xy_mps,
-                     lim.max_speed_xy_mps / np.maximum(speed, 1e-300), 1.0)
-    return (vx * scale, vy * scale, np.clip(vz, -lim.max_descent_mps, lim.max_climb_mps),
-            np.clip(yaw_rate, -lim.max_yaw_rate_rad_s, lim.max_yaw_rate_rad_s))
-
-
 def run_batch(
     batch: BatchScenarios,
     *,
@@ -726,8 +714,9 @@ def run_batch(
                                  cmd.vx_mps, cmd.vy_mps, vz, dt, sp, ops=NUMPY_OPS)
             psi_cmd = np.where(guide, out.psi_cmd_rad, psi_cmd)
         # Then the SITL's own saturation of what it accepts.
-        cvx, cvy, vz, yaw_rate = _sitl_saturate(out.vx_enu_mps, out.vy_enu_mps, out.vz_enu_mps,
-                                                out.yaw_rate_enu_rad_s, sp_limits)
+        sat = sp_limits.apply(out.vx_enu_mps, out.vy_enu_mps, out.vz_enu_mps,
+                              out.yaw_rate_enu_rad_s, ops=NUMPY_OPS)
+        cvx, cvy, vz, yaw_rate = sat.vx_mps, sat.vy_mps, sat.vz_mps, sat.omega_rad_s
 
         # Avoidance episodes, fed to each vehicle's tracker only when its state changes.
         g = gstate.governing

@@ -52,6 +52,7 @@ from geoavoid_mav.mavlink.messages import (
     time_boot_ms,
 )
 from geoavoid_mav.mavlink.modes import FlightMode
+from geoavoid_mav.util.ops import SCALAR_OPS, Ops
 from sitl.autopilot.auto import Event, MissionFlight, MissionStep, ReturnFlight
 from sitl.autopilot.clock import MessageSchedule, SimClock
 from sitl.autopilot.guided import CompanionSetpoint, decode_global_int, decode_local_ned
@@ -121,6 +122,17 @@ class Transport(Protocol):
 
 
 @dataclass(frozen=True)
+class SaturatedSetpoint:
+    """A companion setpoint after :meth:`SetpointLimits.apply` (paper frame; floats, or (N,)
+    arrays on the numpy backend)."""
+
+    vx_mps: Any
+    vy_mps: Any
+    vz_mps: Any
+    omega_rad_s: Any
+
+
+@dataclass(frozen=True)
 class SetpointLimits:
     """Saturation of companion setpoints (paper frame): every setpoint is clipped to these."""
 
@@ -128,6 +140,23 @@ class SetpointLimits:
     max_climb_mps: float = 3.0
     max_descent_mps: float = 2.0
     max_yaw_rate_rad_s: float = 3.0
+
+    def apply(
+        self, vx: Any, vy: Any, vz: Any, omega: Any, *, ops: Ops = SCALAR_OPS
+    ) -> SaturatedSetpoint:
+        """The one saturation rule, for the SITL (floats) and the batch simulator (arrays):
+        horizontal speed scaled down to max_speed_xy_mps, climb/descent and yaw rate clipped.
+        Finite inputs (the SITL refuses non-finite fields before this)."""
+        o = ops
+        speed = o.hypot(vx, vy)
+        scale = o.where(speed > self.max_speed_xy_mps,
+                        self.max_speed_xy_mps / o.maximum(speed, 1e-300), 1.0)
+        return SaturatedSetpoint(
+            vx * scale,
+            vy * scale,
+            o.clip(vz, -self.max_descent_mps, self.max_climb_mps),
+            o.clip(omega, -self.max_yaw_rate_rad_s, self.max_yaw_rate_rad_s),
+        )
 
 
 @dataclass(frozen=True)
@@ -605,16 +634,10 @@ class Autopilot:
     def _saturate(
         self, vx: float, vy: float, vz: float, omega: float
     ) -> tuple[float, float, float, float, bool]:
-        lim = self.limits
-        saturated = False
-        speed = math.hypot(vx, vy)
-        if speed > lim.max_speed_xy_mps:
-            scale = lim.max_speed_xy_mps / speed
-            vx, vy, saturated = vx * scale, vy * scale, True
-        vz_sat = min(lim.max_climb_mps, max(-lim.max_descent_mps, vz))
-        omega_sat = min(lim.max_yaw_rate_rad_s, max(-lim.max_yaw_rate_rad_s, omega))
-        saturated = saturated or vz_sat != vz or omega_sat != omega
-        return vx, vy, vz_sat, omega_sat, saturated
+        out = self.limits.apply(vx, vy, vz, omega)
+        saturated = (out.vx_mps != vx or out.vy_mps != vy or out.vz_mps != vz
+                     or out.omega_rad_s != omega)
+        return out.vx_mps, out.vy_mps, out.vz_mps, out.omega_rad_s, saturated
 
     # --- commands ------------------------------------------------------------------------
 
